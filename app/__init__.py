@@ -1,0 +1,1 @@
+"""exoffc dashboard (viser). Empty for now: the dashboard is built on top of ``exoffc_core``."""

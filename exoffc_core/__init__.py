@@ -1,0 +1,1 @@
+"""exoffc_core (placeholder)."""
