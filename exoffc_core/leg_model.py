@@ -147,8 +147,12 @@ class LegModel:
         self.l2 = self.params.shank_length
         theta = parameter_vector(self.params)
         theta.setflags(write=False)
-        self.theta = theta
-        """The true parameter vector a of Eq. 27, shape (8,)."""
+        self._theta = theta
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The true parameter vector a of Eq. 27, shape (8,) (read-only)."""
+        return self._theta
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) [kg·m²], shape (2, 2)."""

@@ -1,0 +1,157 @@
+"""Closed-loop simulation of the leg under the controller, two kinds (README §Simulation).
+
+- ``simulate_continuous``: plant, control law and adaptation as one ODE in the state
+  (q, q̇, σ, â), integrated by a stiff-capable scipy solver (LSODA by default): the study the
+  paper's very stiff gains need. The phase σ is a state: σ̇ = (the law's σ̇) + k_σ·(σ_proj − σ),
+  where σ_proj is the projection continued from σ, so the right-hand side depends on the state only.
+- ``simulate_sampled``: the controller runs at ``rate_hz`` with zero-order-hold torque; the plant
+  is integrated between samples by classical RK4 with ``substeps`` steps per sample: what
+  hardware sees.
+
+Both accept ``patient_torque(t, q, q̇) -> τ_patient`` [N·m], added to the controller's torque.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .adaptive import ControlSettings, Mode, control_law, project_rate_to_bounds
+from .controller import AdaptiveFFC
+from .gait_path import GaitPath
+from .gains import FieldGains
+from .leg_model import LegModel, forward_dynamics
+from .results import SimulationResult
+
+PatientTorque = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+PHASE_PULL = 200.0
+"""k_σ [1/s]: how fast the phase state σ follows the projection in the continuous study."""
+
+
+def _wrap(x: float, period: float) -> float:
+    return (x + 0.5 * period) % period - 0.5 * period
+
+
+def simulate_continuous(
+    leg: LegModel,
+    path: GaitPath,
+    gains: FieldGains,
+    q0: np.ndarray,
+    duration: float,
+    qd0: np.ndarray | None = None,
+    mode: Mode = "adaptive",
+    a_hat0: np.ndarray | None = None,
+    exact_frame: bool = True,
+    patient_torque: PatientTorque | None = None,
+    method: str = "LSODA",
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    output_rate_hz: float = 500.0,
+) -> SimulationResult:
+    """Continuous-time closed loop (any gain set). Returns samples at ``output_rate_hz``."""
+    theta = leg.theta
+    a0 = np.zeros(8) if a_hat0 is None else np.asarray(a_hat0, dtype=float)
+    if mode == "known":
+        a0 = theta.copy()
+    settings = ControlSettings(path, gains, mode, exact_frame, max_phase_step=0.05)
+    q0 = np.asarray(q0, dtype=float)
+    qd0 = np.zeros(2) if qd0 is None else np.asarray(qd0, dtype=float)
+    s0 = path.project(leg.foot(q0)).s
+
+    def evaluate(t: float, y: np.ndarray):
+        q, qd, s, a_hat = y[0:2], y[2:4], y[4], y[5:13]
+        out = control_law(q, qd, s % path.length, a_hat, settings)
+        tau_p = np.zeros(2) if patient_torque is None else np.asarray(patient_torque(t, q, qd))
+        return out, tau_p
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        out, tau_p = evaluate(t, y)
+        qdd = forward_dynamics(theta, leg.l1, y[0:2], y[2:4], out.tau + tau_p)
+        s_dot = out.s_dot + PHASE_PULL * _wrap(out.projection.s - y[4] % path.length, path.length)
+        a_dot = project_rate_to_bounds(y[5:13], out.a_hat_dot, gains)
+        return np.concatenate([y[2:4], qdd, [s_dot], a_dot])
+
+    y0 = np.concatenate([q0, qd0, [s0], a0])
+    t_eval = np.arange(0.0, duration + 1e-12, 1.0 / output_rate_hz)
+    sol = solve_ivp(rhs, (0.0, duration), y0, method=method, t_eval=t_eval, rtol=rtol, atol=atol)
+    if not sol.success:
+        raise RuntimeError(f"continuous simulation failed at t = {sol.t[-1]:.4f} s: {sol.message}")
+    rows = [evaluate(t, y) for t, y in zip(sol.t, sol.y.T)]
+    outs = [r[0] for r in rows]
+    tau = np.array([o.tau for o in outs])
+    return SimulationResult(
+        t=sol.t,
+        q=sol.y[0:2].T.copy(),
+        qd=sol.y[2:4].T.copy(),
+        foot=np.array([o.foot for o in outs]),
+        d=np.array([o.projection.d for o in outs]),
+        s=sol.y[4].copy(),
+        v_t=np.array([o.v_m[0] for o in outs]),
+        F_total=np.array([o.F_total for o in outs]),
+        tau=tau,
+        tau_cmd=tau,
+        a_hat=sol.y[5:13].T.copy(),
+        path_length=path.length,
+    )
+
+
+def rk4_step(leg: LegModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """One classical Runge–Kutta step of the plant under constant torque τ [N·m] over h [s]."""
+    theta, l1 = leg.theta, leg.l1
+    k1v = forward_dynamics(theta, l1, q, qd, tau)
+    k2v = forward_dynamics(theta, l1, q + 0.5 * h * qd, qd + 0.5 * h * k1v, tau)
+    k3v = forward_dynamics(theta, l1, q + 0.5 * h * (qd + 0.5 * h * k1v), qd + 0.5 * h * k2v, tau)
+    k4v = forward_dynamics(theta, l1, q + h * (qd + 0.5 * h * k2v), qd + h * k3v, tau)
+    q_new = q + h * qd + (h * h / 6.0) * (k1v + k2v + k3v)
+    qd_new = qd + (h / 6.0) * (k1v + 2 * k2v + 2 * k3v + k4v)
+    return q_new, qd_new
+
+
+def simulate_sampled(
+    leg: LegModel,
+    path: GaitPath,
+    gains: FieldGains,
+    q0: np.ndarray,
+    duration: float,
+    qd0: np.ndarray | None = None,
+    mode: Mode = "adaptive",
+    a_hat0: np.ndarray | None = None,
+    exact_frame: bool = True,
+    patient_torque: PatientTorque | None = None,
+    rate_hz: float = 1000.0,
+    substeps: int = 4,
+    torque_limit: float | None = 100.0,
+) -> SimulationResult:
+    """Sampled-data closed loop at ``rate_hz`` with zero-order-hold torque (sampled gain sets only)."""
+    ctrl = AdaptiveFFC(
+        path, gains=gains, mode=mode, a_hat0=a_hat0, true_theta=leg.theta, exact_frame=exact_frame, torque_limit=torque_limit
+    )
+    T = 1.0 / rate_hz
+    n = int(round(duration * rate_hz)) + 1
+    q = np.asarray(q0, dtype=float).copy()
+    qd = np.zeros(2) if qd0 is None else np.asarray(qd0, dtype=float).copy()
+    rec = {k: np.zeros((n, w)) for k, w in (("q", 2), ("qd", 2), ("foot", 2), ("F", 2), ("tau", 2), ("cmd", 2), ("a", 8))}
+    d, s_unwrapped, v_t = np.zeros(n), np.zeros(n), np.zeros(n)
+    s_acc = None
+    for k in range(n):
+        t = k * T
+        a_before = ctrl.a_hat
+        tau = ctrl.step(q, qd, T)
+        out = ctrl.last
+        assert out is not None
+        s_now = out.projection.s
+        s_acc = s_now if s_acc is None else s_acc + _wrap(s_now - s_prev, path.length)
+        s_prev = s_now
+        rec["q"][k], rec["qd"][k], rec["foot"][k] = q, qd, out.foot
+        rec["F"][k], rec["tau"][k], rec["cmd"][k], rec["a"][k] = out.F_total, tau, out.tau, a_before
+        d[k], s_unwrapped[k], v_t[k] = out.projection.d, s_acc, out.v_m[0]
+        tau_total = tau if patient_torque is None else tau + np.asarray(patient_torque(t, q, qd))
+        h = T / substeps
+        for _ in range(substeps):
+            q, qd = rk4_step(leg, q, qd, tau_total, h)
+    return SimulationResult(
+        t=np.arange(n) * T, q=rec["q"], qd=rec["qd"], foot=rec["foot"], d=d, s=s_unwrapped, v_t=v_t,
+        F_total=rec["F"], tau=rec["tau"], tau_cmd=rec["cmd"], a_hat=rec["a"], path_length=path.length,
+    )  # fmt: skip
