@@ -58,7 +58,7 @@ class AdaptiveFFC:
         if torque_limit is not None and not (math.isfinite(torque_limit) and torque_limit > 0):
             raise InvalidParameter(f"torque_limit must be a finite positive torque [N·m], got {torque_limit!r}")
         self.path = path
-        self.gains = gains if gains is not None else FieldGains(name="default")
+        self.gains = gains if gains is not None else FieldGains()
         self.mode: Mode = mode
         self.exact_frame = exact_frame
         self.torque_limit = torque_limit

@@ -95,7 +95,7 @@ class FieldGains(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    name: str = Field("custom", max_length=64, description="label of the set")
+    name: str = Field("default", max_length=64, description="label of the set")
     tunnel_half_width: float = Field(0.05, gt=0.0, le=0.5, description="D_t [m]: tangential push acts while |d| ≤ D_t")
     tangential_push: float = Field(50.0, ge=0.0, le=1e4, description="K_ft [N]")
     tangential_damping: float = Field(100.0, gt=0.0, le=1e5, description="K_dt [N·s/m]")
@@ -164,7 +164,7 @@ class FieldGains(BaseModel):
     @classmethod
     def named(cls, name: str) -> FieldGains:
         """A named set: ``default``, ``paper`` (= ``paper-fig6``) or ``paper-fig5``."""
-        sets = {"default": lambda: cls(name="default"), "paper": cls.paper, "paper-fig6": cls.paper, "paper-fig5": cls.paper_fig5}
+        sets = {"default": cls, "paper": cls.paper, "paper-fig6": cls.paper, "paper-fig5": cls.paper_fig5}
         if name not in sets:
             raise KeyError(f"unknown gain set {name!r}; known: {sorted(sets)}")
         return sets[name]()
