@@ -13,6 +13,7 @@ Both accept ``patient_torque(t, q, q̇) -> τ_patient`` [N·m], added to the con
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -97,16 +98,36 @@ def simulate_continuous(
     )
 
 
+def _acceleration(a: tuple[float, ...], l1: float, q1: float, q2: float, w1: float, w2: float, t1: float, t2: float):
+    """q̈ of the plant (``leg_model.forward_dynamics`` in scalar form: the sampled loop's hot path)."""
+    c2, s2 = math.cos(q2), math.sin(q2)
+    k = l1 * (a[0] * c2 + a[1] * s2)
+    h = l1 * (a[1] * c2 - a[0] * s2)
+    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    g2 = -(a[4] * s12 - a[5] * c12)
+    g1 = g2 - (a[7] * math.sin(q1) - a[6] * math.cos(q1))
+    r1 = t1 - h * w2 * w1 - h * (w1 + w2) * w2 - g1
+    r2 = t2 + h * w1 * w1 - g2
+    m11, m12, m22 = a[3] + 2.0 * k, a[2] + k, a[2]
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
 def rk4_step(leg: LegModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """One classical Runge–Kutta step of the plant under constant torque τ [N·m] over h [s]."""
-    theta, l1 = leg.theta, leg.l1
-    k1v = forward_dynamics(theta, l1, q, qd, tau)
-    k2v = forward_dynamics(theta, l1, q + 0.5 * h * qd, qd + 0.5 * h * k1v, tau)
-    k3v = forward_dynamics(theta, l1, q + 0.5 * h * (qd + 0.5 * h * k1v), qd + 0.5 * h * k2v, tau)
-    k4v = forward_dynamics(theta, l1, q + h * (qd + 0.5 * h * k2v), qd + h * k3v, tau)
-    q_new = q + h * qd + (h * h / 6.0) * (k1v + k2v + k3v)
-    qd_new = qd + (h / 6.0) * (k1v + 2 * k2v + 2 * k3v + k4v)
-    return q_new, qd_new
+    a, l1 = tuple(float(x) for x in leg.theta), leg.l1
+    t1, t2 = float(tau[0]), float(tau[1])
+    x = (float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
+
+    def f(y: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+        return (y[2], y[3], *_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2))
+
+    k1 = f(x)
+    k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)))
+    k3 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2)))
+    k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3)))
+    y = [xi + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4) for xi, a1, a2, a3, a4 in zip(x, k1, k2, k3, k4)]
+    return np.array(y[:2]), np.array(y[2:])
 
 
 def simulate_sampled(
