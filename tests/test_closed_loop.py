@@ -17,16 +17,6 @@ START_POSES_DEG = [(170.0, 25.0), (180.0, 25.0), (180.0, 35.0)]
 PAPER_D0_M = {(170.0, 25.0): 0.0189, (180.0, 25.0): 0.0177, (180.0, 35.0): 0.03}
 
 
-@pytest.fixture(scope="module")
-def leg() -> LegModel:
-    return LegModel()
-
-
-@pytest.fixture(scope="module")
-def path() -> GaitPath:
-    return GaitPath.normative()
-
-
 def window_max_abs(t: np.ndarray, x: np.ndarray, t0: float, t1: float) -> float:
     m = (t >= t0) & (t <= t1)
     return float(np.max(np.abs(x[m])))

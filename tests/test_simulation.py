@@ -10,16 +10,6 @@ from exoffc_core import AdaptiveFFC, FieldGains, GaitPath, GainSetNotAllowed, Le
 from exoffc_core.simulation import _acceleration, rk4_step
 
 
-@pytest.fixture(scope="module")
-def leg() -> LegModel:
-    return LegModel()
-
-
-@pytest.fixture(scope="module")
-def path() -> GaitPath:
-    return GaitPath.normative()
-
-
 def test_scalar_plant_matches_leg_model(leg):
     rng = np.random.default_rng(3)
     for _ in range(50):
