@@ -110,11 +110,14 @@ def read_user_csv(path: str | Path) -> tuple[str, np.ndarray, np.ndarray | None]
     if p.stat().st_size > MAX_CSV_BYTES:
         raise PathError(f"{what}: larger than {MAX_CSV_BYTES} bytes; a gait cycle needs far fewer rows")
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")  # tolerate the BOM of spreadsheet exports
     except UnicodeDecodeError:
         raise PathError(f"{what}: not a UTF-8 text file") from None
-    rows = _read_rows(text, what)
-    cols = set(rows[0].keys()) if rows else set()
+    reader = csv.DictReader(io.StringIO(text))
+    if reader.fieldnames is None:
+        raise PathError(f"{what}: empty file, expected a CSV with a header row")
+    cols = {c.strip() for c in reader.fieldnames}
+    rows = [{k.strip() if isinstance(k, str) else k: v for k, v in r.items()} for r in reader]
     if {"cycle_pct", "hip_flexion_deg", "knee_flexion_deg"} <= cols:
         keys = ("cycle_pct", "hip_flexion_deg", "knee_flexion_deg")
         kind = "angles"

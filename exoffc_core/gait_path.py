@@ -1,19 +1,20 @@
 """The desired foot path and the projection of the foot onto it (paper §3, Fig. 4; FORMULATION.md §Task space).
 
 The path is a closed periodic cubic spline C(σ) in the path coordinate σ ∈ [0, L) [m], which is
-arc length up to the spline's interpolation error (|C'| = 1 ± 1e-4). Gait phase (fraction
+arc length up to the spline's interpolation error (|C'| = 1 ± 3e-4 on the regularized
+reference; the raw path's cusp makes it far from arc length there). Gait phase (fraction
 of the gait cycle, 0 = initial contact) is carried along as a function of σ.
 
-**Projection.** ``project`` is the global closest point: nearest of the knot table, then
-Newton on ½|P − C(σ)|². ``track`` is what a controller uses every sample: Newton started at the
+**Projection.** ``project`` is the global closest point: the nearest knots of the 1024-point
+table (one per stretch of the path), then Newton on ½|P − C(σ)|² from each. ``track`` is what a controller uses every sample: Newton started at the
 last σ, with the step per call bounded in metres (``max_step``). Where two stretches of the path
 come close (the raw path's forward tip, where late swing runs 0–3 mm from early stance) or
 inside a turn (past its centre of curvature), the global closest point jumps between
 stretches; ``track`` instead follows the local minimum that continues the last phase, so
 t̂ and d never flip. ``is_ambiguous`` marks those places: a point whose distance to a second
-stretch (more than ``AMBIGUITY_SEPARATION`` along the path from the closest point) exceeds
-its distance to the closest point by less than ``AMBIGUITY_MARGIN``, or for which
-1 − κ d < ``MIN_FOCUS`` (near or past the centre of curvature). Outside them ``track`` equals
+stretch (another local minimum of the distance to the path) exceeds its distance to the
+closest point by less than ``AMBIGUITY_MARGIN``, or for which 1 − κ d < ``MIN_FOCUS`` (near or
+past the centre of curvature). Outside them ``track`` equals
 ``project``; inside them it is continuous.
 """
 
@@ -30,8 +31,9 @@ from . import gait_data
 from .errors import PathError
 from .path_geometry import Regularization, RegularizationReport, reference_curve, segments_cross
 
-AMBIGUITY_SEPARATION = 0.10
-"""[m] along the path: stretches farther apart than this count as different stretches."""
+AMBIGUITY_SEPARATION = 0.005
+"""[m] along the path: a local minimum of the distance farther than this from the closest point
+is another stretch (a smooth stretch has one minimum; the knots near it are within a few mm)."""
 AMBIGUITY_MARGIN = 0.005
 """[m]: a second stretch this much farther than the closest point still makes the point ambiguous."""
 MIN_FOCUS = 0.05
@@ -257,11 +259,30 @@ class GaitPath:
             speed=sp,
         )
 
+    def _basins(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Knots that are local minima of the distance to ``xy`` (one per stretch), and their distances."""
+        dist = np.sqrt(np.sum((self._table - xy) ** 2, axis=1))
+        is_min = (dist <= np.roll(dist, 1)) & (dist <= np.roll(dist, -1))
+        idx = np.flatnonzero(is_min)
+        return idx, dist[idx]
+
     def project(self, xy: np.ndarray) -> PathProjection:
-        """Global closest point of the path to ``xy`` [m] (any distance from the path)."""
+        """Global closest point of the path to ``xy`` [m] (any distance from the path).
+
+        Newton is run from the nearest knot of every stretch within one knot spacing of the
+        nearest, so a stretch passing between two knots of another cannot hide the true minimum.
+        """
         xy = np.asarray(xy, dtype=float)
-        k = int(np.argmin(np.sum((self._table - xy) ** 2, axis=1)))
-        return self._newton(xy, float(self._table_s[k]), 1.5 * self._h)
+        idx, dist = self._basins(xy)
+        candidates = idx[dist <= np.min(dist) + self._h]
+        best = None
+        for k in candidates:
+            pr = self._newton(xy, float(self._table_s[k]), 1.5 * self._h)
+            gap = math.hypot(xy[0] - pr.point[0], xy[1] - pr.point[1])
+            if best is None or gap < best[0]:
+                best = (gap, pr)
+        assert best is not None
+        return best[1]
 
     def track(self, xy: np.ndarray, s_prev: float, max_step: float = 0.01) -> PathProjection:
         """Closest point continuing the phase ``s_prev`` [m]: Newton from it, |Δσ| ≤ ``max_step`` [m]."""
@@ -273,11 +294,11 @@ class GaitPath:
         pr = self.project(xy)
         if 1.0 - pr.kappa * pr.d < MIN_FOCUS:
             return True
-        along = np.abs(self._table_s - pr.s)
+        idx, dist = self._basins(xy)
+        along = np.abs(self._table_s[idx] - pr.s)
         along = np.minimum(along, self.length - along)
-        far = along > AMBIGUITY_SEPARATION
-        dist = np.linalg.norm(self._table[far] - xy, axis=1)
-        return bool(np.min(dist) < abs(pr.d) + AMBIGUITY_MARGIN)
+        others = along > AMBIGUITY_SEPARATION
+        return bool(np.any(dist[others] < abs(pr.d) + AMBIGUITY_MARGIN))
 
 
 def _check_lengths(l1: float, l2: float) -> None:
