@@ -17,6 +17,12 @@ The term ω c n̂ is the exact rotating-frame term A Ω; ``exact_frame=False`` d
 Below |sin q2| = sin(SINGULAR_FULL) the reference rates fade smoothly (factor β), reaching zero
 at sin(SINGULAR_ZERO); adaptation is scaled by the same β, so it freezes there. The field
 Jᵀ R F_total and the gravity compensation W_G â stay on: they need no inverse.
+
+**The knee guard.** A task-space law is blind to the elbow posture: where the path passes
+within millimetres of full reach (mid-stance: 3.7 mm on the default reference), an outward
+error straightens the leg and momentum carries the knee through q2 = 0 into the mirrored,
+hyperextended posture, which reaches the same foot points. Below SINGULAR_FULL the law adds a
+joint-space knee torque that flexes the knee back, K (q2_g − q2) − D q̇2 (``knee_guard``).
 """
 
 from __future__ import annotations
@@ -40,6 +46,10 @@ SINGULAR_FULL = math.radians(6.0)
 """Knee angle [rad] above which the task-space terms act fully."""
 SINGULAR_ZERO = math.radians(3.0)
 """Knee angle [rad] below which the task-space terms and adaptation are off."""
+KNEE_GUARD_STIFFNESS = 300.0
+"""[N·m/rad]: flexing knee torque per radian of extension below SINGULAR_FULL."""
+KNEE_GUARD_DAMPING = 10.0
+"""[N·m·s/rad]: knee damping inside the guard zone (ramped in over its first degree)."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -85,6 +95,8 @@ class ControlOutput:
     """Regressor Y (Eq. 26) at this state, shape (2, 8) (zero rows where faded out)."""
     beta: float
     """Singularity fade factor in [0, 1]."""
+    tau_knee_guard: float
+    """Knee-guard torque included in τ[1] [N·m] (0 unless q2 < 6°)."""
 
 
 def singularity_fade(q2: float) -> float:
@@ -97,6 +109,17 @@ def singularity_fade(q2: float) -> float:
         return 0.0
     x = (s - lo) / (hi - lo)
     return x * x * (3.0 - 2.0 * x)
+
+
+def knee_guard(q2: float, q2_dot: float) -> float:
+    """Knee torque [N·m] that keeps the knee out of hyperextension (zero for q2 ≥ SINGULAR_FULL).
+
+    K·e − D·q̇2·min(1, e / 1°) with e = SINGULAR_FULL − q2 > 0: continuous in q2 and q̇2.
+    """
+    e = SINGULAR_FULL - q2
+    if e <= 0.0:
+        return 0.0
+    return KNEE_GUARD_STIFFNESS * e - KNEE_GUARD_DAMPING * q2_dot * min(1.0, e / math.radians(1.0))
 
 
 def reference_rates(
@@ -177,7 +200,7 @@ def control_law(
     omega = kappa * v_m[0] / focus if settings.exact_frame else 0.0
     zero2 = np.zeros(2)
     if settings.mode == "none":
-        return ControlOutput(zero2, np.zeros(8), pr, s_dot, foot, v_m, zero2, zero2, np.zeros((2, 8)), 0.0)
+        return ControlOutput(zero2, np.zeros(8), pr, s_dot, foot, v_m, zero2, zero2, np.zeros((2, 8)), 0.0, 0.0)
 
     F_total = settings.field_scale * force_field(pr.d, v_m, gains)
     R = np.column_stack([pr.t, pr.n])
@@ -209,4 +232,8 @@ def control_law(
         a_hat_dot = project_rate_to_bounds(a_hat, beta * adaptation_rate(Y, p, gains), gains)
     else:
         a_hat_dot = np.zeros(8)
-    return ControlOutput(tau_comp + tau_field, a_hat_dot, pr, s_dot, foot, v_m, F_total, F, Y, beta)
+    guard = knee_guard(q[1], qd[1])
+    tau = tau_comp + tau_field
+    if guard != 0.0:
+        tau = tau + np.array([0.0, guard])
+    return ControlOutput(tau, a_hat_dot, pr, s_dot, foot, v_m, F_total, F, Y, beta, guard)

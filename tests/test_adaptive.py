@@ -23,6 +23,9 @@ import pytest
 
 from exoffc_core import leg_model
 from exoffc_core.adaptive import (
+    KNEE_GUARD_DAMPING,
+    KNEE_GUARD_STIFFNESS,
+    knee_guard,
     MODES,
     ControlSettings,
     adaptation_rate,
@@ -76,7 +79,8 @@ def theta(leg) -> np.ndarray:
 
 
 def _foot(q: np.ndarray) -> np.ndarray:
-    return np.array([L1 * math.sin(q[0]) + L2 * math.sin(q[0] + q[1]), L1 * math.cos(q[0]) + L2 * math.cos(q[0] + q[1])])
+    q1, q12 = q[0], q[0] + q[1]
+    return np.array([L1 * math.sin(q1) + L2 * math.sin(q12), L1 * math.cos(q1) + L2 * math.cos(q12)])
 
 
 def _jac(q: np.ndarray) -> np.ndarray:
@@ -125,9 +129,8 @@ def _field(d: float, v_m: np.ndarray, g: FieldGains) -> np.ndarray:
     """Eq. 16–17."""
     phi = 1.0 if abs(d) <= g.tunnel_half_width else 0.0
     kn = 1.0 / g.normal_scale**g.normal_exponent
-    return np.array(
-        [phi * (g.tangential_push - g.tangential_damping * v_m[0]), -kn * d**g.normal_exponent - g.normal_damping * v_m[1]]
-    )
+    f_t = phi * (g.tangential_push - g.tangential_damping * v_m[0])
+    return np.array([f_t, -kn * d**g.normal_exponent - g.normal_damping * v_m[1]])
 
 
 def _package_hp(theta, q, qd, pr, omega) -> np.ndarray:
@@ -215,7 +218,7 @@ def test_regressor_matches_task_space_dynamics(path, theta):
         assert out.beta == 1.0 and out.projection.s == pytest.approx(pr.s, abs=1e-12)
         np.testing.assert_allclose(out.Y, Y, rtol=1e-12, atol=1e-12 * np.abs(Y).max())
         for th in thetas:
-            _, Hp, Gp, = _task_dynamics(th, q, qd, pr, om)[0:3]
+            _, Hp, Gp = _task_dynamics(th, q, qd, pr, om)
             want = Hp @ np.array([c, 0.0]) + Gp
             np.testing.assert_allclose(Y @ th, want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
         curved += abs(om) > 5.0
@@ -605,9 +608,12 @@ def test_control_law_at_the_singularity(path, theta, q2_deg):
         assert out.beta == 0.0
         assert np.all(np.isfinite(out.tau)) and np.all(np.isfinite(out.F))
         np.testing.assert_array_equal(out.a_hat_dot, np.zeros(8))
-        # What stays on: the field through Jᵀ and the gravity compensation.
+        # What stays on: the field through Jᵀ, the gravity compensation and the knee guard.
         F_total = _field(out.projection.d, _frame(out.projection).T @ (_jac(q) @ qd), gains)
         want = _jac(q).T @ _frame(out.projection) @ F_total + leg_model.gravity_vector(theta, q)
+        guard = KNEE_GUARD_STIFFNESS * (6.0 - q2_deg) * DEG - KNEE_GUARD_DAMPING * qd[1] * min(1.0, 6.0 - q2_deg)
+        want = want + np.array([0.0, guard])
+        assert out.tau_knee_guard == pytest.approx(guard)
         np.testing.assert_allclose(out.tau, want, rtol=1e-9, atol=1e-9)
 
 
@@ -627,25 +633,23 @@ def test_sampled_run_leaves_the_singular_start(sampled_from_singular):
     assert np.abs(res.d[late]).max() < FieldGains().tunnel_half_width
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="BUG (reported): nothing keeps q2 ≥ 0; from (180°, 2°) the default sampled loop drives the knee "
-    "through q2 = 0 into hyperextension (q2 ≈ −66°) and tracks the path on that mirrored branch",
-)
 def test_sampled_run_does_not_hyperextend_the_knee(sampled_from_singular):
     assert sampled_from_singular.q[:, 1].min() > -1.0 * DEG
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="BUG (reported): with known parameters from the paper's start (170°, 25°) the foot sags past the "
-    "3.7 mm reach margin of the default path in mid-stance and the knee crosses into q2 < 0",
-)
-def test_known_parameters_from_paper_start_keep_knee_flexed(leg, path):
-    res = simulate_sampled(leg, path, FieldGains(), np.array([170.0, 25.0]) * DEG, 1.5, mode="known")
-    assert res.q[:, 1].min() > -1.0 * DEG
+@pytest.mark.parametrize("mode", ["known", "field_only", "adaptive"])
+def test_knee_guard_keeps_the_knee_flexed_from_the_paper_start(leg, path, mode):
+    """Without the guard the knee crossed q2 = 0 in mid-stance (reach margin 3.7 mm) into a mirrored
+    posture at q2 ≈ −66° (known) or −28° each cycle (field only)."""
+    res = simulate_sampled(leg, path, FieldGains(), np.array([170.0, 25.0]) * DEG, 4.0, mode=mode)
+    assert res.q[:, 1].min() > 2.0 * DEG
+
+
+def test_knee_guard_is_zero_above_six_degrees_and_flexes_below():
+    assert knee_guard(6.5 * DEG, -3.0) == 0.0
+    assert knee_guard(6.0 * DEG, -3.0) == 0.0
+    assert knee_guard(4.0 * DEG, 0.0) == pytest.approx(KNEE_GUARD_STIFFNESS * 2.0 * DEG)
+    assert knee_guard(-2.0 * DEG, -1.0) > knee_guard(-2.0 * DEG, 0.0) > 0.0  # damps further extension
 
 
 # ---------------------------------------------------------------------------------------------
