@@ -12,8 +12,16 @@ import time
 
 import numpy as np
 
-from exoffc_core import AdaptiveFFC, ControlSettings, FieldGains, GaitPath, LegModel, control_law
-from exoffc_core import simulate_continuous, simulate_sampled
+from exoffc_core import (
+    AdaptiveFFC,
+    ControlSettings,
+    FieldGains,
+    GaitPath,
+    LegModel,
+    control_law,
+    simulate_continuous,
+    simulate_sampled,
+)
 from exoffc_core.kinematics import inverse_kinematics
 
 START_POSES_DEG = [(170.0, 25.0), (180.0, 25.0), (180.0, 35.0)]

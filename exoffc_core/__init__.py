@@ -15,8 +15,8 @@ from .adaptive import ControlOutput, ControlSettings, control_law, path_regresso
 from .controller import AdaptiveFFC
 from .errors import ExoffcError, GainSetNotAllowed, InvalidParameter, PathError
 from .force_field import force_field
-from .gait_path import GaitPath, PathProjection
 from .gains import AdaptationGains, FieldGains, check_sampled
+from .gait_path import GaitPath, PathProjection
 from .leg_model import LegModel, LegParams
 from .path_geometry import Regularization, RegularizationReport
 from .results import SimulationResult

@@ -35,8 +35,8 @@ import numpy as np
 
 from . import kinematics
 from .force_field import force_field
-from .gait_path import MIN_FOCUS, GaitPath, PathProjection
 from .gains import FieldGains
+from .gait_path import MIN_FOCUS, GaitPath, PathProjection
 from .leg_model import regressor
 
 Mode = Literal["adaptive", "known", "field_only", "none"]

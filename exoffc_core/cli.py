@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ExoffcError
-from .gait_path import GaitPath
 from .gains import FieldGains
+from .gait_path import GaitPath
 from .leg_model import LegModel, LegParams
 from .results import SimulationResult
 from .simulation import simulate_continuous, simulate_sampled
@@ -75,7 +75,7 @@ def run_simulate(args: argparse.Namespace) -> SimulationResult:
     q0 = np.radians(np.asarray(args.q0_deg, dtype=float))
     if not (math.isfinite(args.duration) and 0 < args.duration <= 3600):
         raise ExoffcError(f"--duration must be in (0, 3600] s, got {args.duration}")
-    common = dict(mode=args.mode, exact_frame=not args.omega_zero)
+    common = {"mode": args.mode, "exact_frame": not args.omega_zero}
     if kind == "continuous":
         return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common)
     return simulate_sampled(

@@ -14,8 +14,8 @@ import numpy as np
 
 from .adaptive import MODES, ControlOutput, ControlSettings, Mode, control_law
 from .errors import InvalidParameter
-from .gait_path import GaitPath
 from .gains import FieldGains, check_sampled
+from .gait_path import GaitPath
 
 
 class AdaptiveFFC:

@@ -28,7 +28,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from . import gait_data
-from .errors import PathError
+from .errors import InvalidParameter, PathError
+from .kinematics import inverse_kinematics
 from .path_geometry import Regularization, RegularizationReport, reference_curve, segments_cross
 
 AMBIGUITY_SEPARATION = 0.005
@@ -39,6 +40,8 @@ AMBIGUITY_MARGIN = 0.005
 MIN_FOCUS = 0.05
 """Lower bound of 1 − κ d used in the phase rate σ̇ = v_t / (1 − κ d) and in Newton's curvature term."""
 NEWTON_ITERATIONS = 6
+DEFAULT_REGULARIZATION = Regularization()
+"""Knee floor 10°, |κ| ≤ 50 1/m (README, "Regularization")."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -115,7 +118,7 @@ class GaitPath:
         l2: float = 0.405,
         speed_group: str = "Free",
         thigh_convention: gait_data.ThighConvention = "thigh_vs_vertical",
-        regularization: Regularization | None = Regularization(),
+        regularization: Regularization | None = DEFAULT_REGULARIZATION,
     ) -> GaitPath:
         """Reference path from the shipped normative angles (Schwartz 2008) for a leg l1, l2 [m].
 
@@ -128,7 +131,7 @@ class GaitPath:
 
     @classmethod
     def from_csv(
-        cls, path: str | Path, l1: float = 0.494, l2: float = 0.405, regularization: Regularization | None = Regularization()
+        cls, path: str | Path, l1: float = 0.494, l2: float = 0.405, regularization: Regularization | None = DEFAULT_REGULARIZATION
     ) -> GaitPath:
         """Path from a user CSV of (cycle_pct, hip_flexion_deg, knee_flexion_deg) or of foot (x_m, y_m).
 
@@ -159,8 +162,6 @@ class GaitPath:
             raise PathError(f"{what}: some points are out of reach of a leg with l1 + l2 = {l1 + l2:.3f} m")
         seg = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1)
         phase = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / np.sum(seg)
-        from .kinematics import inverse_kinematics
-
         q = inverse_kinematics(l1, l2, xy)
         angles = gait_data.GaitAngles(phase, np.pi - q[:, 0], q[:, 1], (0.0, 0.0), what)
         return cls._from_angles(angles, l1, l2, regularization)
@@ -302,8 +303,6 @@ class GaitPath:
 
 
 def _check_lengths(l1: float, l2: float) -> None:
-    from .errors import InvalidParameter
-
     for name, v in (("l1", l1), ("l2", l2)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.05 < v < 2.0):
             raise InvalidParameter(f"{name} must be a finite length in (0.05, 2) m, got {v!r}")

@@ -182,7 +182,7 @@ def smooth_turning(
 
 
 def smooth_to_curvature(
-    points: np.ndarray, phase: np.ndarray, reg: "Regularization"
+    points: np.ndarray, phase: np.ndarray, reg: Regularization
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Narrowest turning-angle smoothing (bisection on its width) that gives max |κ| ≤ κ_max.
 

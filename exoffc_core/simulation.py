@@ -14,15 +14,15 @@ Both accept ``patient_torque(t, q, q̇) -> τ_patient`` [N·m], added to the con
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from .adaptive import ControlSettings, Mode, control_law, project_rate_to_bounds
 from .controller import AdaptiveFFC
-from .gait_path import GaitPath
 from .gains import FieldGains
+from .gait_path import GaitPath
 from .leg_model import LegModel, forward_dynamics
 from .results import SimulationResult
 
@@ -150,12 +150,12 @@ def simulate_sampled(
         path, gains=gains, mode=mode, a_hat0=a_hat0, true_theta=leg.theta, exact_frame=exact_frame, torque_limit=torque_limit
     )
     T = 1.0 / rate_hz
-    n = int(round(duration * rate_hz)) + 1
+    n = round(duration * rate_hz) + 1
     q = np.asarray(q0, dtype=float).copy()
     qd = np.zeros(2) if qd0 is None else np.asarray(qd0, dtype=float).copy()
     rec = {k: np.zeros((n, w)) for k, w in (("q", 2), ("qd", 2), ("foot", 2), ("F", 2), ("tau", 2), ("cmd", 2), ("a", 8))}
     d, s_unwrapped, v_t = np.zeros(n), np.zeros(n), np.zeros(n)
-    s_acc = None
+    s_acc = s_prev = 0.0
     for k in range(n):
         t = k * T
         a_before = ctrl.a_hat
@@ -163,7 +163,7 @@ def simulate_sampled(
         out = ctrl.last
         assert out is not None
         s_now = out.projection.s
-        s_acc = s_now if s_acc is None else s_acc + _wrap(s_now - s_prev, path.length)
+        s_acc = s_now if k == 0 else s_acc + _wrap(s_now - s_prev, path.length)
         s_prev = s_now
         rec["q"][k], rec["qd"][k], rec["foot"][k] = q, qd, out.foot
         rec["F"][k], rec["tau"][k], rec["cmd"][k], rec["a"][k] = out.F_total, tau, out.tau, a_before

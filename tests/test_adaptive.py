@@ -25,19 +25,19 @@ from exoffc_core import leg_model
 from exoffc_core.adaptive import (
     KNEE_GUARD_DAMPING,
     KNEE_GUARD_STIFFNESS,
-    knee_guard,
     MODES,
     ControlSettings,
     adaptation_rate,
     control_law,
+    knee_guard,
     path_regressor,
     project_rate_to_bounds,
     singularity_fade,
 )
 from exoffc_core.controller import AdaptiveFFC
 from exoffc_core.errors import InvalidParameter
-from exoffc_core.gait_path import GaitPath, PathProjection
 from exoffc_core.gains import NOMINAL_SCALE, AdaptationGains, FieldGains
+from exoffc_core.gait_path import GaitPath, PathProjection
 from exoffc_core.kinematics import inverse_kinematics
 from exoffc_core.leg_model import LegModel
 from exoffc_core.simulation import simulate_continuous, simulate_sampled

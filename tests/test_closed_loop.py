@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from exoffc_core import FieldGains, GaitPath, LegModel, simulate_continuous, simulate_sampled
+from exoffc_core import FieldGains, simulate_continuous, simulate_sampled
 
 START_POSES_DEG = [(170.0, 25.0), (180.0, 25.0), (180.0, 35.0)]
 PAPER_D0_M = {(170.0, 25.0): 0.0189, (180.0, 25.0): 0.0177, (180.0, 35.0): 0.03}

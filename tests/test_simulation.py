@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from exoffc_core import AdaptiveFFC, FieldGains, GaitPath, GainSetNotAllowed, LegModel, simulate_continuous, simulate_sampled
+from exoffc_core import (
+    AdaptiveFFC,
+    FieldGains,
+    GainSetNotAllowed,
+    LegModel,
+    simulate_continuous,
+    simulate_sampled,
+)
 from exoffc_core.simulation import _acceleration, rk4_step
 
 
@@ -29,7 +36,7 @@ def test_rk4_substeps_match_a_tight_reference_integration(leg):
         for _ in range(4):
             qn, qdn = rk4_step(leg, qn, qdn, tau, 0.00025)
         ref = solve_ivp(
-            lambda t, y: np.concatenate([y[2:], leg.forward_dynamics(y[:2], y[2:], tau)]),
+            lambda t, y, tau=tau: np.concatenate([y[2:], leg.forward_dynamics(y[:2], y[2:], tau)]),
             (0.0, 0.001), np.concatenate([q, qd]), method="DOP853", rtol=1e-12, atol=1e-14,
         )  # fmt: skip
         np.testing.assert_allclose(qn, ref.y[:2, -1], atol=1e-9)
