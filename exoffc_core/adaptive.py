@@ -70,6 +70,14 @@ class ControlSettings:
     max_phase_step: float = 0.01
     """Bound on |Δσ| [m] between the phase guess and the projection."""
 
+    def __post_init__(self) -> None:
+        from .errors import InvalidParameter
+
+        for name in ("field_scale", "compensation_scale"):
+            v = getattr(self, name)
+            if not (0.0 <= v <= 1.0):
+                raise InvalidParameter(f"{name} must be in [0, 1], got {v!r}")
+
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class ControlOutput:

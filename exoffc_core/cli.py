@@ -6,12 +6,12 @@ Degrees appear only here, at the edge (``--q0-deg``); everything inside is SI an
 from __future__ import annotations
 
 import argparse
-import logging
 import math
 import sys
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 from .errors import ExoffcError
 from .gains import FieldGains
@@ -19,8 +19,6 @@ from .gait_path import GaitPath
 from .leg_model import LegModel, LegParams
 from .results import SimulationResult
 from .simulation import simulate_continuous, simulate_sampled
-
-log = logging.getLogger(__name__)
 
 EXPLICIT_GAINS = {
     "K_ft": ("tangential_push", "K_ft [N]"),
@@ -63,8 +61,8 @@ def _gains(args: argparse.Namespace) -> FieldGains:
     return gains.replace(name=f"{gains.name}+custom", **change) if change else gains
 
 
-def run_simulate(args: argparse.Namespace) -> SimulationResult:
-    """Build the leg, path and gains from ``args`` and run the chosen simulation kind."""
+def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath]:
+    """Build the leg, path and gains from ``args``, run the chosen simulation kind; the result and its path."""
     params = LegParams(thigh_length=args.thigh_length, shank_length=args.shank_length)
     leg = LegModel(params)
     path = GaitPath.normative(
@@ -75,12 +73,17 @@ def run_simulate(args: argparse.Namespace) -> SimulationResult:
     q0 = np.radians(np.asarray(args.q0_deg, dtype=float))
     if not (math.isfinite(args.duration) and 0 < args.duration <= 3600):
         raise ExoffcError(f"--duration must be in (0, 3600] s, got {args.duration}")
+    if not (math.isfinite(args.rate_hz) and 10.0 <= args.rate_hz <= 100_000.0):
+        raise ExoffcError(f"--rate-hz must be in [10, 100000] Hz, got {args.rate_hz}")
+    if not (math.isfinite(args.torque_limit) and args.torque_limit > 0):
+        raise ExoffcError(f"--torque-limit must be a positive torque [N·m], got {args.torque_limit}")
     common = {"mode": args.mode, "exact_frame": not args.omega_zero}
     if kind == "continuous":
-        return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common)
-    return simulate_sampled(
+        return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common), path
+    result = simulate_sampled(
         leg, path, gains, q0, args.duration, rate_hz=args.rate_hz, torque_limit=args.torque_limit, **common
     )
+    return result, path
 
 
 def format_summary(result: SimulationResult) -> str:
@@ -92,7 +95,9 @@ def format_summary(result: SimulationResult) -> str:
             f"final |d|                {s['final_abs_d_m'] * 1000:8.2f} mm",
             f"RMS d over last cycle    {s['rms_d_last_cycle_m'] * 1000:8.2f} mm",
             f"cycle time (last)        {s['cycle_time_s']:8.2f} s   ({int(s['cycles_completed'])} cycles completed)",
-            f"peak |tau| hip / knee    {s['peak_tau1_Nm']:8.1f} / {s['peak_tau2_Nm']:.1f} N·m",
+            f"peak |tau| hip / knee    {s['peak_tau1_Nm']:8.1f} / {s['peak_tau2_Nm']:.1f} N·m applied, "
+            f"{s['peak_tau1_cmd_Nm']:.1f} / {s['peak_tau2_cmd_Nm']:.1f} N·m commanded",
+            f"torque limit engaged     {s['limited_s'] * 1000:8.0f} ms",
         ]
     )
 
@@ -119,11 +124,10 @@ def plot_figures(result: SimulationResult, path: GaitPath, out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
     args = _parser().parse_args(argv)
     try:
-        result = run_simulate(args)
-    except (ExoffcError, ValueError, KeyError) as exc:
+        result, path = run_simulate(args)
+    except (ExoffcError, ValidationError, KeyError) as exc:
         print(f"exoffc simulate: error: {exc}", file=sys.stderr)
         return 2
     result.write_csv(args.out)
@@ -131,7 +135,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {args.out}")
     if args.plot is not None:
         try:
-            path = GaitPath.normative(args.thigh_length, args.shank_length, speed_group=args.speed_group)
             plot_figures(result, path, args.plot)
             print(f"wrote {args.plot}")
         except ImportError:

@@ -69,10 +69,16 @@ class AdaptiveFFC:
         self._s: float | None = None
         self._checked_rate: float | None = None
         self.frozen = False
+        self.assistance = 1.0
+        """Overall assistance level in [0, 1]: the fraction of the field F_total applied."""
+        self.compensation_level = 1.0
+        """Level of the model compensation Y â in [0, 1]."""
         self.saturated = False
         """True when the last torque was limited (adaptation held for that sample)."""
         self.last: ControlOutput | None = None
-        """The last control-law output (τ before the limit in ``last.tau``)."""
+        """The last control-law output (τ before the limit in ``last.tau``); None after a rejected sample."""
+        self.rejected_samples = 0
+        """Samples refused for a non-finite state (zero torque was returned for each)."""
 
     @property
     def a_hat(self) -> np.ndarray:
@@ -83,6 +89,20 @@ class AdaptiveFFC:
     def s(self) -> float | None:
         """Current phase σ [m] along the path (None before the first step)."""
         return self._s
+
+    def set_mode(self, mode: Mode, true_theta: np.ndarray | None = None) -> None:
+        """Switch mode at the next step; "known" needs the true a (given now or at construction)."""
+        if mode not in MODES:
+            raise InvalidParameter(f"mode must be one of {MODES}, got {mode!r}")
+        if true_theta is not None:
+            self._true_theta = np.array(true_theta, dtype=float)
+        if mode == "known" and self._true_theta is None:
+            raise InvalidParameter("mode 'known' needs the true parameter vector a (simulation only)")
+        self.mode = mode
+
+    def reset_phase(self) -> None:
+        """Forget the phase: the next step projects globally (after the leg was moved)."""
+        self._s = None
 
     def freeze(self) -> None:
         """Hold â where it is."""
@@ -102,15 +122,27 @@ class AdaptiveFFC:
         A non-finite state gives zero torque and leaves σ and â untouched.
         """
         if self._checked_rate != dt:
+            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+                raise InvalidParameter(f"dt must be a finite positive sample period [s], got {dt!r}")
             check_sampled(self.gains, 1.0 / dt)
             self._checked_rate = dt
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            # Fail closed and say so: no output for this sample, the caller sees ``last is None``.
             self.saturated = False
+            self.last = None
+            self.rejected_samples += 1
             return np.zeros(2)
         settings = ControlSettings(
-            self.path, self.gains, self.mode, self.exact_frame, adapt=not self.frozen, max_phase_step=self.max_phase_step
+            self.path,
+            self.gains,
+            self.mode,
+            self.exact_frame,
+            field_scale=self.assistance,
+            compensation_scale=self.compensation_level,
+            adapt=not self.frozen,
+            max_phase_step=self.max_phase_step,
         )
         a_used = self._true_theta if self.mode == "known" else self._a_hat
         out = control_law(q, qd, self._s, a_used, settings)

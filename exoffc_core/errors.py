@@ -17,3 +17,7 @@ class PathError(ExoffcError, ValueError):
 
 class GainSetNotAllowed(ExoffcError, ValueError):
     """A gain set was asked to run where it is not stable (e.g. stiff paper gains at 1 kHz)."""
+
+
+class SimulationFailed(ExoffcError, RuntimeError):
+    """The ODE solver could not integrate the closed loop (e.g. a gain set far too stiff for it)."""

@@ -14,7 +14,7 @@ import numpy as np
 
 CSV_COLUMNS = (
     "t_s", "q1_rad", "q2_rad", "qd1_rad_s", "qd2_rad_s", "foot_x_m", "foot_y_m", "d_m", "s_m", "v_t_m_s",
-    "F_t_N", "F_n_N", "tau1_Nm", "tau2_Nm", *[f"a_hat{i}" for i in range(1, 9)],
+    "F_t_N", "F_n_N", "tau1_Nm", "tau2_Nm", "tau1_cmd_Nm", "tau2_cmd_Nm", *[f"a_hat{i}" for i in range(1, 9)],
 )  # fmt: skip
 
 
@@ -76,7 +76,8 @@ class SimulationResult:
         return out
 
     def summary(self) -> dict[str, float]:
-        """d(0), final |d|, RMS d over the last complete cycle, last cycle time, peak |τ| per joint."""
+        """d(0), final |d|, RMS d over the last complete cycle, last cycle time, peak |τ| (applied and
+        commanded) per joint, and the time the torque limit was engaged [s]."""
         cyc = self.cycles()
         last = cyc[-1] if cyc else None
         return {
@@ -87,12 +88,17 @@ class SimulationResult:
             "cycles_completed": float(len(cyc)),
             "peak_tau1_Nm": float(np.max(np.abs(self.tau[:, 0]))),
             "peak_tau2_Nm": float(np.max(np.abs(self.tau[:, 1]))),
+            "peak_tau1_cmd_Nm": float(np.max(np.abs(self.tau_cmd[:, 0]))),
+            "peak_tau2_cmd_Nm": float(np.max(np.abs(self.tau_cmd[:, 1]))),
+            "limited_s": float(np.sum(np.any(np.abs(self.tau_cmd - self.tau) > 1e-9, axis=1)) * (self.t[1] - self.t[0]))
+            if len(self.t) > 1
+            else 0.0,
         }
 
     def write_csv(self, path: str | Path) -> None:
         """One row per sample, columns ``CSV_COLUMNS`` (SI units, angles in radians)."""
         table = np.column_stack(
-            [self.t, self.q, self.qd, self.foot, self.d, self.s, self.v_t, self.F_total, self.tau, self.a_hat]
+            [self.t, self.q, self.qd, self.foot, self.d, self.s, self.v_t, self.F_total, self.tau, self.tau_cmd, self.a_hat]
         )
         with open(path, "w", newline="") as fh:
             w = csv.writer(fh)

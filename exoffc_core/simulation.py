@@ -22,6 +22,7 @@ from scipy.integrate import solve_ivp
 from .adaptive import ControlSettings, Mode, control_law, project_rate_to_bounds
 from .controller import AdaptiveFFC
 from .gains import FieldGains
+from .errors import InvalidParameter, SimulationFailed
 from .gait_path import GaitPath
 from .leg_model import LegModel, forward_dynamics
 from .results import SimulationResult
@@ -29,6 +30,12 @@ from .results import SimulationResult
 PatientTorque = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 PHASE_PULL = 200.0
 """k_σ [1/s]: how fast the phase state σ follows the projection in the continuous study."""
+
+
+def _check_lengths(leg: LegModel, path: GaitPath) -> None:
+    for name, a, b in (("l1", leg.l1, path.l1), ("l2", leg.l2, path.l2)):
+        if abs(a - b) > 1e-9:
+            raise InvalidParameter(f"the leg's {name} = {a} m does not match the path's {name} = {b} m")
 
 
 def _wrap(x: float, period: float) -> float:
@@ -52,6 +59,7 @@ def simulate_continuous(
     output_rate_hz: float = 500.0,
 ) -> SimulationResult:
     """Continuous-time closed loop (any gain set). Returns samples at ``output_rate_hz``."""
+    _check_lengths(leg, path)
     theta = leg.theta
     a0 = np.zeros(8) if a_hat0 is None else np.asarray(a_hat0, dtype=float)
     if mode == "known":
@@ -78,7 +86,7 @@ def simulate_continuous(
     t_eval = np.arange(0.0, duration + 1e-12, 1.0 / output_rate_hz)
     sol = solve_ivp(rhs, (0.0, duration), y0, method=method, t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
-        raise RuntimeError(f"continuous simulation failed at t = {sol.t[-1]:.4f} s: {sol.message}")
+        raise SimulationFailed(f"continuous simulation failed at t = {sol.t[-1]:.4f} s: {sol.message}")
     rows = [evaluate(t, y) for t, y in zip(sol.t, sol.y.T)]
     outs = [r[0] for r in rows]
     tau = np.array([o.tau for o in outs])
@@ -113,19 +121,34 @@ def _acceleration(a: tuple[float, ...], l1: float, q1: float, q2: float, w1: flo
     return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
-def rk4_step(leg: LegModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """One classical Runge–Kutta step of the plant under constant torque τ [N·m] over h [s]."""
+def rk4_step(
+    leg: LegModel,
+    q: np.ndarray,
+    qd: np.ndarray,
+    tau: np.ndarray,
+    h: float,
+    extra: PatientTorque | None = None,
+    t: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One classical Runge–Kutta step of the plant over h [s] from time t [s].
+
+    τ [N·m] is held constant (zero-order hold); ``extra(t, q, q̇)`` [N·m], if given, is a
+    state-dependent torque (the patient's) evaluated at every stage.
+    """
     a, l1 = tuple(float(x) for x in leg.theta), leg.l1
     t1, t2 = float(tau[0]), float(tau[1])
     x = (float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
 
-    def f(y: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-        return (y[2], y[3], *_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2))
+    def f(y: tuple[float, ...], ty: float) -> tuple[float, float, float, float]:
+        if extra is None:
+            return (y[2], y[3], *_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2))
+        e = extra(ty, np.array(y[:2]), np.array(y[2:]))
+        return (y[2], y[3], *_acceleration(a, l1, y[0], y[1], y[2], y[3], t1 + float(e[0]), t2 + float(e[1])))
 
-    k1 = f(x)
-    k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)))
-    k3 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2)))
-    k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3)))
+    k1 = f(x, t)
+    k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)), t + 0.5 * h)
+    k3 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2)), t + 0.5 * h)
+    k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3)), t + h)
     y = [xi + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4) for xi, a1, a2, a3, a4 in zip(x, k1, k2, k3, k4)]
     return np.array(y[:2]), np.array(y[2:])
 
@@ -146,9 +169,12 @@ def simulate_sampled(
     torque_limit: float | None = 100.0,
 ) -> SimulationResult:
     """Sampled-data closed loop at ``rate_hz`` with zero-order-hold torque (sampled gain sets only)."""
+    if not (np.isfinite(rate_hz) and rate_hz > 0) or substeps < 1:
+        raise InvalidParameter(f"rate_hz must be > 0 and substeps ≥ 1, got {rate_hz!r}, {substeps!r}")
     ctrl = AdaptiveFFC(
-        path, gains=gains, mode=mode, a_hat0=a_hat0, true_theta=leg.theta, exact_frame=exact_frame, torque_limit=torque_limit
-    )
+        path, l1=leg.l1, l2=leg.l2, gains=gains, mode=mode, a_hat0=a_hat0, true_theta=leg.theta,
+        exact_frame=exact_frame, torque_limit=torque_limit,
+    )  # fmt: skip
     T = 1.0 / rate_hz
     n = round(duration * rate_hz) + 1
     q = np.asarray(q0, dtype=float).copy()
@@ -168,10 +194,9 @@ def simulate_sampled(
         rec["q"][k], rec["qd"][k], rec["foot"][k] = q, qd, out.foot
         rec["F"][k], rec["tau"][k], rec["cmd"][k], rec["a"][k] = out.F_total, tau, out.tau, a_before
         d[k], s_unwrapped[k], v_t[k] = out.projection.d, s_acc, out.v_m[0]
-        tau_total = tau if patient_torque is None else tau + np.asarray(patient_torque(t, q, qd))
         h = T / substeps
-        for _ in range(substeps):
-            q, qd = rk4_step(leg, q, qd, tau_total, h)
+        for j in range(substeps):
+            q, qd = rk4_step(leg, q, qd, tau, h, patient_torque, t + j * h)
     return SimulationResult(
         t=np.arange(n) * T, q=rec["q"], qd=rec["qd"], foot=rec["foot"], d=d, s=s_unwrapped, v_t=v_t,
         F_total=rec["F"], tau=rec["tau"], tau_cmd=rec["cmd"], a_hat=rec["a"], path_length=path.length,

@@ -1,0 +1,178 @@
+"""Commands into the control loop: frozen objects, applied whole at a tick boundary.
+
+Each command says which plants it applies to: ``simulation_only`` commands (reset pose, push,
+patient model, speed factor, known-parameter mode) are rejected on hardware with a reason.
+A command is validated when built (bad values raise ``InvalidParameter``) and again by the
+loop against its current state (``CommandResult.accepted`` False with a ``reason``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import ClassVar
+
+import numpy as np
+
+from .adaptive import MODES
+from .errors import InvalidParameter
+from .gains import FieldGains
+from .patient import PatientModel
+
+
+def _finite(name: str, value: float, lo: float, hi: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise InvalidParameter(f"{name} must be a finite number in [{lo}, {hi}], got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Command:
+    """Base of every command. ``sender`` names who sent it (for the event log)."""
+
+    sender: str = dataclasses.field(default="local", kw_only=True)
+    simulation_only: ClassVar[bool] = False
+
+
+@dataclasses.dataclass(frozen=True)
+class SetGains(Command):
+    """Replace the whole gain set (checked against the loop's rate before it is applied)."""
+
+    gains: FieldGains
+
+
+@dataclasses.dataclass(frozen=True)
+class SetTunnelWidth(Command):
+    """Tunnel half-width D_t [m]."""
+
+    half_width: float
+
+    def __post_init__(self) -> None:
+        _finite("half_width [m]", self.half_width, 1e-4, 0.5)
+
+
+@dataclasses.dataclass(frozen=True)
+class SetAssistance(Command):
+    """Overall assistance level: the fraction of the field F_total applied, in [0, 1] (0–100 %)."""
+
+    level: float
+
+    def __post_init__(self) -> None:
+        _finite("level", self.level, 0.0, 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Pause(Command):
+    """Hold: zero torque, adaptation frozen, the simulated leg frozen in place (on hardware: disarm)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Resume(Command):
+    """End a pause."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ResetPose(Command):
+    """Put the simulated leg at q [rad] at rest (simulation only)."""
+
+    q: tuple[float, float]
+    simulation_only: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        if len(self.q) != 2 or not all(math.isfinite(float(v)) for v in self.q):
+            raise InvalidParameter(f"q must be two finite angles [rad], got {self.q!r}")
+        object.__setattr__(self, "q", (float(self.q[0]), float(self.q[1])))
+
+
+@dataclasses.dataclass(frozen=True)
+class ResetAdaptation(Command):
+    """Restart adaptation from â = a_hat (None: zeros)."""
+
+    a_hat: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.a_hat is not None:
+            arr = np.asarray(self.a_hat, dtype=float)
+            if arr.shape != (8,) or not np.all(np.isfinite(arr)):
+                raise InvalidParameter(f"a_hat must be 8 finite numbers, got {self.a_hat!r}")
+            object.__setattr__(self, "a_hat", tuple(float(v) for v in arr))
+
+
+@dataclasses.dataclass(frozen=True)
+class FreezeAdaptation(Command):
+    """Hold â where it is."""
+
+
+@dataclasses.dataclass(frozen=True)
+class UnfreezeAdaptation(Command):
+    """Resume adaptation."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SetMode(Command):
+    """Controller mode: adaptive, known (simulation only: needs the true a), field_only, none."""
+
+    mode: str
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise InvalidParameter(f"mode must be one of {MODES}, got {self.mode!r}")
+
+    @property
+    def needs_simulation(self) -> bool:
+        return self.mode == "known"
+
+
+@dataclasses.dataclass(frozen=True)
+class Push(Command):
+    """An external force at the foot (simulation only): size [N] along direction [rad] (clockwise from +y)."""
+
+    force: float
+    direction: float
+    duration: float
+    simulation_only: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        _finite("force [N]", self.force, 0.0, 500.0)
+        _finite("direction [rad]", self.direction, -2 * math.pi, 2 * math.pi)
+        _finite("duration [s]", self.duration, 0.0, 5.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class SetPatient(Command):
+    """Replace the simulated patient model (simulation only)."""
+
+    patient: PatientModel
+    simulation_only: ClassVar[bool] = True
+
+
+@dataclasses.dataclass(frozen=True)
+class SetSpeedFactor(Command):
+    """Run the loop at this multiple of real time, 0.1–10 (simulation only)."""
+
+    factor: float
+    simulation_only: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        _finite("factor", self.factor, 0.1, 10.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ResetFault(Command):
+    """Clear a latched fault (an operator's explicit act; nothing clears a fault by itself)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandResult:
+    """What the loop said of a command."""
+
+    accepted: bool
+    reason: str = ""
+    tick: int = -1
+    """The tick at whose start it was applied (−1 if rejected)."""
+
+
+def applies_to_hardware(cmd: Command) -> tuple[bool, str]:
+    """(True, "") when ``cmd`` may run on hardware, else (False, reason)."""
+    if cmd.simulation_only or (isinstance(cmd, SetMode) and cmd.needs_simulation):
+        return False, f"{type(cmd).__name__} applies to the simulated leg only, not to hardware"
+    return True, ""

@@ -1,0 +1,370 @@
+"""``ControlLoop``: the one stateful, threaded object. It owns the plant, the controller and the per-tick state.
+
+Each tick, in order: apply queued commands whole (tick boundary) → read the sensors →
+estimate q̇ → control law → torque limit → actuators → publish telemetry (ring), metrics and
+recording. It runs on a background thread with deadline scheduling on a monotonic clock
+(``start``/``stop`` or a ``with`` block), or synchronously as fast as possible (``run_for``)
+with any clock. On stop, on an exception inside the loop and at interpreter exit the last
+torque sent is zero.
+"""
+
+from __future__ import annotations
+
+import atexit
+import dataclasses
+import logging
+import math
+import queue
+import threading
+import time
+import weakref
+from typing import Protocol
+
+import numpy as np
+
+from . import commands as C
+from .adaptive import MODES
+from .controller import AdaptiveFFC
+from .errors import ExoffcError, InvalidParameter
+from .gains import check_sampled
+from .metrics import CycleMetrics, CycleTracker
+from .plant import Plant
+from .telemetry import FLAG_FAULT, FLAG_FROZEN, FLAG_PAUSED, FLAG_PUSHING, FLAG_SATURATED, OFFSETS, ROW_WIDTH
+from .telemetry import Telemetry, TelemetryRing
+from .velocity import VelocityEstimator
+
+log = logging.getLogger(__name__)
+_LIVE_LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_all_loops() -> None:
+    for loop in list(_LIVE_LOOPS):
+        loop.stop()
+
+
+class Clock(Protocol):
+    def now(self) -> float:
+        """Monotonic time [s]."""
+
+    def sleep_until(self, t: float) -> None:
+        """Return at (or soon after) time t [s]."""
+
+
+class MonotonicClock:
+    """Wall clock: ``time.monotonic``; sleeps to just before the deadline, then spins the last 0.2 ms."""
+
+    SPIN = 0.0002
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, t: float) -> None:
+        rest = t - time.monotonic() - self.SPIN
+        if rest > 0:
+            time.sleep(rest)
+        while time.monotonic() < t:
+            pass
+
+
+class FakeClock:
+    """A clock that jumps to each deadline at once: deterministic, as fast as the machine allows."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        self.t = start
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t)
+
+
+class PendingCommand:
+    """A submitted command; ``result()`` waits for the loop's verdict at the next tick boundary."""
+
+    def __init__(self, command: C.Command) -> None:
+        self.command = command
+        self._done = threading.Event()
+        self._result: C.CommandResult | None = None
+
+    def _resolve(self, result: C.CommandResult) -> None:
+        self._result = result
+        self._done.set()
+
+    def result(self, timeout: float | None = 5.0) -> C.CommandResult:
+        if not self._done.wait(timeout):
+            return C.CommandResult(False, "the loop did not take the command in time (is it running?)")
+        assert self._result is not None
+        return self._result
+
+
+@dataclasses.dataclass
+class LoopTiming:
+    """Wall-clock figures of the running loop."""
+
+    overruns: int = 0
+    last_period: float = math.nan
+    last_compute: float = math.nan
+    achieved_speed: float = math.nan
+
+
+class ControlLoop:
+    """Controller + plant at a fixed rate, commands in, telemetry out.
+
+    Args:
+        plant: The leg (``SimulatedLeg`` or a hardware link).
+        controller: The controller (its path and gains); the loop owns it from now on.
+        rate_hz: Control rate [Hz] (default 1 kHz); the plant's period must match.
+        clock: Clock for scheduling (default: monotonic wall clock).
+        speed_factor: Multiple of real time for a simulated plant, 0.1–10.
+        history_seconds: Length of the telemetry ring [s].
+        torque_limit: Per-joint torque limit [N·m] (reported in telemetry, never silent).
+        velocity_cutoff_hz: Cutoff of the q̇ estimator [Hz].
+        recorder: Optional ``recording.Recorder`` fed each tick.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        controller: AdaptiveFFC,
+        rate_hz: float = 1000.0,
+        clock: Clock | None = None,
+        speed_factor: float = 1.0,
+        history_seconds: float = 60.0,
+        torque_limit: float = 100.0,
+        velocity_cutoff_hz: float = 200.0,
+        recorder=None,
+    ) -> None:
+        self.period = 1.0 / rate_hz
+        if abs(plant.period - self.period) > 1e-12:
+            raise InvalidParameter(f"plant period {plant.period} s does not match the loop rate {rate_hz} Hz")
+        check_sampled(controller.gains, rate_hz)
+        controller.torque_limit = torque_limit
+        self.plant, self.controller = plant, controller
+        self.rate_hz = rate_hz
+        self.clock: Clock = clock or MonotonicClock()
+        self.speed_factor = speed_factor
+        self.velocity = VelocityEstimator(self.period, velocity_cutoff_hz)
+        self.ring = TelemetryRing(max(1, int(round(history_seconds * rate_hz))))
+        self.cycles = CycleTracker(controller.path.length)
+        self.recorder = recorder
+        self.timing = LoopTiming()
+        self.tick_count = 0
+        self.paused = False
+        self.fault: str | None = None
+        self._queue: queue.SimpleQueue[PendingCommand] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._s_unwrapped: float | None = None
+        self._s_prev = 0.0
+        self._last_wall: float | None = None
+        self._speed_ref: tuple[float, float] | None = None
+        self._row = np.zeros(ROW_WIDTH)
+        self._true_theta = plant.theta if plant.is_simulated else None  # type: ignore[attr-defined]
+        _LIVE_LOOPS.add(self)
+
+    # -- the client side ----------------------------------------------------------------------
+    def submit(self, command: C.Command) -> PendingCommand:
+        """Queue a command; it is applied whole at the start of the next tick."""
+        pending = PendingCommand(command)
+        self._queue.put(pending)
+        return pending
+
+    def latest(self) -> Telemetry | None:
+        """The newest snapshot (never blocks the loop)."""
+        return self.ring.latest()
+
+    def history(self, seconds: float | None = None) -> np.ndarray:
+        """Telemetry rows of the last ``seconds`` (whole ring if None), oldest first."""
+        return self.ring.history(None if seconds is None else int(round(seconds * self.rate_hz)))
+
+    @property
+    def completed_cycles(self) -> list[CycleMetrics]:
+        return self.cycles.completed
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Run on a background thread until ``stop``."""
+        if self._thread is not None:
+            raise RuntimeError("the loop is already running")
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="exoffc-control-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the thread (if any) and command zero torque. Idempotent."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        self._thread = None
+        self._zero_torque()
+
+    def __enter__(self) -> ControlLoop:
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def run_for(self, duration: float) -> None:
+        """Run ticks synchronously, as fast as the clock allows, for ``duration`` [s] of loop time."""
+        for _ in range(int(round(duration * self.rate_hz))):
+            self.step()
+
+    def _run(self) -> None:
+        deadline = self.clock.now()
+        try:
+            while not self._stop.is_set():
+                self.step()
+                deadline += self.period / self.speed_factor
+                now = self.clock.now()
+                if now > deadline + self.period / self.speed_factor:
+                    self.timing.overruns += 1
+                    deadline = now
+                self.clock.sleep_until(deadline)
+        except Exception:
+            log.exception("control loop stopped by an exception; torque set to zero")
+            self.fault = "exception in the control loop"
+        finally:
+            self._zero_torque()
+
+    def _zero_torque(self) -> None:
+        try:
+            self.plant.apply(np.zeros(2))
+        except Exception:
+            log.exception("could not command zero torque")
+
+    # -- one tick -----------------------------------------------------------------------------
+    def step(self) -> None:
+        """One tick: commands, sensors, controller, limits, actuators, telemetry."""
+        wall0 = self.clock.now()
+        while True:
+            try:
+                pending = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            pending._resolve(self._apply(pending.command))
+        state = self.plant.read()
+        qd = self.velocity.update(state.q)
+        ctrl = self.controller
+        if self.paused or self.fault is not None:
+            tau, out = np.zeros(2), None
+            # Paused, the simulated leg stands still (its time stops); hardware, and a faulted
+            # simulation, get zero torque every tick.
+            if self.fault is not None or not self.plant.is_simulated:
+                self.plant.apply(tau)
+        else:
+            tau = ctrl.step(state.q, qd, self.period)
+            out = ctrl.last
+            self.plant.apply(tau)
+        self._publish(state, qd, tau, out, wall0)
+        self.tick_count += 1
+
+    def _publish(self, state, qd, tau, out, wall0: float) -> None:
+        row, o = self._row, OFFSETS
+        ctrl = self.controller
+        row[o["t"]] = state.t
+        row[o["tick"]] = self.tick_count
+        row[o["q"]] = state.q
+        row[o["qd"]] = qd
+        if out is not None:
+            pr = out.projection
+            if self._s_unwrapped is None:
+                self._s_unwrapped = pr.s
+            else:
+                step = (pr.s - self._s_prev + 0.5 * ctrl.path.length) % ctrl.path.length - 0.5 * ctrl.path.length
+                self._s_unwrapped += step
+            self._s_prev = pr.s
+            row[o["foot"]], row[o["p_d"]], row[o["t_hat"]], row[o["n_hat"]] = out.foot, pr.point, pr.t, pr.n
+            row[o["d"]], row[o["s"]], row[o["gait_phase"]] = pr.d, self._s_unwrapped, pr.phase
+            row[o["v_m"]], row[o["F_total"]], row[o["F"]], row[o["tau_cmd"]] = out.v_m, out.F_total, out.F, out.tau
+        else:
+            row[o["tau_cmd"]] = 0.0
+        row[o["tau"]] = tau
+        row[o["tau_patient"]] = state.tau_patient if state.tau_patient is not None else 0.0
+        row[o["a_hat"]] = ctrl.a_hat
+        row[o["a_true"]] = self._true_theta if self._true_theta is not None else np.nan
+        row[o["mode"]] = MODES.index(ctrl.mode)
+        row[o["assistance"]] = ctrl.assistance
+        row[o["tunnel_half_width"]] = ctrl.gains.tunnel_half_width
+        flags = (FLAG_PAUSED if self.paused else 0) | (FLAG_FROZEN if ctrl.frozen else 0)
+        flags |= (FLAG_SATURATED if ctrl.saturated and out is not None else 0) | (FLAG_FAULT if self.fault else 0)
+        flags |= FLAG_PUSHING if getattr(self.plant, "pushing", False) else 0
+        row[o["flags"]] = flags
+        wall1 = self.clock.now()
+        period = math.nan if self._last_wall is None else wall0 - self._last_wall
+        self._last_wall = wall0
+        if self._speed_ref is None or wall0 - self._speed_ref[0] >= 1.0:
+            if self._speed_ref is not None:
+                self.timing.achieved_speed = (state.t - self._speed_ref[1]) / (wall0 - self._speed_ref[0])
+            self._speed_ref = (wall0, state.t)
+        row[o["period"]] = period
+        row[o["period_error"]] = period - self.period / self.speed_factor
+        row[o["overruns"]] = self.timing.overruns
+        row[o["compute"]] = wall1 - wall0
+        row[o["speed_factor"]] = self.timing.achieved_speed
+        self.ring.write(row)
+        if out is not None:
+            self.cycles.update(row, self.period)
+        if self.recorder is not None:
+            self.recorder.record(row)
+
+    # -- commands -----------------------------------------------------------------------------
+    def _apply(self, cmd: C.Command) -> C.CommandResult:
+        ok, reason = (True, "") if self.plant.is_simulated else C.applies_to_hardware(cmd)
+        if ok:
+            try:
+                self._execute(cmd)
+            except (ExoffcError, ValueError) as exc:
+                ok, reason = False, str(exc)
+        if self.recorder is not None:
+            self.recorder.event(self.plant.read().t, type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason})
+        return C.CommandResult(ok, reason, self.tick_count if ok else -1)
+
+    def _execute(self, cmd: C.Command) -> None:
+        ctrl = self.controller
+        if isinstance(cmd, C.SetGains):
+            check_sampled(cmd.gains, self.rate_hz)
+            ctrl.gains = cmd.gains
+        elif isinstance(cmd, C.SetTunnelWidth):
+            gains = ctrl.gains.replace(tunnel_half_width=cmd.half_width)
+            check_sampled(gains, self.rate_hz)
+            ctrl.gains = gains
+        elif isinstance(cmd, C.SetAssistance):
+            ctrl.assistance = cmd.level
+        elif isinstance(cmd, C.Pause):
+            self.paused = True
+        elif isinstance(cmd, C.Resume):
+            self.paused = False
+        elif isinstance(cmd, C.ResetPose):
+            self.plant.reset(np.asarray(cmd.q))
+            self.velocity.reset(self.plant.read().q)
+            ctrl.reset_phase()
+            self._s_unwrapped = None
+            self.cycles.reset()
+        elif isinstance(cmd, C.ResetAdaptation):
+            ctrl.reset_adaptation(None if cmd.a_hat is None else np.asarray(cmd.a_hat))
+        elif isinstance(cmd, C.FreezeAdaptation):
+            ctrl.freeze()
+        elif isinstance(cmd, C.UnfreezeAdaptation):
+            ctrl.unfreeze()
+        elif isinstance(cmd, C.SetMode):
+            ctrl.set_mode(cmd.mode, self._true_theta)  # type: ignore[arg-type]
+        elif isinstance(cmd, C.Push):
+            self.plant.push(cmd.force, cmd.direction, cmd.duration)  # type: ignore[attr-defined]
+        elif isinstance(cmd, C.SetPatient):
+            self.plant.set_patient(cmd.patient)  # type: ignore[attr-defined]
+            self._true_theta = self.plant.theta  # type: ignore[attr-defined]
+            if ctrl.mode == "known":
+                ctrl.set_mode("known", self._true_theta)
+        elif isinstance(cmd, C.SetSpeedFactor):
+            self.speed_factor = cmd.factor
+        elif isinstance(cmd, C.ResetFault):
+            self.fault = None
+        else:
+            raise InvalidParameter(f"unknown command {type(cmd).__name__}")

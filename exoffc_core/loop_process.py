@@ -1,0 +1,221 @@
+"""One loop-client API, two transports: the loop in this process (a thread) or in a process of its own.
+
+``LoopConfig`` says what to build (``build_loop``). ``InThreadClient`` drives a ``ControlLoop``
+in this interpreter; ``ProcessClient`` starts it in a separate process (``multiprocessing``,
+spawn) and talks to it through a command pipe and a shared-memory telemetry ring (the seqlock of
+``telemetry.TelemetryRing``, so no reader ever sees a torn snapshot). Both offer
+``submit(cmd) -> CommandResult``, ``latest()``, ``history(seconds)`` and ``close()``.
+
+If the client process dies (a crash, ``kill -9``), the loop process sees the pipe close, latches
+a fault and commands zero torque from the next tick; it keeps the simulated leg at zero torque
+for ``orphan_grace`` seconds (so a supervisor can still read the telemetry) and then exits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import threading
+import time
+from multiprocessing import resource_tracker, shared_memory
+
+import numpy as np
+
+from . import commands as C
+from .adaptive import Mode
+from .control_loop import ControlLoop
+from .controller import AdaptiveFFC
+from .gait_path import GaitPath
+from .gains import FieldGains
+from .patient import PatientModel
+from .plant import SimulatedLeg
+from .telemetry import ROW_WIDTH, Telemetry, TelemetryRing, ring_capacity
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """Everything needed to build a simulated session (picklable, so it can cross a process boundary)."""
+
+    gains: FieldGains = dataclasses.field(default_factory=FieldGains)
+    patient: PatientModel = dataclasses.field(default_factory=PatientModel)
+    q0: tuple[float, float] = (2.9670597283903604, 0.4363323129985824)
+    """Start pose [rad] (default (170°, 25°))."""
+    mode: Mode = "adaptive"
+    a_hat0: tuple[float, ...] | None = None
+    speed_group: str = "Free"
+    rate_hz: float = 1000.0
+    speed_factor: float = 1.0
+    history_seconds: float = 60.0
+    torque_limit: float = 100.0
+    orphan_grace: float = 5.0
+    """[s] the loop process stays up at zero torque after its client is gone."""
+
+
+def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
+    """The simulated leg, its reference path, the controller and the loop of ``config``."""
+    params = config.patient.leg_params()
+    path = GaitPath.normative(params.thigh_length, params.shank_length, speed_group=config.speed_group)
+    plant = SimulatedLeg(
+        path, config.patient, config.rate_hz, np.asarray(config.q0), default_cycle_time=path.length / config.gains.free_speed
+    )
+    ctrl = AdaptiveFFC(
+        path,
+        gains=config.gains,
+        mode=config.mode,
+        a_hat0=None if config.a_hat0 is None else np.asarray(config.a_hat0),
+        true_theta=plant.theta,
+    )
+    return ControlLoop(
+        plant, ctrl, rate_hz=config.rate_hz, clock=clock, speed_factor=config.speed_factor,
+        history_seconds=config.history_seconds, torque_limit=config.torque_limit,
+    )  # fmt: skip
+
+
+class InThreadClient:
+    """The loop on a thread of this process."""
+
+    def __init__(self, loop: ControlLoop, start: bool = True) -> None:
+        self.loop = loop
+        if start:
+            loop.start()
+
+    def submit(self, command: C.Command, timeout: float = 5.0) -> C.CommandResult:
+        return self.loop.submit(command).result(timeout)
+
+    def latest(self) -> Telemetry | None:
+        return self.loop.latest()
+
+    def history(self, seconds: float | None = None) -> np.ndarray:
+        return self.loop.history(seconds)
+
+    def close(self) -> None:
+        self.loop.stop()
+
+    def __enter__(self) -> InThreadClient:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _shm_size(window_rows: int) -> int:
+    return 8 + 8 * ring_capacity(window_rows) * ROW_WIDTH
+
+
+def _ring_on(shm: shared_memory.SharedMemory, window_rows: int) -> TelemetryRing:
+    counter = np.ndarray((1,), dtype=np.int64, buffer=shm.buf, offset=0)
+    rows = np.ndarray((ring_capacity(window_rows), ROW_WIDTH), dtype=np.float64, buffer=shm.buf, offset=8)
+    return TelemetryRing(window_rows, buffer=rows, counter=counter)
+
+
+def relay(loop: ControlLoop, conn, timeout: float) -> str:
+    """Pass at most one message from the client to the loop; "ok", "stop", or "lost" (pipe closed).
+
+    On "lost" the loop's fault is latched at once, so its next tick commands zero torque.
+    """
+    try:
+        if not conn.poll(timeout):
+            return "ok"
+        kind, payload = conn.recv()
+    except (EOFError, OSError):
+        loop.fault = "client lost: the controlling process went away"
+        return "lost"
+    if kind == "stop":
+        return "stop"
+    if kind == "command":
+        try:
+            conn.send(("result", loop.submit(payload).result(5.0)))
+        except (OSError, BrokenPipeError):
+            loop.fault = "client lost: the controlling process went away"
+            return "lost"
+    return "ok"
+
+
+def _serve(config: LoopConfig, shm_name: str, conn) -> None:
+    """The loop process: build the loop, publish into shared memory, relay commands until told to stop."""
+    shm = shared_memory.SharedMemory(name=shm_name)
+    # The parent owns the segment; without this the child's tracker would unlink it at exit.
+    resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
+    window = max(1, round(config.history_seconds * config.rate_hz))
+    loop = build_loop(config)
+    loop.ring = _ring_on(shm, window)
+    loop.start()
+    conn.send(("ready", None))
+    try:
+        while (status := relay(loop, conn, 0.0005)) == "ok":
+            pass
+        if status == "lost":
+            time.sleep(config.orphan_grace)
+    finally:
+        loop.stop()
+        del loop.ring
+        shm.close()
+
+
+class ProcessClient:
+    """The loop in a process of its own (how the dashboard runs it).
+
+    Args:
+        config: What to build in the loop process.
+        start_timeout: Seconds to wait for the loop process to come up.
+    """
+
+    def __init__(self, config: LoopConfig, start_timeout: float = 60.0) -> None:
+        self.config = config
+        self.window = max(1, round(config.history_seconds * config.rate_hz))
+        self._shm = shared_memory.SharedMemory(create=True, size=_shm_size(self.window))
+        self._shm.buf[:8] = bytes(8)
+        self.ring = _ring_on(self._shm, self.window)
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_serve, args=(config, self._shm.name, child), name="exoffc-loop", daemon=True)
+        self.process.start()
+        child.close()
+        self._lock = threading.Lock()
+        if not self._conn.poll(start_timeout):
+            self.close()
+            raise RuntimeError("the loop process did not start in time")
+        self._conn.recv()
+
+    @property
+    def shm_name(self) -> str:
+        return self._shm.name
+
+    def submit(self, command: C.Command, timeout: float = 5.0) -> C.CommandResult:
+        with self._lock:
+            try:
+                self._conn.send(("command", command))
+                if not self._conn.poll(timeout):
+                    return C.CommandResult(False, "the loop process did not answer in time")
+                return self._conn.recv()[1]
+            except (EOFError, OSError, BrokenPipeError):
+                return C.CommandResult(False, "the loop process is gone")
+
+    def latest(self) -> Telemetry | None:
+        return self.ring.latest()
+
+    def history(self, seconds: float | None = None) -> np.ndarray:
+        return self.ring.history(None if seconds is None else round(seconds * self.config.rate_hz))
+
+    def close(self) -> None:
+        """Stop the loop process (zero torque) and free the shared memory. Idempotent."""
+        if self._conn is not None:
+            try:
+                self._conn.send(("stop", None))
+            except (OSError, BrokenPipeError):
+                pass
+            self.process.join(timeout=10.0)
+            if self.process.is_alive():
+                self.process.kill()
+                self.process.join()
+            self._conn.close()
+            self._conn = None  # type: ignore[assignment]
+            del self.ring
+            self._shm.close()
+            self._shm.unlink()
+
+    def __enter__(self) -> ProcessClient:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,251 @@
+"""ControlLoop: determinism on a fake clock, tick-boundary commands, telemetry, zero torque on stop and on errors."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from exoffc_core import FieldGains
+from exoffc_core import commands as C
+from exoffc_core.control_loop import ControlLoop, FakeClock
+from exoffc_core.controller import AdaptiveFFC
+from exoffc_core.kinematics import foot_position
+from exoffc_core.loop_process import LoopConfig, build_loop
+from exoffc_core.patient import PatientModel
+from exoffc_core.plant import PlantState, SimulatedLeg
+from exoffc_core.telemetry import FLAG_FAULT, FLAG_PAUSED, column
+
+
+def fast_loop(**kw) -> ControlLoop:
+    history = kw.pop("history_seconds", 10.0)
+    return build_loop(LoopConfig(history_seconds=history, **kw), clock=FakeClock())
+
+
+def test_runs_are_deterministic_on_a_fake_clock():
+    cfg = {"patient": PatientModel(effort=0.3, sensor_noise=1e-4, torque_noise=0.5, seed=7)}
+    a, b = fast_loop(**cfg), fast_loop(**cfg)
+    a.run_for(1.5)
+    b.run_for(1.5)
+    np.testing.assert_array_equal(a.history(), b.history())
+
+
+def test_commands_take_effect_exactly_at_a_tick_boundary():
+    loop = fast_loop()
+    loop.run_for(0.1)
+    pending = loop.submit(C.SetAssistance(0.5))
+    k = loop.tick_count
+    loop.step()
+    result = pending.result(0)
+    assert result.accepted and result.tick == k
+    h = loop.history()
+    ticks, level = column(h, "tick"), column(h, "assistance")
+    assert np.all(level[ticks < k] == 1.0) and np.all(level[ticks >= k] == 0.5)
+
+
+def test_a_command_from_another_thread_never_tears_a_tick():
+    """Two gain sets alternate from a second thread; every row's field force matches one whole set."""
+    sets = [FieldGains(), FieldGains().replace(tunnel_half_width=0.02, tangential_push=30.0)]
+    loop = build_loop(LoopConfig(history_seconds=30.0), clock=FakeClock())
+    stop = threading.Event()
+
+    def hammer():
+        i = 0
+        while not stop.is_set():
+            loop.submit(C.SetGains(sets[i % 2]))
+            i += 1
+            time.sleep(0.0005)
+
+    loop.start()
+    t = threading.Thread(target=hammer)
+    t.start()
+    time.sleep(1.5)
+    stop.set()
+    t.join()
+    loop.stop()
+    h = loop.history()
+    d, v_t, ft = column(h, "d"), column(h, "v_m")[:, 0], column(h, "F_total")[:, 0]
+    width = column(h, "tunnel_half_width")
+    by_width = {g.tunnel_half_width: g for g in sets}
+    assert set(np.unique(width)) == set(by_width), "both sets were applied"
+    for i in np.flatnonzero(np.isfinite(d)):
+        g = by_width[width[i]]
+        want = (g.tangential_push - g.tangential_damping * v_t[i]) if abs(d[i]) <= g.tunnel_half_width else 0.0
+        assert ft[i] == pytest.approx(want, abs=1e-9)
+
+
+def test_telemetry_matches_the_plant_and_the_ring_keeps_the_last_n_seconds():
+    loop = fast_loop(history_seconds=0.5)
+    loop.run_for(1.2)
+    h = loop.history()
+    assert h.shape[0] == 500
+    ticks = column(h, "tick")
+    np.testing.assert_array_equal(ticks, np.arange(700, 1200))
+    latest = loop.latest()
+    state = loop.plant.read()
+    assert latest.tick == 1199
+    l1, l2 = loop.controller.path.l1, loop.controller.path.l2
+    for row in h[::50]:
+        np.testing.assert_allclose(column(row[None], "foot")[0], foot_position(l1, l2, column(row[None], "q")[0]), atol=1e-12)
+    # The last published q is the sensor reading before the last apply; the plant has moved on one period.
+    assert state.t == pytest.approx(latest.t + loop.period)
+    assert loop.history(0.1).shape[0] == 100
+
+
+def test_pause_freezes_the_simulated_leg_and_the_estimate():
+    loop = fast_loop()
+    loop.run_for(0.5)
+    loop.submit(C.Pause())
+    loop.step()
+    q0, a0 = loop.plant.read().q, loop.controller.a_hat
+    loop.run_for(0.3)
+    assert loop.latest().flag(FLAG_PAUSED)
+    np.testing.assert_array_equal(loop.plant.read().q, q0)
+    np.testing.assert_array_equal(loop.controller.a_hat, a0)
+    assert np.all(loop.latest().tau == 0.0)
+    loop.submit(C.Resume())
+    loop.run_for(0.1)
+    assert not loop.latest().flag(FLAG_PAUSED)
+    assert not np.array_equal(loop.plant.read().q, q0)
+
+
+def test_rejected_commands_give_a_reason():
+    loop = fast_loop()
+    bad = loop.submit(C.SetGains(FieldGains.paper()))
+    loop.step()
+    r = bad.result(0)
+    assert not r.accepted and "continuous" in r.reason
+    with pytest.raises(Exception, match="level"):
+        C.SetAssistance(1.5)
+    other = PatientModel(anthropometry={"body_mass": 60.0, "height": 1.6})
+    p = loop.submit(C.SetPatient(other))
+    loop.step()
+    assert not p.result(0).accepted and "does not match the path" in p.result(0).reason
+
+
+class HardwareStandIn:
+    """A non-simulated plant (what a hardware link looks like to the loop), recording what it is sent."""
+
+    is_simulated = False
+
+    def __init__(self, period: float = 0.001) -> None:
+        self.period = period
+        self.t = 0.0
+        self.sent: list[np.ndarray] = []
+        self.fail_at: int | None = None
+
+    def reset(self, q):
+        raise RuntimeError("hardware cannot be reset")
+
+    def read(self) -> PlantState:
+        if self.fail_at is not None and len(self.sent) >= self.fail_at:
+            raise OSError("sensor bus error (injected)")
+        return PlantState(self.t, np.radians([170.0, 25.0]), np.zeros(2))
+
+    def apply(self, tau):
+        self.sent.append(np.array(tau, dtype=float))
+        self.t += self.period
+
+    def close(self):
+        pass
+
+
+def hardware_loop(plant: HardwareStandIn) -> ControlLoop:
+    from exoffc_core import GaitPath
+
+    return ControlLoop(plant, AdaptiveFFC(GaitPath.normative()), clock=FakeClock())
+
+
+def test_simulation_only_commands_are_rejected_on_hardware():
+    loop = hardware_loop(HardwareStandIn())
+    pendings = [loop.submit(c) for c in (C.ResetPose((3.0, 0.4)), C.Push(10.0, 0.0, 0.1), C.SetSpeedFactor(2.0),
+                                         C.SetMode("known"), C.SetPatient(PatientModel()), C.SetAssistance(0.5))]  # fmt: skip
+    loop.step()
+    results = [p.result(0) for p in pendings]
+    assert [r.accepted for r in results] == [False, False, False, False, False, True]
+    assert all("simulated leg only" in r.reason for r in results[:5])
+
+
+def test_zero_torque_on_stop():
+    plant = HardwareStandIn()
+    loop = hardware_loop(plant)
+    loop.run_for(0.05)
+    assert np.any(np.abs(plant.sent[-1]) > 0.0)
+    loop.stop()
+    np.testing.assert_array_equal(plant.sent[-1], np.zeros(2))
+
+
+def test_zero_torque_on_an_exception_inside_the_loop():
+    plant = HardwareStandIn()
+    plant.fail_at = 40
+    loop = hardware_loop(plant)
+    loop.start()
+    for _ in range(200):
+        if not loop.running:
+            break
+        time.sleep(0.01)
+    assert not loop.running, "the loop stopped on the exception"
+    assert loop.fault is not None and "exception" in loop.fault
+    np.testing.assert_array_equal(plant.sent[-1], np.zeros(2))
+    assert np.any(np.abs(plant.sent[-2]) > 0.0)
+
+
+def test_fault_latches_zero_torque_until_reset():
+    loop = fast_loop()
+    loop.run_for(0.2)
+    loop.fault = "injected"
+    loop.run_for(0.05)
+    assert loop.latest().flag(FLAG_FAULT) and np.all(loop.latest().tau == 0.0)
+    loop.submit(C.ResetFault())
+    loop.run_for(0.05)
+    assert not loop.latest().flag(FLAG_FAULT) and np.any(loop.latest().tau != 0.0)
+
+
+def test_speed_factor_is_achieved_and_reported():
+    loop = build_loop(LoopConfig(speed_factor=2.0, history_seconds=5.0))
+    with loop:
+        time.sleep(2.3)
+    achieved = loop.latest().speed_factor
+    assert 1.5 < achieved < 2.2
+
+
+def test_push_moves_the_foot_off_the_path():
+    """A push against an otherwise identical run: the foot is displaced while the push lasts, then recovers."""
+    pushed, free = fast_loop(), fast_loop()
+    for loop in (pushed, free):
+        loop.run_for(3.0)
+    pushed.submit(C.Push(200.0, np.pi / 2, 0.3))  # 200 N forward for 0.3 s
+    for loop in (pushed, free):
+        loop.run_for(3.0)
+    h_p, h_f = pushed.history(3.0), free.history(3.0)
+    flags = column(h_p, "flags").astype(int)
+    assert abs(np.count_nonzero(flags & 16) - 300) <= 1  # FLAG_PUSHING for 0.3 s (± the publishing tick)
+    gap = np.linalg.norm(column(h_p, "foot") - column(h_f, "foot"), axis=1)
+    assert np.max(gap[:400]) > 0.01
+    assert abs(column(h_p, "d")[-1]) < FieldGains().tunnel_half_width
+
+
+def test_reset_pose_and_mode_change_are_applied():
+    loop = fast_loop()
+    loop.run_for(0.3)
+    loop.submit(C.ResetPose((3.1, 0.6)))
+    loop.submit(C.SetMode("known"))
+    loop.step()
+    row = loop.history(0.001)[0]
+    np.testing.assert_allclose(column(row[None], "q")[0], [3.1, 0.6])
+    np.testing.assert_array_equal(loop.controller.a_hat, loop.plant.theta)
+
+
+@pytest.mark.parametrize("effort", [0.0, 1.0])
+def test_simulated_leg_in_the_loop_is_the_same_plant(effort):
+    """The loop's plant is the core's sampled plant: same RK4, same patient, driven by the loop's torques."""
+    loop = fast_loop(patient=PatientModel(effort=effort))
+    loop.run_for(0.5)
+    h = loop.history()
+    leg = SimulatedLeg(loop.controller.path, PatientModel(effort=effort), q0=np.asarray(LoopConfig().q0),
+                       default_cycle_time=loop.controller.path.length / FieldGains().free_speed)  # fmt: skip
+    for row in h:
+        np.testing.assert_allclose(leg.read().q, column(row[None], "q")[0], atol=1e-12)
+        leg.apply(column(row[None], "tau")[0])
