@@ -16,8 +16,14 @@ from pydantic import ValidationError
 from .errors import ExoffcError
 from .gains import FieldGains
 from .gait_path import GaitPath
+from .anthropometry import Anthropometry
+from .control_loop import FakeClock
 from .leg_model import LegModel, LegParams
+from .loop_process import LoopConfig, build_loop
+from .metrics import CycleMetrics
+from .patient import PatientModel
 from .results import SimulationResult
+from .telemetry import column
 from .simulation import simulate_continuous, simulate_sampled
 
 EXPLICIT_GAINS = {
@@ -50,6 +56,21 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--raw-path", action="store_true", help="use the raw normative path (not regularized)")
     s.add_argument("--thigh-length", type=float, default=LegParams().thigh_length, help="l1 [m]")
     s.add_argument("--shank-length", type=float, default=LegParams().shank_length, help="l2 [m]")
+    pat = s.add_argument_group("simulated patient (sampled kind: the run goes through ControlLoop on a fast clock)")
+    pat.add_argument("--effort-pct", type=float, default=0.0, help="voluntary effort, %% of the healthy gait torque")
+    pat.add_argument("--patient-cycle-time", type=float, default=None, help="the patient's own gait cycle [s]")
+    pat.add_argument("--knee-flexion-strength-pct", type=float, default=100.0, help="knee flexion strength kept [%%]")
+    pat.add_argument("--hip-flexion-strength-pct", type=float, default=100.0, help="hip flexion strength kept [%%]")
+    pat.add_argument("--spasticity", nargs=2, type=float, default=(0.0, 0.0), metavar=("HIP", "KNEE"),
+                     help="velocity-dependent resistance [N·m·s/rad]")
+    pat.add_argument("--tremor-amplitude", type=float, default=0.0, help="tremor torque amplitude [N·m]")
+    pat.add_argument("--passive-damping", type=float, default=0.0, help="passive joint damping [N·m·s/rad]")
+    pat.add_argument("--sensor-noise-deg", type=float, default=0.0, help="joint angle sensor noise, std [deg]")
+    pat.add_argument("--encoder-counts", type=int, default=None, help="encoder counts per revolution")
+    pat.add_argument("--body-mass", type=float, default=None, help="patient body mass [kg] (de Leva 1996 segments)")
+    pat.add_argument("--height", type=float, default=None, help="patient stature [m] (with --body-mass)")
+    pat.add_argument("--sex", choices=("male", "female"), default="male", help="segment table (with --body-mass)")
+    pat.add_argument("--seed", type=int, default=0, help="seed of the patient's noise")
     s.add_argument("--out", type=Path, default=Path("simulation.csv"), help="CSV to write (default simulation.csv)")
     s.add_argument("--plot", type=Path, default=None, help="PNG of the paper's Fig. 6–8 (needs matplotlib)")
     return p
@@ -61,9 +82,63 @@ def _gains(args: argparse.Namespace) -> FieldGains:
     return gains.replace(name=f"{gains.name}+custom", **change) if change else gains
 
 
-def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath]:
-    """Build the leg, path and gains from ``args``, run the chosen simulation kind; the result and its path."""
-    params = LegParams(thigh_length=args.thigh_length, shank_length=args.shank_length)
+def _patient(args: argparse.Namespace) -> PatientModel:
+    body = None
+    if args.body_mass is not None or args.height is not None:
+        if args.body_mass is None or args.height is None:
+            raise ExoffcError("--body-mass and --height go together")
+        body = Anthropometry(body_mass=args.body_mass, height=args.height, sex=args.sex)
+    return PatientModel(
+        effort=args.effort_pct / 100.0, cycle_time=args.patient_cycle_time,
+        knee_flexion_strength=args.knee_flexion_strength_pct / 100.0,
+        hip_flexion_strength=args.hip_flexion_strength_pct / 100.0, spasticity=tuple(args.spasticity),
+        tremor_amplitude=args.tremor_amplitude, passive_damping=args.passive_damping,
+        sensor_noise=math.radians(args.sensor_noise_deg), encoder_counts=args.encoder_counts,
+        anthropometry=body, seed=args.seed,
+    )  # fmt: skip
+
+
+def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientModel, q0: np.ndarray):
+    """The sampled run as the product runs it: ``ControlLoop`` with the simulated patient, on a fast clock."""
+    cfg = LoopConfig(
+        gains=gains, patient=patient, q0=(float(q0[0]), float(q0[1])), mode=args.mode, rate_hz=args.rate_hz,
+        history_seconds=args.duration + 1.0, torque_limit=args.torque_limit, speed_group=args.speed_group,
+    )  # fmt: skip
+    loop = build_loop(cfg, clock=FakeClock())
+    loop.controller.exact_frame = not args.omega_zero
+    loop.run_for(args.duration)
+    loop.step()
+    h = loop.history()
+    col = lambda name: column(h, name)  # noqa: E731
+    result = SimulationResult(
+        t=col("t"), q=col("q"), qd=col("qd"), foot=col("foot"), d=col("d"), s=col("s"), v_t=col("v_m")[:, 0],
+        F_total=col("F_total"), tau=col("tau"), tau_cmd=col("tau_cmd"), a_hat=col("a_hat"),
+        path_length=loop.controller.path.length,
+    )  # fmt: skip
+    return result, loop.controller.path, loop.completed_cycles
+
+
+def format_cycles(cycles: list[CycleMetrics]) -> str:
+    """Per-cycle metrics of the control loop, one line per cycle."""
+    lines = ["cycle  start[s]  time[s]  RMS|d|[mm]  peak|d|[mm]  in tunnel  robot+ [J]  patient+ [J]  assist  |â−a|/|a|"]
+    for c in cycles:
+        lines.append(
+            f"{c.cycle:5d}  {c.t_start:8.2f}  {c.duration:7.2f}  {c.rms_abs_d * 1e3:10.2f}  {c.peak_abs_d * 1e3:11.2f}"
+            f"  {c.fraction_in_tunnel * 100:8.1f}%  {c.robot_positive_work_total:10.2f}  {c.patient_positive_work_total:12.2f}"
+            f"  {c.assistance_ratio:6.2f}  {c.a_hat_error_relative:9.2f}"
+        )
+    return "\n".join(lines)
+
+
+def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, list[CycleMetrics] | None]:
+    """Build the leg, path and gains from ``args`` and run the chosen kind: the result, its path, and
+    (sampled kind, which runs through ``ControlLoop``) the loop's per-cycle metrics."""
+    patient = _patient(args)
+    if patient.anthropometry is not None:
+        params = patient.leg_params()
+    else:
+        params = LegParams(thigh_length=args.thigh_length, shank_length=args.shank_length)
+        patient = patient.model_copy(update={"anthropometry": None})
     leg = LegModel(params)
     path = GaitPath.normative(
         leg.l1, leg.l2, speed_group=args.speed_group, **({"regularization": None} if args.raw_path else {})
@@ -79,11 +154,15 @@ def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath]:
         raise ExoffcError(f"--torque-limit must be a positive torque [N·m], got {args.torque_limit}")
     common = {"mode": args.mode, "exact_frame": not args.omega_zero}
     if kind == "continuous":
-        return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common), path
-    result = simulate_sampled(
-        leg, path, gains, q0, args.duration, rate_hz=args.rate_hz, torque_limit=args.torque_limit, **common
-    )
-    return result, path
+        return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common), path, None
+    if args.raw_path or params != LegParams() and patient.anthropometry is None:
+        # The loop builds the regularized path for the patient's own body; a raw path or other
+        # measured lengths without a body run the core's sampled simulation (passive patient).
+        result = simulate_sampled(
+            leg, path, gains, q0, args.duration, rate_hz=args.rate_hz, torque_limit=args.torque_limit, **common
+        )
+        return result, path, None
+    return _through_loop(args, gains, patient, q0)
 
 
 def format_summary(result: SimulationResult) -> str:
@@ -126,11 +205,13 @@ def plot_figures(result: SimulationResult, path: GaitPath, out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        result, path = run_simulate(args)
+        result, path, cycles = run_simulate(args)
     except (ExoffcError, ValidationError, KeyError) as exc:
         print(f"exoffc simulate: error: {exc}", file=sys.stderr)
         return 2
     result.write_csv(args.out)
+    if cycles is not None:
+        print(format_cycles(cycles))
     print(format_summary(result))
     print(f"wrote {args.out}")
     if args.plot is not None:

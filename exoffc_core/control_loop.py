@@ -27,6 +27,7 @@ from .adaptive import MODES
 from .controller import AdaptiveFFC
 from .errors import ExoffcError, InvalidParameter
 from .gains import check_sampled
+from .kinematics import foot_position
 from .metrics import CycleMetrics, CycleTracker
 from .plant import Plant
 from .telemetry import FLAG_FAULT, FLAG_FROZEN, FLAG_PAUSED, FLAG_PUSHING, FLAG_SATURATED, OFFSETS, ROW_WIDTH
@@ -284,6 +285,10 @@ class ControlLoop:
             row[o["d"]], row[o["s"]], row[o["gait_phase"]] = pr.d, self._s_unwrapped, pr.phase
             row[o["v_m"]], row[o["F_total"]], row[o["F"]], row[o["tau_cmd"]] = out.v_m, out.F_total, out.F, out.tau
         else:
+            # No controller output this tick (paused or faulted): say so rather than repeat old values.
+            for name in ("p_d", "t_hat", "n_hat", "d", "s", "gait_phase", "v_m", "F_total", "F"):
+                row[o[name]] = np.nan
+            row[o["foot"]] = foot_position(ctrl.path.l1, ctrl.path.l2, state.q)
             row[o["tau_cmd"]] = 0.0
         row[o["tau"]] = tau
         row[o["tau_patient"]] = state.tau_patient if state.tau_patient is not None else 0.0

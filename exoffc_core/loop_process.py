@@ -17,7 +17,7 @@ import dataclasses
 import multiprocessing as mp
 import threading
 import time
-from multiprocessing import resource_tracker, shared_memory
+from multiprocessing import shared_memory
 
 import numpy as np
 
@@ -25,6 +25,7 @@ from . import commands as C
 from .adaptive import Mode
 from .control_loop import ControlLoop
 from .controller import AdaptiveFFC
+from .errors import ExoffcError
 from .gait_path import GaitPath
 from .gains import FieldGains
 from .patient import PatientModel
@@ -80,6 +81,8 @@ class InThreadClient:
             loop.start()
 
     def submit(self, command: C.Command, timeout: float = 5.0) -> C.CommandResult:
+        if not self.loop.running:
+            return C.CommandResult(False, "the loop is not running")
         return self.loop.submit(command).result(timeout)
 
     def latest(self) -> Telemetry | None:
@@ -133,9 +136,10 @@ def relay(loop: ControlLoop, conn, timeout: float) -> str:
 
 def _serve(config: LoopConfig, shm_name: str, conn) -> None:
     """The loop process: build the loop, publish into shared memory, relay commands until told to stop."""
+    # A spawned child shares its parent's resource tracker: the segment stays registered there, so
+    # it is unlinked by the parent's close(), or by the tracker once both processes are gone
+    # (after a kill -9 of the client, when this process exits).
     shm = shared_memory.SharedMemory(name=shm_name)
-    # The parent owns the segment; without this the child's tracker would unlink it at exit.
-    resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
     window = max(1, round(config.history_seconds * config.rate_hz))
     loop = build_loop(config)
     loop.ring = _ring_on(shm, window)
@@ -172,10 +176,16 @@ class ProcessClient:
         self.process.start()
         child.close()
         self._lock = threading.Lock()
-        if not self._conn.poll(start_timeout):
+        try:
+            if not self._conn.poll(start_timeout):
+                raise EOFError
+            self._conn.recv()
+        except (EOFError, OSError):
             self.close()
-            raise RuntimeError("the loop process did not start in time")
-        self._conn.recv()
+            raise ExoffcError(
+                "the loop process did not start (see its error above; scripts that start it need an "
+                "`if __name__ == '__main__':` guard, as multiprocessing's spawn requires)"
+            ) from None
 
     @property
     def shm_name(self) -> str:
@@ -183,6 +193,8 @@ class ProcessClient:
 
     def submit(self, command: C.Command, timeout: float = 5.0) -> C.CommandResult:
         with self._lock:
+            if self._conn is None:
+                return C.CommandResult(False, "the loop process is closed")
             try:
                 self._conn.send(("command", command))
                 if not self._conn.poll(timeout):
@@ -192,10 +204,16 @@ class ProcessClient:
                 return C.CommandResult(False, "the loop process is gone")
 
     def latest(self) -> Telemetry | None:
-        return self.ring.latest()
+        return self._ring().latest()
 
     def history(self, seconds: float | None = None) -> np.ndarray:
-        return self.ring.history(None if seconds is None else round(seconds * self.config.rate_hz))
+        return self._ring().history(None if seconds is None else round(seconds * self.config.rate_hz))
+
+    def _ring(self) -> TelemetryRing:
+        ring = getattr(self, "ring", None)
+        if ring is None:
+            raise ExoffcError("the loop process client is closed: no telemetry")
+        return ring
 
     def close(self) -> None:
         """Stop the loop process (zero torque) and free the shared memory. Idempotent."""

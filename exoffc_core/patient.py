@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from scipy.interpolate import CubicSpline
 
 from .anthropometry import Anthropometry
@@ -29,6 +29,11 @@ from .gait_path import GaitPath
 from .kinematics import inverse_kinematics
 from .leg_model import LegModel, LegParams, inverse_dynamics
 
+GAIT_SAMPLES = 1024
+"""Samples per cycle of the desired gait q_d(φ)."""
+GAIT_HARMONICS = 25
+"""Harmonics kept in q_d(φ): the normative data carry no more (50 samples per cycle); the foot of
+q_d stays within 1 mm of the reference and τ_ID below 45 N·m at the hip for a 2.85 s cycle."""
 NOISE_BLOCK = 4096
 """Samples of noise drawn per block (block b from the generator seeded (seed, stream, b))."""
 
@@ -55,6 +60,13 @@ class PatientModel(BaseModel):
     anthropometry: Anthropometry | None = Field(None, description="body for the true parameters (None: paper Table 1)")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="seed of the noise streams")
 
+    @field_validator("spasticity")
+    @classmethod
+    def _spasticity_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not all(0.0 <= x <= 100.0 for x in v):
+            raise ValueError(f"spasticity (hip, knee) must each be in [0, 100] N·m·s/rad, got {v}")
+        return v
+
     def leg_params(self) -> LegParams:
         """The patient's true leg parameters."""
         return LegParams() if self.anthropometry is None else self.anthropometry.leg_params()
@@ -64,14 +76,24 @@ class DesiredGait:
     """Joint angles, rates and inverse-dynamics torque of the reference gait as functions of gait phase."""
 
     def __init__(self, path: GaitPath, theta: np.ndarray) -> None:
-        s = np.linspace(0.0, path.length, 400, endpoint=False)
+        s = np.linspace(0.0, path.length, 1600, endpoint=False)
         phase = np.array([path.gait_phase(x) for x in s])
         order = np.argsort(phase)
         phase, s = phase[order], s[order]
         q = inverse_kinematics(path.l1, path.l2, np.array([path.point(x) for x in s]))
         q[:, 0] = np.unwrap(q[:, 0])
-        ph = np.append(phase, phase[0] + 1.0)
-        self._q = CubicSpline(ph, np.vstack([q, q[:1]]), bc_type="periodic")
+        # Resample uniformly in gait phase and keep the first GAIT_HARMONICS harmonics: near heel
+        # strike the reference's phase runs fast along the path (up to 32 cycles per metre), and
+        # without this band limit τ_ID there would depend on the sampling (spikes of 200+ N·m).
+        grid = np.arange(GAIT_SAMPLES) / GAIT_SAMPLES
+        ph_ext = np.concatenate([phase - 1.0, phase, phase + 1.0])
+        q_ext = np.vstack([q, q, q])
+        q_grid = np.stack([np.interp(grid, ph_ext, q_ext[:, j]) for j in range(2)], axis=-1)
+        spectrum = np.fft.rfft(q_grid, axis=0)
+        spectrum[GAIT_HARMONICS + 1 :] = 0.0
+        q_smooth = np.fft.irfft(spectrum, n=GAIT_SAMPLES, axis=0)
+        ph = np.append(grid, 1.0)
+        self._q = CubicSpline(ph, np.vstack([q_smooth, q_smooth[:1]]), bc_type="periodic")
         self._dq = self._q.derivative(1)
         self._ddq = self._q.derivative(2)
         self._theta = theta

@@ -87,7 +87,8 @@ class SimulatedLeg:
         self.substeps = substeps
         self._default_cycle = default_cycle_time
         self._closed = False
-        self._push = (np.zeros(2), 0.0)
+        self._push = (np.zeros(2), 0)
+        self._k = 0
         self.set_patient(patient or PatientModel())
         self.reset(np.radians([170.0, 25.0]) if q0 is None else np.asarray(q0, dtype=float))
 
@@ -117,16 +118,17 @@ class SimulatedLeg:
         self._qd = np.zeros(2)
         self._tau = np.zeros(2)
         self._tau_p = np.zeros(2)
-        self._push = (np.zeros(2), 0.0)
+        self._push = (np.zeros(2), 0)
         self.patient.start_phase = self.path.project(self.patient.leg.foot(self._q)).phase
 
     def push(self, force: float, angle: float, duration: float) -> None:
         """An external force [N] at the foot along ``angle`` [rad] (clockwise from +y) for ``duration`` [s]."""
-        self._push = (force * direction(angle), self.t + duration)
+        # Counted in control samples: comparing floating-point times would add a tick now and then.
+        self._push = (force * direction(angle), self._k + round(duration / self.period))
 
     @property
     def pushing(self) -> bool:
-        return self.t < self._push[1]
+        return self._k < self._push[1]
 
     def read(self) -> PlantState:
         return PlantState(

@@ -47,6 +47,20 @@ def test_paper_reproduction_continuous(paper_runs, pose, record_property):
     assert np.all(np.isfinite(r.a_hat))
 
 
+def test_paper_gains_without_the_error_gate_meet_the_papers_own_claim(leg, path, record_property):
+    """The plain Eq. 33 law (no gate): |d| of the order of 1 mm after the transient, as the paper reports.
+
+    The tighter ≤ 0.5 mm over 30–40 s of the acceptance needs the gate (README, "Gain sets").
+    """
+    ungated = FieldGains.paper().adaptation.model_copy(update={"error_gate": None})
+    gains = FieldGains.paper().replace(adaptation=ungated.model_dump())
+    r = simulate_continuous(leg, path, gains, np.radians(START_POSES_DEG[0]), 40.0, method="BDF", output_rate_hz=200)
+    late = window_max_abs(r.t, r.d, 30.0, 40.0)
+    record_property("ungated_max_abs_d_30_40_mm", round(late * 1000, 3))
+    assert window_max_abs(r.t, r.d, 10.0, 40.0) <= 0.002
+    assert 0.0005 < late <= 0.002
+
+
 def steady_rms(result, first: int, last: int) -> float:
     cycles = result.cycles()
     return float(np.mean([c["rms_d_m"] for c in cycles[first : last + 1]]))

@@ -341,12 +341,15 @@ def test_raw_path_track_is_continuous_along_the_swing_stretch(raw):
 
 
 def test_raw_path_project_is_global_on_the_swing_stretch(raw):
+    checked = 0
     for v in np.arange(1.38, 1.50, 1e-3):
         x = raw.point(v)  # exactly on the path: the true distance is 0
         pr = raw.project(x)
         # Outside is_ambiguous, project must be the global closest point (and equal track).
         assert np.linalg.norm(x - pr.point) < 1e-7 or raw.is_ambiguous(x), v
         assert np.linalg.norm(raw.track(x, v).point - pr.point) < 1e-7 or raw.is_ambiguous(x), v
+        checked += not raw.is_ambiguous(x)
+    assert checked >= 20, "most of this stretch is unambiguous: the check must cover it"
 
 
 # -- 5. ḋ = v_n -------------------------------------------------------------------------------
