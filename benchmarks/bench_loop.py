@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from exoffc_core.control_loop import FakeClock
+from exoffc_core.control_loop import FakeClock, MonotonicClock
 from exoffc_core.loop_process import InThreadClient, LoopConfig, ProcessClient, build_loop
 from exoffc_core.telemetry import column
 
@@ -189,8 +189,32 @@ def bench_process(seconds: float) -> None:
         cpu["loop process, busiest thread"] = per_thread[0]
     if len(per_thread) > 1:
         cpu["loop process, second thread"] = per_thread[1]
-    report(f"(b) own process: ProcessClient, 1 kHz, {seconds:g} s, reader at 30 Hz in the parent", collector.rows(),
+    report(f"(b) own process: ProcessClient (loop thread asks for SCHED_FIFO 50), 1 kHz, {seconds:g} s, "
+           "reader at 30 Hz in the parent", collector.rows(),
            collector.dropped, wall, cpu, read_times)  # fmt: skip
+
+
+def bench_baseline(seconds: float) -> None:
+    """What this machine allows at all: an empty 1 kHz loop with the same sleep-then-spin scheduling."""
+    print(f"\n== baseline: an empty 1 kHz loop (MonotonicClock scheduling, no work), {seconds:g} s each")
+    for realtime in (False, True):
+        if realtime:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+            except (AttributeError, PermissionError, OSError) as exc:
+                print(f"  SCHED_FIFO refused ({exc})")
+                continue
+        clock, late = MonotonicClock(), []
+        deadline = clock.now()
+        for _ in range(int(seconds * 1000)):
+            deadline += 0.001
+            clock.sleep_until(deadline)
+            late.append(clock.now() - deadline)
+        if realtime:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        ms = np.array(late) * 1e3
+        print(f"  {'SCHED_FIFO 50' if realtime else 'normal priority':15s}  lateness p99 {np.percentile(ms, 99):.3f} ms   "
+              f"p99.9 {np.percentile(ms, 99.9):.3f} ms   max {ms.max():.2f} ms   ticks > 5 ms late {int((ms > 5).sum())}")
 
 
 def bench_fast_clock(sim_seconds: float = 10.0) -> None:
@@ -255,6 +279,7 @@ def main(seconds: float = 60.0) -> None:
     print(f"machine: {platform.platform()}, Python {platform.python_version()}, {os.cpu_count()} CPUs, "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; CPU time from "
           f"{'psutil' if psutil else 'os.times / /proc stat'}")  # fmt: skip
+    bench_baseline(min(seconds, 20.0))
     bench_in_thread(seconds)
     bench_process(seconds)
     bench_fast_clock()

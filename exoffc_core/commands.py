@@ -162,6 +162,19 @@ class ResetFault(Command):
 
 
 @dataclasses.dataclass(frozen=True)
+class StartRecording(Command):
+    """Record the session from the next tick: ``<directory>/<name>.csv`` and ``.json`` (recording.Recorder)."""
+
+    directory: str
+    name: str
+
+
+@dataclasses.dataclass(frozen=True)
+class StopRecording(Command):
+    """Stop the recording (its files are finished in the background)."""
+
+
+@dataclasses.dataclass(frozen=True)
 class CommandResult:
     """What the loop said of a command."""
 

@@ -14,10 +14,12 @@ import atexit
 import dataclasses
 import logging
 import math
+import os
 import queue
 import threading
 import time
 import weakref
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -30,6 +32,7 @@ from .gains import check_sampled
 from .kinematics import foot_position
 from .metrics import CycleMetrics, CycleTracker
 from .plant import Plant
+from .recording import Recorder
 from .telemetry import FLAG_FAULT, FLAG_FROZEN, FLAG_PAUSED, FLAG_PUSHING, FLAG_SATURATED, OFFSETS, ROW_WIDTH
 from .telemetry import Telemetry, TelemetryRing
 from .velocity import VelocityEstimator
@@ -108,6 +111,8 @@ class LoopTiming:
     last_period: float = math.nan
     last_compute: float = math.nan
     achieved_speed: float = math.nan
+    realtime: bool = False
+    """True when the loop thread got SCHED_FIFO."""
 
 
 class ControlLoop:
@@ -123,6 +128,8 @@ class ControlLoop:
         torque_limit: Per-joint torque limit [N·m] (reported in telemetry, never silent).
         velocity_cutoff_hz: Cutoff of the q̇ estimator [Hz].
         recorder: Optional ``recording.Recorder`` fed each tick.
+        realtime_priority: If given, the loop thread asks for SCHED_FIFO at this priority (1–99;
+            Linux, needs the right to: root or CAP_SYS_NICE); refused, it runs on at normal priority.
     """
 
     def __init__(
@@ -136,8 +143,10 @@ class ControlLoop:
         torque_limit: float = 100.0,
         velocity_cutoff_hz: float = 200.0,
         recorder=None,
+        realtime_priority: int | None = None,
     ) -> None:
         self.period = 1.0 / rate_hz
+        self.realtime_priority = realtime_priority
         if abs(plant.period - self.period) > 1e-12:
             raise InvalidParameter(f"plant period {plant.period} s does not match the loop rate {rate_hz} Hz")
         check_sampled(controller.gains, rate_hz)
@@ -154,6 +163,7 @@ class ControlLoop:
         self.tick_count = 0
         self.paused = False
         self.fault: str | None = None
+        self._logged_fault: str | None = None
         self._queue: queue.SimpleQueue[PendingCommand] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -218,6 +228,12 @@ class ControlLoop:
             self.step()
 
     def _run(self) -> None:
+        if self.realtime_priority is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
+                self.timing.realtime = True
+            except (AttributeError, PermissionError, OSError) as exc:
+                log.info("real-time priority refused (%s); the loop runs at normal priority", exc)
         deadline = self.clock.now()
         try:
             while not self._stop.is_set():
@@ -250,6 +266,9 @@ class ControlLoop:
             except queue.Empty:
                 break
             pending._resolve(self._apply(pending.command))
+        if self.fault != self._logged_fault:
+            self._log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
+            self._logged_fault = self.fault
         state = self.plant.read()
         qd = self.velocity.update(state.q)
         ctrl = self.controller
@@ -319,6 +338,28 @@ class ControlLoop:
         if self.recorder is not None:
             self.recorder.record(row)
 
+    def settings(self) -> dict:
+        """What a recording's sidecar keeps of this session's settings (JSON-friendly)."""
+        ctrl = self.controller
+        out = {
+            "rate_hz": self.rate_hz,
+            "gains": ctrl.gains.model_dump(mode="json"),
+            "mode": ctrl.mode,
+            "assistance": ctrl.assistance,
+            "exact_frame": ctrl.exact_frame,
+            "torque_limit_Nm": ctrl.torque_limit,
+            "velocity_cutoff_hz": self.velocity.cutoff_hz,
+            "path": {"source": ctrl.path.source, "l1_m": ctrl.path.l1, "l2_m": ctrl.path.l2, "length_m": ctrl.path.length},
+            "plant": "simulated" if self.plant.is_simulated else "hardware",
+        }
+        if self.plant.is_simulated:
+            out["patient"] = self.plant.patient.model.model_dump(mode="json")  # type: ignore[attr-defined]
+        return out
+
+    def _log_event(self, kind: str, sender: str, detail: dict | str) -> None:
+        if self.recorder is not None:
+            self.recorder.event(self.plant.read().t, kind, sender, detail)
+
     # -- commands -----------------------------------------------------------------------------
     def _apply(self, cmd: C.Command) -> C.CommandResult:
         ok, reason = (True, "") if self.plant.is_simulated else C.applies_to_hardware(cmd)
@@ -327,8 +368,7 @@ class ControlLoop:
                 self._execute(cmd)
             except (ExoffcError, ValueError) as exc:
                 ok, reason = False, str(exc)
-        if self.recorder is not None:
-            self.recorder.event(self.plant.read().t, type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason})
+        self._log_event(type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": _describe(cmd)})
         return C.CommandResult(ok, reason, self.tick_count if ok else -1)
 
     def _execute(self, cmd: C.Command) -> None:
@@ -351,7 +391,7 @@ class ControlLoop:
             self.velocity.reset(self.plant.read().q)
             ctrl.reset_phase()
             self._s_unwrapped = None
-            self.cycles.reset()
+            self.cycles.reset(keep_completed=True)
         elif isinstance(cmd, C.ResetAdaptation):
             ctrl.reset_adaptation(None if cmd.a_hat is None else np.asarray(cmd.a_hat))
         elif isinstance(cmd, C.FreezeAdaptation):
@@ -371,5 +411,24 @@ class ControlLoop:
             self.speed_factor = cmd.factor
         elif isinstance(cmd, C.ResetFault):
             self.fault = None
+        elif isinstance(cmd, C.StartRecording):
+            if self.recorder is not None and self.recorder.running:
+                raise InvalidParameter("a recording is already running; stop it first")
+            self.recorder = Recorder(Path(cmd.directory), cmd.name, self.settings()).start()
+        elif isinstance(cmd, C.StopRecording):
+            rec, self.recorder = self.recorder, None
+            if rec is None:
+                raise InvalidParameter("no recording is running")
+            # Flushing the rest of the rows takes a while: never on the loop's own time.
+            threading.Thread(target=rec.stop, name="exoffc-recording-stop", daemon=False).start()
         else:
             raise InvalidParameter(f"unknown command {type(cmd).__name__}")
+
+
+def _describe(cmd: C.Command) -> dict:
+    """A command's fields for the event log (JSON-friendly)."""
+    out = {}
+    for f in dataclasses.fields(cmd):
+        v = getattr(cmd, f.name)
+        out[f.name] = v.model_dump(mode="json") if hasattr(v, "model_dump") else v
+    return out

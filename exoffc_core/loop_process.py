@@ -50,6 +50,8 @@ class LoopConfig:
     torque_limit: float = 100.0
     orphan_grace: float = 5.0
     """[s] the loop process stays up at zero torque after its client is gone."""
+    realtime_priority: int | None = None
+    """SCHED_FIFO priority for the loop thread (None: normal). ``ProcessClient`` asks for 50."""
 
 
 def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
@@ -69,6 +71,7 @@ def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
     return ControlLoop(
         plant, ctrl, rate_hz=config.rate_hz, clock=clock, speed_factor=config.speed_factor,
         history_seconds=config.history_seconds, torque_limit=config.torque_limit,
+        realtime_priority=config.realtime_priority,
     )  # fmt: skip
 
 
@@ -165,6 +168,8 @@ class ProcessClient:
     """
 
     def __init__(self, config: LoopConfig, start_timeout: float = 60.0) -> None:
+        if config.realtime_priority is None:
+            config = dataclasses.replace(config, realtime_priority=50)
         self.config = config
         self.window = max(1, round(config.history_seconds * config.rate_hz))
         self._shm = shared_memory.SharedMemory(create=True, size=_shm_size(self.window))

@@ -249,3 +249,35 @@ def test_simulated_leg_in_the_loop_is_the_same_plant(effort):
     for row in h:
         np.testing.assert_allclose(leg.read().q, column(row[None], "q")[0], atol=1e-12)
         leg.apply(column(row[None], "tau")[0])
+
+
+def test_recording_through_the_loop_round_trips_rows_and_events(tmp_path):
+    from exoffc_core.recording import load_recording
+
+    loop = fast_loop()
+    loop.run_for(0.2)
+    loop.submit(C.StartRecording(str(tmp_path), "session1", sender="clinician-A"))
+    loop.run_for(0.5)
+    loop.submit(C.SetAssistance(0.6, sender="clinician-A"))
+    loop.run_for(0.3)
+    loop.fault = "injected for the test"
+    loop.run_for(0.1)
+    loop.submit(C.ResetFault(sender="operator"))
+    loop.run_for(0.1)
+    expected = loop.history(1.0)[-1000:]
+    stopping = loop.submit(C.StopRecording())
+    loop.step()
+    assert stopping.result(0).accepted
+    for _ in range(200):
+        if (tmp_path / "session1.json").exists() and load_recording(tmp_path / "session1.csv").meta.get("stopped_wall"):
+            break
+        time.sleep(0.02)
+    rec = load_recording(tmp_path / "session1.csv")
+    assert rec.rows.shape[0] == 1000
+    np.testing.assert_array_equal(rec.rows, expected)
+    kinds = [(e["kind"], e["sender"]) for e in rec.events]
+    assert ("SetAssistance", "clinician-A") in kinds
+    assert ("fault", "loop") in kinds and ("ResetFault", "operator") in kinds and ("fault_cleared", "loop") in kinds
+    assert rec.settings["gains"]["tangential_push"] == 50.0 and rec.settings["plant"] == "simulated"
+    times = [e["t"] for e in rec.events]
+    assert times == sorted(times)
