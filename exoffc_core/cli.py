@@ -13,18 +13,18 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
+from .anthropometry import Anthropometry
+from .control_loop import FakeClock
 from .errors import ExoffcError
 from .gains import FieldGains
 from .gait_path import GaitPath
-from .anthropometry import Anthropometry
-from .control_loop import FakeClock
 from .leg_model import LegModel, LegParams
 from .loop_process import LoopConfig, build_loop
 from .metrics import CycleMetrics
 from .patient import PatientModel
 from .results import SimulationResult
-from .telemetry import column
 from .simulation import simulate_continuous, simulate_sampled
+from .telemetry import column
 
 EXPLICIT_GAINS = {
     "K_ft": ("tangential_push", "K_ft [N]"),
@@ -109,7 +109,7 @@ def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientM
     loop.run_for(args.duration)
     loop.step()
     h = loop.history()
-    col = lambda name: column(h, name)  # noqa: E731
+    col = lambda name: column(h, name)
     result = SimulationResult(
         t=col("t"), q=col("q"), qd=col("qd"), foot=col("foot"), d=col("d"), s=col("s"), v_t=col("v_m")[:, 0],
         F_total=col("F_total"), tau=col("tau"), tau_cmd=col("tau_cmd"), a_hat=col("a_hat"),

@@ -33,8 +33,17 @@ from .kinematics import foot_position
 from .metrics import CycleMetrics, CycleTracker
 from .plant import Plant
 from .recording import Recorder
-from .telemetry import FLAG_FAULT, FLAG_FROZEN, FLAG_PAUSED, FLAG_PUSHING, FLAG_SATURATED, OFFSETS, ROW_WIDTH
-from .telemetry import Telemetry, TelemetryRing
+from .telemetry import (
+    FLAG_FAULT,
+    FLAG_FROZEN,
+    FLAG_PAUSED,
+    FLAG_PUSHING,
+    FLAG_SATURATED,
+    OFFSETS,
+    ROW_WIDTH,
+    Telemetry,
+    TelemetryRing,
+)
 from .velocity import VelocityEstimator
 
 log = logging.getLogger(__name__)

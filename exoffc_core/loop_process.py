@@ -26,8 +26,8 @@ from .adaptive import Mode
 from .control_loop import ControlLoop
 from .controller import AdaptiveFFC
 from .errors import ExoffcError
-from .gait_path import GaitPath
 from .gains import FieldGains
+from .gait_path import GaitPath
 from .patient import PatientModel
 from .plant import SimulatedLeg
 from .telemetry import ROW_WIDTH, Telemetry, TelemetryRing, ring_capacity

@@ -21,8 +21,8 @@ from scipy.integrate import solve_ivp
 
 from .adaptive import ControlSettings, Mode, control_law, project_rate_to_bounds
 from .controller import AdaptiveFFC
-from .gains import FieldGains
 from .errors import InvalidParameter, SimulationFailed
+from .gains import FieldGains
 from .gait_path import GaitPath
 from .leg_model import LegModel, forward_dynamics
 from .results import SimulationResult

@@ -9,6 +9,7 @@ finds its rows overwritten while copying simply copies again.
 from __future__ import annotations
 
 import dataclasses
+
 import numpy as np
 
 FIELDS: tuple[tuple[str, int], ...] = (
