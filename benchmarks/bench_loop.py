@@ -204,17 +204,25 @@ def bench_baseline(seconds: float) -> None:
             except (AttributeError, PermissionError, OSError) as exc:
                 print(f"  SCHED_FIFO refused ({exc})")
                 continue
-        clock, late = MonotonicClock(), []
-        deadline = clock.now()
+        # Same bookkeeping as ControlLoop._run: a tick more than one period late resets the deadline
+        # (no catch-up burst), and the figure is the period error of each tick, as for the loop.
+        clock, errors = MonotonicClock(), []
+        deadline = last = clock.now()
         for _ in range(int(seconds * 1000)):
             deadline += 0.001
+            now = clock.now()
+            if now > deadline + 0.001:
+                deadline = now
             clock.sleep_until(deadline)
-            late.append(clock.now() - deadline)
+            t = clock.now()
+            errors.append(t - last - 0.001)
+            last = t
+        late = errors[1:]
         if realtime:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         ms = np.array(late) * 1e3
-        print(f"  {'SCHED_FIFO 50' if realtime else 'normal priority':15s}  lateness p99 {np.percentile(ms, 99):.3f} ms   "
-              f"p99.9 {np.percentile(ms, 99.9):.3f} ms   max {ms.max():.2f} ms   ticks > 5 ms late {int((ms > 5).sum())}")
+        print(f"  {'SCHED_FIFO 50' if realtime else 'normal priority':15s}  period error p99 {np.percentile(ms, 99):.3f} ms   "
+              f"p99.9 {np.percentile(ms, 99.9):.3f} ms   max {ms.max():.2f} ms   ticks later than 5 ms {int((ms > 5).sum())}")
 
 
 def bench_fast_clock(sim_seconds: float = 10.0) -> None:

@@ -39,6 +39,10 @@ class SetGains(Command):
 
     gains: FieldGains
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.gains, FieldGains):
+            raise InvalidParameter(f"gains must be a FieldGains, got {type(self.gains).__name__}")
+
 
 @dataclasses.dataclass(frozen=True)
 class SetTunnelWidth(Command):
@@ -85,7 +89,7 @@ class ResetPose(Command):
 
 @dataclasses.dataclass(frozen=True)
 class ResetAdaptation(Command):
-    """Restart adaptation from â = a_hat (None: zeros)."""
+    """Restart adaptation from â = a_hat (None: the controller's initial estimate, zeros by default)."""
 
     a_hat: tuple[float, ...] | None = None
 
@@ -144,6 +148,10 @@ class SetPatient(Command):
     patient: PatientModel
     simulation_only: ClassVar[bool] = True
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.patient, PatientModel):
+            raise InvalidParameter(f"patient must be a PatientModel, got {type(self.patient).__name__}")
+
 
 @dataclasses.dataclass(frozen=True)
 class SetSpeedFactor(Command):
@@ -167,6 +175,10 @@ class StartRecording(Command):
 
     directory: str
     name: str
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.directory, str) or not isinstance(self.name, str):
+            raise InvalidParameter("directory and name must be strings")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -98,6 +98,7 @@ class PendingCommand:
 
     def __init__(self, command: C.Command) -> None:
         self.command = command
+        self.prepared: object = None
         self._done = threading.Event()
         self._result: C.CommandResult | None = None
 
@@ -163,6 +164,8 @@ class ControlLoop:
         self.plant, self.controller = plant, controller
         self.rate_hz = rate_hz
         self.clock: Clock = clock or MonotonicClock()
+        if not (0.1 <= speed_factor <= 10.0) or (speed_factor != 1.0 and not plant.is_simulated):
+            raise InvalidParameter(f"speed_factor must be in [0.1, 10] (1 on hardware), got {speed_factor!r}")
         self.speed_factor = speed_factor
         self.velocity = VelocityEstimator(self.period, velocity_cutoff_hz)
         self.ring = TelemetryRing(max(1, int(round(history_seconds * rate_hz))))
@@ -172,7 +175,11 @@ class ControlLoop:
         self.tick_count = 0
         self.paused = False
         self.fault: str | None = None
+        """Why the loop holds zero torque (latched until ResetFault), or None."""
+        self.dead = False
+        """True once an exception ended the loop: it will not tick again."""
         self._logged_fault: str | None = None
+        self._closed = False
         self._queue: queue.SimpleQueue[PendingCommand] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -186,8 +193,26 @@ class ControlLoop:
 
     # -- the client side ----------------------------------------------------------------------
     def submit(self, command: C.Command) -> PendingCommand:
-        """Queue a command; it is applied whole at the start of the next tick."""
+        """Queue a command; it is applied whole at the start of the next tick.
+
+        Work too slow for a tick (building a patient's desired gait, opening recording files) is
+        done here, in the submitting thread; the tick only swaps the prepared object in.
+        """
+        if not isinstance(command, C.Command):
+            pending = PendingCommand(command)
+            pending._resolve(C.CommandResult(False, f"not a command: {type(command).__name__}"))
+            return pending
         pending = PendingCommand(command)
+        try:
+            if isinstance(command, C.SetPatient) and self.plant.is_simulated:
+                pending.prepared = self.plant.prepare_patient(command.patient)  # type: ignore[attr-defined]
+            elif isinstance(command, C.StartRecording):
+                pending.prepared = Recorder(Path(command.directory), command.name, self.settings()).start()
+        except Exception as exc:
+            pending.prepared = f"{type(exc).__name__}: {exc}"
+            if isinstance(command, C.SetPatient):
+                pending._resolve(C.CommandResult(False, str(exc)))
+                return pending
         self._queue.put(pending)
         return pending
 
@@ -206,6 +231,8 @@ class ControlLoop:
     # -- lifecycle ----------------------------------------------------------------------------
     def start(self) -> None:
         """Run on a background thread until ``stop``."""
+        if self.dead or self._closed:
+            raise RuntimeError("this loop ended (exception or close); build a new one")
         if self._thread is not None:
             raise RuntimeError("the loop is already running")
         self._stop.clear()
@@ -215,10 +242,26 @@ class ControlLoop:
     def stop(self) -> None:
         """Stop the thread (if any) and command zero torque. Idempotent."""
         self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=5.0)
+            if thread.is_alive():
+                log.error("the control loop thread did not stop within 5 s")
+                return  # it still owns the plant; it sends zero torque itself when it ends
         self._thread = None
         self._zero_torque()
+        if self.recorder is not None:
+            self._log_event("loop_stopped", "loop", "")
+            rec, self.recorder = self.recorder, None
+            rec.stop()
+
+    def close(self) -> None:
+        """Stop, then close the plant (frees its resources: a socket, for hardware). Idempotent."""
+        self.stop()
+        if not self._closed:
+            self._closed = True
+            self.plant.close()
+        _LIVE_LOOPS.discard(self)
 
     def __enter__(self) -> ControlLoop:
         self.start()
@@ -232,9 +275,16 @@ class ControlLoop:
         return self._thread is not None and self._thread.is_alive()
 
     def run_for(self, duration: float) -> None:
-        """Run ticks synchronously, as fast as the clock allows, for ``duration`` [s] of loop time."""
-        for _ in range(int(round(duration * self.rate_hz))):
-            self.step()
+        """Run ticks synchronously, as fast as the clock allows, for ``duration`` [s] of loop time.
+
+        An exception inside a tick latches a fault, sends zero torque and is raised again.
+        """
+        try:
+            for _ in range(round(duration * self.rate_hz)):
+                self.step()
+        except Exception as exc:
+            self._die(exc)
+            raise
 
     def _run(self) -> None:
         if self.realtime_priority is not None:
@@ -253,11 +303,29 @@ class ControlLoop:
                     self.timing.overruns += 1
                     deadline = now
                 self.clock.sleep_until(deadline)
-        except Exception:
+        except Exception as exc:
             log.exception("control loop stopped by an exception; torque set to zero")
-            self.fault = "exception in the control loop"
+            self._die(exc)
         finally:
             self._zero_torque()
+
+    def _die(self, exc: BaseException) -> None:
+        """After an exception in a tick: latch the fault, zero torque, and say so in the telemetry and the log."""
+        self.fault = f"exception in the control loop: {type(exc).__name__}: {exc}"
+        self.dead = True
+        self._zero_torque()
+        try:
+            row = self._row.copy()
+            row[OFFSETS["tau"]] = 0.0
+            row[OFFSETS["tau_cmd"]] = 0.0
+            row[OFFSETS["flags"]] = int(row[OFFSETS["flags"]][0]) | FLAG_FAULT
+            self.ring.write(row)
+            self._log_event("fault", "loop", self.fault)
+        except Exception:
+            log.exception("could not publish the fault")
+        if self.recorder is not None:
+            rec, self.recorder = self.recorder, None
+            threading.Thread(target=rec.stop, name="exoffc-recording-stop").start()
 
     def _zero_torque(self) -> None:
         try:
@@ -274,27 +342,29 @@ class ControlLoop:
                 pending = self._queue.get_nowait()
             except queue.Empty:
                 break
-            pending._resolve(self._apply(pending.command))
+            pending._resolve(self._apply(pending))
         if self.fault != self._logged_fault:
             self._log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
             self._logged_fault = self.fault
         state = self.plant.read()
         qd = self.velocity.update(state.q)
         ctrl = self.controller
-        if self.paused or self.fault is not None:
+        # One reading of the fault per tick: another thread (the process relay) may latch it meanwhile.
+        faulted = self.fault is not None
+        if self.paused or faulted:
             tau, out = np.zeros(2), None
             # Paused, the simulated leg stands still (its time stops); hardware, and a faulted
             # simulation, get zero torque every tick.
-            if self.fault is not None or not self.plant.is_simulated:
+            if faulted or not self.plant.is_simulated:
                 self.plant.apply(tau)
         else:
             tau = ctrl.step(state.q, qd, self.period)
             out = ctrl.last
             self.plant.apply(tau)
-        self._publish(state, qd, tau, out, wall0)
+        self._publish(state, qd, tau, out, wall0, faulted)
         self.tick_count += 1
 
-    def _publish(self, state, qd, tau, out, wall0: float) -> None:
+    def _publish(self, state, qd, tau, out, wall0: float, faulted: bool) -> None:
         row, o = self._row, OFFSETS
         ctrl = self.controller
         row[o["t"]] = state.t
@@ -326,7 +396,7 @@ class ControlLoop:
         row[o["assistance"]] = ctrl.assistance
         row[o["tunnel_half_width"]] = ctrl.gains.tunnel_half_width
         flags = (FLAG_PAUSED if self.paused else 0) | (FLAG_FROZEN if ctrl.frozen else 0)
-        flags |= (FLAG_SATURATED if ctrl.saturated and out is not None else 0) | (FLAG_FAULT if self.fault else 0)
+        flags |= (FLAG_SATURATED if ctrl.saturated and out is not None else 0) | (FLAG_FAULT if faulted else 0)
         flags |= FLAG_PUSHING if getattr(self.plant, "pushing", False) else 0
         row[o["flags"]] = flags
         wall1 = self.clock.now()
@@ -365,22 +435,34 @@ class ControlLoop:
             out["patient"] = self.plant.patient.model.model_dump(mode="json")  # type: ignore[attr-defined]
         return out
 
+    @property
+    def loop_time(self) -> float:
+        """Loop clock [s]: ticks × period (monotonic; the plant's own time restarts on ResetPose)."""
+        return self.tick_count * self.period
+
     def _log_event(self, kind: str, sender: str, detail: dict | str) -> None:
         if self.recorder is not None:
-            self.recorder.event(self.plant.read().t, kind, sender, detail)
+            self.recorder.event(self.loop_time, kind, sender, detail)
 
     # -- commands -----------------------------------------------------------------------------
-    def _apply(self, cmd: C.Command) -> C.CommandResult:
+    def _apply(self, pending: PendingCommand) -> C.CommandResult:
+        cmd = pending.command
         ok, reason = (True, "") if self.plant.is_simulated else C.applies_to_hardware(cmd)
         if ok:
             try:
-                self._execute(cmd)
+                self._execute(cmd, pending.prepared)
             except (ExoffcError, ValueError) as exc:
                 ok, reason = False, str(exc)
-        self._log_event(type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": _describe(cmd)})
+            except Exception as exc:  # a malformed command must not end the loop: refuse it, say why
+                log.exception("command %s failed", type(cmd).__name__)
+                ok, reason = False, f"{type(cmd).__name__} failed: {type(exc).__name__}: {exc}"
+        try:
+            self._log_event(type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": _describe(cmd)})
+        except Exception:
+            log.exception("could not log a command")
         return C.CommandResult(ok, reason, self.tick_count if ok else -1)
 
-    def _execute(self, cmd: C.Command) -> None:
+    def _execute(self, cmd: C.Command, prepared: object = None) -> None:
         ctrl = self.controller
         if isinstance(cmd, C.SetGains):
             check_sampled(cmd.gains, self.rate_hz)
@@ -412,7 +494,7 @@ class ControlLoop:
         elif isinstance(cmd, C.Push):
             self.plant.push(cmd.force, cmd.direction, cmd.duration)  # type: ignore[attr-defined]
         elif isinstance(cmd, C.SetPatient):
-            self.plant.set_patient(cmd.patient)  # type: ignore[attr-defined]
+            self.plant.set_patient(cmd.patient, prepared)  # type: ignore[attr-defined]
             self._true_theta = self.plant.theta  # type: ignore[attr-defined]
             if ctrl.mode == "known":
                 ctrl.set_mode("known", self._true_theta)
@@ -422,12 +504,17 @@ class ControlLoop:
             self.fault = None
         elif isinstance(cmd, C.StartRecording):
             if self.recorder is not None and self.recorder.running:
+                if isinstance(prepared, Recorder):
+                    threading.Thread(target=prepared.stop).start()
                 raise InvalidParameter("a recording is already running; stop it first")
-            self.recorder = Recorder(Path(cmd.directory), cmd.name, self.settings()).start()
+            if not isinstance(prepared, Recorder):
+                raise InvalidParameter(f"could not open the recording: {prepared}")
+            self.recorder = prepared
         elif isinstance(cmd, C.StopRecording):
-            rec, self.recorder = self.recorder, None
-            if rec is None:
+            if self.recorder is None:
                 raise InvalidParameter("no recording is running")
+            self._log_event("StopRecording", cmd.sender, {"accepted": True})
+            rec, self.recorder = self.recorder, None
             # Flushing the rest of the rows takes a while: never on the loop's own time.
             threading.Thread(target=rec.stop, name="exoffc-recording-stop", daemon=False).start()
         else:

@@ -13,8 +13,10 @@ for ``orphan_grace`` seconds (so a supervisor can still read the telemetry) and 
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import multiprocessing as mp
+import signal
 import threading
 import time
 from multiprocessing import shared_memory
@@ -129,12 +131,17 @@ def relay(loop: ControlLoop, conn, timeout: float) -> str:
     if kind == "stop":
         return "stop"
     if kind == "command":
+        request_id, command = payload
         try:
-            conn.send(("result", loop.submit(payload).result(5.0)))
+            conn.send(("result", (request_id, loop.submit(command).result(5.0))))
         except (OSError, BrokenPipeError):
             loop.fault = "client lost: the controlling process went away"
             return "lost"
     return "ok"
+
+
+def _terminate(signum, frame) -> None:
+    raise SystemExit(f"loop process terminated by signal {signum}")
 
 
 def _serve(config: LoopConfig, shm_name: str, conn) -> None:
@@ -146,6 +153,9 @@ def _serve(config: LoopConfig, shm_name: str, conn) -> None:
     window = max(1, round(config.history_seconds * config.rate_hz))
     loop = build_loop(config)
     loop.ring = _ring_on(shm, window)
+    # SIGTERM (what multiprocessing sends a daemonic child at exit, and what an operator sends)
+    # unwinds through the finally below, so the last torque is zero.
+    signal.signal(signal.SIGTERM, _terminate)
     loop.start()
     conn.send(("ready", None))
     try:
@@ -181,6 +191,9 @@ class ProcessClient:
         self.process.start()
         child.close()
         self._lock = threading.Lock()
+        self._request = 0
+        # Before multiprocessing's own exit hook terminates the child: close cleanly, torque zero.
+        atexit.register(self.close)
         try:
             if not self._conn.poll(start_timeout):
                 raise EOFError
@@ -201,10 +214,17 @@ class ProcessClient:
             if self._conn is None:
                 return C.CommandResult(False, "the loop process is closed")
             try:
-                self._conn.send(("command", command))
-                if not self._conn.poll(timeout):
-                    return C.CommandResult(False, "the loop process did not answer in time")
-                return self._conn.recv()[1]
+                self._request += 1
+                self._conn.send(("command", (self._request, command)))
+                deadline = time.monotonic() + timeout
+                while self._conn.poll(max(0.0, deadline - time.monotonic())):
+                    kind, (request_id, result) = self._conn.recv()
+                    if request_id == self._request:
+                        return result
+                    # a late answer to an earlier request that had timed out: drop it
+                return C.CommandResult(
+                    False, "the loop process did not answer in time: the command may still be applied"
+                )
             except (EOFError, OSError, BrokenPipeError):
                 return C.CommandResult(False, "the loop process is gone")
 
@@ -222,6 +242,7 @@ class ProcessClient:
 
     def close(self) -> None:
         """Stop the loop process (zero torque) and free the shared memory. Idempotent."""
+        atexit.unregister(self.close)
         if self._conn is not None:
             try:
                 self._conn.send(("stop", None))

@@ -92,16 +92,22 @@ class SimulatedLeg:
         self.set_patient(patient or PatientModel())
         self.reset(np.radians([170.0, 25.0]) if q0 is None else np.asarray(q0, dtype=float))
 
-    def set_patient(self, patient: PatientModel) -> None:
-        """Replace the patient model (the leg lengths must match the path)."""
+    def prepare_patient(self, patient: PatientModel) -> SimulatedPatient:
+        """Build (slowly: its desired gait) the simulated patient for ``set_patient``; touches no state."""
         params = patient.leg_params()
         if abs(params.thigh_length - self.path.l1) > 1e-9 or abs(params.shank_length - self.path.l2) > 1e-9:
             raise ValueError(
                 f"the patient's leg ({params.thigh_length:.4f}, {params.shank_length:.4f}) m does not match the path "
                 f"({self.path.l1:.4f}, {self.path.l2:.4f}) m; build the path for this patient"
             )
+        return SimulatedPatient(patient, self.path, self._default_cycle)
+
+    def set_patient(self, patient: PatientModel, prepared: SimulatedPatient | None = None) -> None:
+        """Replace the patient model (the leg lengths must match the path); the gait clock keeps its phase."""
+        if prepared is None or prepared.model != patient:
+            prepared = self.prepare_patient(patient)
         start = self.patient.phase(self.t) if hasattr(self, "patient") else None
-        self.patient = SimulatedPatient(patient, self.path, self._default_cycle)
+        self.patient = prepared
         if start is not None:
             self.patient.start_phase = (start - self.t / self.patient.cycle_time) % 1.0
 
@@ -112,6 +118,9 @@ class SimulatedLeg:
 
     def reset(self, q: np.ndarray) -> None:
         """At rest at q [rad]; the patient's clock restarts at the gait phase of the nearest path point."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (2,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q must be two finite joint angles [rad], got {q!r}")
         self.t = 0.0
         self._k = 0
         self._q = np.asarray(q, dtype=float).copy()

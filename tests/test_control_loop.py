@@ -187,9 +187,45 @@ def test_zero_torque_on_an_exception_inside_the_loop():
             break
         time.sleep(0.01)
     assert not loop.running, "the loop stopped on the exception"
-    assert loop.fault is not None and "exception" in loop.fault
+    assert loop.fault is not None and "exception" in loop.fault and "sensor bus error" in loop.fault
     np.testing.assert_array_equal(plant.sent[-1], np.zeros(2))
-    assert np.any(np.abs(plant.sent[-2]) > 0.0)
+    assert np.any(np.abs(np.array(plant.sent[:-2])) > 0.0)
+    last = loop.latest()  # the death is visible in the telemetry, not only in a log
+    assert last.flag(FLAG_FAULT) and np.all(last.tau == 0.0)
+    with pytest.raises(RuntimeError, match="ended"):
+        loop.start()
+
+
+def test_zero_torque_on_an_exception_under_the_fast_clock():
+    plant = HardwareStandIn()
+    plant.fail_at = 40
+    loop = hardware_loop(plant)
+    with pytest.raises(OSError, match="injected"):
+        loop.run_for(0.1)
+    np.testing.assert_array_equal(plant.sent[-1], np.zeros(2))
+    assert loop.fault is not None and loop.latest().flag(FLAG_FAULT)
+
+
+def test_a_malformed_command_is_refused_and_the_loop_runs_on():
+    loop = fast_loop()
+    loop.run_for(0.05)
+    with pytest.raises(Exception, match="FieldGains"):
+        C.SetGains(None)  # type: ignore[arg-type]
+    not_a_command = loop.submit("SetAssistance 0.5")  # type: ignore[arg-type]
+    assert not not_a_command.result(0).accepted
+    broken = loop.submit(C.ResetPose((3.0, 0.5)))
+    object.__setattr__(broken.command, "q", None)  # corrupted after validation: a TypeError in the tick
+    loop.run_for(0.05)
+    r = broken.result(0)
+    assert not r.accepted and "q must be two finite joint angles" in r.reason
+
+    class Unknown(C.Command):
+        pass
+
+    unknown = loop.submit(Unknown())
+    loop.run_for(0.01)
+    assert not unknown.result(0).accepted and "unknown command" in unknown.result(0).reason
+    assert loop.fault is None and loop.latest().tick == loop.tick_count - 1
 
 
 def test_fault_latches_zero_torque_until_reset():
