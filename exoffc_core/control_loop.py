@@ -17,15 +17,13 @@ import math
 import os
 import queue
 import threading
-import time
 import weakref
 from pathlib import Path
-from typing import Protocol
-
 import numpy as np
 
 from . import commands as C
 from .adaptive import MODES
+from .clock import Clock, FakeClock, MonotonicClock
 from .controller import AdaptiveFFC
 from .errors import ExoffcError, InvalidParameter
 from .gains import check_sampled
@@ -54,43 +52,6 @@ _LIVE_LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
 def _stop_all_loops() -> None:
     for loop in list(_LIVE_LOOPS):
         loop.stop()
-
-
-class Clock(Protocol):
-    def now(self) -> float:
-        """Monotonic time [s]."""
-
-    def sleep_until(self, t: float) -> None:
-        """Return at (or soon after) time t [s]."""
-
-
-class MonotonicClock:
-    """Wall clock: ``time.monotonic``; sleeps to just before the deadline, then spins the last 0.2 ms."""
-
-    SPIN = 0.0002
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep_until(self, t: float) -> None:
-        rest = t - time.monotonic() - self.SPIN
-        if rest > 0:
-            time.sleep(rest)
-        while time.monotonic() < t:
-            pass
-
-
-class FakeClock:
-    """A clock that jumps to each deadline at once: deterministic, as fast as the machine allows."""
-
-    def __init__(self, start: float = 0.0) -> None:
-        self.t = start
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep_until(self, t: float) -> None:
-        self.t = max(self.t, t)
 
 
 class PendingCommand:

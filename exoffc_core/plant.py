@@ -175,6 +175,12 @@ class SimulatedLeg:
         self._closed = True
 
 
+def _require(condition: object, rule: str) -> None:
+    # Explicit, not ``assert``: the check must hold under ``python -O`` too.
+    if not condition:
+        raise AssertionError(f"plant contract: {rule}")
+
+
 def check_plant(plant: Plant, q0: np.ndarray | None = None, ticks: int = 50) -> None:
     """Conformance check any plant must pass (raises AssertionError naming the failed rule).
 
@@ -182,8 +188,8 @@ def check_plant(plant: Plant, q0: np.ndarray | None = None, ticks: int = 50) -> 
     zero torque is accepted; for a simulated plant, a reset and the same commands reproduce the
     same states exactly (determinism); ``close`` is idempotent and leaves the plant unusable.
     """
-    assert isinstance(plant, Plant), "the plant does not implement the Plant protocol"
-    assert plant.period > 0 and math.isfinite(plant.period), "period must be a positive time [s]"
+    _require(isinstance(plant, Plant), "the plant does not implement the Plant protocol")
+    _require(plant.period > 0 and math.isfinite(plant.period), "period must be a positive time [s]")
     q0 = np.radians([175.0, 20.0]) if q0 is None else q0
 
     def run() -> list[PlantState]:
@@ -197,18 +203,18 @@ def check_plant(plant: Plant, q0: np.ndarray | None = None, ticks: int = 50) -> 
 
     states = run()
     for st in states:
-        assert isinstance(st, PlantState), "read() must return a PlantState"
-        assert st.q.shape == (2,) and st.tau_measured.shape == (2,), "q and tau_measured have shape (2,)"
-        assert np.all(np.isfinite(st.q)) and math.isfinite(st.t), "state values are finite"
-        assert np.all(np.abs(st.q) < 4 * math.pi), "angles are in radians"
+        _require(isinstance(st, PlantState), "read() must return a PlantState")
+        _require(st.q.shape == (2,) and st.tau_measured.shape == (2,), "q and tau_measured have shape (2,)")
+        _require(np.all(np.isfinite(st.q)) and math.isfinite(st.t), "state values are finite")
+        _require(np.all(np.abs(st.q) < 4 * math.pi), "angles are in radians")
     dts = np.diff([s.t for s in states])
-    assert np.all(dts > 0), "timestamps increase"
-    assert abs(float(np.median(dts)) - plant.period) < 0.5 * plant.period, "one period per command"
+    _require(np.all(dts > 0), "timestamps increase")
+    _require(abs(float(np.median(dts)) - plant.period) < 0.5 * plant.period, "one period per command")
     plant.apply(np.zeros(2))
     if plant.is_simulated:
         again = run()
         for a, b in zip(states, again):
-            assert a.t == b.t and np.array_equal(a.q, b.q), "a reset and the same commands reproduce the run"
+            _require(a.t == b.t and np.array_equal(a.q, b.q), "a reset and the same commands reproduce the run")
     plant.close()
     plant.close()
     try:

@@ -275,16 +275,24 @@ def test_reset_pose_and_mode_change_are_applied():
 
 
 @pytest.mark.parametrize("effort", [0.0, 1.0])
-def test_simulated_leg_in_the_loop_is_the_same_plant(effort):
-    """The loop's plant is the core's sampled plant: same RK4, same patient, driven by the loop's torques."""
+def test_simulated_leg_in_the_loop_is_the_core_plant(effort):
+    """The loop's leg is the core's RK4 plant (4 substeps per sample) under the torques the telemetry
+    reports: the robot's τ of each tick plus the patient's torque held over the same period."""
+    from exoffc_core.leg_model import LegModel
+    from exoffc_core.simulation import rk4_step
+
     loop = fast_loop(patient=PatientModel(effort=effort))
     loop.run_for(0.5)
     h = loop.history()
-    leg = SimulatedLeg(loop.controller.path, PatientModel(effort=effort), q0=np.asarray(LoopConfig().q0),
-                       default_cycle_time=loop.controller.path.length / FieldGains().free_speed)  # fmt: skip
-    for row in h:
-        np.testing.assert_allclose(leg.read().q, column(row[None], "q")[0], atol=1e-12)
-        leg.apply(column(row[None], "tau")[0])
+    leg = LegModel(PatientModel(effort=effort).leg_params())
+    tau, tau_p, q_tel = column(h, "tau"), column(h, "tau_patient"), column(h, "q")
+    q, qd = np.asarray(LoopConfig().q0, dtype=float), np.zeros(2)
+    assert (effort == 0.0) == bool(np.all(tau_p == 0.0))
+    for k in range(len(h) - 1):
+        np.testing.assert_allclose(q_tel[k], q, atol=1e-10)
+        total = tau[k] + tau_p[k + 1]  # row k+1 reports the patient's torque over period k
+        for _ in range(4):
+            q, qd = rk4_step(leg, q, qd, total, loop.period / 4)
 
 
 def test_recording_through_the_loop_round_trips_rows_and_events(tmp_path):
