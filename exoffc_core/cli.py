@@ -153,9 +153,15 @@ def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, 
     if not (math.isfinite(args.torque_limit) and args.torque_limit > 0):
         raise ExoffcError(f"--torque-limit must be a positive torque [N·m], got {args.torque_limit}")
     common = {"mode": args.mode, "exact_frame": not args.omega_zero}
+    loop_run = not (args.raw_path or (params != LegParams() and patient.anthropometry is None)) and kind == "sampled"
+    if not loop_run and patient != PatientModel(anthropometry=patient.anthropometry):
+        raise ExoffcError(
+            "the patient options need the sampled kind on the regularized path, with the patient's body given by "
+            "--body-mass/--height (they run through the control loop); drop them or those other options"
+        )
     if kind == "continuous":
         return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common), path, None
-    if args.raw_path or params != LegParams() and patient.anthropometry is None:
+    if not loop_run:
         # The loop builds the regularized path for the patient's own body; a raw path or other
         # measured lengths without a body run the core's sampled simulation (passive patient).
         result = simulate_sampled(

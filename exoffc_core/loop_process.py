@@ -30,6 +30,7 @@ from .controller import AdaptiveFFC
 from .errors import ExoffcError
 from .gains import FieldGains
 from .gait_path import GaitPath
+from .metrics import CycleMetrics, cycles_from_history
 from .patient import PatientModel
 from .plant import SimulatedLeg
 from .telemetry import ROW_WIDTH, Telemetry, TelemetryRing, ring_capacity
@@ -95,6 +96,10 @@ class InThreadClient:
 
     def history(self, seconds: float | None = None) -> np.ndarray:
         return self.loop.history(seconds)
+
+    def cycles(self, seconds: float | None = None) -> list[CycleMetrics]:
+        """Per-cycle metrics of the gait cycles completed within the last ``seconds`` of telemetry."""
+        return cycles_from_history(self.history(seconds), self.loop.controller.path.length, self.loop.period)
 
     def close(self) -> None:
         self.loop.stop()
@@ -181,6 +186,9 @@ class ProcessClient:
         if config.realtime_priority is None:
             config = dataclasses.replace(config, realtime_priority=50)
         self.config = config
+        params = config.patient.leg_params()
+        self.path_length = GaitPath.normative(params.thigh_length, params.shank_length, speed_group=config.speed_group).length
+        """L [m] of the loop's reference path (for per-cycle metrics from the telemetry)."""
         self.window = max(1, round(config.history_seconds * config.rate_hz))
         self._shm = shared_memory.SharedMemory(create=True, size=_shm_size(self.window))
         self._shm.buf[:8] = bytes(8)
@@ -233,6 +241,10 @@ class ProcessClient:
 
     def history(self, seconds: float | None = None) -> np.ndarray:
         return self._ring().history(None if seconds is None else round(seconds * self.config.rate_hz))
+
+    def cycles(self, seconds: float | None = None) -> list[CycleMetrics]:
+        """Per-cycle metrics of the gait cycles completed within the last ``seconds`` of telemetry."""
+        return cycles_from_history(self.history(seconds), self.path_length, 1.0 / self.config.rate_hz)
 
     def _ring(self) -> TelemetryRing:
         ring = getattr(self, "ring", None)

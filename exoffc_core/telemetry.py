@@ -3,7 +3,9 @@
 A snapshot is a flat row of float64 (``FIELDS`` gives the layout), so the same bytes serve an
 in-process ring and a shared-memory ring (``loop_process``). Readers never block the writer:
 the ring is a seqlock, the writer bumps ``count`` after a row is complete and a reader that
-finds its rows overwritten while copying simply copies again.
+finds its rows overwritten while copying simply copies again. Across processes this relies on
+the stores of the row reaching memory before the store of ``count`` (true on x86-64's ordered
+stores; a weakly ordered CPU such as ARM would need a fence there).
 """
 
 from __future__ import annotations

@@ -61,3 +61,26 @@ def test_simulate_rejects_bad_input_with_a_clear_error(tmp_path, args, message):
     assert proc.returncode == 2
     assert message in proc.stderr
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_simulate_with_a_patient_runs_through_the_loop_and_prints_cycles(tmp_path):
+    out = tmp_path / "patient.csv"
+    proc = run_cli(
+        "--duration", "6.5", "--effort-pct", "60", "--body-mass", "62", "--height", "1.65", "--sex", "female",
+        "--knee-flexion-strength-pct", "40", "--encoder-counts", "65536", "--out", str(out), cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    header = next(line for line in proc.stdout.splitlines() if line.startswith("cycle"))
+    assert "robot+" in header and "patient+" in header and "assist" in header
+    rows = [line.split() for line in proc.stdout.splitlines() if line.strip()[:1].isdigit() and len(line.split()) >= 9]
+    assert len(rows) >= 2, proc.stdout
+    assert all(float(r[7]) > 0 for r in rows), "the patient does positive work at 60 % effort"
+    q1 = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1]
+    # encoder quantization shows in the recorded angles: multiples of 2π/65536
+    steps = np.round(q1 / (2 * np.pi / 65536))
+    np.testing.assert_allclose(q1, steps * 2 * np.pi / 65536, atol=1e-12)
+
+
+def test_patient_options_are_refused_where_they_would_be_ignored(tmp_path):
+    proc = run_cli("--gains", "paper", "--effort-pct", "50", "--duration", "0.1", "--out", str(tmp_path / "x.csv"), cwd=tmp_path)
+    assert proc.returncode == 2 and "patient options need the sampled kind" in proc.stderr

@@ -293,3 +293,19 @@ def test_kill_9_of_the_client_process_zero_torque_and_fault(tmp_path) -> None:
                     shm.unlink()
                 except FileNotFoundError:
                     resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
+
+
+def test_both_clients_give_per_cycle_metrics_from_the_telemetry():
+    from exoffc_core.control_loop import FakeClock
+
+    cfg = LoopConfig(history_seconds=10.0, speed_factor=10.0)
+    with ProcessClient(cfg) as client:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and len(client.cycles()) < 1:
+            time.sleep(0.1)
+        cycles = client.cycles()
+    assert len(cycles) >= 1 and 2.0 < cycles[0].duration < 4.0
+    loop = build_loop(LoopConfig(history_seconds=10.0), clock=FakeClock())
+    loop.run_for(7.0)
+    in_thread = InThreadClient(loop, start=False).cycles()
+    assert [round(c.duration, 3) for c in in_thread] == [round(c.duration, 3) for c in loop.completed_cycles][: len(in_thread)]
