@@ -23,11 +23,12 @@ import numpy as np
 
 from . import commands as C
 from .adaptive import MODES
-from .clock import Clock, FakeClock, MonotonicClock
+from .clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
 from .controller import AdaptiveFFC
 from .errors import ExoffcError, InvalidParameter
 from .gains import check_sampled
 from .kinematics import foot_position
+from .loop_commands import describe, execute
 from .metrics import CycleMetrics, CycleTracker
 from .plant import Plant
 from .recording import Recorder
@@ -418,74 +419,10 @@ class ControlLoop:
                 log.exception("command %s failed", type(cmd).__name__)
                 ok, reason = False, f"{type(cmd).__name__} failed: {type(exc).__name__}: {exc}"
         try:
-            self._log_event(type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": _describe(cmd)})
+            self._log_event(type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": describe(cmd)})
         except Exception:
             log.exception("could not log a command")
         return C.CommandResult(ok, reason, self.tick_count if ok else -1)
 
     def _execute(self, cmd: C.Command, prepared: object = None) -> None:
-        ctrl = self.controller
-        if isinstance(cmd, C.SetGains):
-            check_sampled(cmd.gains, self.rate_hz)
-            ctrl.gains = cmd.gains
-        elif isinstance(cmd, C.SetTunnelWidth):
-            gains = ctrl.gains.replace(tunnel_half_width=cmd.half_width)
-            check_sampled(gains, self.rate_hz)
-            ctrl.gains = gains
-        elif isinstance(cmd, C.SetAssistance):
-            ctrl.assistance = cmd.level
-        elif isinstance(cmd, C.Pause):
-            self.paused = True
-        elif isinstance(cmd, C.Resume):
-            self.paused = False
-        elif isinstance(cmd, C.ResetPose):
-            self.plant.reset(np.asarray(cmd.q))
-            self.velocity.reset(self.plant.read().q)
-            ctrl.reset_phase()
-            self._s_unwrapped = None
-            self.cycles.reset(keep_completed=True)
-        elif isinstance(cmd, C.ResetAdaptation):
-            ctrl.reset_adaptation(None if cmd.a_hat is None else np.asarray(cmd.a_hat))
-        elif isinstance(cmd, C.FreezeAdaptation):
-            ctrl.freeze()
-        elif isinstance(cmd, C.UnfreezeAdaptation):
-            ctrl.unfreeze()
-        elif isinstance(cmd, C.SetMode):
-            ctrl.set_mode(cmd.mode, self._true_theta)  # type: ignore[arg-type]
-        elif isinstance(cmd, C.Push):
-            self.plant.push(cmd.force, cmd.direction, cmd.duration)  # type: ignore[attr-defined]
-        elif isinstance(cmd, C.SetPatient):
-            self.plant.set_patient(cmd.patient, prepared)  # type: ignore[attr-defined]
-            self._true_theta = self.plant.theta  # type: ignore[attr-defined]
-            if ctrl.mode == "known":
-                ctrl.set_mode("known", self._true_theta)
-        elif isinstance(cmd, C.SetSpeedFactor):
-            self.speed_factor = cmd.factor
-        elif isinstance(cmd, C.ResetFault):
-            self.fault = None
-        elif isinstance(cmd, C.StartRecording):
-            if self.recorder is not None and self.recorder.running:
-                if isinstance(prepared, Recorder):
-                    threading.Thread(target=prepared.stop).start()
-                raise InvalidParameter("a recording is already running; stop it first")
-            if not isinstance(prepared, Recorder):
-                raise InvalidParameter(f"could not open the recording: {prepared}")
-            self.recorder = prepared
-        elif isinstance(cmd, C.StopRecording):
-            if self.recorder is None:
-                raise InvalidParameter("no recording is running")
-            self._log_event("StopRecording", cmd.sender, {"accepted": True})
-            rec, self.recorder = self.recorder, None
-            # Flushing the rest of the rows takes a while: never on the loop's own time.
-            threading.Thread(target=rec.stop, name="exoffc-recording-stop", daemon=False).start()
-        else:
-            raise InvalidParameter(f"unknown command {type(cmd).__name__}")
-
-
-def _describe(cmd: C.Command) -> dict:
-    """A command's fields for the event log (JSON-friendly)."""
-    out = {}
-    for f in dataclasses.fields(cmd):
-        v = getattr(cmd, f.name)
-        out[f.name] = v.model_dump(mode="json") if hasattr(v, "model_dump") else v
-    return out
+        execute(self, cmd, prepared)

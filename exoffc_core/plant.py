@@ -37,6 +37,12 @@ class PlantState:
     tau_patient: np.ndarray | None = None
     """The simulated patient's torque over the last period [N·m] (simulation only)."""
 
+    def __post_init__(self) -> None:
+        for name in ("q", "tau_measured", "q_true", "qd_true", "tau_patient"):
+            v = getattr(self, name)
+            if v is not None:
+                v.setflags(write=False)  # a reading is a fact: nobody downstream edits it
+
 
 @runtime_checkable
 class Plant(Protocol):

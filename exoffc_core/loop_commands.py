@@ -1,0 +1,90 @@
+"""What each command does to the loop, applied at a tick boundary (one reason to change: the command set).
+
+``ControlLoop`` calls ``execute`` on its own thread at the start of a tick; raising refuses the
+command with the exception's message as the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import commands as C
+from .errors import InvalidParameter
+from .gains import check_sampled
+from .recording import Recorder
+
+if TYPE_CHECKING:
+    from .control_loop import ControlLoop
+
+
+def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
+    """Apply one command to the loop's state at a tick boundary (raises to refuse it, with the reason)."""
+    ctrl = loop.controller
+    if isinstance(cmd, C.SetGains):
+        check_sampled(cmd.gains, loop.rate_hz)
+        ctrl.gains = cmd.gains
+    elif isinstance(cmd, C.SetTunnelWidth):
+        gains = ctrl.gains.replace(tunnel_half_width=cmd.half_width)
+        check_sampled(gains, loop.rate_hz)
+        ctrl.gains = gains
+    elif isinstance(cmd, C.SetAssistance):
+        ctrl.assistance = cmd.level
+    elif isinstance(cmd, C.Pause):
+        loop.paused = True
+    elif isinstance(cmd, C.Resume):
+        loop.paused = False
+    elif isinstance(cmd, C.ResetPose):
+        loop.plant.reset(np.asarray(cmd.q))
+        loop.velocity.reset(loop.plant.read().q)
+        ctrl.reset_phase()
+        loop._s_unwrapped = None
+        loop.cycles.reset(keep_completed=True)
+    elif isinstance(cmd, C.ResetAdaptation):
+        ctrl.reset_adaptation(None if cmd.a_hat is None else np.asarray(cmd.a_hat))
+    elif isinstance(cmd, C.FreezeAdaptation):
+        ctrl.freeze()
+    elif isinstance(cmd, C.UnfreezeAdaptation):
+        ctrl.unfreeze()
+    elif isinstance(cmd, C.SetMode):
+        ctrl.set_mode(cmd.mode, loop._true_theta)  # type: ignore[arg-type]
+    elif isinstance(cmd, C.Push):
+        loop.plant.push(cmd.force, cmd.direction, cmd.duration)  # type: ignore[attr-defined]
+    elif isinstance(cmd, C.SetPatient):
+        loop.plant.set_patient(cmd.patient, prepared)  # type: ignore[attr-defined]
+        loop._true_theta = loop.plant.theta  # type: ignore[attr-defined]
+        if ctrl.mode == "known":
+            ctrl.set_mode("known", loop._true_theta)
+    elif isinstance(cmd, C.SetSpeedFactor):
+        loop.speed_factor = cmd.factor
+    elif isinstance(cmd, C.ResetFault):
+        loop.fault = None
+    elif isinstance(cmd, C.StartRecording):
+        if loop.recorder is not None and loop.recorder.running:
+            if isinstance(prepared, Recorder):
+                threading.Thread(target=prepared.stop).start()
+            raise InvalidParameter("a recording is already running; stop it first")
+        if not isinstance(prepared, Recorder):
+            raise InvalidParameter(f"could not open the recording: {prepared}")
+        loop.recorder = prepared
+    elif isinstance(cmd, C.StopRecording):
+        if loop.recorder is None:
+            raise InvalidParameter("no recording is running")
+        loop._log_event("StopRecording", cmd.sender, {"accepted": True})
+        rec, loop.recorder = loop.recorder, None
+        # Flushing the rest of the rows takes a while: never on the loop's own time.
+        threading.Thread(target=rec.stop, name="exoffc-recording-stop", daemon=False).start()
+    else:
+        raise InvalidParameter(f"unknown command {type(cmd).__name__}")
+
+
+def describe(cmd: C.Command) -> dict:
+    """A command's fields for the event log (JSON-friendly)."""
+    out = {}
+    for f in dataclasses.fields(cmd):
+        v = getattr(cmd, f.name)
+        out[f.name] = v.model_dump(mode="json") if hasattr(v, "model_dump") else v
+    return out
