@@ -726,3 +726,36 @@ def test_lyapunov_with_adaptation_paper_gains(leg, path, theta):
     res = simulate_continuous(leg, path, gains, q0, 1.0, qd0=qd0, mode="adaptive", **TIGHT)
     assert res.q[:, 1].min() > 6.0 * DEG
     _assert_non_increasing(_lyapunov(res, path, gains, theta, P=gains.adaptation.P))
+
+
+def test_skew_property_fails_only_where_the_focus_guard_acts(path, theta):
+    """On the regularized reference the projection stops being smooth near the centre of curvature of
+    its tightest turn (1 − κd → 0: the closest point races round the turn, and the law and the
+    projection bound 1 − κd below by MIN_FOCUS). There Ȧ − 2H_p is no longer skew, so V may rise;
+    at the same place 5 and 10 mm from the path it is skew."""
+    from exoffc_core.gait_path import MIN_FOCUS
+
+    s_grid = np.linspace(0.0, path.length, 4000, endpoint=False)
+    s0 = float(s_grid[np.argmax([path.curvature(s) for s in s_grid])])
+    base = path.project(path.point(s0))
+    assert base.kappa > 45.0
+    results = {}
+    for d in (0.005, 0.010, 0.99 / base.kappa):  # 1 − κd ≈ 0.76, 0.52, 0.01
+        q0 = inverse_kinematics(L1, L2, base.point + d * base.n)
+        qd0 = np.linalg.solve(_jac(q0), 0.05 * base.t)
+
+        def q_of_t(t, q0=q0, qd0=qd0):
+            return q0 + qd0 * t
+
+        pr, Ad = _a_dot(path, theta, q_of_t, 0.0, base.s, h=1e-6)
+        assert abs((pr.s - base.s + path.length / 2) % path.length - path.length / 2) < 1e-6 and abs(pr.d - d) < 1e-6
+        v_t = pr.t @ (_jac(q0) @ qd0)
+        omega_law = pr.kappa * v_t / max(1.0 - pr.kappa * pr.d, MIN_FOCUS)
+        H_law = _package_hp(theta, q0, qd0, pr, omega_law)
+        scale = max(np.abs(Ad).max(), np.abs(H_law).max())
+        results[round(1.0 - pr.kappa * pr.d, 2)] = np.abs(_sym(Ad - 2 * H_law)).max() / scale
+    guarded = [r for focus, r in results.items() if focus < MIN_FOCUS]
+    smooth = [r for focus, r in results.items() if focus >= MIN_FOCUS]
+    assert len(guarded) == 1 and len(smooth) == 2
+    assert all(r < 1e-4 for r in smooth), results
+    assert guarded[0] > 1e-2, results
