@@ -34,6 +34,7 @@ from typing import Literal
 import numpy as np
 
 from . import kinematics
+from .errors import InvalidParameter
 from .force_field import force_field
 from .gains import FieldGains
 from .gait_path import MIN_FOCUS, GaitPath, PathProjection
@@ -71,8 +72,6 @@ class ControlSettings:
     """Bound on |Δσ| [m] between the phase guess and the projection."""
 
     def __post_init__(self) -> None:
-        from .errors import InvalidParameter
-
         for name in ("field_scale", "compensation_scale"):
             v = getattr(self, name)
             if not (0.0 <= v <= 1.0):
@@ -131,10 +130,12 @@ def knee_guard(q2: float, q2_dot: float) -> float:
 
 
 def reference_rates(
-    l1: float, l2: float, q: np.ndarray, qd: np.ndarray, pr: PathProjection, c: float, omega: float
+    l1: float, l2: float, q: np.ndarray, qd: np.ndarray, pr: PathProjection, c: float, omega: float,
+    J: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """q̇_r = J⁻¹ c t̂ and q̈_r = J⁻¹ (ω c n̂ − J̇ q̇_r) (requires sin q2 ≠ 0)."""
-    J = kinematics.jacobian(l1, l2, q)
+    """q̇_r = J⁻¹ c t̂ and q̈_r = J⁻¹ (ω c n̂ − J̇ q̇_r) (requires sin q2 ≠ 0); J may be passed in if known."""
+    if J is None:
+        J = kinematics.jacobian(l1, l2, q)
     Jd = kinematics.jacobian_dot(l1, l2, q, qd)
     qd_r = np.linalg.solve(J, c * pr.t)
     qdd_r = np.linalg.solve(J, omega * c * pr.n - Jd @ qd_r)
@@ -145,9 +146,9 @@ def path_regressor(
     l1: float, l2: float, q: np.ndarray, qd: np.ndarray, pr: PathProjection, c: float, omega: float
 ) -> np.ndarray:
     """Y with Y a = H_p [c, 0] + G_p (Eq. 26–27, exact H_p when ω ≠ 0), shape (2, 8)."""
-    qd_r, qdd_r = reference_rates(l1, l2, q, qd, pr, c, omega)
-    W = regressor(l1, q, qd, qd_r, qdd_r)
     J = kinematics.jacobian(l1, l2, q)
+    qd_r, qdd_r = reference_rates(l1, l2, q, qd, pr, c, omega, J)
+    W = regressor(l1, q, qd, qd_r, qdd_r)
     R = np.column_stack([pr.t, pr.n])
     return R.T @ np.linalg.solve(J.T, W)
 
@@ -217,7 +218,7 @@ def control_law(
     c = gains.free_speed
     compensate = settings.mode in ("adaptive", "known") and settings.compensation_scale > 0.0
     if beta > 0.0:
-        qd_r, qdd_r = reference_rates(l1, l2, q, qd, pr, c, omega)
+        qd_r, qdd_r = reference_rates(l1, l2, q, qd, pr, c, omega, J)
         W = regressor(l1, q, qd, beta * qd_r, beta * qdd_r)
         Y = R.T @ np.linalg.solve(J.T, W)
     else:

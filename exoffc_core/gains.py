@@ -86,6 +86,11 @@ def _default_adaptation() -> AdaptationGains:
     return AdaptationGains.scaled(0.03, 10.0, box=3.0, dead_zone=0.005)
 
 
+def _paper_adaptation() -> AdaptationGains:
+    # The paper gives no P: 5·diag(a_nom²), held while |p| > 0.02 m/s (README, "Gain sets").
+    return AdaptationGains.scaled(5.0, 5.0, error_gate=0.02, freeze_below_assistance=0.0)
+
+
 class FieldGains(BaseModel):
     """A gain set: the tunnel force field (Eq. 10–17) and the adaptation law. ``FieldGains()`` is the default set.
 
@@ -142,7 +147,7 @@ class FieldGains(BaseModel):
             normal_damping=17000.0,
             normal_scale=0.0004,
             normal_exponent=3,
-            adaptation=AdaptationGains.scaled(5.0, 5.0, error_gate=0.02, freeze_below_assistance=0.0),
+            adaptation=_paper_adaptation(),
             study="continuous",
         )
 
@@ -157,7 +162,7 @@ class FieldGains(BaseModel):
             normal_damping=50.0,
             normal_scale=0.0025,
             normal_exponent=3,
-            adaptation=AdaptationGains.scaled(5.0, 5.0, error_gate=0.02, freeze_below_assistance=0.0),
+            adaptation=_paper_adaptation(),
             study="continuous",
         )
 
