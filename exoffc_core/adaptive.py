@@ -70,6 +70,10 @@ class ControlSettings:
     """False freezes adaptation (paused, frozen by the user, torque limited)."""
     max_phase_step: float = 0.01
     """Bound on |Δσ| [m] between the phase guess and the projection."""
+    blend_from: FieldGains | None = None
+    """During a ramp that changes n (``ramp.GainRamp``): the old set, whose field force is blended in."""
+    blend: float = 1.0
+    """Weight of ``gains``' field force in that blend, in [0, 1] (the old set gets 1 − blend)."""
 
     def __post_init__(self) -> None:
         for name in ("field_scale", "compensation_scale"):
@@ -212,6 +216,9 @@ def control_law(
         return ControlOutput(zero2, np.zeros(8), pr, s_dot, foot, v_m, zero2, zero2, np.zeros((2, 8)), 0.0, 0.0)
 
     F_total = settings.field_scale * force_field(pr.d, v_m, gains)
+    if settings.blend_from is not None and settings.blend < 1.0:
+        w = settings.blend
+        F_total = w * F_total + (1.0 - w) * settings.field_scale * force_field(pr.d, v_m, settings.blend_from)
     R = np.column_stack([pr.t, pr.n])
     tau_field = J.T @ (R @ F_total)
     beta = singularity_fade(q[1])

@@ -65,6 +65,34 @@ class SetAssistance(Command):
 
 
 @dataclasses.dataclass(frozen=True)
+class SetCompensation(Command):
+    """Level of the model compensation Y â, in [0, 1] (0–100 %); separate from the field's level."""
+
+    level: float
+
+    def __post_init__(self) -> None:
+        _finite("level", self.level, 0.0, 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Stop(Command):
+    """STOP: zero torque from the next tick, disarm, adaptation frozen; latched until ResetFault, then Arm.
+
+    Any client may send it, whoever holds control. It is not an emergency stop (docs/safety.md).
+    """
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm(Command):
+    """Arm: torque ramps in from zero over the loop's arming time (refused while a fault or STOP holds)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Disarm(Command):
+    """Disarm: zero torque from the next tick (no fault; Arm brings it back with the ramp)."""
+
+
+@dataclasses.dataclass(frozen=True)
 class Pause(Command):
     """Hold: zero torque, adaptation frozen, the simulated leg frozen in place (on hardware: disarm)."""
 
@@ -166,7 +194,9 @@ class SetSpeedFactor(Command):
 
 @dataclasses.dataclass(frozen=True)
 class ResetFault(Command):
-    """Clear a latched fault (an operator's explicit act; nothing clears a fault by itself)."""
+    """Clear a latched fault or STOP (an operator's explicit act; nothing clears one by itself).
+
+    The loop stays disarmed: torque comes back only with ``Arm`` (no automatic restart)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -37,7 +37,10 @@ from .telemetry import (
     FLAG_FROZEN,
     FLAG_PAUSED,
     FLAG_PUSHING,
+    FLAG_DISARMED,
+    FLAG_RAMPING,
     FLAG_SATURATED,
+    FLAG_STOP,
     OFFSETS,
     ROW_WIDTH,
     Telemetry,
@@ -100,6 +103,8 @@ class ControlLoop:
         torque_limit: Per-joint torque limit [N·m] (reported in telemetry, never silent).
         velocity_cutoff_hz: Cutoff of the q̇ estimator [Hz].
         recorder: Optional ``recording.Recorder`` fed each tick.
+        ramp_seconds: Gains and assistance levels reach newly set values over at least this [s].
+        arm_seconds: After ``Arm``, the torque ramps in from zero over this [s].
         realtime_priority: If given, the loop thread asks for SCHED_FIFO at this priority (1–99;
             Linux, needs the right to: root or CAP_SYS_NICE); refused, it runs on at normal priority.
     """
@@ -116,6 +121,8 @@ class ControlLoop:
         velocity_cutoff_hz: float = 200.0,
         recorder=None,
         realtime_priority: int | None = None,
+        ramp_seconds: float = 1.0,
+        arm_seconds: float = 0.5,
     ) -> None:
         self.period = 1.0 / rate_hz
         self.realtime_priority = realtime_priority
@@ -138,6 +145,15 @@ class ControlLoop:
         self.paused = False
         self.fault: str | None = None
         """Why the loop holds zero torque (latched until ResetFault), or None."""
+        self.stop_latched = False
+        """True from a STOP until ResetFault."""
+        self.armed = True
+        """Torque reaches the plant only while armed; any fault disarms, and only ``Arm`` re-arms."""
+        self.armed_at = -math.inf
+        """Loop time [s] of the last Arm (the arming ramp starts there)."""
+        if ramp_seconds < 0 or arm_seconds < 0:
+            raise InvalidParameter("ramp_seconds and arm_seconds must be ≥ 0")
+        self.ramp_seconds, self.arm_seconds = ramp_seconds, arm_seconds
         self.dead = False
         """True once an exception ended the loop: it will not tick again."""
         self._logged_fault: str | None = None
@@ -189,6 +205,37 @@ class ControlLoop:
     @property
     def completed_cycles(self) -> list[CycleMetrics]:
         return self.cycles.completed
+
+    def status(self) -> dict:
+        """The loop's non-numeric state, JSON-friendly (what a dashboard shows beside the telemetry)."""
+        ctrl = self.controller
+        return {
+            "fault": self.fault,
+            "stop_latched": self.stop_latched,
+            "armed": self.armed,
+            "paused": self.paused,
+            "dead": self.dead,
+            "mode": ctrl.mode,
+            "frozen": ctrl.frozen,
+            "gains": ctrl.gains.model_dump(mode="json"),
+            "assistance": ctrl.assistance_target,
+            "compensation": ctrl.compensation_target,
+            "speed_factor": self.speed_factor,
+            "recording": self.recorder is not None and self.recorder.running,
+            "simulated": self.plant.is_simulated,
+            "patient": self.plant.patient.model.model_dump(mode="json") if self.plant.is_simulated else None,  # type: ignore[attr-defined]
+            "cycles_completed": len(self.cycles.completed),
+            "path": {"l1": ctrl.path.l1, "l2": ctrl.path.l2, "length": ctrl.path.length, "source": ctrl.path.source},
+        }
+
+    def query(self, name: str, *args) -> object:
+        """Read-only questions a client may ask across a process boundary: "status", "cycles" (since index)."""
+        if name == "status":
+            return self.status()
+        if name == "cycles":
+            start = int(args[0]) if args else 0
+            return list(self.cycles.completed[start:])
+        raise InvalidParameter(f"unknown query {name!r}")
 
     # -- lifecycle ----------------------------------------------------------------------------
     def start(self) -> None:
@@ -313,14 +360,16 @@ class ControlLoop:
         ctrl = self.controller
         # One reading of the fault per tick: another thread (the process relay) may latch it meanwhile.
         faulted = self.fault is not None
-        if self.paused or faulted:
+        if faulted:
+            self.armed = False
+        if self.paused or faulted or not self.armed:
             tau, out = np.zeros(2), None
-            # Paused, the simulated leg stands still (its time stops); hardware, and a faulted
-            # simulation, get zero torque every tick.
-            if faulted or not self.plant.is_simulated:
+            # Paused, the simulated leg stands still (its time stops); hardware, and a faulted or
+            # disarmed simulation, get zero torque every tick.
+            if faulted or not self.armed or not self.plant.is_simulated:
                 self.plant.apply(tau)
         else:
-            tau = ctrl.step(state.q, qd, self.period)
+            tau = ctrl.step(state.q, qd, self.period, output_scale=self.arm_scale)
             out = ctrl.last
             self.plant.apply(tau)
         self._publish(state, qd, tau, out, wall0, faulted)
@@ -356,10 +405,14 @@ class ControlLoop:
         row[o["a_true"]] = self._true_theta if self._true_theta is not None else np.nan
         row[o["mode"]] = MODES.index(ctrl.mode)
         row[o["assistance"]] = ctrl.assistance
-        row[o["tunnel_half_width"]] = ctrl.gains.tunnel_half_width
+        row[o["tunnel_half_width"]] = ctrl.effective_gains.tunnel_half_width
+        row[o["compensation"]] = ctrl.compensation_level
+        row[o["arm_scale"]] = self.arm_scale
         flags = (FLAG_PAUSED if self.paused else 0) | (FLAG_FROZEN if ctrl.frozen else 0)
         flags |= (FLAG_SATURATED if ctrl.saturated and out is not None else 0) | (FLAG_FAULT if faulted else 0)
         flags |= FLAG_PUSHING if getattr(self.plant, "pushing", False) else 0
+        flags |= (FLAG_STOP if self.stop_latched else 0) | (0 if self.armed else FLAG_DISARMED)
+        flags |= FLAG_RAMPING if ctrl.ramping else 0
         row[o["flags"]] = flags
         wall1 = self.clock.now()
         period = math.nan if self._last_wall is None else wall0 - self._last_wall
@@ -396,6 +449,15 @@ class ControlLoop:
         if self.plant.is_simulated:
             out["patient"] = self.plant.patient.model.model_dump(mode="json")  # type: ignore[attr-defined]
         return out
+
+    @property
+    def arm_scale(self) -> float:
+        """The arming ramp on the torque now, in [0, 1] (0 while disarmed)."""
+        if not self.armed:
+            return 0.0
+        if self.arm_seconds <= 0.0:
+            return 1.0
+        return min(1.0, max(0.0, (self.loop_time - self.armed_at) / self.arm_seconds))
 
     @property
     def loop_time(self) -> float:

@@ -16,6 +16,7 @@ from .adaptive import MODES, ControlOutput, ControlSettings, Mode, control_law
 from .errors import InvalidParameter
 from .gains import FieldGains, check_sampled
 from .gait_path import GaitPath
+from .ramp import GainRamp, LevelRamp
 
 
 class AdaptiveFFC:
@@ -69,10 +70,9 @@ class AdaptiveFFC:
         self._s: float | None = None
         self._checked_rate: float | None = None
         self.frozen = False
-        self.assistance = 1.0
-        """Overall assistance level in [0, 1]: the fraction of the field F_total applied."""
-        self.compensation_level = 1.0
-        """Level of the model compensation Y â in [0, 1]."""
+        self._assistance = LevelRamp(1.0, 1.0)
+        self._compensation = LevelRamp(1.0, 1.0)
+        self._ramp: GainRamp | None = None
         self.saturated = False
         """True when the last torque was limited (adaptation held for that sample)."""
         self.last: ControlOutput | None = None
@@ -84,6 +84,66 @@ class AdaptiveFFC:
     def a_hat(self) -> np.ndarray:
         """Current estimate â, shape (8,) (a copy)."""
         return (self._true_theta if self.mode == "known" else self._a_hat).copy()
+
+    @property
+    def assistance(self) -> float:
+        """Overall assistance level in [0, 1] in force now: the fraction of the field F_total applied."""
+        return self._assistance.value
+
+    @assistance.setter
+    def assistance(self, level: float) -> None:
+        self._assistance = LevelRamp(level, level)
+
+    @property
+    def compensation_level(self) -> float:
+        """Level in [0, 1] in force now of the model compensation Y â."""
+        return self._compensation.value
+
+    @compensation_level.setter
+    def compensation_level(self, level: float) -> None:
+        self._compensation = LevelRamp(level, level)
+
+    @property
+    def assistance_target(self) -> float:
+        """The assistance level last set (``assistance`` gets there by a ramp)."""
+        return self._assistance.target
+
+    @property
+    def compensation_target(self) -> float:
+        """The compensation level last set."""
+        return self._compensation.target
+
+    @property
+    def effective_gains(self) -> FieldGains:
+        """The gain set the field uses now (``gains`` is the target while a ramp runs)."""
+        return self.gains if self._ramp is None else self._ramp.effective()
+
+    @property
+    def ramping(self) -> bool:
+        """True while gains or levels are still on their way to the values last set."""
+        return self._ramp is not None or self._assistance.ramping or self._compensation.ramping
+
+    def ramp_gains(self, gains: FieldGains, duration: float) -> None:
+        """Move to ``gains`` over ``duration`` [s] (``ramp.GainRamp``); raises if an n change is still ramping."""
+        ramp = GainRamp(self.gains, gains, duration) if self._ramp is None else self._ramp.retarget(gains)
+        self.gains = gains
+        self._ramp = None if duration <= 0.0 else ramp
+
+    def ramp_assistance(self, level: float, min_time: float) -> None:
+        """Move the overall assistance level to ``level`` in [0, 1], taking at least ``min_time`` [s]."""
+        if min_time <= 0.0:
+            self.assistance = level
+        else:
+            self._assistance.min_time = self._assistance.duration = min_time
+            self._assistance.set(level)
+
+    def ramp_compensation(self, level: float, min_time: float) -> None:
+        """Move the compensation level to ``level`` in [0, 1], taking at least ``min_time`` [s]."""
+        if min_time <= 0.0:
+            self.compensation_level = level
+        else:
+            self._compensation.min_time = self._compensation.duration = min_time
+            self._compensation.set(level)
 
     @property
     def s(self) -> float | None:
@@ -116,10 +176,12 @@ class AdaptiveFFC:
         """Restart adaptation from ``a_hat0`` (default: the initial estimate)."""
         self._a_hat = self._a_hat0.copy() if a_hat0 is None else _vector8(a_hat0, "a_hat0")
 
-    def step(self, q: np.ndarray, qd: np.ndarray, dt: float) -> np.ndarray:
-        """Torque for this sample [N·m], shape (2,); then σ and â advance by ``dt`` [s].
+    def step(self, q: np.ndarray, qd: np.ndarray, dt: float, output_scale: float = 1.0) -> np.ndarray:
+        """Torque for this sample [N·m], shape (2,); then σ, â and any ramps advance by ``dt`` [s].
 
-        A non-finite state gives zero torque and leaves σ and â untouched.
+        ``output_scale`` in [0, 1] scales the torque sent (the arming ramp); below 1, adaptation
+        holds, as it does while the torque is limited. A non-finite state gives zero torque and
+        leaves σ and â untouched.
         """
         if self._checked_rate != dt:
             if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
@@ -134,20 +196,31 @@ class AdaptiveFFC:
             self.last = None
             self.rejected_samples += 1
             return np.zeros(2)
+        # Ramps move first, so this sample uses (and its telemetry shows) the values it acted with.
+        self._assistance.advance(dt)
+        self._compensation.advance(dt)
+        ramp = self._ramp
+        if ramp is not None:
+            ramp.advance(dt)
+            if ramp.done:
+                ramp = self._ramp = None
+        blending = ramp is not None and ramp.blends_forces
         settings = ControlSettings(
             self.path,
-            self.gains,
+            self.effective_gains,
             self.mode,
             self.exact_frame,
             field_scale=self.assistance,
             compensation_scale=self.compensation_level,
-            adapt=not self.frozen,
+            adapt=not self.frozen and output_scale >= 1.0,
             max_phase_step=self.max_phase_step,
+            blend_from=ramp.start if blending else None,  # type: ignore[union-attr]
+            blend=ramp.alpha if blending else 1.0,  # type: ignore[union-attr]
         )
         a_used = self._true_theta if self.mode == "known" else self._a_hat
         out = control_law(q, qd, self._s, a_used, settings)
         self.last = out
-        tau = out.tau
+        tau = out.tau * output_scale if output_scale < 1.0 else out.tau
         self.saturated = False
         if self.torque_limit is not None and np.any(np.abs(tau) > self.torque_limit):
             tau = np.clip(tau, -self.torque_limit, self.torque_limit)

@@ -26,13 +26,26 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     ctrl = loop.controller
     if isinstance(cmd, C.SetGains):
         check_sampled(cmd.gains, loop.rate_hz)
-        ctrl.gains = cmd.gains
+        ctrl.ramp_gains(cmd.gains, loop.ramp_seconds)
     elif isinstance(cmd, C.SetTunnelWidth):
         gains = ctrl.gains.replace(tunnel_half_width=cmd.half_width)
         check_sampled(gains, loop.rate_hz)
-        ctrl.gains = gains
+        ctrl.ramp_gains(gains, loop.ramp_seconds)
     elif isinstance(cmd, C.SetAssistance):
-        ctrl.assistance = cmd.level
+        ctrl.ramp_assistance(cmd.level, loop.ramp_seconds)
+    elif isinstance(cmd, C.SetCompensation):
+        ctrl.ramp_compensation(cmd.level, loop.ramp_seconds)
+    elif isinstance(cmd, C.Stop):
+        loop.stop_latched = True
+        loop.fault = f"STOP pressed by {cmd.sender}"
+        loop.armed = False
+    elif isinstance(cmd, C.Arm):
+        if loop.fault is not None:
+            raise InvalidParameter(f"cannot arm while a fault holds ({loop.fault}): reset it first")
+        if not loop.armed:
+            loop.armed, loop.armed_at = True, loop.loop_time
+    elif isinstance(cmd, C.Disarm):
+        loop.armed = False
     elif isinstance(cmd, C.Pause):
         loop.paused = True
     elif isinstance(cmd, C.Resume):
@@ -62,6 +75,7 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         loop.speed_factor = cmd.factor
     elif isinstance(cmd, C.ResetFault):
         loop.fault = None
+        loop.stop_latched = False
     elif isinstance(cmd, C.StartRecording):
         if loop.recorder is not None and loop.recorder.running:
             if isinstance(prepared, Recorder):

@@ -55,6 +55,10 @@ class LoopConfig:
     """[s] the loop process stays up at zero torque after its client is gone."""
     realtime_priority: int | None = None
     """SCHED_FIFO priority for the loop thread (None: normal). ``ProcessClient`` asks for 50."""
+    ramp_seconds: float = 1.0
+    """[s] gains and assistance levels reach newly set values over at least this (0: at the next tick)."""
+    arm_seconds: float = 0.5
+    """[s] the torque ramps in over this after Arm."""
 
 
 def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
@@ -74,7 +78,8 @@ def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
     return ControlLoop(
         plant, ctrl, rate_hz=config.rate_hz, clock=clock, speed_factor=config.speed_factor,
         history_seconds=config.history_seconds, torque_limit=config.torque_limit,
-        realtime_priority=config.realtime_priority,
+        realtime_priority=config.realtime_priority, ramp_seconds=config.ramp_seconds,
+        arm_seconds=config.arm_seconds,
     )  # fmt: skip
 
 
@@ -100,6 +105,10 @@ class InThreadClient:
     def cycles(self, seconds: float | None = None) -> list[CycleMetrics]:
         """Per-cycle metrics of the gait cycles completed within the last ``seconds`` of telemetry."""
         return cycles_from_history(self.history(seconds), self.loop.controller.path.length, self.loop.period)
+
+    def query(self, name: str, *args, timeout: float = 5.0) -> object:
+        """``ControlLoop.query``: "status" (dict) or "cycles" (completed cycles since an index)."""
+        return self.loop.query(name, *args)
 
     def close(self) -> None:
         self.loop.stop()
@@ -135,13 +144,20 @@ def relay(loop: ControlLoop, conn, timeout: float) -> str:
         return "lost"
     if kind == "stop":
         return "stop"
-    if kind == "command":
-        request_id, command = payload
-        try:
+    try:
+        if kind == "command":
+            request_id, command = payload
             conn.send(("result", (request_id, loop.submit(command).result(5.0))))
-        except (OSError, BrokenPipeError):
-            loop.fault = "client lost: the controlling process went away"
-            return "lost"
+        elif kind == "query":
+            request_id, name, args = payload
+            try:
+                answer: object = loop.query(name, *args)
+            except Exception as exc:  # a bad question is answered, never fatal to the loop
+                answer = ExoffcError(f"query {name!r} failed: {exc}")
+            conn.send(("result", (request_id, answer)))
+    except (OSError, BrokenPipeError):
+        loop.fault = "client lost: the controlling process went away"
+        return "lost"
     return "ok"
 
 
@@ -172,6 +188,9 @@ def _serve(config: LoopConfig, shm_name: str, conn) -> None:
         loop.stop()
         del loop.ring
         shm.close()
+
+
+_GONE, _LATE = object(), object()
 
 
 class ProcessClient:
@@ -218,23 +237,40 @@ class ProcessClient:
         return self._shm.name
 
     def submit(self, command: C.Command, timeout: float = 5.0) -> C.CommandResult:
+        answer = self._ask("command", lambda rid: (rid, command), timeout)
+        if answer is _GONE:
+            return C.CommandResult(False, "the loop process is gone")
+        if answer is _LATE:
+            return C.CommandResult(False, "the loop process did not answer in time: the command may still be applied")
+        return answer  # type: ignore[return-value]
+
+    def query(self, name: str, *args, timeout: float = 5.0) -> object:
+        """``ControlLoop.query`` in the loop process: "status" (dict) or "cycles" (since an index)."""
+        answer = self._ask("query", lambda rid: (rid, name, args), timeout)
+        if answer is _GONE:
+            raise ExoffcError("the loop process is gone")
+        if answer is _LATE:
+            raise ExoffcError(f"the loop process did not answer the query {name!r} in time")
+        if isinstance(answer, ExoffcError):
+            raise answer
+        return answer
+
+    def _ask(self, kind: str, payload, timeout: float) -> object:
         with self._lock:
             if self._conn is None:
-                return C.CommandResult(False, "the loop process is closed")
+                return _GONE
             try:
                 self._request += 1
-                self._conn.send(("command", (self._request, command)))
+                self._conn.send((kind, payload(self._request)))
                 deadline = time.monotonic() + timeout
                 while self._conn.poll(max(0.0, deadline - time.monotonic())):
-                    kind, (request_id, result) = self._conn.recv()
+                    _, (request_id, result) = self._conn.recv()
                     if request_id == self._request:
                         return result
                     # a late answer to an earlier request that had timed out: drop it
-                return C.CommandResult(
-                    False, "the loop process did not answer in time: the command may still be applied"
-                )
+                return _LATE
             except (EOFError, OSError, BrokenPipeError):
-                return C.CommandResult(False, "the loop process is gone")
+                return _GONE
 
     def latest(self) -> Telemetry | None:
         return self._ring().latest()

@@ -43,6 +43,8 @@ FIELDS: tuple[tuple[str, int], ...] = (
     ("overruns", 1),     # ticks that started later than their deadline, so far
     ("compute", 1),      # wall time spent in this tick [s]
     ("speed_factor", 1), # achieved speed factor (simulated s per wall s) over the last second
+    ("compensation", 1), # level of the model compensation Y â [0, 1]
+    ("arm_scale", 1),    # arming ramp on the torque [0, 1] (0 disarmed)
 )  # fmt: skip
 
 FLAG_PAUSED = 1
@@ -50,6 +52,11 @@ FLAG_FROZEN = 2
 FLAG_SATURATED = 4
 FLAG_FAULT = 8
 FLAG_PUSHING = 16
+FLAG_STOP = 32
+"""STOP pressed and latched (FLAG_FAULT is set too)."""
+FLAG_DISARMED = 64
+FLAG_RAMPING = 128
+"""Gains or levels are on their way to the values last set (``ramp``)."""
 
 OFFSETS: dict[str, slice] = {}
 _o = 0

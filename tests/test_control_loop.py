@@ -33,7 +33,7 @@ def test_runs_are_deterministic_on_a_fake_clock():
 
 
 def test_commands_take_effect_exactly_at_a_tick_boundary():
-    loop = fast_loop()
+    loop = fast_loop(ramp_seconds=0.0)
     loop.run_for(0.1)
     pending = loop.submit(C.SetAssistance(0.5))
     k = loop.tick_count
@@ -48,7 +48,7 @@ def test_commands_take_effect_exactly_at_a_tick_boundary():
 def test_a_command_from_another_thread_never_tears_a_tick():
     """Two gain sets alternate from a second thread; every row's field force matches one whole set."""
     sets = [FieldGains(), FieldGains().replace(tunnel_half_width=0.02, tangential_push=30.0)]
-    loop = build_loop(LoopConfig(history_seconds=30.0), clock=FakeClock())
+    loop = build_loop(LoopConfig(history_seconds=30.0, ramp_seconds=0.0), clock=FakeClock())
     stop = threading.Event()
 
     def hammer():
@@ -236,6 +236,9 @@ def test_fault_latches_zero_torque_until_reset():
     assert loop.latest().flag(FLAG_FAULT) and np.all(loop.latest().tau == 0.0)
     loop.submit(C.ResetFault())
     loop.run_for(0.05)
+    assert not loop.latest().flag(FLAG_FAULT) and np.all(loop.latest().tau == 0.0), "reset alone does not re-arm"
+    loop.submit(C.Arm())
+    loop.run_for(0.05)
     assert not loop.latest().flag(FLAG_FAULT) and np.any(loop.latest().tau != 0.0)
 
 
@@ -307,6 +310,7 @@ def test_recording_through_the_loop_round_trips_rows_and_events(tmp_path):
     loop.fault = "injected for the test"
     loop.run_for(0.1)
     loop.submit(C.ResetFault(sender="operator"))
+    loop.submit(C.Arm(sender="operator"))
     loop.run_for(0.1)
     expected = loop.history(1.0)[-1000:]
     stopping = loop.submit(C.StopRecording())

@@ -26,7 +26,7 @@ from exoffc_core.kinematics import foot_position
 from exoffc_core.loop_process import InThreadClient, LoopConfig, ProcessClient, _ring_on, build_loop, relay
 from exoffc_core.telemetry import FLAG_FAULT, ROW_WIDTH, Telemetry, column
 
-CONFIG = LoopConfig(history_seconds=2.0)
+CONFIG = LoopConfig(history_seconds=5.0)
 WAIT = 10.0
 """Deadline [s] for anything the loop should do within milliseconds (a hang guard, not a timing)."""
 
@@ -83,14 +83,18 @@ def test_submit_accepted_applies_at_its_tick(client) -> None:
     result = client.submit(C.SetAssistance(0.4))
     assert result.accepted, result.reason
     assert result.tick >= 0
-    wait_for(lambda: (t := client.latest()) is not None and t.tick > result.tick + 20, "ticks after the command")
-    rows = client.history(1.0)
+    wait_for(lambda: (t := client.latest()) is not None and t.tick > result.tick + 1100, "ticks after the command")
+    rows = client.history(2.0)
     ticks, level = column(rows, "tick"), column(rows, "assistance")
     after = ticks >= result.tick
-    assert np.count_nonzero(after) > 20
-    np.testing.assert_array_equal(level[after], 0.4)
-    # Applied whole at a tick boundary: every row before the command's tick still has the default.
+    # Applied at a tick boundary: every row before the command's tick still has the default; from
+    # that tick the level ramps down (1 s at least, ``ramp``) and then holds the new value.
     np.testing.assert_array_equal(level[~after], 1.0)
+    ramp = level[after]
+    assert ramp[0] < 1.0 and np.all(np.diff(ramp) <= 0.0)
+    k = int(np.argmax(ramp == 0.4))
+    assert ramp[k] == 0.4 and 995 <= k <= 1001, f"the ramp took {k} ticks"
+    np.testing.assert_array_equal(ramp[k:], 0.4)
 
 
 def test_submit_invalid_for_state_rejected_with_reason(client) -> None:
@@ -209,7 +213,11 @@ def test_client_lost_on_fake_clock_zero_torque_within_3_ticks_and_latched(lose) 
         assert pending.result(0.0).accepted
         assert not loop.latest().flag(FLAG_FAULT)
         loop.step()
-        assert np.any(loop.latest().tau != 0.0), "control resumes after the operator clears the fault"
+        assert np.all(loop.latest().tau == 0.0), "clearing the fault does not re-arm by itself"
+        loop.submit(C.Arm())
+        loop.step()
+        loop.step()
+        assert np.any(loop.latest().tau != 0.0), "control resumes after the operator clears the fault and arms"
     finally:
         server_end.close()
         loop.stop()

@@ -309,7 +309,7 @@ def test_sidecar_without_events_raises(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("header", "message"),
     [
-        (HEADER[:-1], rf"column {ROW_WIDTH - 1} is '<end of line>', expected 'speed_factor'"),
+        (HEADER[:-1], rf"column {ROW_WIDTH - 1} is '<end of line>', expected '{HEADER[-1]}'"),
         (("t", "tick", "q1", *HEADER[3:]), r"column 2 is 'q1', expected 'q_0'"),
         ((*HEADER, "extra"), rf"column {ROW_WIDTH} is 'extra', expected '<end of line>'"),
     ],
