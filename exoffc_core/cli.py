@@ -36,9 +36,12 @@ EXPLICIT_GAINS = {
 }
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(extra=None) -> argparse.ArgumentParser:
+    """The command-line parser; ``extra(subparsers)`` may add commands (the dashboard adds ``serve``)."""
     p = argparse.ArgumentParser(prog="exoffc", description="Adaptive assist-as-needed force-field control.")
     sub = p.add_subparsers(dest="command", required=True)
+    if extra is not None:
+        extra(sub)
     s = sub.add_parser("simulate", help="run a headless closed-loop simulation, write a CSV and print a summary")
     s.add_argument("--q0-deg", nargs=2, type=float, default=(170.0, 25.0), metavar=("Q1", "Q2"),
                    help="start pose: thigh from the upward vertical, knee flexion [deg] (default 170 25)")
@@ -208,8 +211,8 @@ def plot_figures(result: SimulationResult, path: GaitPath, out: Path) -> None:
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) -> int:
+    args = _parser().parse_args(argv) if args is None else args
     try:
         result, path, cycles = run_simulate(args)
     except (ExoffcError, ValidationError, KeyError) as exc:

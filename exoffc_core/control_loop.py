@@ -198,9 +198,9 @@ class ControlLoop:
         """The newest snapshot (never blocks the loop)."""
         return self.ring.latest()
 
-    def history(self, seconds: float | None = None) -> np.ndarray:
-        """Telemetry rows of the last ``seconds`` (whole ring if None), oldest first."""
-        return self.ring.history(None if seconds is None else int(round(seconds * self.rate_hz)))
+    def history(self, seconds: float | None = None, stride: int = 1) -> np.ndarray:
+        """Telemetry rows of the last ``seconds`` (whole ring if None; every ``stride``-th), oldest first."""
+        return self.ring.history(None if seconds is None else int(round(seconds * self.rate_hz)), stride)
 
     @property
     def completed_cycles(self) -> list[CycleMetrics]:

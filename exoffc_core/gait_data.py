@@ -145,3 +145,17 @@ def read_user_csv(path: str | Path) -> tuple[str, np.ndarray, np.ndarray | None]
 def angles_from_user_csv(pct: np.ndarray, angles_deg: np.ndarray, source: str) -> GaitAngles:
     """Close a user's (cycle_pct, hip, knee) table into a periodic cycle (hip taken as thigh from vertical)."""
     return _close_cycle(pct, np.radians(angles_deg[:, 0]), np.radians(angles_deg[:, 1]), source)
+
+
+def normative_table(speed_group: str = "Free") -> dict[str, np.ndarray]:
+    """The shipped Schwartz 2008 columns of one speed group as arrays (degrees, as in the file).
+
+    Keys: cycle_pct, hip_flexion_deg, hip_flexion_sd_deg, knee_flexion_deg, knee_flexion_sd_deg,
+    pelvic_tilt_deg, pelvic_tilt_sd_deg (mean and one SD across subjects, at 2 % steps).
+    """
+    if speed_group not in SPEED_GROUPS:
+        raise PathError(f"speed_group must be one of {SPEED_GROUPS}, got {speed_group!r}")
+    text = resources.files("exoffc_core").joinpath("data/normative_gait_all_speeds.csv").read_text()
+    rows = [r for r in _read_rows(text, "normative data") if r["speed_group"] == speed_group]
+    keys = [k for k in rows[0] if k != "speed_group"]
+    return {k: np.array([_number(r, k, "normative data", i) for i, r in enumerate(rows)]) for k in keys}

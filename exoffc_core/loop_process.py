@@ -99,8 +99,8 @@ class InThreadClient:
     def latest(self) -> Telemetry | None:
         return self.loop.latest()
 
-    def history(self, seconds: float | None = None) -> np.ndarray:
-        return self.loop.history(seconds)
+    def history(self, seconds: float | None = None, stride: int = 1) -> np.ndarray:
+        return self.loop.history(seconds, stride)
 
     def cycles(self, seconds: float | None = None) -> list[CycleMetrics]:
         """Per-cycle metrics of the gait cycles completed within the last ``seconds`` of telemetry."""
@@ -275,8 +275,9 @@ class ProcessClient:
     def latest(self) -> Telemetry | None:
         return self._ring().latest()
 
-    def history(self, seconds: float | None = None) -> np.ndarray:
-        return self._ring().history(None if seconds is None else round(seconds * self.config.rate_hz))
+    def history(self, seconds: float | None = None, stride: int = 1) -> np.ndarray:
+        """Telemetry rows of the last ``seconds`` (every ``stride``-th, the newest kept), oldest first."""
+        return self._ring().history(None if seconds is None else round(seconds * self.config.rate_hz), stride)
 
     def cycles(self, seconds: float | None = None) -> list[CycleMetrics]:
         """Per-cycle metrics of the gait cycles completed within the last ``seconds`` of telemetry."""

@@ -137,12 +137,17 @@ class TelemetryRing:
                 return Telemetry(row)
         raise RuntimeError("telemetry reader could not keep up with the writer")
 
-    def history(self, rows: int | None = None) -> np.ndarray:
-        """The last ``rows`` rows (the whole window if None), oldest first, shape (k, ROW_WIDTH): a copy."""
+    def history(self, rows: int | None = None, stride: int = 1) -> np.ndarray:
+        """The last ``rows`` rows (the whole window if None), oldest first, shape (k, ROW_WIDTH): a copy.
+
+        ``stride`` > 1 keeps every stride-th row, counted back from the newest (which is always kept).
+        """
+        if stride < 1:
+            raise ValueError("stride must be ≥ 1")
         for _ in range(100):
             n = int(self._count[0])
             k = min(n, self.window_rows, self.window_rows if rows is None else rows)
-            idx = np.arange(n - k, n) % self.capacity
+            idx = np.arange(n - 1, n - k - 1, -stride)[::-1] % self.capacity
             out = self._buf[idx].copy()
             # The writer has since written (or is writing) slots n .. count: they must not reach
             # the copied slots n − k .. n − 1 of the ring, else copy again.

@@ -1,0 +1,102 @@
+"""``exoffc``: the command line with the dashboard (``exoffc serve``); the other commands are the core's.
+
+``exoffc serve`` starts the control loop with the simulated leg in its own process, the viser
+dashboard in this one, and prints the URL. Ctrl-C or SIGTERM stops both, torque zero.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import logging
+import signal
+import sys
+import threading
+
+from pydantic import ValidationError
+
+from exoffc_core import cli as core_cli
+from exoffc_core.errors import ExoffcError
+from exoffc_core.gains import FieldGains, check_sampled
+
+LOOPBACK_NAMES = ("localhost",)
+NO_LOGIN_WARNING = (
+    "WARNING: the exoffc dashboard has no login. Anyone who can reach {host}:{port} can watch the session, "
+    "take control and change the assistance. Bind it to 127.0.0.1 unless the network is trusted."
+)
+
+
+def is_loopback(host: str) -> bool:
+    if host in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _add_serve(sub) -> None:
+    s = sub.add_parser("serve", help="start the dashboard: the control loop with the simulated leg, and a browser GUI")
+    s.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    s.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
+    s.add_argument("--preset", default="default", help="gain set to start with: default (paper sets are continuous-only)")
+    s.add_argument("--allow-remote", action="store_true",
+                   help="allow binding an address other than loopback (the dashboard has no login)")  # fmt: skip
+    s.add_argument("--speed-group", default="Free", help="normative speed group of the path (default Free)")
+
+
+def parser() -> argparse.ArgumentParser:
+    return core_cli._parser(extra=_add_serve)
+
+
+def serve(args: argparse.Namespace) -> int:
+    from exoffc_core.loop_process import LoopConfig, ProcessClient
+
+    from .server import Dashboard
+
+    if not is_loopback(args.host):
+        if not args.allow_remote:
+            print(f"exoffc serve: error: binding {args.host} exposes a dashboard with no login; "
+                  "pass --allow-remote to do it anyway", file=sys.stderr)  # fmt: skip
+            return 2
+        print(NO_LOGIN_WARNING.format(host=args.host, port=args.port), file=sys.stderr, flush=True)
+    try:
+        gains = FieldGains.named(args.preset)
+        check_sampled(gains, 1000.0)
+    except (ExoffcError, ValidationError, KeyError) as exc:
+        print(f"exoffc serve: error: preset {args.preset!r}: {exc}", file=sys.stderr)
+        return 2
+    done = threading.Event()
+
+    def _on_signal(signum, frame):
+        done.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    client = ProcessClient(LoopConfig(gains=gains, speed_group=args.speed_group))
+    dashboard = None
+    try:
+        dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=args.speed_group)
+        print(f"exoffc dashboard: {dashboard.url}  (Ctrl-C to stop)", flush=True)
+        while not done.wait(0.5):
+            if not client.process.is_alive():
+                print("exoffc serve: error: the control loop process ended", file=sys.stderr)
+                return 1
+    finally:
+        if dashboard is not None:
+            dashboard.close()
+        client.close()
+        print("exoffc serve: stopped, torque zero", flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.command == "serve":
+        logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+        return serve(args)
+    return core_cli.main(args=args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""One browser's controls (``client.gui``): built per client, so a refused edit never reaches anyone else.
+
+viser applies and broadcasts an edit of a shared ``server.gui`` input before any callback could
+refuse it; per-client handles avoid that. A viewer's inputs are disabled; STOP works for all.
+Callbacks validate through ``Session`` and report their own errors as notifications.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import viser
+
+from .session import Outcome, Session
+from .settings import SETTINGS
+
+log = logging.getLogger(__name__)
+
+FOLDERS = ("Session", "Assistance", "Adaptation", "Patient")
+ESTIMATES_NOTE = (
+    "â is a compensation learned for this gait, **not an identified model** of the leg: it is not "
+    "expected to converge to the true values."
+)
+
+
+class ClientPanel:
+    """The GUI of one connected browser."""
+
+    def __init__(self, client: viser.ClientHandle, session: Session) -> None:
+        self.client, self.session, self.id = client, session, client.client_id
+        self.synced_revision = -1
+        gui = client.gui
+        self.stop = gui.add_button("STOP", color="red", icon=viser.Icon.HAND_STOP,
+                                   hint="Zero torque now, latched (every browser can press it)")  # fmt: skip
+        self.stop.on_click(lambda e: self._stop(e))
+        self.banner = gui.add_markdown("")
+        self.role = gui.add_markdown("")
+        self.take = gui.add_button("Take control", icon=viser.Icon.LOCK_OPEN)
+        self.take.on_click(lambda e: self._report(session.take_control(self.id), "Take control", ok_note=True))
+        self.release = gui.add_button("Release control", icon=viser.Icon.LOCK)
+        self.release.on_click(lambda e: self._report(session.release(self.id), "Release control", ok_note=True))
+        tabs = gui.add_tab_group()
+        self.tabs = {name: tabs.add_tab(name) for name in (*FOLDERS, "Plots", "Metrics")}
+        self.inputs: dict[str, viser.GuiInputHandle] = {}
+        self.buttons: list[viser.GuiButtonHandle] = []
+        with self.tabs["Session"]:
+            for label, action, icon in (
+                ("Start", "start", viser.Icon.PLAYER_PLAY), ("Pause", "pause", viser.Icon.PLAYER_PAUSE),
+                ("Reset pose", "reset_pose", viser.Icon.REFRESH), ("Reset fault", "reset_fault", viser.Icon.RESTORE),
+                ("Arm", "arm", viser.Icon.POWER),
+            ):  # fmt: skip
+                self._button(label, action, icon)
+        self._build_inputs("Session")
+        with self.tabs["Assistance"]:
+            self.free_speed = gui.add_markdown("")
+        self._build_inputs("Assistance")
+        self._build_inputs("Adaptation")
+        with self.tabs["Adaptation"]:
+            self._button("Reset adaptation", "reset_adaptation", viser.Icon.REFRESH)
+            gui.add_markdown(ESTIMATES_NOTE)
+            self.estimates = gui.add_markdown("")
+        self._build_inputs("Patient")
+        with self.tabs["Patient"]:
+            self.push_direction = gui.add_number("Push direction [deg] (0 up, 90 forward)", 90.0, step=5.0)
+            self.push_size = gui.add_number("Push size [N]", 40.0, step=5.0)
+            self.push_duration = gui.add_number("Push duration [s]", 0.2, step=0.05)
+            push = gui.add_button("Push", icon=viser.Icon.ARROW_RIGHT)
+            push.on_click(lambda e: self._push(e))
+            self.buttons.append(push)
+        self.sync(force=True)
+
+    # -- building ------------------------------------------------------------------------------
+    def _button(self, label: str, action: str, icon) -> None:
+        b = self.client.gui.add_button(label, icon=icon)
+        b.on_click(lambda e: self._act(e, action, label))
+        self.buttons.append(b)
+
+    def _build_inputs(self, folder: str) -> None:
+        gui = self.client.gui
+        simulated = self.session.status.get("simulated", True)
+        with self.tabs[folder]:
+            container = gui.add_folder("Per-parameter factors of P", expand_by_default=False) if folder == "Adaptation" else None
+            for s in SETTINGS:
+                if s.folder != folder or (s.simulated_only and not simulated):
+                    continue
+                value = self.session.display(s.key)
+                hint = s.hint or None
+                if container is not None and s.key.startswith("P_factor_"):
+                    with container:
+                        h = gui.add_number(s.label, float(value), step=0.1, hint=hint)
+                elif s.kind == "slider":
+                    lo, hi, step = s.bounds  # type: ignore[misc]
+                    h = gui.add_slider(s.label, lo, hi, step, float(value), hint=hint)
+                elif s.kind == "dropdown":
+                    h = gui.add_dropdown(s.label, s.options, initial_value=value, hint=hint)
+                elif s.kind == "checkbox":
+                    h = gui.add_checkbox(s.label, bool(value), hint=hint)
+                else:
+                    h = gui.add_number(s.label, float(value), step=_step(float(value)), hint=hint)
+                h.on_update(self._on_edit(s.key))
+                self.inputs[s.key] = h
+
+    # -- callbacks (on viser's thread pool) ----------------------------------------------------
+    def _on_edit(self, key: str):
+        def callback(event) -> None:
+            if event.client is None:
+                return  # set from Python (a resync), not by this browser
+            outcome = self.session.edit(self.id, key, event.target.value)
+            if not outcome.ok:
+                self._notify("Refused", outcome.message)
+                self._restore(key)
+            self.sync()
+
+        return callback
+
+    def _restore(self, key: str) -> None:
+        try:
+            self.inputs[key].value = self.session.display(key)
+        except Exception:
+            log.exception("could not restore %s", key)
+
+    def _act(self, event, action: str, label: str) -> None:
+        self._report(self.session.act(self.id, action), label)
+
+    def _push(self, event) -> None:
+        kw = {"force": self.push_size.value, "direction_deg": self.push_direction.value, "duration": self.push_duration.value}
+        self._report(self.session.act(self.id, "push", **kw), "Push")
+
+    def _stop(self, event) -> None:
+        self._report(self.session.stop(self.id), "STOP")
+
+    def _report(self, outcome: Outcome, what: str, ok_note: bool = False) -> None:
+        if not outcome.ok:
+            self._notify(f"{what} refused", outcome.message)
+        elif ok_note and outcome.message:
+            self.client.add_notification(what, outcome.message, auto_close_seconds=3.0)
+        self.sync(force=True)
+
+    def _notify(self, title: str, body: str) -> None:
+        self.client.add_notification(title, body, auto_close_seconds=8.0, color="red")
+
+    # -- from the frame loop -------------------------------------------------------------------
+    def sync(self, force: bool = False) -> None:
+        """Show the session's values and this browser's role (when they may have changed)."""
+        s = self.session
+        if not force and self.synced_revision == s.revision:
+            return
+        self.synced_revision = s.revision
+        holds = s.can_edit(self.id)
+        for key, h in self.inputs.items():
+            value = s.display(key)
+            if h.value != value:
+                h.value = value
+            h.disabled = not holds
+        for b in self.buttons:
+            b.disabled = not holds
+        self.take.visible = not holds
+        self.release.visible = holds
+        holder = "nobody" if s.holder is None else ("you" if holds else f"browser {s.holder}")
+        self.role.content = (
+            f"**You hold control.**" if holds else f"**Read-only**: control is held by {holder}. STOP works for everyone."
+        )
+        g = s.status["gains"]
+        self.free_speed.content = f"Free speed c = K_ft / K_dt = **{g['tangential_push'] / g['tangential_damping']:.3f} m/s**"
+
+    def show(self, banner: str, estimates: str) -> None:
+        """Per-frame text: the status banner and the estimates table."""
+        if self.banner.content != banner:
+            self.banner.content = banner
+        if self.estimates.content != estimates:
+            self.estimates.content = estimates
+
+
+def _step(value: float) -> float:
+    """A number box's step: about 1 % of the value, a power of ten."""
+    if value == 0 or not math.isfinite(value):
+        return 0.1
+    return 10.0 ** math.floor(math.log10(abs(value)) - 1)

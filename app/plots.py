@@ -1,0 +1,191 @@
+"""Live plots (viser's uPlot) and the clinician's gait plot, built per client; their data computed once per update.
+
+uPlot needs a fixed x grid (see the viser notes): every time plot is on x = linspace(−T, 0, N)
+seconds before now, the data resampled onto it; before the session has T seconds, the start is
+padded with the first value. Rows without a controller output (paused, stopped) hold the last value.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import viser
+from viser import uplot
+
+from exoffc_core.gait_data import normative_table
+from exoffc_core.telemetry import column
+
+POINTS = 300
+"""Points per time plot."""
+WINDOWS_S = ("5", "10", "30", "60")
+PALETTE = ("#1e78ff", "#ff8c00", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f")
+
+
+def hold_nan(y: np.ndarray) -> np.ndarray:
+    """Replace NaN by the last finite value before it (0 before any)."""
+    y = np.array(y, dtype=float)
+    ok = np.isfinite(y)
+    if not ok.any():
+        return np.zeros_like(y)
+    idx = np.where(ok, np.arange(len(y)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    out = y[idx]
+    out[: np.argmax(ok)] = y[np.argmax(ok)]
+    return out
+
+
+def resample(t: np.ndarray, y: np.ndarray, window: float, n: int = POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """y(t) on the grid x = linspace(−window, 0, n) relative to the last t (padded at the start)."""
+    x = np.linspace(-window, 0.0, n)
+    if len(t) == 0:
+        return x, np.zeros(n)
+    return x, np.interp(x + t[-1], t, hold_nan(y))
+
+
+def time_series(history: np.ndarray, period: float, window: float) -> dict[str, tuple[np.ndarray, ...]]:
+    """The data of every time plot over the last ``window`` [s] of telemetry rows."""
+    t = column(history, "tick") * period
+    x = np.linspace(-window, 0.0, POINTS)
+
+    def r(y):
+        return resample(t, y, window)[1]
+
+    d_mm = r(column(history, "d") * 1e3)
+    w_mm = r(column(history, "tunnel_half_width") * 1e3)
+    F, tau, a = column(history, "F_total"), column(history, "tau"), column(history, "a_hat")
+    return {
+        "d": (x, d_mm, w_mm, -w_mm),
+        "force": (x, r(F[:, 0]), r(F[:, 1])),
+        "torque": (x, r(tau[:, 0]), r(tau[:, 1])),
+        "estimates": (x, *(r(a[:, i]) for i in range(8))),
+    }
+
+
+def last_cycle_angles(history: np.ndarray, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Hip (thigh + mean pelvic tilt) and knee flexion [deg] of the last whole gait cycle, on ``grid`` [% cycle].
+
+    A cycle runs between two wraps of the gait phase of P_d (from near 1 back to near 0).
+    """
+    phase = column(history, "gait_phase")
+    ok = np.isfinite(phase)
+    idx = np.flatnonzero(ok)
+    if len(idx) < 10:
+        return None
+    p = phase[idx]
+    wraps = idx[1:][np.diff(p) < -0.5]
+    if len(wraps) < 2:
+        return None
+    a, b = wraps[-2], wraps[-1]
+    rows = history[a:b]
+    ph = column(rows, "gait_phase")
+    keep = np.isfinite(ph)
+    if keep.sum() < 10:
+        return None
+    ph, q = ph[keep] * 100.0, column(rows, "q")[keep]
+    order = np.argsort(ph)
+    tilt = normative_table()["pelvic_tilt_deg"]
+    pct = normative_table()["cycle_pct"]
+    hip = np.degrees(np.pi - q[order, 0]) + np.interp(ph[order], pct, tilt)
+    knee = np.degrees(q[order, 1])
+    return np.interp(grid, ph[order], hip), np.interp(grid, ph[order], knee)
+
+
+class PlotsPanel:
+    """One browser's plots tab."""
+
+    def __init__(self, gui, speed_group: str = "Free") -> None:
+        self.window = gui.add_dropdown("Plot window [s]", WINDOWS_S, initial_value="10")
+        empty = np.linspace(-10.0, 0.0, POINTS)
+        z = np.zeros(POINTS)
+        axis_x = uplot.Axis(label="time before now [s]")
+
+        def plot(title, labels, colors, bands=None):
+            series = (uplot.Series(label="t [s]"),) + tuple(
+                uplot.Series(label=lab, stroke=c, width=1.5) for lab, c in zip(labels, colors)
+            )
+            return gui.add_uplot(
+                data=(empty, *([z] * len(labels))), series=series, title=title, bands=bands,
+                scales={"x": uplot.Scale(time=False, range=(-10.0, 0.0))}, axes=(axis_x, uplot.Axis()), aspect=1.6,
+            )  # fmt: skip
+
+        self.plots = {
+            "d": plot("Distance d [mm] in the tunnel ±D_t", ("d [mm]", "+D_t [mm]", "−D_t [mm]"), ("#000000", "#2ca02c", "#2ca02c")),
+            "force": plot("Field force [N]", ("F_t [N]", "F_n [N]"), ("#1e78ff", "#ff8c00")),
+            "torque": plot("Joint torque [N·m]", ("τ1 hip [N·m]", "τ2 knee [N·m]"), PALETTE[2:4]),
+            "estimates": plot("Estimates â (a1–a4 [kg·m²], a5–a8 [N·m])", tuple(f"â{i + 1}" for i in range(8)), PALETTE),
+        }  # fmt: skip
+        table = normative_table(speed_group)
+        self.grid = table["cycle_pct"]
+        hip, hsd = table["hip_flexion_deg"], table["hip_flexion_sd_deg"]
+        knee, ksd = table["knee_flexion_deg"], table["knee_flexion_sd_deg"]
+        self.normative = (hip - hsd, hip + hsd, knee - ksd, knee + ksd)
+        labels = ("hip −1 SD", "hip +1 SD", "knee −1 SD", "knee +1 SD", "hip, last cycle [deg]", "knee, last cycle [deg]")
+        colors = ("#9ecae1", "#9ecae1", "#fdae6b", "#fdae6b", "#08519c", "#a63603")
+        series = (uplot.Series(label="% gait cycle"),) + tuple(
+            uplot.Series(label=lab, stroke=c, width=2.0 if "last" in lab else 1.0) for lab, c in zip(labels, colors)
+        )
+        self.gait = gui.add_uplot(
+            data=(self.grid, *self.normative, hip, knee), series=series,
+            title="Hip and knee flexion [deg] vs % gait cycle (normative mean ± 1 SD)",
+            bands=(uplot.Band(series=(2, 1), fill="rgba(158,202,225,0.3)"), uplot.Band(series=(4, 3), fill="rgba(253,174,107,0.3)")),
+            scales={"x": uplot.Scale(time=False, range=(0.0, 100.0))}, axes=(uplot.Axis(label="% gait cycle"), uplot.Axis()),
+            aspect=1.6,
+        )  # fmt: skip
+        self.gait_caption = gui.add_markdown("No whole cycle yet.")
+
+    @property
+    def window_s(self) -> float:
+        return float(self.window.value)
+
+    def show(self, series: dict[str, tuple[np.ndarray, ...]], window: float) -> None:
+        for key, handle in self.plots.items():
+            handle.data = series[key]
+            if handle.scales.get("x", {}).get("range") != (-window, 0.0):
+                handle.scales = {"x": uplot.Scale(time=False, range=(-window, 0.0))}
+
+    def show_gait(self, angles: tuple[np.ndarray, np.ndarray] | None, cycles: int) -> None:
+        if angles is None:
+            return
+        self.gait.data = (self.grid, *self.normative, *angles)
+        self.gait_caption.content = f"Last whole cycle shown; **{cycles}** cycles completed this session."
+
+
+def metrics_markdown(cycles: list, max_rows: int = 8) -> str:
+    """The metrics tab: the last cycle, the trend over the session, and the recent cycles."""
+    if not cycles:
+        return "No gait cycle completed yet."
+    last = cycles[-1]
+
+    def row(c):
+        return (
+            f"| {c.cycle} | {c.duration:.2f} | {c.rms_abs_d * 1e3:.2f} | {100 * c.fraction_in_tunnel:.0f} | "
+            f"{c.robot_positive_work_total:.1f} | {c.patient_positive_work_total:.1f} | {100 * c.assistance_ratio:.0f} |"
+        )
+
+    head = "| cycle | time [s] | RMS \\|d\\| [mm] | in tunnel [%] | robot work [J] | patient work [J] | assistance ratio [%] |\n|---|---|---|---|---|---|---|"
+    first = cycles[0]
+    trend = (
+        f"**Trend** over {len(cycles)} cycles: RMS |d| {first.rms_abs_d * 1e3:.2f} → {last.rms_abs_d * 1e3:.2f} mm, "
+        f"robot work {first.robot_positive_work_total:.1f} → {last.robot_positive_work_total:.1f} J, "
+        f"assistance ratio {100 * first.assistance_ratio:.0f} → {100 * last.assistance_ratio:.0f} %."
+    )
+    rms = [c.rms_abs_d * 1e3 for c in cycles]
+    spark = sparkline(rms)
+    return (
+        f"**Last cycle** ({last.cycle}): {last.duration:.2f} s, RMS |d| {last.rms_abs_d * 1e3:.2f} mm, "
+        f"{100 * last.fraction_in_tunnel:.0f} % in the tunnel, robot {last.robot_positive_work_total:.1f} J vs "
+        f"patient {last.patient_positive_work_total:.1f} J, assistance ratio {100 * last.assistance_ratio:.0f} %.\n\n"
+        f"{trend}\n\nRMS |d| per cycle: `{spark}`\n\n{head}\n" + "\n".join(row(c) for c in cycles[-max_rows:][::-1])
+    )
+
+
+def sparkline(values: list[float]) -> str:
+    """A text trend of ``values`` (the last 40), one block character each."""
+    blocks = "▁▂▃▄▅▆▇█"
+    v = [x for x in values[-40:] if math.isfinite(x)]
+    if not v:
+        return ""
+    lo, hi = min(v), max(v)
+    span = hi - lo or 1.0
+    return "".join(blocks[min(7, int((x - lo) / span * 7.999))] for x in v)

@@ -1,0 +1,207 @@
+"""The dashboard: a viser server in this process, the control loop in its own, a frame thread between.
+
+The frame thread reads the loop's telemetry at ``frame_hz`` (30 Hz) and moves the shared scene;
+at lower rates it refreshes the loop status (5 Hz), the plots (5 Hz) and the per-cycle metrics
+(1 Hz) of every connected browser. It never writes to the loop: edits go through ``Session``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import numpy as np
+import viser
+
+from exoffc_core.gait_path import GaitPath
+from exoffc_core.telemetry import (
+    FLAG_DISARMED,
+    FLAG_FAULT,
+    FLAG_PAUSED,
+    FLAG_RAMPING,
+    FLAG_SATURATED,
+    FLAG_STOP,
+    Telemetry,
+    column,
+)
+
+from .panels import ClientPanel
+from .plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
+from .scene import SceneView
+from .session import LoopClient, Session
+
+log = logging.getLogger(__name__)
+
+CAMERA_POSITION = (0.15, -2.6, -0.45)
+CAMERA_LOOK_AT = (0.15, 0.0, -0.45)
+"""The camera on −y looking along +y: the sagittal plane faces it, walking goes to the right."""
+
+
+class Dashboard:
+    """The viser dashboard of one loop client.
+
+    Args:
+        client: The loop client (``ProcessClient`` in ``exoffc serve``).
+        host: Address to bind (127.0.0.1 unless the operator asked otherwise).
+        port: Port (0: any free port; read ``port`` after).
+        speed_group: Normative speed group of the loop's path (for the scene and the gait plot).
+        frame_hz: Scene update rate [Hz].
+    """
+
+    def __init__(self, client: LoopClient, host: str = "127.0.0.1", port: int = 8080,
+                 speed_group: str = "Free", frame_hz: float = 30.0, rate_hz: float = 1000.0) -> None:  # fmt: skip
+        self.client, self.frame_hz, self.rate_hz = client, frame_hz, rate_hz
+        self.server = viser.ViserServer(host=host, port=port, label="exoffc", verbose=False)
+        # A public share tunnel through an outside service would expose a dashboard with no login.
+        self.server.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]
+        self.server.gui.configure_theme(
+            titlebar_content=None, control_width="large", show_share_button=False,
+            dark_mode=False, brand_color=(40, 90, 160),
+        )  # fmt: skip
+        self.server.initial_camera.position = CAMERA_POSITION
+        self.server.initial_camera.look_at = CAMERA_LOOK_AT
+        self.server.initial_camera.up = (0.0, 0.0, 1.0)
+        self.session = Session(client, rate_hz)
+        p = self.session.status["path"]
+        self.path = GaitPath.normative(p["l1"], p["l2"], speed_group=speed_group)
+        self.scene = SceneView(self.server, self.path)
+        self.panels: dict[int, ClientPanel] = {}
+        self.plots: dict[int, PlotsPanel] = {}
+        self.metrics: dict[int, viser.GuiMarkdownHandle] = {}
+        self._clients_lock = threading.Lock()
+        self._cycles: list = []
+        self.frames = 0
+        """Frames drawn since the start (the benchmark reads it)."""
+        self._stop = threading.Event()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+        self._thread = threading.Thread(target=self._frames, name="exoffc-dashboard-frames", daemon=True)
+        self._thread.start()
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.port}/"
+
+    # -- browsers ------------------------------------------------------------------------------
+    def _connect(self, client: viser.ClientHandle) -> None:
+        self.session.connect(client.client_id)
+        panel = ClientPanel(client, self.session)
+        with panel.tabs["Plots"]:
+            plots = PlotsPanel(client.gui)
+        with panel.tabs["Metrics"]:
+            metrics = client.gui.add_markdown(metrics_markdown(self._cycles))
+        with self._clients_lock:
+            self.panels[client.client_id], self.plots[client.client_id] = panel, plots
+            self.metrics[client.client_id] = metrics
+        log.info("browser %d connected (%d now)", client.client_id, len(self.panels))
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        self.session.disconnect(client.client_id)
+        with self._clients_lock:
+            for d in (self.panels, self.plots, self.metrics):
+                d.pop(client.client_id, None)
+
+    # -- the frame thread ----------------------------------------------------------------------
+    def _frames(self) -> None:
+        period = 1.0 / self.frame_hz
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self.frame()
+            except Exception:
+                log.exception("dashboard frame failed")
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -period:
+                next_t = time.monotonic()
+            self._stop.wait(max(0.0, delay))
+
+    def frame(self) -> None:
+        """One frame: the scene every time; status, plots and metrics every few frames."""
+        t = self.client.latest()
+        if t is None:
+            return
+        k = self.frames
+        self.frames += 1
+        trace = None
+        if k % 3 == 0:
+            cycle_time = self.path.length / max(self.session.status["gains"]["tangential_push"]
+                                                / self.session.status["gains"]["tangential_damping"], 0.05)  # fmt: skip
+            h = self.client.history(min(cycle_time, 10.0), stride=10)
+            trace = column(h, "foot") if len(h) else None
+        self.scene.update(t, trace)
+        if k % 6 == 0:
+            self.session.refresh()
+        with self._clients_lock:
+            panels, plots, metrics = list(self.panels.values()), list(self.plots.values()), list(self.metrics.values())
+        banner, estimates = banner_text(t, self.session.status), estimates_text(t)
+        for panel in panels:
+            panel.sync()
+            panel.show(banner, estimates)
+        if k % 6 == 3 and plots:
+            by_window: dict[float, dict] = {}
+            for plot in plots:
+                w = plot.window_s
+                if w not in by_window:
+                    h = self.client.history(w, stride=max(1, int(w * self.rate_hz / 600)))
+                    by_window[w] = time_series(h, 1.0 / self.rate_hz, w)
+                plot.show(by_window[w], w)
+        if k % 30 == 15:
+            new = self.client.query("cycles", len(self._cycles))
+            if new:
+                self._cycles.extend(new)  # type: ignore[arg-type]
+            text = metrics_markdown(self._cycles)
+            angles = last_cycle_angles(self.client.history(8.0, stride=4), plots[0].grid) if plots else None
+            for m in metrics:
+                if m.content != text:
+                    m.content = text
+            for plot in plots:
+                plot.show_gait(angles, len(self._cycles))
+
+    def close(self) -> None:
+        """Stop the frame thread and the viser server (the loop client is the caller's to close)."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.server.stop()
+
+
+def banner_text(t: Telemetry, status: dict) -> str:
+    """The status line every browser shows above its tabs."""
+    flags = int(t.flags)
+    if flags & FLAG_STOP:
+        state = f"⛔ **STOPPED (latched)**: {status.get('fault') or 'STOP'}. Reset fault, then Arm."
+    elif flags & FLAG_FAULT:
+        state = f"⚠️ **FAULT**: {status.get('fault')}. Reset fault, then Arm."
+    elif flags & FLAG_PAUSED:
+        state = "⏸ **PAUSED**"
+    elif flags & FLAG_DISARMED:
+        state = "**DISARMED**: press Arm"
+    else:
+        state = "▶ **RUNNING**"
+    extra = []
+    if flags & FLAG_SATURATED:
+        extra.append("torque limited")
+    if flags & FLAG_RAMPING:
+        extra.append("ramping")
+    d = f"{t.d * 1e3:+.1f} mm" if np.isfinite(t.d) else "—"
+    return (
+        f"{state}{' · ' + ', '.join(extra) if extra else ''}\n\n"
+        f"Session time **{t.t:.1f} s** · d {d} · tunnel ±{t.tunnel_half_width * 100:.1f} cm · "
+        f"field {100 * t.assistance:.0f} % · compensation {100 * t.compensation:.0f} %"
+    )
+
+
+def estimates_text(t: Telemetry) -> str:
+    """The 8 estimates beside the simulated truth (when there is one)."""
+    a, truth = t.a_hat, t.a_true
+    has_truth = np.all(np.isfinite(truth))
+    head = "| | â | true a (simulated) |\n|---|---|---|" if has_truth else "| | â |\n|---|---|"
+    rows = [
+        f"| a{i + 1} | {a[i]:.4g} | {truth[i]:.4g} |" if has_truth else f"| a{i + 1} | {a[i]:.4g} |" for i in range(8)
+    ]
+    return head + "\n" + "\n".join(rows)

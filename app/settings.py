@@ -1,0 +1,222 @@
+"""The dashboard's editable settings: label with unit, GUI units, and how a value becomes a loop command.
+
+One row per control. ``read`` gives the value to display from the loop's status (SI inside,
+GUI units here: cm, mm, %, degrees); ``command`` turns an edited value into a validated command or
+raises with a message naming the field. Nothing here touches viser, so the rules are tested directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import numpy as np
+from pydantic import ValidationError
+
+from exoffc_core import commands as C
+from exoffc_core.errors import InvalidParameter
+from exoffc_core.gains import AdaptationGains, FieldGains, check_sampled
+from exoffc_core.patient import PatientModel
+
+MODE_LABELS = {"adaptive": "adaptive", "known": "known model", "field_only": "field only", "none": "no assistance"}
+"""Dropdown label of each controller mode (``exoffc_core.adaptive.MODES``)."""
+MODE_BY_LABEL = {v: k for k, v in MODE_LABELS.items()}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """One editable control."""
+
+    key: str
+    label: str
+    """Shown in the GUI, with its unit."""
+    folder: str
+    kind: str
+    """"number", "slider", "dropdown" or "checkbox"."""
+    read: Callable[[dict, dict], Any]
+    """(loop status, session-local values) → displayed value (GUI units)."""
+    command: Callable[[Any, dict, dict, float], C.Command]
+    """(value, loop status, session-local values, loop rate [Hz]) → command; raises on an invalid value."""
+    bounds: tuple[float, float, float] | None = None
+    """(min, max, step) of a slider."""
+    options: tuple[str, ...] = ()
+    simulated_only: bool = False
+    hint: str = ""
+
+
+def explain(exc: Exception) -> str:
+    """A short message from a pydantic ``ValidationError`` or an ``InvalidParameter``."""
+    if isinstance(exc, ValidationError):
+        parts = []
+        for err in exc.errors():
+            where = ".".join(str(x) for x in err.get("loc", ())) or "value"
+            parts.append(f"{where}: {err.get('msg', '')}")
+        return "; ".join(parts)
+    return str(exc)
+
+
+def _number(value: Any, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InvalidParameter(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise InvalidParameter(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def gains_of(status: dict) -> FieldGains:
+    return FieldGains.model_validate(status["gains"])
+
+
+def _gain(field: str, factor: float, name: str):
+    """A gain edit: the GUI value × ``factor`` is the SI value of ``FieldGains.field``; checked at the loop rate."""
+
+    def command(value, status, local, rate_hz):
+        v = _number(value, name) * factor
+        if field == "normal_exponent":
+            if v != round(v):
+                raise InvalidParameter(f"{name} must be an odd whole number, got {value!r}")
+            v = int(round(v))
+        gains = gains_of(status).replace(**{field: v})
+        check_sampled(gains, rate_hz)
+        return C.SetGains(gains)
+
+    return command
+
+
+def _read_gain(field: str, factor: float):
+    return lambda status, local: getattr(gains_of(status), field) / factor
+
+
+def adaptation_with(status: dict, local: dict, scale: float, factors: tuple[float, ...]) -> AdaptationGains:
+    """P = scale · D^½ P₀ D^½, D = diag(factors), from the session's base P₀ (stays symmetric positive definite)."""
+    if not (np.isfinite(scale) and scale > 0):
+        raise InvalidParameter(f"adaptation gain scale must be a positive number, got {scale!r}")
+    f = np.asarray(factors, dtype=float)
+    if f.shape != (8,) or not np.all(np.isfinite(f)) or np.any(f <= 0):
+        raise InvalidParameter("adaptation factors must be 8 positive numbers")
+    base = np.asarray(local["base_P"])
+    root = np.sqrt(f)
+    P = scale * (root[:, None] * base * root[None, :])
+    return AdaptationGains.model_validate({**gains_of(status).adaptation.model_dump(), "gain": P.tolist()})
+
+
+def _p_scale_command(value, status, local, rate_hz):
+    scale = _number(value, "Adaptation gain scale")
+    if not (1e-3 <= scale <= 1e3):
+        raise InvalidParameter(f"Adaptation gain scale must be in [0.001, 1000], got {scale}")
+    return C.SetGains(gains_of(status).replace(adaptation=adaptation_with(status, local, scale, local["P_factors"])))
+
+
+def _p_factor(i: int):
+    def command(value, status, local, rate_hz):
+        f = _number(value, f"factor a{i + 1}")
+        if not (1e-3 <= f <= 1e3):
+            raise InvalidParameter(f"factor a{i + 1} must be in [0.001, 1000], got {f}")
+        factors = list(local["P_factors"])
+        factors[i] = f
+        adaptation = adaptation_with(status, local, local["P_scale"], tuple(factors))
+        return C.SetGains(gains_of(status).replace(adaptation=adaptation))
+
+    return command
+
+
+def _patient(field: str, factor: float, name: str):
+    def command(value, status, local, rate_hz):
+        if status.get("patient") is None:
+            raise InvalidParameter("the patient settings apply to the simulated leg only")
+        v = _number(value, name) * factor
+        current = dict(status["patient"])
+        if field == "spasticity":
+            current["spasticity"] = (v, v)
+        else:
+            current[field] = v
+        return C.SetPatient(PatientModel.model_validate(current))
+
+    return command
+
+
+def _read_patient(field: str, factor: float):
+    def read(status, local):
+        p = status.get("patient")
+        if p is None:
+            return 0.0
+        v = p[field][1] if field == "spasticity" else p[field]
+        return v / factor
+
+    return read
+
+
+def _level(cls, name: str):
+    def command(value, status, local, rate_hz):
+        pct = _number(value, name)
+        if not (0.0 <= pct <= 100.0):
+            raise InvalidParameter(f"{name} must be in [0, 100] %, got {pct}")
+        return cls(pct / 100.0)
+
+    return command
+
+
+def _mode_command(value, status, local, rate_hz):
+    if value not in MODE_BY_LABEL:
+        raise InvalidParameter(f"mode must be one of {tuple(MODE_BY_LABEL)}, got {value!r}")
+    return C.SetMode(MODE_BY_LABEL[value])
+
+
+def _speed_command(value, status, local, rate_hz):
+    return C.SetSpeedFactor(_number(value, "Speed factor"))
+
+
+def _freeze_command(value, status, local, rate_hz):
+    return C.FreezeAdaptation() if bool(value) else C.UnfreezeAdaptation()
+
+
+SETTINGS: tuple[Setting, ...] = (
+    Setting("speed", "Speed factor [× real time]", "Session", "number",
+            lambda s, l: s["speed_factor"], _speed_command, simulated_only=True),
+    Setting("mode", "Mode", "Session", "dropdown",
+            lambda s, l: MODE_LABELS[s["mode"]], _mode_command, options=tuple(MODE_LABELS.values())),
+    Setting("assistance", "Field assistance level [%]", "Assistance", "slider",
+            lambda s, l: round(100.0 * s["assistance"], 6), _level(C.SetAssistance, "Field assistance level"),
+            bounds=(0.0, 100.0, 1.0), hint="scales the force field F_total"),
+    Setting("compensation", "Model compensation level [%]", "Assistance", "slider",
+            lambda s, l: round(100.0 * s["compensation"], 6), _level(C.SetCompensation, "Model compensation level"),
+            bounds=(0.0, 100.0, 1.0), hint="scales the learned compensation Y â"),
+    Setting("D_t", "Tunnel half-width D_t [cm]", "Assistance", "number",
+            _read_gain("tunnel_half_width", 0.01), _gain("tunnel_half_width", 0.01, "Tunnel half-width D_t")),
+    Setting("K_ft", "Tangential push K_ft [N]", "Assistance", "number",
+            _read_gain("tangential_push", 1.0), _gain("tangential_push", 1.0, "K_ft")),
+    Setting("K_dt", "Tangential damping K_dt [N·s/m]", "Assistance", "number",
+            _read_gain("tangential_damping", 1.0), _gain("tangential_damping", 1.0, "K_dt")),
+    Setting("K_dn", "Normal damping K_dn [N·s/m]", "Assistance", "number",
+            _read_gain("normal_damping", 1.0), _gain("normal_damping", 1.0, "K_dn")),
+    Setting("D_n", "Normal scale D_n [mm]", "Assistance", "number",
+            _read_gain("normal_scale", 0.001), _gain("normal_scale", 0.001, "D_n")),
+    Setting("n", "Normal exponent n [odd]", "Assistance", "number",
+            _read_gain("normal_exponent", 1.0), _gain("normal_exponent", 1.0, "n")),
+    Setting("P_scale", "Adaptation gain scale [×]", "Adaptation", "number",
+            lambda s, l: l["P_scale"], _p_scale_command),
+    *(
+        Setting(f"P_factor_{i + 1}", f"P factor a{i + 1} [×]", "Adaptation", "number",
+                (lambda i: lambda s, l: l["P_factors"][i])(i), _p_factor(i))
+        for i in range(8)
+    ),
+    Setting("freeze", "Freeze adaptation", "Adaptation", "checkbox", lambda s, l: bool(s["frozen"]), _freeze_command),
+    Setting("effort", "Patient effort [%]", "Patient", "slider",
+            _read_patient("effort", 0.01), _patient("effort", 0.01, "Patient effort"),
+            bounds=(0.0, 100.0, 1.0), simulated_only=True),
+    Setting("knee_strength", "Knee flexion strength [%]", "Patient", "slider",
+            _read_patient("knee_flexion_strength", 0.01), _patient("knee_flexion_strength", 0.01, "Knee flexion strength"),
+            bounds=(0.0, 100.0, 1.0), simulated_only=True),
+    Setting("hip_strength", "Hip flexion strength [%]", "Patient", "slider",
+            _read_patient("hip_flexion_strength", 0.01), _patient("hip_flexion_strength", 0.01, "Hip flexion strength"),
+            bounds=(0.0, 100.0, 1.0), simulated_only=True),
+    Setting("spasticity", "Spasticity, hip and knee [N·m·s/rad]", "Patient", "number",
+            _read_patient("spasticity", 1.0), _patient("spasticity", 1.0, "Spasticity"), simulated_only=True,
+            hint="resists joint speeds above the threshold"),
+    Setting("tremor", "Tremor amplitude [N·m]", "Patient", "number",
+            _read_patient("tremor_amplitude", 1.0), _patient("tremor_amplitude", 1.0, "Tremor amplitude"),
+            simulated_only=True),
+)  # fmt: skip
+BY_KEY = {s.key: s for s in SETTINGS}

@@ -1,0 +1,243 @@
+"""The dashboard in a real browser: Debian's Chromium, headless, driven by Playwright.
+
+One session for the module: the control loop in its own process (``ProcessClient``, as
+``exoffc serve`` runs it), the viser dashboard in this process on a free loopback port, and two
+browser pages: the first to connect holds control, the second watches. The tests run in order
+and each says what it checks. A screenshot of the first page is saved under ``build/screenshots``.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from playwright.sync_api import Page, expect, sync_playwright
+
+from app.server import Dashboard
+from exoffc_core.loop_process import LoopConfig, ProcessClient
+from exoffc_core.telemetry import FLAG_STOP
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]  # fmt: skip
+SCREENSHOTS = Path(__file__).resolve().parents[2] / "build" / "screenshots"
+LABELS = (
+    "Speed factor [× real time]", "Mode", "Field assistance level [%]", "Model compensation level [%]",
+    "Tunnel half-width D_t [cm]", "Tangential push K_ft [N]", "Tangential damping K_dt [N·s/m]",
+    "Normal damping K_dn [N·s/m]", "Normal scale D_n [mm]", "Normal exponent n [odd]",
+    "Adaptation gain scale [×]", "Freeze adaptation", "Patient effort [%]", "Knee flexion strength [%]",
+    "Push size [N]",
+)  # fmt: skip
+TAB_OF = {
+    "Speed factor [× real time]": "Session", "Mode": "Session", "Adaptation gain scale [×]": "Adaptation",
+    "Freeze adaptation": "Adaptation", "Patient effort [%]": "Patient", "Knee flexion strength [%]": "Patient",
+    "Push size [N]": "Patient",
+}  # fmt: skip
+
+
+def wait_until(predicate, what: str, timeout: float = 20.0, every: float = 0.1):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(every)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def session():
+    client = ProcessClient(LoopConfig(history_seconds=20.0))
+    dashboard = Dashboard(client, host="127.0.0.1", port=0)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        try:
+            yield {"client": client, "dashboard": dashboard, "browser": browser, "pages": {}}
+        finally:
+            browser.close()
+            dashboard.close()
+            client.close()
+
+
+def open_page(session, name: str) -> Page:
+    page = session["browser"].new_context(viewport={"width": 1100, "height": 700}).new_page()
+    page.goto(f"http://127.0.0.1:{session['dashboard'].port}/")
+    page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=60_000)
+    expect(page.get_by_role("button", name="STOP")).to_be_visible(timeout=60_000)
+    session["pages"][name] = page
+    return page
+
+
+def click_tab(page: Page, name: str) -> None:
+    # viser's dock tabs are draggable; a synthetic pointer sequence selects one without a drag.
+    tab = page.get_by_role("tab", name=name)
+    for event in ("pointerdown", "mousedown", "pointerup", "mouseup", "click"):
+        tab.dispatch_event(event)
+    expect(tab).to_have_attribute("aria-selected", "true", timeout=10_000)
+
+
+def gui_label(page: Page, label: str):
+    return page.locator("label", has_text=re.compile(rf"^\s*{re.escape(label)}\s*$")).first
+
+
+def gui_input(page: Page, label: str):
+    """The <input> in the same GUI row as ``label``."""
+    return (
+        gui_label(page, label)
+        .locator("xpath=ancestor::div[contains(@class, 'Flex-root')][1]")
+        .locator("input:not([type='hidden'])")
+        .first
+    )
+
+
+def type_into(page: Page, label: str, text: str) -> None:
+    box = gui_input(page, label)
+    box.click()
+    box.press("Control+a")
+    box.fill(text)
+    box.press("Enter")
+
+
+def status(session) -> dict:
+    return session["client"].query("status")  # type: ignore[return-value]
+
+
+def session_time(page: Page) -> float:
+    m = re.search(r"Session time ([0-9.]+) s", page.locator("body").inner_text())
+    assert m, "the banner shows the session time"
+    return float(m.group(1))
+
+
+# -- the tests, in order ----------------------------------------------------------------------
+
+
+def test_page_loads_scene_renders_and_controls_exist(session) -> None:
+    page = open_page(session, "holder")
+    draw_calls = wait_until(
+        lambda: page.evaluate("() => window.__viserTestpoints?.rendererInfo?.render?.calls ?? 0"), "WebGL draw calls"
+    )
+    assert draw_calls > 0
+    nodes = page.evaluate("() => Object.keys(window.__viserMutable.nodeRefFromName)")
+    for name in ("/leg/thigh", "/leg/shank", "/leg/foot", "/path", "/tunnel/band", "/tunnel/inner", "/tunnel/outer",
+                 "/closest_point", "/forces/F_t", "/forces/F_n", "/forces/F", "/trace"):  # fmt: skip
+        assert name in nodes, f"scene node {name} exists in the page"
+    assert page.get_by_text("You hold control").is_visible()
+    for tab in ("Session", "Assistance", "Adaptation", "Patient"):
+        click_tab(page, tab)
+        for label in (x for x in LABELS if TAB_OF.get(x, "Assistance") == tab):
+            expect(gui_label(page, label)).to_be_visible(timeout=10_000)
+    click_tab(page, "Assistance")
+    expect(page.get_by_text("Free speed c = K_ft / K_dt")).to_be_visible()
+    click_tab(page, "Plots")
+    wait_until(lambda: page.evaluate("() => Object.keys(window.__viserTestpoints?.uplots ?? {}).length") >= 5, "5 plots")
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    click_tab(page, "Assistance")
+    page.screenshot(path=str(SCREENSHOTS / "dashboard.png"))
+
+
+def test_tunnel_half_width_typed_in_the_browser_reaches_the_loop_and_the_scene(session) -> None:
+    page = session["pages"]["holder"]
+    click_tab(page, "Assistance")
+    type_into(page, "Tunnel half-width D_t [cm]", "2.5")
+    wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.025), "D_t in the loop")
+    # The field reaches the new width over its 1 s ramp; the drawn tunnel follows what the field uses.
+    wait_until(lambda: session["client"].latest().tunnel_half_width == pytest.approx(0.025), "D_t in force", 10.0)
+    path = session["dashboard"].path
+
+    def band_at_new_width():
+        v = page.evaluate(
+            """() => { let out = null; window.__viserMutable.nodeRefFromName['/tunnel/band'].traverse(c => {
+                 if (!out && c.geometry?.attributes?.position) out = Array.from(c.geometry.attributes.position.array); });
+               return out; }"""
+        )
+        planar = np.asarray(v, dtype=float).reshape(-1, 3)[:, [0, 2]]  # the sagittal plane is world x–z
+        inner, outer = planar[0::2], planar[1::2]
+        half = 0.5 * np.linalg.norm(inner - outer, axis=1)
+        return np.all(np.abs(half - 0.025) <= 0.001) and (inner, outer)
+
+    inner, outer = wait_until(band_at_new_width, "the drawn tunnel at ±2.5 cm", 10.0)
+    # Each pair of band vertices straddles the path: its midpoint is on the path, each wall at d = ±D_t
+    # along the normal there (the inner wall is not at distance D_t from the whole path where the
+    # path turns tighter than D_t: there, the nearest path point is another one).
+    mid = 0.5 * (inner + outer)
+    on_path = np.array([abs(path.project(m).d) for m in mid])
+    assert np.all(on_path <= 0.001), f"band midpoints off the path by up to {on_path.max() * 1e3:.2f} mm"
+    d_inner = np.array([path.project(p).d for p in inner[::10]])
+    assert np.median(d_inner) == pytest.approx(0.025, abs=0.001), "inner wall inside the loop, d = +D_t"
+
+
+def test_pause_stops_and_start_resumes_the_displayed_session_time(session) -> None:
+    page = session["pages"]["holder"]
+    click_tab(page, "Session")
+    page.get_by_role("button", name="Pause").click()
+    wait_until(lambda: status(session)["paused"], "paused in the loop")
+    expect(page.get_by_text("PAUSED", exact=False).first).to_be_visible(timeout=10_000)
+    t1 = session_time(page)
+    time.sleep(1.5)
+    assert session_time(page) == t1, "paused: the session time holds"
+    page.get_by_role("button", name="Start").click()
+    wait_until(lambda: session_time(page) > t1 + 0.5, "the session time advancing again", 10.0)
+
+
+def test_an_invalid_value_is_refused_and_the_previous_value_restored(session) -> None:
+    page = session["pages"]["holder"]
+    click_tab(page, "Assistance")
+    before = status(session)["gains"]["tangential_damping"]
+    type_into(page, "Tangential damping K_dt [N·s/m]", "0")
+    expect(page.get_by_text("Refused").first).to_be_visible(timeout=10_000)
+    expect(gui_input(page, "Tangential damping K_dt [N·s/m]")).to_have_value(re.compile(rf"^{before:g}(\.0*)?$"), timeout=10_000)
+    assert status(session)["gains"]["tangential_damping"] == before
+
+
+def test_a_second_browser_sees_the_same_state_and_cannot_change_gains(session) -> None:
+    holder = session["pages"]["holder"]
+    viewer = open_page(session, "viewer")
+    expect(viewer.get_by_text("Read-only").first).to_be_visible(timeout=10_000)
+    click_tab(viewer, "Assistance")
+    box = gui_input(viewer, "Tunnel half-width D_t [cm]")
+    expect(box).to_have_value(re.compile(r"^2\.5"), timeout=10_000)
+    expect(box).to_be_disabled()
+    # An attempt anyway (the input re-enabled by hand in the page): nothing changes anywhere else.
+    box.evaluate("e => { e.disabled = false; e.removeAttribute('disabled'); }")
+    box.fill("4")
+    box.press("Enter")
+    time.sleep(1.0)
+    assert status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.025), "the loop's value is unchanged"
+    click_tab(holder, "Assistance")
+    expect(gui_input(holder, "Tunnel half-width D_t [cm]")).to_have_value(re.compile(r"^2\.5"))
+
+
+def test_stop_from_the_viewer_zeroes_torque_and_latches_until_reset_and_arm(session) -> None:
+    holder, viewer = session["pages"]["holder"], session["pages"]["viewer"]
+    client = session["client"]
+    viewer.get_by_role("button", name="STOP").click()
+    t = wait_until(lambda: (x := client.latest()).flag(FLAG_STOP) and x, "STOP in the loop", 5.0)
+    assert np.all(t.tau == 0.0) and np.all(t.tau_cmd == 0.0)
+    for page in (holder, viewer):
+        expect(page.get_by_text("STOPPED (latched)").first).to_be_visible(timeout=10_000)
+    time.sleep(1.0)
+    rows = client.history(0.8)
+    assert np.all(rows[:, 0] == rows[:, 0]) and np.all(client.latest().tau == 0.0), "still zero: latched"
+    assert status(session)["fault"].startswith("STOP pressed by client-")
+    # Only the holder can reset and arm; then torque comes back.
+    click_tab(holder, "Session")
+    holder.get_by_role("button", name="Reset fault").click()
+    wait_until(lambda: not status(session)["stop_latched"], "STOP cleared")
+    assert np.all(client.latest().tau == 0.0), "cleared but not armed: still no torque"
+    holder.get_by_role("button", name="Arm").click()
+    wait_until(lambda: np.any(client.latest().tau != 0.0), "torque after Arm", 10.0)
+
+
+def test_the_viewer_takes_control_explicitly(session) -> None:
+    holder, viewer = session["pages"]["holder"], session["pages"]["viewer"]
+    viewer.get_by_role("button", name="Take control").click()
+    expect(viewer.get_by_text("You hold control").first).to_be_visible(timeout=10_000)
+    expect(holder.get_by_text("Read-only").first).to_be_visible(timeout=10_000)
+    click_tab(viewer, "Assistance")
+    type_into(viewer, "Tunnel half-width D_t [cm]", "3")
+    wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.03), "D_t from the new holder")
+    transfers = session["dashboard"].session.transfers
+    assert [t.how for t in transfers][-1] == "taken"
