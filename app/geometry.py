@@ -47,27 +47,54 @@ def segment_pose(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float, np.nd
 
 @dataclasses.dataclass(frozen=True)
 class PathDrawing:
-    """The desired path sampled for drawing, with its unit normals (frame 0)."""
+    """The desired path sampled for drawing, with its unit normals and how far each side reaches (frame 0)."""
 
     points: np.ndarray
     """Path points [m], shape (N, 2) (closed: the last joins the first)."""
     normals: np.ndarray
     """Unit normals n̂ at those points, shape (N, 2)."""
+    reach: np.ndarray
+    """[m], shape (N, 2): how far along +n̂ (inside the loop) and −n̂ a point still projects back onto this
+    path point. Past it (beyond the centre of a turn tighter than D_t, or nearer another stretch of the
+    path) the nearest path point is another one, so the region |d| ≤ D_t ends there."""
 
     @classmethod
-    def of(cls, path: GaitPath, n: int = 400) -> PathDrawing:
+    def of(cls, path: GaitPath, n: int = 400, max_reach: float = 0.5) -> PathDrawing:
         s = np.linspace(0.0, path.length, n, endpoint=False)
         pts, nrm = [], []
         for si in s:
             pr = path.project(path.point(si))
             pts.append(pr.point)
             nrm.append(pr.n)
-        return cls(np.array(pts), np.array(nrm))
+        points, normals = np.array(pts), np.array(nrm)
+        reach = np.array([[_reach(path, p, sign * nv, max_reach) for sign in (1.0, -1.0)] for p, nv in zip(points, normals)])
+        return cls(points, normals, reach)
+
+
+def _reach(path: GaitPath, point: np.ndarray, direction: np.ndarray, limit: float, tol: float = 2e-4) -> float:
+    """The largest r ≤ ``limit`` with |d(point + r·direction)| = r (to ``tol``), by bisection [m]."""
+
+    def ok(r: float) -> bool:
+        return abs(abs(path.project(point + r * direction).d) - r) <= tol
+
+    if ok(limit):
+        return limit
+    lo, hi = 0.0, limit
+    for _ in range(13):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
 
 
 def tunnel_walls(drawing: PathDrawing, half_width: float) -> tuple[np.ndarray, np.ndarray]:
-    """The two walls at ±D_t along the normals, each shape (N, 2) [m]: (inner d = +D_t, outer d = −D_t)."""
-    return drawing.points + half_width * drawing.normals, drawing.points - half_width * drawing.normals
+    """The two walls of the region |d| ≤ D_t, each shape (N, 2) [m]: (inner, d = +D_t; outer, d = −D_t).
+
+    Each wall point is offset by D_t along ±n̂, or less where that side of the path reaches less far
+    (``PathDrawing.reach``): there the wall is where the region ends.
+    """
+    inner = np.minimum(half_width, drawing.reach[:, 0])[:, None]
+    outer = np.minimum(half_width, drawing.reach[:, 1])[:, None]
+    return drawing.points + inner * drawing.normals, drawing.points - outer * drawing.normals
 
 
 def tunnel_band(drawing: PathDrawing, half_width: float, lift: float = -0.002) -> tuple[np.ndarray, np.ndarray]:
@@ -107,6 +134,10 @@ class Arrows:
 
 ARROW_COLORS = {"F_t": (30, 120, 255), "F_n": (255, 140, 0), "F": (200, 0, 160)}
 """Tangential push blue, normal pull orange, total task force magenta."""
+ARROW_LEGEND = (
+    f"Arrows at the foot: **F_t** blue, **F_n** orange, total **F** magenta; "
+    f"{FORCE_SCALE_N_PER_M / 100:.0f} N per cm, hidden below {MIN_ARROW_FORCE:.0f} N. Grey ghost: the desired pose now."
+)
 
 
 def force_arrows(

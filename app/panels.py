@@ -12,6 +12,7 @@ import math
 
 import viser
 
+from .geometry import ARROW_LEGEND
 from .session import Outcome, Session
 from .settings import SETTINGS
 
@@ -35,6 +36,7 @@ class ClientPanel:
                                    hint="Zero torque now, latched (every browser can press it)")  # fmt: skip
         self.stop.on_click(lambda e: self._stop(e))
         self.banner = gui.add_markdown("")
+        gui.add_markdown(ARROW_LEGEND)
         self.role = gui.add_markdown("")
         self.take = gui.add_button("Take control", icon=viser.Icon.LOCK_OPEN)
         self.take.on_click(lambda e: self._report(session.take_control(self.id), "Take control", ok_note=True))

@@ -23,7 +23,7 @@ PALETTE = ("#1e78ff", "#ff8c00", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e
 
 
 def hold_nan(y: np.ndarray) -> np.ndarray:
-    """Replace NaN by the last finite value before it (0 before any)."""
+    """Replace NaN by the last finite value before it (leading NaN: the first finite value; all NaN: 0)."""
     y = np.array(y, dtype=float)
     ok = np.isfinite(y)
     if not ok.any():
@@ -62,7 +62,9 @@ def time_series(history: np.ndarray, period: float, window: float) -> dict[str, 
     }
 
 
-def last_cycle_angles(history: np.ndarray, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+def last_cycle_angles(
+    history: np.ndarray, grid: np.ndarray, speed_group: str = "Free"
+) -> tuple[np.ndarray, np.ndarray] | None:
     """Hip (thigh + mean pelvic tilt) and knee flexion [deg] of the last whole gait cycle, on ``grid`` [% cycle].
 
     A cycle runs between two wraps of the gait phase of P_d (from near 1 back to near 0).
@@ -74,18 +76,23 @@ def last_cycle_angles(history: np.ndarray, grid: np.ndarray) -> tuple[np.ndarray
         return None
     p = phase[idx]
     wraps = idx[1:][np.diff(p) < -0.5]
-    if len(wraps) < 2:
+    # The newest stretch between two wraps that covers the cycle (a glitch of the phase near heel
+    # strike makes a short stretch that does not: skip it).
+    for a, b in zip(wraps[-2::-1], wraps[:0:-1]):
+        rows = history[a:b]
+        ph = column(rows, "gait_phase")
+        keep = np.isfinite(ph)
+        if keep.sum() < 10:
+            continue
+        ph, q = ph[keep] * 100.0, column(rows, "q")[keep]
+        order = np.argsort(ph)
+        gaps = np.diff(np.concatenate([ph[order], [ph[order][0] + 100.0]]))
+        if gaps.max() <= 50.0:  # a pause leaves a gap; a glitch leaves almost the whole cycle empty
+            break
+    else:
         return None
-    a, b = wraps[-2], wraps[-1]
-    rows = history[a:b]
-    ph = column(rows, "gait_phase")
-    keep = np.isfinite(ph)
-    if keep.sum() < 10:
-        return None
-    ph, q = ph[keep] * 100.0, column(rows, "q")[keep]
-    order = np.argsort(ph)
-    tilt = normative_table()["pelvic_tilt_deg"]
-    pct = normative_table()["cycle_pct"]
+    table = normative_table(speed_group)
+    tilt, pct = table["pelvic_tilt_deg"], table["cycle_pct"]
     hip = np.degrees(np.pi - q[order, 0]) + np.interp(ph[order], pct, tilt)
     knee = np.degrees(q[order, 1])
     return np.interp(grid, ph[order], hip), np.interp(grid, ph[order], knee)
@@ -95,6 +102,7 @@ class PlotsPanel:
     """One browser's plots tab."""
 
     def __init__(self, gui, speed_group: str = "Free") -> None:
+        self.speed_group = speed_group
         self.window = gui.add_dropdown("Plot window [s]", WINDOWS_S, initial_value="10")
         empty = np.linspace(-10.0, 0.0, POINTS)
         z = np.zeros(POINTS)

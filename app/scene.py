@@ -16,7 +16,6 @@ from exoffc_core.telemetry import FLAG_DISARMED, FLAG_FAULT, FLAG_PAUSED, FLAG_S
 
 from .geometry import (
     ARROW_COLORS,
-    FORCE_SCALE_N_PER_M,
     PathDrawing,
     desired_pose,
     fading_trace,
@@ -71,9 +70,6 @@ class SceneView:
         }  # fmt: skip
         self.trace = sc.add_line_segments("/trace", np.zeros((1, 2, 3)), (20, 20, 20), thickness=0.003, visible=False)
         self.label = sc.add_label("/status_label", "", position=(0.0, 0.0, 0.18))
-        self.legend = (
-            f"Arrows: F_t blue, F_n orange, total F magenta; {FORCE_SCALE_N_PER_M / 100:.0f} N per cm"
-        )
         self.set_tunnel(0.05)
 
     def set_tunnel(self, half_width: float) -> None:

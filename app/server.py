@@ -33,8 +33,8 @@ from .session import LoopClient, Session
 
 log = logging.getLogger(__name__)
 
-CAMERA_POSITION = (0.15, -2.6, -0.45)
-CAMERA_LOOK_AT = (0.15, 0.0, -0.45)
+CAMERA_POSITION = (0.12, -1.7, -0.45)
+CAMERA_LOOK_AT = (0.12, 0.0, -0.45)
 """The camera on −y looking along +y: the sagittal plane faces it, walking goes to the right."""
 
 
@@ -51,7 +51,7 @@ class Dashboard:
 
     def __init__(self, client: LoopClient, host: str = "127.0.0.1", port: int = 8080,
                  speed_group: str = "Free", frame_hz: float = 30.0, rate_hz: float = 1000.0) -> None:  # fmt: skip
-        self.client, self.frame_hz, self.rate_hz = client, frame_hz, rate_hz
+        self.client, self.frame_hz, self.rate_hz, self.speed_group = client, frame_hz, rate_hz, speed_group
         self.server = viser.ViserServer(host=host, port=port, label="exoffc", verbose=False)
         # A public share tunnel through an outside service would expose a dashboard with no login.
         self.server.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]
@@ -92,7 +92,7 @@ class Dashboard:
         self.session.connect(client.client_id)
         panel = ClientPanel(client, self.session)
         with panel.tabs["Plots"]:
-            plots = PlotsPanel(client.gui)
+            plots = PlotsPanel(client.gui, self.speed_group)
         with panel.tabs["Metrics"]:
             metrics = client.gui.add_markdown(metrics_markdown(self._cycles))
         with self._clients_lock:
@@ -156,7 +156,7 @@ class Dashboard:
             if new:
                 self._cycles.extend(new)  # type: ignore[arg-type]
             text = metrics_markdown(self._cycles)
-            angles = last_cycle_angles(self.client.history(8.0, stride=4), plots[0].grid) if plots else None
+            angles = last_cycle_angles(self.client.history(8.0, stride=4), plots[0].grid, self.speed_group) if plots else None
             for m in metrics:
                 if m.content != text:
                     m.content = text

@@ -156,8 +156,8 @@ class Session:
                 return Outcome(False, "read-only: take control first")
             try:
                 command = self._action(action, kw)
-            except (InvalidParameter, ExoffcError, ValueError) as exc:
-                return Outcome(False, str(exc))
+            except (InvalidParameter, ExoffcError, ValueError, KeyError, TypeError) as exc:
+                return Outcome(False, f"{action}: {exc}")
             return self._send(dataclasses.replace(command, sender=f"client-{client_id}"))
 
     def stop(self, client_id: int | None) -> Outcome:

@@ -1,6 +1,6 @@
 """Dashboard benchmark: the 1 kHz loop in its own process beside the viser dashboard and its clients.
 
-Run: ``python benchmarks/bench_dashboard.py [--seconds 30] [--browser]``.
+Run: ``python benchmarks/bench_dashboard.py [--seconds 30] [--browser] [--quiet-wait S]``.
 
 Each scenario builds what ``exoffc serve`` builds, in this process: a ``ProcessClient`` (the loop
 at 1 kHz in a spawned process, SCHED_FIFO 50 when allowed, default gains) and a ``Dashboard`` on
@@ -33,7 +33,10 @@ After the clients are registered and a warm-up of ``WARMUP_S``, the measurement 
   processes, and of the busiest other processes on the machine (not this benchmark's), since
   they share the cores.
 
-Figures are reported, never asserted.
+The cores are shared: the report also gives the whole machine's CPU use and the run-queue wait of
+the frame and loop threads (``/proc/.../schedstat``), and warns when other processes were busy.
+``--quiet-wait S`` waits up to S s before each scenario for the machine to be idle. Figures are
+reported, never asserted.
 """
 
 from __future__ import annotations
@@ -122,6 +125,38 @@ def thread_cpus(pid: int) -> dict[int, float]:
         if s is not None:
             out[int(tid)] = s[1]
     return out
+
+
+def schedstat(pid: int, tid: int) -> tuple[float, float]:
+    """(time on a CPU, time waiting on a run queue) [s] of one thread (/proc/<pid>/task/<tid>/schedstat)."""
+    try:
+        with open(f"/proc/{pid}/task/{tid}/schedstat") as f:
+            run, wait, _ = f.read().split()
+        return int(run) / 1e9, int(wait) / 1e9
+    except (OSError, ValueError):
+        return np.nan, np.nan
+
+
+def machine_cpu() -> tuple[float, float]:
+    """(busy, steal) CPU time [s] of the whole machine, all cores (/proc/stat)."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return (sum(v[:8]) - v[3] - v[4] - v[7]) / CLK_TCK, v[7] / CLK_TCK
+
+
+def wait_quiet(limit_s: float, busy_pct: float = 25.0, probe_s: float = 2.0) -> str:
+    """Wait up to ``limit_s`` for the machine to be quiet (all cores busy < ``busy_pct`` % of one core)."""
+    if limit_s <= 0:
+        return ""
+    deadline = time.monotonic() + limit_s
+    while True:
+        b0 = machine_cpu()[0]
+        time.sleep(probe_s)
+        busy = 100.0 * (machine_cpu()[0] - b0) / probe_s
+        if busy < busy_pct:
+            return f"machine quiet before the start ({busy:.0f} % of a core busy)"
+        if time.monotonic() > deadline:
+            return f"machine NOT quiet after waiting {limit_s:g} s ({busy:.0f} % of a core busy): started anyway"
 
 
 def descendants(procs: dict[int, tuple[int, float]], root: int) -> set[int]:
@@ -235,7 +270,8 @@ def run_ws_clients(port: int, n: int) -> None:
     async def main() -> None:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
-        threading.Thread(target=lambda: (sys.stdin.readline(), loop.call_soon_threadsafe(stop.set)), daemon=True).start()
+        on_stop = lambda: (sys.stdin.readline(), loop.call_soon_threadsafe(stop.set))  # noqa: E731
+        threading.Thread(target=on_stop, daemon=True).start()
         await asyncio.gather(*(one(r, stop) for r in records))
 
     asyncio.run(main())
@@ -300,13 +336,14 @@ def _realtime(pid: int) -> str:
     return "SCHED_FIFO granted" if os.SCHED_FIFO in policies else "normal priority (SCHED_FIFO refused)"
 
 
-def scenario(title: str, kind: str, n: int, seconds: float) -> dict:
+def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 0.0) -> dict:
     from app.server import Dashboard
     from exoffc_core.gains import FieldGains
     from exoffc_core.loop_process import LoopConfig, ProcessClient
     from exoffc_core.telemetry import column
 
-    print(f"-- {title}: starting", flush=True)
+    quiet = wait_quiet(quiet_wait)
+    print(f"-- {title}: starting{'; ' + quiet if quiet else ''}", flush=True)
     me = os.getpid()
     client = ProcessClient(LoopConfig(gains=FieldGains.named("default")))
     dash = Dashboard(client, host="127.0.0.1", port=0)
@@ -331,6 +368,8 @@ def scenario(title: str, kind: str, n: int, seconds: float) -> dict:
 
         frame_tid = dash._thread.native_id  # private, but this is a benchmark
         viser_tid = dash.server._websock_server._server_thread.native_id  # the asyncio event loop thread
+        loop_tid = max(thread_cpus(loop_pid).items(), key=lambda kv: kv[1])[0]  # the busiest: the loop thread
+        q0 = schedstat(me, frame_tid), schedstat(loop_pid, loop_tid), machine_cpu()
         p0, g0, l0, s0 = processes(), thread_cpus(me), thread_cpus(loop_pid), tcp_bytes_sent(port)
         w0, f0, m0 = time.monotonic(), dash.frames, time.perf_counter()
         chunks, last_tick, dropped = [], -1.0, 0
@@ -347,6 +386,7 @@ def scenario(title: str, kind: str, n: int, seconds: float) -> dict:
                 break
             time.sleep(min(READ_EVERY_S, max(0.0, seconds - (time.monotonic() - w0))))
         p1, g1, l1, s1 = processes(), thread_cpus(me), thread_cpus(loop_pid), tcp_bytes_sent(port)
+        q1 = schedstat(me, frame_tid), schedstat(loop_pid, loop_tid), machine_cpu()
         cmd = {p: _cmdline(p) for p in p1}  # now: the browser's processes are gone by the time we report
         w1, f1, m1 = time.monotonic(), dash.frames, time.perf_counter()
         realtime = _realtime(loop_pid)
@@ -362,7 +402,7 @@ def scenario(title: str, kind: str, n: int, seconds: float) -> dict:
     wall = w1 - w0
     pct = lambda cpu: 100.0 * cpu / wall  # noqa: E731
 
-    r: dict = {"title": title, "kind": kind, "n": n, "wall": wall, "realtime": realtime}
+    r: dict = {"title": title, "kind": kind, "n": n, "wall": wall, "realtime": realtime, "quiet": quiet}
     # loop
     ticks = np.concatenate(chunks) if chunks else np.empty((0, 0))
     err = column(ticks, "period_error")
@@ -396,8 +436,10 @@ def scenario(title: str, kind: str, n: int, seconds: float) -> dict:
                 acc[0], acc[1] = acc[0] + k, acc[1] + b
         first = sum(x[1] for x in c["rows"] if c["connected"] and x[0] < c["connected"] + 2.0)
         tcp = s1.get(c["local_port"], np.nan) - s0.get(c["local_port"], np.nan) if c["local_port"] else np.nan
-        r["clients"].append({"Bps": sum(x[1] for x in rows) / wall, "mps": len(rows) / wall, "first2s": first,
-                             "types": {t: (k / wall, b / wall) for t, (k, b) in types.items()}, "tcp_Bps": tcp / wall})  # fmt: skip
+        r["clients"].append({
+            "Bps": sum(x[1] for x in rows) / wall, "mps": len(rows) / wall, "first2s": first, "tcp_Bps": tcp / wall,
+            "types": {t: (k / wall, b / wall) for t, (k, b) in types.items()},
+        })  # fmt: skip
     if kind == "browser":  # the websocket is the only long-lived connection the page keeps
         socks = [s1[p] - s0[p] for p in s1 if p in s0]
         if socks and r["clients"]:
@@ -410,8 +452,10 @@ def scenario(title: str, kind: str, n: int, seconds: float) -> dict:
     r["cpu_reader"] = pct(th.get(threading.main_thread().native_id, np.nan))
     r["cpu_gui_other"] = r["cpu_gui"] - r["cpu_frame"] - r["cpu_viser"] - r["cpu_reader"]
     r["cpu_loop"] = pct(cpu_delta(p0, p1, [loop_pid]))
-    lt = sorted((l1[t] - l0[t] for t in l1 if t in l0), reverse=True)
-    r["cpu_loop_thread"] = pct(lt[0]) if lt else np.nan
+    r["cpu_loop_thread"] = pct(l1.get(loop_tid, np.nan) - l0.get(loop_tid, np.nan))
+    r["runq_frame"] = pct(q1[0][1] - q0[0][1])
+    r["runq_loop"] = pct(q1[1][1] - q0[1][1])
+    r["machine_busy"], r["machine_steal"] = pct(q1[2][0] - q0[2][0]), pct(q1[2][1] - q0[2][1])
     ours = descendants(p1, me) | descendants(p0, me)
     if clients is not None:
         tree = descendants(p1, clients.pid) | descendants(p0, clients.pid)
@@ -456,40 +500,47 @@ def table(results: list[dict]) -> None:
     row("loop overruns", (str(r["overruns"]) for r in results))
     row("loop ticks measured (dropped)", (f"{r['ticks']} ({r['dropped']})" for r in results))
     row("GUI frames [Hz] (target 30)", (_f(r["fps"]) for r in results))
-    row("frame start gap p99 / max [ms]", (f"{_f(r['gap'][0], '{:.1f}')} / {_f(r['gap'][1], '{:.1f}')}" for r in results))
+    row("frame start gap p99/max [ms]", (f"{_f(r['gap'][0], '{:.1f}')}/{_f(r['gap'][1], '{:.1f}')}" for r in results))
     row("frame() wall p50/p99/max [ms]",
-        (f"{_f(r['frame'][0])}/{_f(r['frame'][1])}/{_f(r['frame'][2], '{:.1f}')}" for r in results))  # fmt: skip
+        (f"{_f(r['frame'][0], '{:.1f}')}/{_f(r['frame'][1], '{:.1f}')}/{_f(r['frame'][2], '{:.0f}')}"
+         for r in results))  # fmt: skip
     row("frame() CPU mean [ms]", (_f(r["frame"][3]) for r in results))
-    row("  scene-only frames p50/p99", (f"{_f(r['plain_frame'][0])}/{_f(r['plain_frame'][1])}" for r in results))
-    row("  plot frames (k%6==3) p50/p99", (f"{_f(r['plot_frame'][0])}/{_f(r['plot_frame'][1])}" for r in results))
+    row("  scene-only frames p50/p99",
+        (f"{_f(r['plain_frame'][0], '{:.1f}')}/{_f(r['plain_frame'][1], '{:.1f}')}" for r in results))  # fmt: skip
+    row("  plot frames (k%6==3) p50/p99",
+        (f"{_f(r['plot_frame'][0], '{:.1f}')}/{_f(r['plot_frame'][1], '{:.1f}')}" for r in results))  # fmt: skip
     row("bytes/s per client (ws payload)",
         ("/".join(_f(c["Bps"], "{:.0f}") for c in r["clients"]) or "—" for r in results))  # fmt: skip
     row("bytes/s per client (TCP, ss)",
         ("/".join(_f(c["tcp_Bps"], "{:.0f}") for c in r["clients"]) or "—" for r in results))  # fmt: skip
     row("ws messages/s per client", ("/".join(_f(c["mps"], "{:.1f}") for c in r["clients"]) or "—" for r in results))
-    row("bytes in first 2 s per client", ("/".join(f"{c['first2s']:.0f}" for c in r["clients"]) or "—" for r in results))
+    row("bytes in first 2 s after connect",
+        ("/".join(f"{c['first2s']:.0f}" for c in r["clients"]) or "—" for r in results))  # fmt: skip
     row("CPU % GUI process (this one)", (_f(r["cpu_gui"], "{:.1f}") for r in results))
     row("  frame thread", (_f(r["cpu_frame"], "{:.1f}") for r in results))
     row("  viser event-loop thread", (_f(r["cpu_viser"], "{:.1f}") for r in results))
     row("  other threads (callbacks...)", (_f(r["cpu_gui_other"], "{:.1f}") for r in results))
     row("  benchmark reader (main)", (_f(r["cpu_reader"], "{:.1f}") for r in results))
+    row("frame thread waiting for a CPU %", (_f(r["runq_frame"], "{:.1f}") for r in results))
     row("CPU % loop process", (_f(r["cpu_loop"], "{:.1f}") for r in results))
     row("  loop thread", (_f(r["cpu_loop_thread"], "{:.1f}") for r in results))
+    row("loop thread waiting for a CPU %", (_f(r["runq_loop"], "{:.1f}") for r in results))
     row("CPU % client process (bench)", (_f(r.get("cpu_clients"), "{:.1f}") for r in results))
     row("CPU % Playwright driver (node)", (_f(r.get("cpu_driver") if r["kind"] == "browser" else None, "{:.1f}")
                                           for r in results))  # fmt: skip
     row("CPU % Chromium, all processes", (_f(r.get("cpu_chrome") if r["kind"] == "browser" else None, "{:.1f}")
                                          for r in results))  # fmt: skip
     row("CPU % other processes (not ours)", (_f(r["cpu_others"], "{:.1f}") for r in results))
+    row(f"CPU % machine, all {os.cpu_count()} cores", (_f(r["machine_busy"], "{:.1f}") for r in results))
     lw = max(len(label) for label, _ in rows) + 2
     print("\n" + " " * lw + "".join(c.rjust(width) for c in cols))
     for label, values in rows:
         print(label.ljust(lw) + "".join(v.rjust(width) for v in values))
     for r in results:
-        notes = [f"loop: {r['realtime']}", f"window {r['wall']:.1f} s"]
+        notes = [f"loop: {r['realtime']}, window {r['wall']:.1f} s" + (f"; {r['quiet']}" if r["quiet"] else "")]
         if r.get("cpu_chrome_types"):
-            notes.append("Chromium by type: " + ", ".join(f"{k} {v:.1f} %" for k, v in
-                                                          sorted(r["cpu_chrome_types"].items(), key=lambda kv: -kv[1])))  # fmt: skip
+            by_type = sorted(r["cpu_chrome_types"].items(), key=lambda kv: -kv[1])
+            notes.append("Chromium CPU % by process type: " + ", ".join(f"{k} {v:.1f}" for k, v in by_type))
         if r["clients"] and r["clients"][0]["types"]:
             top = sorted(r["clients"][0]["types"].items(), key=lambda kv: -kv[1][1])[:8]
             notes.append("client 0 by message type, per s (count, kB before zstd): "
@@ -498,20 +549,22 @@ def table(results: list[dict]) -> None:
             notes.append(f"WARNING: processes not of this benchmark used {r['cpu_others']:.0f} % of a core "
                          f"({r['cpu_others'] / (os.cpu_count() or 1) / 100:.0%} of the machine) in this window")
         if r["others_top"]:
-            notes.append("busy other processes: " + "; ".join(f"{c:.0f} % pid {p} {cmd}" for c, p, cmd in r["others_top"]))
+            busy = "; ".join(f"{c:.0f} % pid {p} {cmd}" for c, p, cmd in r["others_top"])
+            notes.append("busy other processes: " + busy)
         print(f"\n[{r['title']}] " + "\n    ".join(notes))
 
 
-def main(seconds: float, browser: bool) -> None:
+def main(seconds: float, browser: bool, quiet_wait: float = 0.0) -> None:
     load = os.getloadavg()
     print(f"machine: {platform.platform()}, Python {platform.python_version()}, {os.cpu_count()} CPUs, "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; viser {importlib.metadata.version('viser')}; "
           f"CPU % is of one core, from /proc stat utime+stime")  # fmt: skip
     print(f"each scenario: fresh loop process + Dashboard, clients registered, {WARMUP_S:g} s warm-up, "
           f"{seconds:g} s measured")
-    results = [scenario("0 clients", "none", 0, seconds), scenario("2 ws clients", "ws", 2, seconds)]
+    results = [scenario("0 clients", "none", 0, seconds, quiet_wait),
+               scenario("2 ws clients", "ws", 2, seconds, quiet_wait)]  # fmt: skip
     if browser:
-        results.append(scenario("1 Chromium", "browser", 1, seconds))
+        results.append(scenario("1 Chromium", "browser", 1, seconds, quiet_wait))
     table(results)
 
 
@@ -519,6 +572,8 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0, help="measured window of each scenario [s] (default 30)")
     parser.add_argument("--browser", action="store_true", help="also run with one headless Chromium (Playwright)")
+    parser.add_argument("--quiet-wait", type=float, default=0.0, metavar="S",
+                        help="before each scenario wait up to S s for the machine to be idle (default 0: no wait)")
     parser.add_argument("--_client", choices=("ws", "browser"), help=argparse.SUPPRESS)
     parser.add_argument("--_port", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--_n", type=int, default=2, help=argparse.SUPPRESS)
@@ -531,4 +586,4 @@ if __name__ == "__main__":
         if args.seconds <= 0:
             sys.exit("--seconds must be > 0")
         sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-        main(args.seconds, args.browser)
+        main(args.seconds, args.browser, args.quiet_wait)

@@ -128,7 +128,7 @@ def test_tunnel_walls_are_at_signed_distance_plus_and_minus_d_t(
     """Inner wall at d = +D_t, outer at d = −D_t (d from the path's own global projection).
 
     D_t up to 2 cm: the regularized path's tightest turn has a radius of 2.03 cm, so a wider
-    inner wall runs past its centre of curvature (see the xfail test below).
+    inner wall would run past its centre of curvature (trimmed there: see the test below).
     """
     inner, outer = tunnel_walls(drawing, half_width)
     assert inner.shape == outer.shape == drawing.points.shape
@@ -185,17 +185,22 @@ def test_tunnel_band_is_a_closed_strip(drawing: PathDrawing) -> None:
     assert area.min() > 1e-8
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="app/geometry.py tunnel_walls: a plain offset along n̂; at the dashboard's default D_t = 5 cm the inner "
-    "wall runs past the 2 cm radius of the tightest turn and across the loop (it passes 3.5 mm from the path), "
-    "so the drawn tunnel is not {|d| ≤ D_t}",
-)
-def test_default_tunnel_inner_wall_is_at_distance_d_t(path: GaitPath, drawing: PathDrawing) -> None:
-    """At the default D_t (5 cm, what SceneView draws first) every inner-wall point is D_t from the path."""
-    inner, _ = tunnel_walls(drawing, 0.05)
-    distances = np.array([path.project(p).d for p in inner])
-    np.testing.assert_allclose(distances, 0.05, atol=1e-6)
+def test_default_tunnel_walls_bound_the_region_within_d_t(path: GaitPath, drawing: PathDrawing) -> None:
+    """At the default D_t (5 cm) the walls are where |d| = D_t, or where the region ends before that.
+
+    The tightest turn has a 2 cm radius: inside it, points farther than its centre project onto
+    another part of the path, so the inner wall stops at the centre (``PathDrawing.reach``)
+    instead of crossing the loop.
+    """
+    inner, outer = tunnel_walls(drawing, 0.05)
+    d_in = np.array([path.project(p).d for p in inner])
+    d_out = np.array([path.project(p).d for p in outer])
+    np.testing.assert_allclose(d_in, np.minimum(0.05, drawing.reach[:, 0]), atol=3e-4)
+    np.testing.assert_allclose(d_out, -np.minimum(0.05, drawing.reach[:, 1]), atol=3e-4)
+    trimmed = drawing.reach[:, 0] < 0.05
+    assert 0 < trimmed.sum() < len(trimmed), "the inside of the tight turns is trimmed, the rest is not"
+    assert d_in.min() > 0.015, "the inner wall never comes near the path (no crossing of the loop)"
+    np.testing.assert_allclose(d_in[~trimmed], 0.05, atol=3e-4)
 
 
 def test_polyline_segments_closed_and_open() -> None:

@@ -206,12 +206,6 @@ def test_last_cycle_angles_skips_paused_rows_inside_the_cycle() -> None:
     assert np.all(knee > 5.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="app/plots.py last_cycle_angles: every forward jump of the phase counts as a wrap, so a phase glitch "
-    "just after heel strike (0.018 → 0.999 → 0.022) makes an 11-row 'cycle' that is returned as the last whole "
-    "cycle",
-)
 def test_last_cycle_angles_ignores_a_phase_glitch_at_heel_strike() -> None:
     """A one-row backward glitch of the phase 10 rows after a wrap: not a gait cycle; the last whole one is cycle 2."""
     grid = normative_table()["cycle_pct"]
@@ -330,11 +324,6 @@ def test_estimates_text_with_and_without_the_truth() -> None:
 
 
 # -- the gait plot's normative group ------------------------------------------------------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="app/server.py Dashboard._connect builds PlotsPanel(client.gui) without speed_group, so the gait plot "
-    "always shows the Free group's normative bands (and last_cycle_angles adds the Free pelvic tilt)",
-)
 def test_dashboard_gait_plot_uses_the_loops_speed_group() -> None:
     """Dashboard(speed_group="Fast"): the normative hip band of a browser's gait plot is the Fast group's."""
     from unittest import mock

@@ -63,7 +63,7 @@ def session():
 
 
 def open_page(session, name: str) -> Page:
-    page = session["browser"].new_context(viewport={"width": 1100, "height": 700}).new_page()
+    page = session["browser"].new_context(viewport={"width": 1280, "height": 800}).new_page()
     page.goto(f"http://127.0.0.1:{session['dashboard'].port}/")
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=60_000)
     expect(page.get_by_role("button", name="STOP")).to_be_visible(timeout=60_000)
@@ -155,18 +155,22 @@ def test_tunnel_half_width_typed_in_the_browser_reaches_the_loop_and_the_scene(s
         )
         planar = np.asarray(v, dtype=float).reshape(-1, 3)[:, [0, 2]]  # the sagittal plane is world x–z
         inner, outer = planar[0::2], planar[1::2]
-        half = 0.5 * np.linalg.norm(inner - outer, axis=1)
-        return np.all(np.abs(half - 0.025) <= 0.001) and (inner, outer)
+        offset_in = np.linalg.norm(inner - drawing.points, axis=1)
+        offset_out = np.linalg.norm(outer - drawing.points, axis=1)
+        full_in, full_out = drawing.reach[:, 0] >= 0.025, drawing.reach[:, 1] >= 0.025
+        done = np.all(np.abs(offset_in[full_in] - 0.025) <= 0.001) and np.all(np.abs(offset_out[full_out] - 0.025) <= 0.001)
+        return done and (inner, outer, full_in, full_out)
 
-    inner, outer = wait_until(band_at_new_width, "the drawn tunnel at ±2.5 cm", 10.0)
-    # Each pair of band vertices straddles the path: its midpoint is on the path, each wall at d = ±D_t
-    # along the normal there (the inner wall is not at distance D_t from the whole path where the
-    # path turns tighter than D_t: there, the nearest path point is another one).
-    mid = 0.5 * (inner + outer)
-    on_path = np.array([abs(path.project(m).d) for m in mid])
-    assert np.all(on_path <= 0.001), f"band midpoints off the path by up to {on_path.max() * 1e3:.2f} mm"
-    d_inner = np.array([path.project(p).d for p in inner[::10]])
-    assert np.median(d_inner) == pytest.approx(0.025, abs=0.001), "inner wall inside the loop, d = +D_t"
+    drawing = session["dashboard"].scene.drawing
+    inner, outer, full_in, full_out = wait_until(band_at_new_width, "the drawn tunnel at ±2.5 cm", 10.0)
+    # The walls as the path's own projection sees them: d = +D_t inside the loop, −D_t outside, to 1 mm,
+    # except where the region |d| ≤ D_t ends sooner (inside the 2 cm turns): there no wall point is beyond D_t.
+    d_in = np.array([path.project(p).d for p in inner])
+    d_out = np.array([path.project(p).d for p in outer])
+    np.testing.assert_allclose(d_in[full_in], 0.025, atol=0.001)
+    np.testing.assert_allclose(d_out[full_out], -0.025, atol=0.001)
+    assert np.all(np.abs(np.concatenate([d_in, d_out])) <= 0.026)
+    assert full_in.mean() > 0.8 and full_out.all()
 
 
 def test_pause_stops_and_start_resumes_the_displayed_session_time(session) -> None:
