@@ -63,6 +63,9 @@ class SceneView:
             sc.add_cylinder("/ghost/thigh", radius=SEGMENT_RADIUS * 0.7, height=l1, color=(150, 150, 150), opacity=0.3),
             sc.add_cylinder("/ghost/shank", radius=SEGMENT_RADIUS * 0.6, height=l2, color=(150, 150, 150), opacity=0.3),
         ]
+        # The arrows hang from a frame moved to the foot each frame (a plain pose update reaches the
+        # browser every frame; rebuilding batched arrows from new points lags behind in software rendering).
+        self.forces = sc.add_frame("/forces", show_axes=False)
         self.arrows = {
             name: sc.add_arrows(f"/forces/{name}", np.zeros((1, 2, 3)), np.array([color], dtype=np.uint8),
                                 shaft_radius=0.006, head_radius=0.014, head_length=0.03, visible=False)
@@ -102,8 +105,10 @@ class SceneView:
             else:
                 self.closest.visible = False
             shown = set(arrows.names) if arrows is not None else set()
+            self.forces.position = to_world(foot)
             for i, name in enumerate(arrows.names if arrows is not None else ()):
-                self.arrows[name].points = arrows.points[i : i + 1].astype(np.float32)  # type: ignore[union-attr]
+                relative = arrows.points[i : i + 1] - to_world(foot)  # type: ignore[union-attr]
+                self.arrows[name].points = relative.astype(np.float32)
             for name, h in self.arrows.items():
                 h.visible = name in shown
             if trace_xy is not None:

@@ -20,8 +20,9 @@ process (this script with ``--_client``), so their own CPU is not charged to the
 After the clients are registered and a warm-up of ``WARMUP_S``, the measurement window lasts
 ``--seconds``. Over the window it reports:
 
-- the loop's period error (telemetry columns ``period_error``, ``overruns``, every tick, read from
-  the shared-memory ring once a second): p50 / p99 / p99.9 / max, and the ticks later than 5 ms;
+- the loop's period error (telemetry columns ``period_error``, ``overruns``, ``compute``, every
+  tick, read from the shared-memory ring once a second): p50 / p99 / p99.9 / max, the ticks later
+  than 5 ms, and the wall time spent computing each tick;
 - the GUI's achieved frame rate (``Dashboard.frames`` over the window) and, by wrapping
   ``Dashboard.frame`` on the instance, the frame's own wall time and CPU time, and the gap
   between frame starts;
@@ -369,7 +370,7 @@ def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 
         frame_tid = dash._thread.native_id  # private, but this is a benchmark
         viser_tid = dash.server._websock_server._server_thread.native_id  # the asyncio event loop thread
         loop_tid = max(thread_cpus(loop_pid).items(), key=lambda kv: kv[1])[0]  # the busiest: the loop thread
-        q0 = schedstat(me, frame_tid), schedstat(loop_pid, loop_tid), machine_cpu()
+        q0 = schedstat(me, frame_tid), schedstat(loop_pid, loop_tid), machine_cpu(), schedstat(loop_pid, loop_pid)
         p0, g0, l0, s0 = processes(), thread_cpus(me), thread_cpus(loop_pid), tcp_bytes_sent(port)
         w0, f0, m0 = time.monotonic(), dash.frames, time.perf_counter()
         chunks, last_tick, dropped = [], -1.0, 0
@@ -386,7 +387,7 @@ def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 
                 break
             time.sleep(min(READ_EVERY_S, max(0.0, seconds - (time.monotonic() - w0))))
         p1, g1, l1, s1 = processes(), thread_cpus(me), thread_cpus(loop_pid), tcp_bytes_sent(port)
-        q1 = schedstat(me, frame_tid), schedstat(loop_pid, loop_tid), machine_cpu()
+        q1 = schedstat(me, frame_tid), schedstat(loop_pid, loop_tid), machine_cpu(), schedstat(loop_pid, loop_pid)
         cmd = {p: _cmdline(p) for p in p1}  # now: the browser's processes are gone by the time we report
         w1, f1, m1 = time.monotonic(), dash.frames, time.perf_counter()
         realtime = _realtime(loop_pid)
@@ -411,6 +412,8 @@ def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 
     r["ticks"], r["dropped"] = len(err), dropped
     r["err"] = dict(zip(("p50", "p99", "p999"), np.percentile(err, [50, 99, 99.9]))) | {"max": err.max()}
     r["late"] = int(np.count_nonzero(err > LATE_S * 1e3))
+    comp = column(ticks, "compute") * 1e3
+    r["compute"] = np.percentile(comp, [50, 99]).tolist() + [comp.max()]
     r["overruns"] = int(ov[-1] - ov[0])
     # frames
     fr = [row for row in timer.rows if m0 <= row[0] < m1]
@@ -455,6 +458,7 @@ def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 
     r["cpu_loop_thread"] = pct(l1.get(loop_tid, np.nan) - l0.get(loop_tid, np.nan))
     r["runq_frame"] = pct(q1[0][1] - q0[0][1])
     r["runq_loop"] = pct(q1[1][1] - q0[1][1])
+    r["cpu_relay"], r["runq_relay"] = pct(q1[3][0] - q0[3][0]), pct(q1[3][1] - q0[3][1])
     r["machine_busy"], r["machine_steal"] = pct(q1[2][0] - q0[2][0]), pct(q1[2][1] - q0[2][1])
     ours = descendants(p1, me) | descendants(p0, me)
     if clients is not None:
@@ -498,6 +502,8 @@ def table(results: list[dict]) -> None:
     row("loop period error max [ms]", (_f(r["err"]["max"], "{:+.2f}") for r in results))
     row("loop ticks later than 5 ms", (str(r["late"]) for r in results))
     row("loop overruns", (str(r["overruns"]) for r in results))
+    row("loop tick compute p50/p99/max [ms]",
+        (f"{r['compute'][0]:.2f}/{r['compute'][1]:.2f}/{r['compute'][2]:.1f}" for r in results))  # fmt: skip
     row("loop ticks measured (dropped)", (f"{r['ticks']} ({r['dropped']})" for r in results))
     row("GUI frames [Hz] (target 30)", (_f(r["fps"]) for r in results))
     row("frame start gap p99/max [ms]", (f"{_f(r['gap'][0], '{:.1f}')}/{_f(r['gap'][1], '{:.1f}')}" for r in results))
@@ -525,6 +531,8 @@ def table(results: list[dict]) -> None:
     row("CPU % loop process", (_f(r["cpu_loop"], "{:.1f}") for r in results))
     row("  loop thread", (_f(r["cpu_loop_thread"], "{:.1f}") for r in results))
     row("loop thread waiting for a CPU %", (_f(r["runq_loop"], "{:.1f}") for r in results))
+    row("  relay (main) thread CPU / waiting %",
+        (f"{_f(r['cpu_relay'], '{:.1f}')} / {_f(r['runq_relay'], '{:.1f}')}" for r in results))  # fmt: skip
     row("CPU % client process (bench)", (_f(r.get("cpu_clients"), "{:.1f}") for r in results))
     row("CPU % Playwright driver (node)", (_f(r.get("cpu_driver") if r["kind"] == "browser" else None, "{:.1f}")
                                           for r in results))  # fmt: skip
