@@ -17,7 +17,7 @@ from pydantic import ValidationError
 
 from exoffc_core import cli as core_cli
 from exoffc_core.errors import ExoffcError
-from exoffc_core.gains import FieldGains, check_sampled
+from exoffc_core.gains import check_sampled
 
 LOOPBACK_NAMES = ("localhost",)
 NO_LOGIN_WARNING = (
@@ -39,10 +39,10 @@ def _add_serve(sub) -> None:
     s = sub.add_parser("serve", help="start the dashboard: the control loop with the simulated leg, and a browser GUI")
     s.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     s.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
-    s.add_argument("--preset", default="default", help="gain set to start with: default (paper sets are continuous-only)")
+    s.add_argument("--preset", default="default", help="patient preset to start with (default: 'default')")
+    s.add_argument("--presets-dir", default=None, help="preset directory (default: the shipped presets/)")
     s.add_argument("--allow-remote", action="store_true",
                    help="allow binding an address other than loopback (the dashboard has no login)")  # fmt: skip
-    s.add_argument("--speed-group", default="Free", help="normative speed group of the path (default Free)")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -50,7 +50,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def serve(args: argparse.Namespace) -> int:
-    from exoffc_core.loop_process import LoopConfig, ProcessClient
+    from exoffc_core.loop_process import ProcessClient
 
     from .server import Dashboard
 
@@ -60,12 +60,19 @@ def serve(args: argparse.Namespace) -> int:
                   "pass --allow-remote to do it anyway", file=sys.stderr)  # fmt: skip
             return 2
         print(NO_LOGIN_WARNING.format(host=args.host, port=args.port), file=sys.stderr, flush=True)
+    from exoffc_core.preset_apply import loop_config
+    from exoffc_core.preset_store import PresetStore
+
     try:
-        gains = FieldGains.named(args.preset)
-        check_sampled(gains, 1000.0)
-    except (ExoffcError, ValidationError, KeyError) as exc:
+        store = PresetStore(args.presets_dir)
+        preset = store.load(args.preset)
+        check_sampled(preset.gains, 1000.0)
+        config, ws = loop_config(preset)
+    except (ExoffcError, ValidationError) as exc:
         print(f"exoffc serve: error: preset {args.preset!r}: {exc}", file=sys.stderr)
         return 2
+    for problem in ws.problems:
+        print(f"exoffc serve: the preset's learned estimate is not used: {problem}", file=sys.stderr)
     done = threading.Event()
 
     def _on_signal(signum, frame):
@@ -73,10 +80,11 @@ def serve(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
-    client = ProcessClient(LoopConfig(gains=gains, speed_group=args.speed_group))
+    client = ProcessClient(config)
     dashboard = None
     try:
-        dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=args.speed_group)
+        dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=config.path_choice().speed_group,
+                              store=store, preset_name=args.preset, preset=preset)  # fmt: skip
         print(f"exoffc dashboard: {dashboard.url}  (Ctrl-C to stop)", flush=True)
         while not done.wait(0.5):
             if not client.process.is_alive():

@@ -43,7 +43,7 @@ class ClientPanel:
         self.release = gui.add_button("Release control", icon=viser.Icon.LOCK)
         self.release.on_click(lambda e: self._report(session.release(self.id), "Release control", ok_note=True))
         tabs = gui.add_tab_group()
-        self.tabs = {name: tabs.add_tab(name) for name in (*FOLDERS, "Plots", "Metrics")}
+        self.tabs = {name: tabs.add_tab(name) for name in (*FOLDERS, "Plots", "Metrics", "Presets")}
         self.inputs: dict[str, viser.GuiInputHandle] = {}
         self.buttons: list[viser.GuiButtonHandle] = []
         with self.tabs["Session"]:

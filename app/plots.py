@@ -148,7 +148,8 @@ class PlotsPanel:
 
     def show(self, series: dict[str, tuple[np.ndarray, ...]], window: float) -> None:
         for key, handle in self.plots.items():
-            handle.data = series[key]
+            # float32 halves what each browser receives; a plot needs no more digits.
+            handle.data = tuple(np.asarray(a, dtype=np.float32) for a in series[key])
             if handle.scales.get("x", {}).get("range") != (-window, 0.0):
                 handle.scales = {"x": uplot.Scale(time=False, range=(-window, 0.0))}
 

@@ -14,7 +14,9 @@ import time
 import numpy as np
 import viser
 
-from exoffc_core.gait_path import GaitPath
+from exoffc_core.loop_process import LoopConfig, ProcessClient
+from exoffc_core.preset_store import PresetStore
+from exoffc_core.presets import PathChoice, Preset, build_path
 from exoffc_core.telemetry import (
     FLAG_DISARMED,
     FLAG_FAULT,
@@ -27,6 +29,8 @@ from exoffc_core.telemetry import (
 )
 
 from .panels import ClientPanel
+from .preset_panel import PresetPanel
+from .preset_session import PresetSession
 from .plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
 from .scene import SceneView
 from .session import LoopClient, Session
@@ -50,8 +54,14 @@ class Dashboard:
     """
 
     def __init__(self, client: LoopClient, host: str = "127.0.0.1", port: int = 8080,
-                 speed_group: str = "Free", frame_hz: float = 30.0, rate_hz: float = 1000.0) -> None:  # fmt: skip
+                 speed_group: str = "Free", frame_hz: float = 30.0, rate_hz: float = 1000.0,
+                 store: PresetStore | None = None, preset_name: str = "default", preset: Preset | None = None) -> None:  # fmt: skip
         self.client, self.frame_hz, self.rate_hz, self.speed_group = client, frame_hz, rate_hz, speed_group
+        self.store = store if store is not None else PresetStore()
+        preset = preset if preset is not None else self.store.load(preset_name)
+        self._owned: list = []
+        """Loop clients this dashboard started (a session rebuilt for a preset): closed with it."""
+        self._swap = threading.RLock()
         self.server = viser.ViserServer(host=host, port=port, label="exoffc", verbose=False)
         # A public share tunnel through an outside service would expose a dashboard with no login.
         self.server.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]
@@ -64,8 +74,11 @@ class Dashboard:
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.session = Session(client, rate_hz)
         p = self.session.status["path"]
-        self.path = GaitPath.normative(p["l1"], p["l2"], speed_group=speed_group)
+        choice = preset.path if abs(p["l1"] - preset.thigh_length) < 1e-9 else PathChoice(speed_group=speed_group)
+        self.path = build_path(choice, p["l1"], p["l2"])
         self.scene = SceneView(self.server, self.path)
+        self.presets = PresetSession(self.session, self.store, preset_name, preset, self.restart)
+        self.preset_panels: dict[int, PresetPanel] = {}
         self.panels: dict[int, ClientPanel] = {}
         self.plots: dict[int, PlotsPanel] = {}
         self.metrics: dict[int, viser.GuiMarkdownHandle] = {}
@@ -95,15 +108,18 @@ class Dashboard:
             plots = PlotsPanel(client.gui, self.speed_group)
         with panel.tabs["Metrics"]:
             metrics = client.gui.add_markdown(metrics_markdown(self._cycles))
+        with panel.tabs["Presets"]:
+            presets = PresetPanel(client, self.presets)
         with self._clients_lock:
             self.panels[client.client_id], self.plots[client.client_id] = panel, plots
             self.metrics[client.client_id] = metrics
+            self.preset_panels[client.client_id] = presets
         log.info("browser %d connected (%d now)", client.client_id, len(self.panels))
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         self.session.disconnect(client.client_id)
         with self._clients_lock:
-            for d in (self.panels, self.plots, self.metrics):
+            for d in (self.panels, self.plots, self.metrics, self.preset_panels):
                 d.pop(client.client_id, None)
 
     # -- the frame thread ----------------------------------------------------------------------
@@ -121,8 +137,29 @@ class Dashboard:
                 next_t = time.monotonic()
             self._stop.wait(max(0.0, delay))
 
+    def restart(self, config: LoopConfig) -> None:
+        """Rebuild the session for ``config`` (another leg, path or limits): a new loop process, a new scene."""
+        new = ProcessClient(config)
+        with self._swap:
+            old, self.client = self.client, new
+            self.session.client = new
+            self.session.refresh()
+            p = self.session.status["path"]
+            self.path = build_path(config.path_choice(), p["l1"], p["l2"])
+            self.scene = SceneView(self.server, self.path)
+            self._cycles = []
+            self._owned.append(new)
+        if old in self._owned:
+            self._owned.remove(old)
+        old.close()  # type: ignore[attr-defined]
+        log.info("session rebuilt (l1 %.3f m, l2 %.3f m)", p["l1"], p["l2"])
+
     def frame(self) -> None:
         """One frame: the scene every time; status, plots and metrics every few frames."""
+        with self._swap:
+            self._frame()
+
+    def _frame(self) -> None:
         t = self.client.latest()
         if t is None:
             return
@@ -141,6 +178,8 @@ class Dashboard:
             panels, plots, metrics = list(self.panels.values()), list(self.plots.values()), list(self.metrics.values())
         banner, estimates = banner_text(t, self.session.status), estimates_text(t)
         for panel in panels:
+            if panel.id not in self.panels:
+                continue  # gone since the copy above (its connection is closed)
             panel.sync()
             panel.show(banner, estimates)
         if k % 6 == 3 and plots:
@@ -162,12 +201,18 @@ class Dashboard:
                     m.content = text
             for plot in plots:
                 plot.show_gait(angles, len(self._cycles))
+            with self._clients_lock:
+                preset_panels = list(self.preset_panels.values())
+            for pp in preset_panels:
+                pp.refresh()
 
     def close(self) -> None:
         """Stop the frame thread and the viser server (the loop client is the caller's to close)."""
         self._stop.set()
         self._thread.join(timeout=5.0)
         self.server.stop()
+        for c in self._owned:
+            c.close()
 
 
 def banner_text(t: Telemetry, status: dict) -> str:

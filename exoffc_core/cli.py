@@ -47,6 +47,9 @@ def _parser(extra=None) -> argparse.ArgumentParser:
                    help="start pose: thigh from the upward vertical, knee flexion [deg] (default 170 25)")
     s.add_argument("--duration", type=float, default=30.0, help="simulated time [s] (default 30)")
     s.add_argument("--gains", default=None, help="named gain set: default, paper (= paper-fig6), paper-fig5")
+    s.add_argument("--preset", default=None,
+                   help="a preset (its gains, path group and simulated patient; explicit options override)")
+    s.add_argument("--presets-dir", type=Path, default=None, help="preset directory (default: the shipped presets/)")
     for key, (_, label) in EXPLICIT_GAINS.items():
         s.add_argument(f"--{key.replace('_', '-')}", dest=key, type=int if key == "n" else float, help=f"override {label}")
     s.add_argument("--mode", default="adaptive", choices=("adaptive", "known", "field_only", "none"))
@@ -76,11 +79,26 @@ def _parser(extra=None) -> argparse.ArgumentParser:
     pat.add_argument("--seed", type=int, default=0, help="seed of the patient's noise")
     s.add_argument("--out", type=Path, default=Path("simulation.csv"), help="CSV to write (default simulation.csv)")
     s.add_argument("--plot", type=Path, default=None, help="PNG of the paper's Fig. 6–8 (needs matplotlib)")
+    pr = sub.add_parser("presets", help="list, show or validate patient presets")
+    pr.add_argument("action", choices=("list", "show", "validate"))
+    pr.add_argument("target", nargs="?", help="NAME for show, FILE for validate")
+    pr.add_argument("--presets-dir", type=Path, default=None, help="preset directory (default: the shipped presets/)")
     return p
 
 
+def _preset(args: argparse.Namespace):
+    if getattr(args, "preset", None) is None:
+        return None
+    from .preset_store import PresetStore
+
+    if args.gains:
+        raise ExoffcError("--preset and --gains both give the gains: use one")
+    return PresetStore(args.presets_dir).load(args.preset)
+
+
 def _gains(args: argparse.Namespace) -> FieldGains:
-    gains = FieldGains.named(args.gains) if args.gains else FieldGains()
+    preset = _preset(args)
+    gains = preset.gains if preset is not None else FieldGains.named(args.gains) if args.gains else FieldGains()
     change = {field: getattr(args, key) for key, (field, _) in EXPLICIT_GAINS.items() if getattr(args, key) is not None}
     return gains.replace(name=f"{gains.name}+custom", **change) if change else gains
 
@@ -137,6 +155,13 @@ def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, 
     """Build the leg, path and gains from ``args`` and run the chosen kind: the result, its path, and
     (sampled kind, which runs through ``ControlLoop``) the loop's per-cycle metrics."""
     patient = _patient(args)
+    preset = _preset(args)
+    if preset is not None:
+        if preset.simulated_patient is not None and patient == PatientModel():
+            patient = preset.simulated_patient
+        args.speed_group = preset.path.speed_group
+        if patient.anthropometry is None:
+            args.thigh_length, args.shank_length = preset.thigh_length, preset.shank_length
     if patient.anthropometry is not None:
         params = patient.leg_params()
     else:
@@ -211,8 +236,43 @@ def plot_figures(result: SimulationResult, path: GaitPath, out: Path) -> None:
     plt.close(fig)
 
 
+def presets_command(args: argparse.Namespace) -> int:
+    """``exoffc presets list | show NAME | validate FILE``."""
+    from .preset_store import PresetStore
+    from .presets import PresetError, dump_preset, parse_preset
+
+    try:
+        if args.action == "validate":
+            if not args.target:
+                raise PresetError("validate needs a FILE")
+            path = Path(args.target)
+            with open(path, "rb") as f:
+                preset = parse_preset(f.read(1 << 20), str(path))
+            print(f"{path}: valid preset (schema {preset.schema_version}) for {preset.patient_id} ({preset.display_name})")
+            return 0
+        store = PresetStore(args.presets_dir)
+        if args.action == "list":
+            for name in store.names():
+                try:
+                    p = store.load(name)
+                    learned = "learned â" if p.learned is not None else "no learned â"
+                    print(f"{name:24s} {p.display_name}  [{p.gains.study}, {learned}, modified {p.modified:%Y-%m-%d %H:%M}]")
+                except PresetError as exc:
+                    print(f"{name:24s} INVALID: {exc}")
+            return 0
+        if not args.target:
+            raise PresetError("show needs a NAME")
+        print(dump_preset(store.load(args.target)), end="")
+        return 0
+    except (PresetError, OSError) as exc:
+        print(f"exoffc presets: error: {exc}", file=sys.stderr)
+        return 2
+
+
 def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) -> int:
     args = _parser().parse_args(argv) if args is None else args
+    if args.command == "presets":
+        return presets_command(args)
     try:
         result, path, cycles = run_simulate(args)
     except (ExoffcError, ValidationError, KeyError) as exc:

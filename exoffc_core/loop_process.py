@@ -33,6 +33,7 @@ from .gait_path import GaitPath
 from .metrics import CycleMetrics, cycles_from_history
 from .patient import PatientModel
 from .plant import SimulatedLeg
+from .presets import PathChoice, build_path
 from .telemetry import ROW_WIDTH, Telemetry, TelemetryRing, ring_capacity
 
 
@@ -59,12 +60,22 @@ class LoopConfig:
     """[s] gains and assistance levels reach newly set values over at least this (0: at the next tick)."""
     arm_seconds: float = 0.5
     """[s] the torque ramps in over this after Arm."""
+    path: PathChoice | None = None
+    """The desired path (None: the normative ``speed_group``, regularized)."""
+    start_paused: bool = False
+    """Build the loop paused (a session loaded from a preset waits for Start)."""
+
+    def path_choice(self) -> PathChoice:
+        return self.path if self.path is not None else PathChoice(speed_group=self.speed_group)
+
+    def build_path(self) -> GaitPath:
+        params = self.patient.leg_params()
+        return build_path(self.path_choice(), params.thigh_length, params.shank_length)
 
 
 def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
     """The simulated leg, its reference path, the controller and the loop of ``config``."""
-    params = config.patient.leg_params()
-    path = GaitPath.normative(params.thigh_length, params.shank_length, speed_group=config.speed_group)
+    path = config.build_path()
     plant = SimulatedLeg(
         path, config.patient, config.rate_hz, np.asarray(config.q0), default_cycle_time=path.length / config.gains.free_speed
     )
@@ -75,12 +86,14 @@ def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
         a_hat0=None if config.a_hat0 is None else np.asarray(config.a_hat0),
         true_theta=plant.theta,
     )
-    return ControlLoop(
+    loop = ControlLoop(
         plant, ctrl, rate_hz=config.rate_hz, clock=clock, speed_factor=config.speed_factor,
         history_seconds=config.history_seconds, torque_limit=config.torque_limit,
         realtime_priority=config.realtime_priority, ramp_seconds=config.ramp_seconds,
         arm_seconds=config.arm_seconds,
     )  # fmt: skip
+    loop.paused = config.start_paused
+    return loop
 
 
 class InThreadClient:
@@ -205,8 +218,7 @@ class ProcessClient:
         if config.realtime_priority is None:
             config = dataclasses.replace(config, realtime_priority=50)
         self.config = config
-        params = config.patient.leg_params()
-        self.path_length = GaitPath.normative(params.thigh_length, params.shank_length, speed_group=config.speed_group).length
+        self.path_length = config.build_path().length
         """L [m] of the loop's reference path (for per-cycle metrics from the telemetry)."""
         self.window = max(1, round(config.history_seconds * config.rate_hz))
         self._shm = shared_memory.SharedMemory(create=True, size=_shm_size(self.window))

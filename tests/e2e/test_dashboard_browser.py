@@ -9,6 +9,7 @@ and each says what it checks. A screenshot of the first page is saved under ``bu
 from __future__ import annotations
 
 import re
+import shutil
 import time
 from pathlib import Path
 
@@ -18,12 +19,14 @@ from playwright.sync_api import Page, expect, sync_playwright
 
 from app.server import Dashboard
 from exoffc_core.loop_process import LoopConfig, ProcessClient
+from exoffc_core.preset_store import PresetStore
 from exoffc_core.telemetry import FLAG_STOP
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]  # fmt: skip
 SCREENSHOTS = Path(__file__).resolve().parents[2] / "build" / "screenshots"
+SHIPPED = Path(__file__).resolve().parents[2] / "presets"
 LABELS = (
     "Speed factor [× real time]", "Mode", "Field assistance level [%]", "Model compensation level [%]",
     "Tunnel half-width D_t [cm]", "Tangential push K_ft [N]", "Tangential damping K_dt [N·s/m]",
@@ -49,9 +52,12 @@ def wait_until(predicate, what: str, timeout: float = 20.0, every: float = 0.1):
 
 
 @pytest.fixture(scope="module")
-def session():
+def session(tmp_path_factory):
+    store_dir = tmp_path_factory.mktemp("presets")
+    for f in SHIPPED.glob("*.json"):
+        shutil.copy(f, store_dir / f.name)
     client = ProcessClient(LoopConfig(history_seconds=20.0))
-    dashboard = Dashboard(client, host="127.0.0.1", port=0)
+    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir))
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
@@ -245,3 +251,34 @@ def test_the_viewer_takes_control_explicitly(session) -> None:
     wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.03), "D_t from the new holder")
     transfers = session["dashboard"].session.transfers
     assert [t.how for t in transfers][-1] == "taken"
+
+
+def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> None:
+    """Save as, change a gain, reload the page, load the preset: the saved values are back, in the loop and the page."""
+    page = session["pages"]["viewer"]  # holds control since the previous test
+    store: PresetStore = session["dashboard"].store
+    click_tab(page, "Presets")
+    type_into(page, "New preset name", "browser-test")
+    page.get_by_role("button", name="Save as").click()
+    saved = wait_until(lambda: "browser-test" in store.names() and store.load("browser-test"), "the saved file")
+    assert saved.gains.tunnel_half_width == pytest.approx(0.03)
+    assert saved.learned is not None and len(saved.learned.a_hat) == 8, "the learned â is stored with it"
+    click_tab(page, "Assistance")
+    type_into(page, "Tunnel half-width D_t [cm]", "4")
+    wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.04), "D_t 4 cm")
+    click_tab(page, "Presets")
+    expect(page.get_by_text("Live settings differ").first).to_be_visible(timeout=10_000)
+    page.reload()
+    page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=60_000)
+    expect(page.get_by_text("You hold control").first).to_be_visible(timeout=30_000)
+    click_tab(page, "Presets")
+    combo = page.get_by_label("Patient preset")
+    if combo.input_value() != "browser-test":
+        combo.click(no_wait_after=True)
+        page.get_by_role("option", name="browser-test").click(no_wait_after=True)
+    expect(combo).to_have_value("browser-test", timeout=10_000)
+    page.get_by_role("button", name="Load preset").click(no_wait_after=True)
+    wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.03), "the preset's D_t in the loop")
+    click_tab(page, "Assistance")
+    expect(gui_input(page, "Tunnel half-width D_t [cm]")).to_have_value(re.compile(r"^3(\.0*)?$"), timeout=10_000)
+    assert [e["who"] for e in store.history("browser-test")][0].startswith("client-")

@@ -1,0 +1,101 @@
+"""One browser's Presets tab: pick, load, save, save as, delete (confirmed), revert; what differs; the history."""
+
+from __future__ import annotations
+
+import logging
+
+import viser
+
+from .preset_session import PresetSession
+from .session import Outcome
+
+log = logging.getLogger(__name__)
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    text = str(v)
+    return text if len(text) <= 40 else text[:37] + "…"
+
+
+class PresetPanel:
+    """The Presets tab of one browser (built inside that tab)."""
+
+    def __init__(self, client: viser.ClientHandle, presets: PresetSession) -> None:
+        self.client, self.presets, self.id = client, presets, client.client_id
+        gui = client.gui
+        self.synced = -1
+        names = tuple(presets.store.names()) or (presets.name,)
+        self.choice = gui.add_dropdown("Patient preset", names, initial_value=presets.name if presets.name in names else names[0])
+        self.load = gui.add_button("Load preset", icon=viser.Icon.UPLOAD)
+        self.load.on_click(lambda e: self._report(presets.load(self.id, str(self.choice.value)), "Load"))
+        self.save = gui.add_button("Save", icon=viser.Icon.DEVICE_FLOPPY, hint="save the live settings and the learned â")
+        self.save.on_click(lambda e: self._report(presets.save(self.id), "Save"))
+        self.new_name = gui.add_text("New preset name", "")
+        self.save_as = gui.add_button("Save as", icon=viser.Icon.COPY)
+        self.save_as.on_click(lambda e: self._report(presets.save(self.id, str(self.new_name.value).strip(), as_new=True), "Save as"))
+        self.revert = gui.add_button("Revert to saved", icon=viser.Icon.ARROW_BACK_UP)
+        self.revert.on_click(lambda e: self._report(presets.revert(self.id), "Revert"))
+        self.delete = gui.add_button("Delete preset…", color="red", icon=viser.Icon.TRASH)
+        self.delete.on_click(lambda e: self._confirm_delete())
+        self.marker = gui.add_markdown("")
+        self.history = gui.add_markdown("")
+        self.inputs = (self.load, self.save, self.new_name, self.save_as, self.revert, self.delete)
+        self.refresh(force=True)
+
+    def _confirm_delete(self) -> None:
+        name = str(self.choice.value)
+        with self.client.gui.add_modal(f"Delete preset {name!r}?") as modal:
+            self.client.gui.add_markdown(f"This removes **{name}** and its history from `{self.presets.store.directory}`.")
+            yes = self.client.gui.add_button("Delete", color="red")
+            no = self.client.gui.add_button("Cancel")
+
+            @yes.on_click
+            def _(e) -> None:
+                modal.close()
+                self._report(self.presets.delete(self.id, name), "Delete")
+
+            @no.on_click
+            def _(e) -> None:
+                modal.close()
+
+    def _report(self, outcome: Outcome, what: str) -> None:
+        if outcome.ok:
+            self.client.add_notification(what, outcome.message or "done", auto_close_seconds=4.0)
+        else:
+            self.client.add_notification(f"{what} refused", outcome.message, auto_close_seconds=8.0, color="red")
+        self.refresh(force=True)
+
+    def refresh(self, force: bool = False) -> None:
+        """Options, roles, the differences marker and the history (1 Hz, and after an action)."""
+        p = self.presets
+        holds = p.session.can_edit(self.id)
+        for h in self.inputs:
+            h.disabled = not holds
+        if force or self.synced != p.revision:
+            self.synced = p.revision
+            names = tuple(p.store.names()) or (p.name,)
+            if tuple(self.choice.options) != names:
+                self.choice.options = names
+            if self.choice.value != p.name and p.name in names:
+                self.choice.value = p.name
+            try:
+                entries = p.store.history(p.name)[-8:]
+            except Exception as exc:  # a damaged log must not break the panel
+                entries = []
+                log.warning("history of %s: %s", p.name, exc)
+            lines = [f"**History of {p.name}** (newest first):"]
+            for e in reversed(entries):
+                changes = ", ".join(f"{c['field']}: {_fmt(c['old'])} → {_fmt(c['new'])}" for c in e["changes"][:4])
+                more = f" (+{len(e['changes']) - 4} more)" if len(e["changes"]) > 4 else ""
+                lines.append(f"- {e['when'][:19]} {e['who']}: {changes or 'no change'}{more}")
+            self.history.content = "\n".join(lines)
+        diffs = p.differences()
+        if diffs:
+            items = "\n".join(f"- {f}: saved {_fmt(a)}, live {_fmt(b)}" for f, a, b in diffs[:10])
+            text = f"● **Live settings differ from the saved preset {p.name!r}**:\n{items}"
+        else:
+            text = f"✓ Live settings match the saved preset **{p.name}**."
+        if self.marker.content != text:
+            self.marker.content = text

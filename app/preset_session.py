@@ -1,0 +1,165 @@
+"""Presets in the dashboard: save what the session runs, load a preset into it, show what differs.
+
+Saving belongs to the browser holding control. Loading applies at tick boundaries: gains and both
+levels ramp (≥ 1 s) while the leg walks; the learned estimate, the simulated patient, the
+lengths, the path and the limits need a pause (a session with another leg or path is rebuilt).
+No viser here.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Callable
+
+import numpy as np
+
+from exoffc_core import commands as C
+from exoffc_core.errors import ExoffcError
+from exoffc_core.gains import FieldGains, check_sampled
+from exoffc_core.loop_process import LoopConfig
+from exoffc_core.patient import PatientModel
+from exoffc_core.preset_apply import learned_now, loop_config, warm_start
+from exoffc_core.preset_store import PresetStore
+from exoffc_core.presets import Preset, PresetError, differences
+
+from .session import Outcome, Session
+
+log = logging.getLogger(__name__)
+
+IGNORED_IN_DIFF = ("modified", "created", "learned")
+"""Not shown as "live settings differ": times, and â (it changes every tick while learning)."""
+
+
+class PresetSession:
+    """The preset side of a dashboard session.
+
+    Args:
+        session: The control session (who holds control, the loop client).
+        store: Where presets live.
+        name: The preset the session was started from.
+        preset: That preset as loaded.
+        restart: Rebuilds the session from a loop configuration (a different leg, path or limits).
+    """
+
+    def __init__(self, session: Session, store: PresetStore, name: str, preset: Preset,
+                 restart: Callable[[LoopConfig], None]) -> None:  # fmt: skip
+        self.session, self.store, self.restart = session, store, restart
+        self.name, self.saved = name, preset
+        self._lock = threading.Lock()
+        self.revision = 0
+
+    # -- what the session runs now -------------------------------------------------------------
+    def live(self) -> Preset:
+        """The loaded preset with the session's current gains, levels and learned â."""
+        status = self.session.status
+        update: dict = {
+            "gains": FieldGains.model_validate(status["gains"]),
+            "assistance": float(status["assistance"]),
+            "compensation": float(status["compensation"]),
+        }
+        if status.get("patient") is not None and self.saved.simulated_patient is not None:
+            update["simulated_patient"] = PatientModel.model_validate(status["patient"])
+        return self.saved.model_copy(update=update)
+
+    def differences(self) -> list[tuple[str, object, object]]:
+        """(field, saved, live) for the settings that differ from the saved preset."""
+        return [d for d in differences(self.saved, self.live()) if not d[0].startswith(IGNORED_IN_DIFF)]
+
+    def _learned(self, preset: Preset):
+        t = self.session.client.latest()
+        if t is None:
+            return preset.learned
+        cycles = self.session.client.query("cycles", 0)
+        rms = cycles[-1].rms_abs_d if cycles else float("nan")  # type: ignore[index]
+        return learned_now(np.asarray(t.a_hat), preset, t.t, rms)
+
+    # -- actions (holder only) -----------------------------------------------------------------
+    def save(self, client_id: int, name: str | None = None, as_new: bool = False) -> Outcome:
+        """Save the live settings and the current â as ``name`` (default: the loaded preset)."""
+        if not self.session.can_edit(client_id):
+            return Outcome(False, "read-only: take control to save")
+        target = name or self.name
+        with self._lock:
+            try:
+                live = self.live()
+                live = live.model_copy(update={"learned": self._learned(live)})
+                if as_new:
+                    live = live.model_copy(update={"created": live.modified})
+                written = self.store.save(target, live, who=f"client-{client_id}", must_exist=False if as_new else None)
+            except (PresetError, ExoffcError, ValueError) as exc:
+                return Outcome(False, str(exc))
+            self.name, self.saved = target, written
+            self.revision += 1
+        return Outcome(True, f"saved as {target!r}")
+
+    def delete(self, client_id: int, name: str) -> Outcome:
+        if not self.session.can_edit(client_id):
+            return Outcome(False, "read-only: take control to delete")
+        if name == self.name:
+            return Outcome(False, "this preset is loaded: load another before deleting it")
+        try:
+            self.store.delete(name)
+        except PresetError as exc:
+            return Outcome(False, str(exc))
+        self.revision += 1
+        return Outcome(True, f"deleted {name!r}")
+
+    def revert(self, client_id: int) -> Outcome:
+        """Back to the saved preset: the live settings return to it (ramping)."""
+        return self.load(client_id, self.name)
+
+    def load(self, client_id: int, name: str) -> Outcome:
+        """Load ``name`` into the session (gains and levels ramp; the rest needs a pause)."""
+        if not self.session.can_edit(client_id):
+            return Outcome(False, "read-only: take control to load a preset")
+        try:
+            preset = self.store.load(name)
+            check_sampled(preset.gains, self.session.rate_hz)
+        except (PresetError, ExoffcError) as exc:
+            return Outcome(False, str(exc))
+        status = self.session.status
+        same_leg = self._same_leg_and_path(preset)
+        paused = bool(status.get("paused"))
+        ws = warm_start(preset)
+        notes = [f"learned â not used: {p}" for p in ws.problems]
+        if not same_leg or preset.safety != self.saved.safety:
+            if not paused:
+                return Outcome(False, "this preset has another leg, path or limits: pause first, then load")
+            try:
+                config, _ = loop_config(preset, start_paused=True)
+            except (PresetError, ExoffcError) as exc:
+                return Outcome(False, str(exc))
+            self.restart(config)
+            with self._lock:
+                self.name, self.saved = name, preset
+                self.revision += 1
+            return Outcome(True, "; ".join(["session rebuilt for this preset (paused: press Start)", *notes]))
+        sender = f"client-{client_id}"
+        commands: list[C.Command] = [C.SetGains(preset.gains, sender=sender),
+                                     C.SetAssistance(preset.assistance, sender=sender),
+                                     C.SetCompensation(preset.compensation, sender=sender)]  # fmt: skip
+        if paused:
+            if preset.simulated_patient is not None:
+                commands.append(C.SetPatient(preset.simulated_patient, sender=sender))
+            if ws.a_hat is not None:
+                commands.append(C.ResetAdaptation(ws.a_hat, sender=sender))
+        elif ws.a_hat is not None or preset.simulated_patient is not None:
+            notes.append("the learned â and the patient load on a pause: pause and load again to apply them")
+        for cmd in commands:
+            result = self.session.client.submit(cmd)
+            if not result.accepted:
+                return Outcome(False, f"{type(cmd).__name__}: {result.reason}")
+        self.session.refresh()
+        with self._lock:
+            self.name, self.saved = name, preset
+            self.revision += 1
+        return Outcome(True, "; ".join([f"loaded {name!r} (gains and levels ramp over 1 s)", *notes]))
+
+    def _same_leg_and_path(self, preset: Preset) -> bool:
+        p = self.session.status["path"]
+        return (
+            abs(p["l1"] - preset.thigh_length) < 1e-9
+            and abs(p["l2"] - preset.shank_length) < 1e-9
+            and preset.path == self.saved.path
+        )
