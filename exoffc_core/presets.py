@@ -139,9 +139,9 @@ class LearnedCompensation(_Strict):
         """What differs from the context ``(l1, l2, path)``: an empty list means it may warm-start there."""
         out = []
         if abs(l1 - self.thigh_length) > 1e-6:
-            out.append(f"thigh length {self.thigh_length} m learned, {l1} m now")
+            out.append(f"thigh length {self.thigh_length:.4f} m learned, {l1:.4f} m now")
         if abs(l2 - self.shank_length) > 1e-6:
-            out.append(f"shank length {self.shank_length} m learned, {l2} m now")
+            out.append(f"shank length {self.shank_length:.4f} m learned, {l2:.4f} m now")
         if path_hash(path) != self.path_hash:
             out.append(f"path {self.path_id} learned, a different path now")
         return out
