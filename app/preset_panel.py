@@ -29,7 +29,11 @@ class PresetPanel:
         names = tuple(presets.store.names()) or (presets.name,)
         self.choice = gui.add_dropdown("Patient preset", names, initial_value=presets.name if presets.name in names else names[0])
         self.load = gui.add_button("Load preset", icon=viser.Icon.UPLOAD)
-        self.load.on_click(lambda e: self._report(presets.load(self.id, str(self.choice.value)), "Load"))
+        self.anyway = gui.add_checkbox("Use its learned â even if learned on another leg or path", False,
+                                       hint="offered with a warning; it must still lie inside the adaptation box")  # fmt: skip
+        self.load.on_click(
+            lambda e: self._report(presets.load(self.id, str(self.choice.value), bool(self.anyway.value)), "Load")
+        )
         self.save = gui.add_button("Save", icon=viser.Icon.DEVICE_FLOPPY, hint="save the live settings and the learned â")
         self.save.on_click(lambda e: self._report(presets.save(self.id), "Save"))
         self.new_name = gui.add_text("New preset name", "")
@@ -41,7 +45,7 @@ class PresetPanel:
         self.delete.on_click(lambda e: self._confirm_delete())
         self.marker = gui.add_markdown("")
         self.history = gui.add_markdown("")
-        self.inputs = (self.load, self.save, self.new_name, self.save_as, self.revert, self.delete)
+        self.inputs = (self.load, self.anyway, self.save, self.new_name, self.save_as, self.revert, self.delete)
         self.refresh(force=True)
 
     def _confirm_delete(self) -> None:

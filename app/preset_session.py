@@ -8,6 +8,7 @@ No viser here.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 from typing import Callable
@@ -109,8 +110,13 @@ class PresetSession:
         """Back to the saved preset: the live settings return to it (ramping)."""
         return self.load(client_id, self.name)
 
-    def load(self, client_id: int, name: str) -> Outcome:
-        """Load ``name`` into the session (gains and levels ramp; the rest needs a pause)."""
+    def load(self, client_id: int, name: str, use_learned_anyway: bool = False) -> Outcome:
+        """Load ``name`` into the session (gains and levels ramp; the rest needs a pause).
+
+        A learned â whose context differs (another leg or path) is offered, not used: the notes say
+        why, and ``use_learned_anyway`` uses it all the same. It must lie inside the adaptation
+        box in any case.
+        """
         if not self.session.can_edit(client_id):
             return Outcome(False, "read-only: take control to load a preset")
         try:
@@ -122,12 +128,21 @@ class PresetSession:
         same_leg = self._same_leg_and_path(preset)
         paused = bool(status.get("paused"))
         ws = warm_start(preset)
+        a_hat = ws.a_hat
         notes = [f"learned â not used: {p}" for p in ws.problems]
+        if use_learned_anyway and a_hat is None and preset.learned is not None:
+            outside = preset.learned.within_bounds(preset.gains)
+            if outside:
+                return Outcome(False, "the learned â lies outside the adaptation box: " + "; ".join(outside))
+            a_hat = preset.learned.a_hat
+            notes = [f"learned â used although {p}" for p in ws.problems]
         if not same_leg or preset.safety != self.saved.safety:
             if not paused:
                 return Outcome(False, "this preset has another leg, path or limits: pause first, then load")
             try:
                 config, _ = loop_config(preset, start_paused=True)
+                if a_hat is not None:
+                    config = dataclasses.replace(config, a_hat0=tuple(a_hat))
             except (PresetError, ExoffcError) as exc:
                 return Outcome(False, str(exc))
             self.restart(config)
@@ -142,9 +157,9 @@ class PresetSession:
         if paused:
             if preset.simulated_patient is not None:
                 commands.append(C.SetPatient(preset.simulated_patient, sender=sender))
-            if ws.a_hat is not None:
-                commands.append(C.ResetAdaptation(ws.a_hat, sender=sender))
-        elif ws.a_hat is not None or preset.simulated_patient is not None:
+            if a_hat is not None:
+                commands.append(C.ResetAdaptation(tuple(a_hat), sender=sender))
+        elif a_hat is not None or preset.simulated_patient is not None:
             notes.append("the learned â and the patient load on a pause: pause and load again to apply them")
         for cmd in commands:
             result = self.session.client.submit(cmd)
