@@ -9,6 +9,7 @@ No viser here.
 from __future__ import annotations
 
 import dataclasses
+import datetime as dt
 import logging
 import threading
 from typing import Callable
@@ -86,7 +87,7 @@ class PresetSession:
                 live = self.live()
                 live = live.model_copy(update={"learned": self._learned(live)})
                 if as_new:
-                    live = live.model_copy(update={"created": live.modified})
+                    live = live.model_copy(update={"created": dt.datetime.now(dt.timezone.utc).replace(microsecond=0)})
                 written = self.store.save(target, live, who=f"client-{client_id}", must_exist=False if as_new else None)
             except (PresetError, ExoffcError, ValueError) as exc:
                 return Outcome(False, str(exc))
@@ -145,10 +146,16 @@ class PresetSession:
                     config = dataclasses.replace(config, a_hat0=tuple(a_hat))
             except (PresetError, ExoffcError) as exc:
                 return Outcome(False, str(exc))
-            self.restart(config)
-            with self._lock:
-                self.name, self.saved = name, preset
-                self.revision += 1
+            try:
+                self.restart(config)
+            except ExoffcError as exc:
+                return Outcome(False, f"the session could not be rebuilt: {exc}")
+            sender = f"client-{client_id}"
+            for cmd in (C.SetAssistance(preset.assistance, sender=sender), C.SetCompensation(preset.compensation, sender=sender)):
+                result = self.session.client.submit(cmd)
+                if not result.accepted:
+                    return Outcome(False, f"{type(cmd).__name__}: {result.reason}")
+            self._loaded(name, preset)
             return Outcome(True, "; ".join(["session rebuilt for this preset (paused: press Start)", *notes]))
         sender = f"client-{client_id}"
         commands: list[C.Command] = [C.SetGains(preset.gains, sender=sender),
@@ -165,11 +172,17 @@ class PresetSession:
             result = self.session.client.submit(cmd)
             if not result.accepted:
                 return Outcome(False, f"{type(cmd).__name__}: {result.reason}")
+        self._loaded(name, preset)
+        return Outcome(True, "; ".join([f"loaded {name!r} (gains and levels ramp over 1 s)", *notes]))
+
+    def _loaded(self, name: str, preset: Preset) -> None:
+        """``preset`` is now the session's: the adaptation gain is shown again as scale 1 of its P."""
+        self.session.local.update({"base_P": preset.gains.adaptation.P.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8})
         self.session.refresh()
+        self.session.revision += 1
         with self._lock:
             self.name, self.saved = name, preset
             self.revision += 1
-        return Outcome(True, "; ".join([f"loaded {name!r} (gains and levels ramp over 1 s)", *notes]))
 
     def _same_leg_and_path(self, preset: Preset) -> bool:
         p = self.session.status["path"]
