@@ -1,0 +1,321 @@
+"""UDP wire protocol to the exoskeleton: fixed-size little-endian frames, pure encode/decode (issue 6).
+
+The byte layout, rates, enable/stop semantics and watchdogs are written down for firmware
+authors in docs/hardware-protocol.md; this module is its executable form. One frame per datagram:
+
+- ``StateFrame``, device → host, magic ``b"EXOS"``, ``STATE_SIZE`` = 76 bytes: sequence number,
+  device timestamp, q, q̇, measured torque, status and fault bits.
+- ``CommandFrame``, host → device, magic ``b"EXOC"``, ``COMMAND_SIZE`` = 44 bytes: sequence
+  number, host timestamp, torque command, enable, stop. With ``heartbeat=True`` (kind byte
+  ``KIND_HEARTBEAT``) it carries no torque and enable is low: the host sends it when idle.
+
+Both end in a CRC-32 (``zlib.crc32``, IEEE 802.3) of every byte before it, as a little-endian
+uint32. Decoders check size, magic, version, CRC, then field values, in that order, and raise
+``ProtocolError`` with ``reason`` in ``REASONS`` and nothing else, whatever they are given, so a
+link can count rejections by reason. Nothing here touches a socket, a clock or any state:
+ordering (``seq_newer``), timestamps, rates and watchdogs belong to the link. Frames hold tuples
+of floats, not numpy arrays: immutable, hashable and comparable with ``==``, which a codec wants.
+
+Non-finite numbers. A state frame with NaN or ±inf in q, q̇ or tau_measured *decodes*. The CRC
+shows these are the bytes the device sent, so this is a sensor fault the device reports, not a
+link fault. The consumer must treat it as a fault (the supervisor's SENSOR_NOT_FINITE: zero
+torque), and it sees it in the same tick. Rejecting the frame would instead keep the last good
+sample in use until the watchdog fires (20 ms at 1 kHz), and would make a sensor fault look
+like a lost datagram in the rejection counts. A command's torque, in contrast, must be finite
+(reason ``"value"`` from the constructor, the encoder and the decoder). A host never has a reason
+to send a non-finite torque, and a device must never apply one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import operator
+import struct
+import zlib
+from typing import Final
+
+from .errors import ExoffcError
+
+STATE_MAGIC: Final = b"EXOS"
+COMMAND_MAGIC: Final = b"EXOC"
+VERSION: Final = 1
+"""Protocol version (byte 4 of every frame). Any change of layout or meaning bumps it."""
+
+KIND_STATE: Final = 0x01
+KIND_COMMAND: Final = 0x02
+KIND_HEARTBEAT: Final = 0x03
+"""A command frame from an idle host: no torque, enable low (the device still replies with a state)."""
+
+FLAG_ENABLE: Final = 0x01
+"""Command flags byte: the host asks for torque output."""
+FLAG_STOP: Final = 0x02
+"""Command flags byte: the host asks for a stop, latched on the device (docs/hardware-protocol.md)."""
+_FLAG_MASK: Final = FLAG_ENABLE | FLAG_STOP
+
+STATUS_ENABLED: Final = 1 << 0
+"""The device is applying the commanded torque (enabled, no stop, no latched fault)."""
+STATUS_STOP_LATCHED: Final = 1 << 1
+"""A host stop request (or a fault) is latched: zero torque until enable goes low, then high."""
+STATUS_STOP_BUTTON: Final = 1 << 2
+"""The device's own stop button is pressed (read by the firmware; zero torque while pressed)."""
+STATUS_CALIBRATED: Final = 1 << 3
+"""The encoders are referenced, so q is absolute. The host must not enable without it."""
+STATUS_MASK: Final = STATUS_ENABLED | STATUS_STOP_LATCHED | STATUS_STOP_BUTTON | STATUS_CALIBRATED
+
+FAULT_OVERCURRENT: Final = 1 << 0
+FAULT_ENCODER: Final = 1 << 1
+FAULT_OVERTEMP: Final = 1 << 2
+FAULT_ESTOP: Final = 1 << 3
+"""The hardware emergency stop has cut motor power."""
+FAULT_UNDERVOLTAGE: Final = 1 << 4
+FAULT_JOINT_LIMIT: Final = 1 << 5
+"""A hard end-stop switch or the device's own joint-range check tripped."""
+FAULT_COMMAND_TIMEOUT: Final = 1 << 6
+"""The device's watchdog: no valid command or heartbeat for ``DEVICE_COMMAND_TIMEOUT``."""
+FAULT_MASK: Final = (
+    FAULT_OVERCURRENT | FAULT_ENCODER | FAULT_OVERTEMP | FAULT_ESTOP
+    | FAULT_UNDERVOLTAGE | FAULT_JOINT_LIMIT | FAULT_COMMAND_TIMEOUT
+)  # fmt: skip
+
+# Every field sits at a multiple of its own size, so a firmware's packed struct needs no padding.
+STATE_FORMAT: Final = "<4sBBHIHHQ6dI"
+"""magic, version, kind, reserved, seq, status, faults, device_time_us, q[2], qd[2], tau_measured[2], crc."""
+COMMAND_FORMAT: Final = "<4sBBBBIIQ2dI"
+"""magic, version, kind, flags, reserved, seq, reserved, host_time_us, tau[2], crc."""
+STATE_SIZE: Final = struct.calcsize(STATE_FORMAT)
+COMMAND_SIZE: Final = struct.calcsize(COMMAND_FORMAT)
+_STATE_BODY = struct.Struct(STATE_FORMAT[:-1])
+_COMMAND_BODY = struct.Struct(COMMAND_FORMAT[:-1])
+_CRC = struct.Struct("<I")
+
+SEQ_MODULUS: Final = 1 << 32
+HEARTBEAT_INTERVAL: Final = 0.010
+"""An idle host sends a heartbeat at least this often [s]: two per device watchdog window."""
+DEVICE_COMMAND_TIMEOUT: Final = 0.020
+"""The device zeroes torque and latches FAULT_COMMAND_TIMEOUT after this long without a valid command [s]."""
+
+REASONS: Final = ("size", "magic", "version", "crc", "value")
+"""Every ``ProtocolError.reason``, in the order a decoder checks them."""
+
+
+class ProtocolError(ExoffcError, ValueError):
+    """A frame, or a value to encode, breaks the wire protocol. ``reason`` is one of ``REASONS``."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        if reason not in REASONS:
+            raise ValueError(f"reason must be one of {REASONS}, got {reason!r}")
+        super().__init__(reason, message)  # both in args, so the error pickles across processes
+        self.reason = reason
+        self.message = message
+
+    def __str__(self) -> str:
+        return f"{self.message} [reason: {self.reason}]"
+
+
+def _uint(name: str, value: object, bits: int) -> int:
+    if isinstance(value, bool):
+        raise ProtocolError("value", f"{name} must be an integer, got a bool")
+    try:
+        v = operator.index(value)  # accepts numpy integers, refuses floats
+    except TypeError:
+        raise ProtocolError("value", f"{name} must be an integer, got {type(value).__name__}") from None
+    if not 0 <= v < 1 << bits:
+        raise ProtocolError("value", f"{name} must be in [0, 2**{bits} - 1], got {v}")
+    return v
+
+
+def _pair(name: str, value: object, *, finite: bool) -> tuple[float, float]:
+    try:
+        a, b = value  # type: ignore[misc]
+        if not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in (a, b)):
+            raise TypeError
+        pair = (float(a), float(b))
+    except (TypeError, ValueError, OverflowError):
+        raise ProtocolError("value", f"{name} must be two real numbers (hip, knee), got {value!r}") from None
+    if finite and not all(math.isfinite(x) for x in pair):
+        raise ProtocolError("value", f"{name} must be finite, got {pair}: send zero torque instead")
+    return pair
+
+
+def _flag(name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise ProtocolError("value", f"{name} must be a bool, got {value!r}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class StateFrame:
+    """What the device measured at one instant (device → host). Validated when built."""
+
+    seq: int
+    """Device sequence number, uint32, +1 per frame sent, wrapping (``seq_newer``)."""
+    device_time_us: int
+    """Device monotonic clock at sampling [µs], uint64; unrelated to the host's clock."""
+    q: tuple[float, float]
+    """Joint angles (q1 hip, q2 knee) [rad] (``conventions``). May be non-finite: see the module docstring."""
+    qd: tuple[float, float]
+    """Joint rates (q̇1, q̇2) [rad/s]."""
+    tau_measured: tuple[float, float]
+    """Joint torques the actuators produce (hip, knee) [N·m]."""
+    status: int = 0
+    """uint16 bit field of ``STATUS_*``; undefined bits must be zero."""
+    faults: int = 0
+    """uint16 bit field of ``FAULT_*``; undefined bits must be zero. Non-zero means zero torque."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "seq", _uint("seq", self.seq, 32))
+        object.__setattr__(self, "device_time_us", _uint("device_time_us [µs]", self.device_time_us, 64))
+        for name, unit in (("q", "rad"), ("qd", "rad/s"), ("tau_measured", "N·m")):
+            object.__setattr__(self, name, _pair(f"{name} [{unit}]", getattr(self, name), finite=False))
+        for name, mask in (("status", STATUS_MASK), ("faults", FAULT_MASK)):
+            bits = _uint(name, getattr(self, name), 16)
+            if bits & ~mask:
+                raise ProtocolError("value", f"{name} has undefined bits 0x{bits & ~mask:04x} (defined: 0x{mask:04x})")
+            object.__setattr__(self, name, bits)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class CommandFrame:
+    """What the host asks of the device (host → device). Validated when built."""
+
+    seq: int
+    """Host sequence number, uint32, +1 per frame sent (commands and heartbeats), wrapping."""
+    host_time_us: int
+    """Host monotonic clock when sent [µs], uint64; unrelated to the device's clock."""
+    tau: tuple[float, float] = (0.0, 0.0)
+    """Torque command (hip, knee) [N·m], finite. Applied only while enabled."""
+    enable: bool = False
+    """Torque output wanted. A frame with enable and stop low clears the latch once its causes are gone."""
+    stop: bool = False
+    """Stop request: zero torque, latched on the device until enable goes low and then high."""
+    heartbeat: bool = False
+    """An idle host's keep-alive (kind ``KIND_HEARTBEAT``): tau must be zero and enable low."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "seq", _uint("seq", self.seq, 32))
+        object.__setattr__(self, "host_time_us", _uint("host_time_us [µs]", self.host_time_us, 64))
+        object.__setattr__(self, "tau", _pair("tau [N·m]", self.tau, finite=True))
+        for name in ("enable", "stop", "heartbeat"):
+            _flag(name, getattr(self, name))
+        if self.heartbeat and (self.enable or self.tau != (0.0, 0.0)):
+            raise ProtocolError(
+                "value",
+                f"a heartbeat carries no torque (tau (0, 0), enable False), got tau={self.tau}, "
+                f"enable={self.enable}; send heartbeat=False to command torque",
+            )
+
+
+def heartbeat_frame(seq: int, host_time_us: int, *, stop: bool = False) -> CommandFrame:
+    """The keep-alive an idle host sends every ``HEARTBEAT_INTERVAL``: no torque, enable low."""
+    return CommandFrame(seq, host_time_us, (0.0, 0.0), enable=False, stop=stop, heartbeat=True)
+
+
+def _crc(body: bytes) -> bytes:
+    return _CRC.pack(zlib.crc32(body))
+
+
+def encode_state(frame: StateFrame) -> bytes:
+    """The ``STATE_SIZE`` bytes of ``frame`` (the emulator's and the firmware's side)."""
+    if not isinstance(frame, StateFrame):
+        raise ProtocolError("value", f"encode_state takes a StateFrame, got {type(frame).__name__}")
+    f = frame
+    body = _STATE_BODY.pack(
+        STATE_MAGIC, VERSION, KIND_STATE, 0, f.seq, f.status, f.faults, f.device_time_us, *f.q, *f.qd, *f.tau_measured
+    )
+    return body + _crc(body)
+
+
+def encode_command(frame: CommandFrame) -> bytes:
+    """The ``COMMAND_SIZE`` bytes of ``frame`` (kind ``KIND_HEARTBEAT`` when ``frame.heartbeat``)."""
+    if not isinstance(frame, CommandFrame):
+        raise ProtocolError("value", f"encode_command takes a CommandFrame, got {type(frame).__name__}")
+    f = frame
+    kind = KIND_HEARTBEAT if f.heartbeat else KIND_COMMAND
+    flags = (FLAG_ENABLE if f.enable else 0) | (FLAG_STOP if f.stop else 0)
+    tau = (0.0, 0.0) if f.heartbeat else f.tau  # a heartbeat's −0.0 still goes out as zero bytes
+    body = _COMMAND_BODY.pack(COMMAND_MAGIC, VERSION, kind, flags, 0, f.seq, 0, f.host_time_us, *tau)
+    return body + _crc(body)
+
+
+def _envelope(data: object, size: int, magic: bytes, name: str) -> bytes:
+    """``data`` as bytes once size, magic, version and CRC hold; ProtocolError otherwise."""
+    if isinstance(data, bytes):
+        buf, n = data, len(data)
+    else:
+        try:  # anything with the buffer protocol; a foreign object's failure is still a bad frame
+            view = memoryview(data)  # type: ignore[arg-type]
+            n = view.nbytes  # not len(): a view cast to "I" has a quarter as many items
+            buf = view.tobytes() if n == size else b""  # never copy an oversized datagram
+        except Exception:  # noqa: BLE001
+            msg = f"a {name} frame is bytes-like (bytes, bytearray, memoryview), got {type(data).__name__}"
+            raise ProtocolError("size", msg) from None
+    if n != size:
+        raise ProtocolError("size", f"a {name} frame is {size} bytes, got {n}")
+    if buf[:4] != magic:
+        raise ProtocolError("magic", f"a {name} frame starts with {magic!r}, got {buf[:4]!r}")
+    if buf[4] != VERSION:
+        msg = f"protocol version {VERSION} expected, got {buf[4]}: update the firmware or exoffc to match"
+        raise ProtocolError("version", msg)
+    stored, computed = _CRC.unpack_from(buf, size - 4)[0], zlib.crc32(buf[:-4])
+    if stored != computed:
+        raise ProtocolError("crc", f"CRC-32 mismatch: frame says 0x{stored:08x}, its bytes give 0x{computed:08x}")
+    return buf
+
+
+def decode_state(data: bytes | bytearray | memoryview) -> StateFrame:
+    """The state frame in ``data``; ``ProtocolError`` (and nothing else) for any other input.
+
+    Non-finite q, q̇ or tau_measured decode (the module docstring says why): the consumer must
+    treat such a frame as a sensor fault.
+    """
+    buf = _envelope(data, STATE_SIZE, STATE_MAGIC, "state")
+    _, _, kind, reserved, seq, status, faults, t_us, q1, q2, qd1, qd2, tau1, tau2 = _STATE_BODY.unpack_from(buf)
+    if kind != KIND_STATE:
+        raise ProtocolError("value", f"a state frame has kind {KIND_STATE}, got {kind}")
+    if reserved:
+        raise ProtocolError("value", f"reserved bytes 6-7 must be zero, got 0x{reserved:04x}")
+    return StateFrame(seq, t_us, (q1, q2), (qd1, qd2), (tau1, tau2), status, faults)  # checks the bit fields
+
+
+def decode_command(data: bytes | bytearray | memoryview) -> CommandFrame:
+    """The command or heartbeat frame in ``data``; ``ProtocolError`` (and nothing else) for any other input."""
+    buf = _envelope(data, COMMAND_SIZE, COMMAND_MAGIC, "command")
+    _, _, kind, flags, reserved1, seq, reserved2, t_us, tau1, tau2 = _COMMAND_BODY.unpack_from(buf)
+    if kind not in (KIND_COMMAND, KIND_HEARTBEAT):
+        raise ProtocolError("value", f"a command frame has kind {KIND_COMMAND} or {KIND_HEARTBEAT}, got {kind}")
+    if flags & ~_FLAG_MASK:
+        raise ProtocolError("value", f"flags has undefined bits 0x{flags & ~_FLAG_MASK:02x}")
+    if reserved1 or reserved2:
+        raise ProtocolError("value", "reserved bytes 7 and 12-15 must be zero")
+    if kind == KIND_HEARTBEAT and buf[24:40] != bytes(16):
+        raise ProtocolError("value", "a heartbeat's torque bytes 24-39 must be zero")
+    enable, stop = bool(flags & FLAG_ENABLE), bool(flags & FLAG_STOP)
+    return CommandFrame(seq, t_us, (tau1, tau2), enable, stop, heartbeat=kind == KIND_HEARTBEAT)
+
+
+def seq_newer(a: int, b: int) -> bool:
+    """True when sequence number ``a`` is newer than ``b`` (serial-number arithmetic, RFC 1982, 32 bits).
+
+    ``a`` is newer when it lies 1 to 2**31 − 1 steps ahead of ``b`` modulo 2**32, so 0 is newer than
+    2**32 − 1 (the wrap). A duplicate (a == b) is not newer. Of two numbers exactly 2**31 apart,
+    neither is newer: RFC 1982 leaves that pair undefined, and refusing both fails closed.
+    """
+    a, b = _uint("a", a, 32), _uint("b", b, 32)
+    return 0 < (a - b) % SEQ_MODULUS < SEQ_MODULUS // 2
+
+
+def seq_next(seq: int) -> int:
+    """The sequence number after ``seq`` (wraps from 2**32 − 1 to 0)."""
+    return (_uint("seq", seq, 32) + 1) % SEQ_MODULUS
+
+
+def host_state_timeout(period: float) -> float:
+    """The host's watchdog: no valid state for longer than this [s] → zero torque, fault latched.
+
+    max(3 periods, 20 ms) for a control (or heartbeat) period ``period`` [s].
+    """
+    if isinstance(period, bool) or not (isinstance(period, numbers.Real) and math.isfinite(period) and period > 0):
+        raise ProtocolError("value", f"period must be a finite number of seconds > 0, got {period!r}")
+    return max(3.0 * period, 0.020)
