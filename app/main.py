@@ -99,6 +99,11 @@ def serve(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["emulate"]:  # its options are the emulator's own (exoffc emulate --help)
+        from exoffc_core.emulator import main as emulate
+
+        return emulate(argv[1:])
     args = parser().parse_args(argv)
     if args.command == "serve":
         logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

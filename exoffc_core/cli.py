@@ -79,6 +79,9 @@ def _parser(extra=None) -> argparse.ArgumentParser:
     pat.add_argument("--seed", type=int, default=0, help="seed of the patient's noise")
     s.add_argument("--out", type=Path, default=Path("simulation.csv"), help="CSV to write (default simulation.csv)")
     s.add_argument("--plot", type=Path, default=None, help="PNG of the paper's Fig. 6–8 (needs matplotlib)")
+    em = sub.add_parser("emulate", add_help=False,
+                        help="run the simulated leg behind the hardware UDP protocol (exoffc emulate --help)")  # fmt: skip
+    em.add_argument("emulator_args", nargs=argparse.REMAINDER)
     pr = sub.add_parser("presets", help="list, show or validate patient presets")
     pr.add_argument("action", choices=("list", "show", "validate"))
     pr.add_argument("target", nargs="?", help="NAME for show, FILE for validate")
@@ -270,9 +273,19 @@ def presets_command(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) -> int:
+    if args is None:
+        argv = sys.argv[1:] if argv is None else list(argv)
+        if argv[:1] == ["emulate"]:  # its options are the emulator's own
+            from .emulator import main as emulate
+
+            return emulate(argv[1:])
     args = _parser().parse_args(argv) if args is None else args
     if args.command == "presets":
         return presets_command(args)
+    if args.command == "emulate":
+        from .emulator import main as emulate
+
+        return emulate(args.emulator_args)
     try:
         result, path, cycles = run_simulate(args)
     except (ExoffcError, ValidationError, KeyError) as exc:
