@@ -161,7 +161,7 @@ class ClientPanel:
         self.release.visible = holds
         holder = "nobody" if s.holder is None else ("you" if holds else f"browser {s.holder}")
         self.role.content = (
-            f"**You hold control.**" if holds else f"**Read-only**: control is held by {holder}. STOP works for everyone."
+            "**You hold control.**" if holds else f"**Read-only**: control is held by {holder}. STOP works for everyone."
         )
         g = s.status["gains"]
         self.free_speed.content = f"Free speed c = K_ft / K_dt = **{g['tangential_push'] / g['tangential_damping']:.3f} m/s**"

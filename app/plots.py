@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import viser
 from viser import uplot
 
 from exoffc_core.gait_data import normative_table

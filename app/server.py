@@ -14,6 +14,8 @@ import time
 import numpy as np
 import viser
 
+from exoffc_core.errors import ExoffcError
+from exoffc_core.gait_path import GaitPath
 from exoffc_core.loop_process import LoopConfig, ProcessClient
 from exoffc_core.preset_store import PresetStore
 from exoffc_core.presets import PathChoice, Preset, build_path
@@ -73,9 +75,7 @@ class Dashboard:
         self.server.initial_camera.look_at = CAMERA_LOOK_AT
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.session = Session(client, rate_hz)
-        p = self.session.status["path"]
-        choice = preset.path if abs(p["l1"] - preset.thigh_length) < 1e-9 else PathChoice(speed_group=speed_group)
-        self.path = build_path(choice, p["l1"], p["l2"])
+        self.path = _loop_path(self.session.status["path"], (preset.path, PathChoice(speed_group=speed_group)))
         self.scene = SceneView(self.server, self.path)
         self.presets = PresetSession(self.session, self.store, preset_name, preset, self.restart)
         self.preset_panels: dict[int, PresetPanel] = {}
@@ -145,7 +145,7 @@ class Dashboard:
             self.session.client = new
             self.session.refresh()
             p = self.session.status["path"]
-            self.path = build_path(config.path_choice(), p["l1"], p["l2"])
+            self.path = _loop_path(p, (config.path_choice(),))
             self.scene = SceneView(self.server, self.path)
             self._cycles = []
             self._owned.append(new)
@@ -213,6 +213,15 @@ class Dashboard:
         self.server.stop()
         for c in self._owned:
             c.close()
+
+
+def _loop_path(loop_path: dict, choices: tuple[PathChoice, ...]) -> GaitPath:
+    """The loop's path rebuilt here for drawing: the first choice whose path is the loop's (by length)."""
+    for choice in choices:
+        path = build_path(choice, loop_path["l1"], loop_path["l2"])
+        if abs(path.length - loop_path["length"]) < 1e-9:
+            return path
+    raise ExoffcError(f"cannot draw the loop's path ({loop_path['source']}): none of {choices} gives it")
 
 
 def banner_text(t: Telemetry, status: dict) -> str:

@@ -102,6 +102,10 @@ def adaptation_with(status: dict, local: dict, scale: float, factors: tuple[floa
     return AdaptationGains.model_validate({**gains_of(status).adaptation.model_dump(), "gain": P.tolist()})
 
 
+def _read_factor(i: int):
+    return lambda status, local: local["P_factors"][i]
+
+
 def _p_scale_command(value, status, local, rate_hz):
     scale = _number(value, "Adaptation gain scale")
     if not (1e-3 <= scale <= 1e3):
@@ -198,8 +202,7 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("P_scale", "Adaptation gain scale [×]", "Adaptation", "number",
             lambda s, l: l["P_scale"], _p_scale_command),
     *(
-        Setting(f"P_factor_{i + 1}", f"P factor a{i + 1} [×]", "Adaptation", "number",
-                (lambda i: lambda s, l: l["P_factors"][i])(i), _p_factor(i))
+        Setting(f"P_factor_{i + 1}", f"P factor a{i + 1} [×]", "Adaptation", "number", _read_factor(i), _p_factor(i))
         for i in range(8)
     ),
     Setting("freeze", "Freeze adaptation", "Adaptation", "checkbox", lambda s, l: bool(s["frozen"]), _freeze_command),

@@ -134,7 +134,7 @@ class AdaptiveFFC:
         if min_time <= 0.0:
             self.assistance = level
         else:
-            self._assistance.min_time = self._assistance.duration = min_time
+            self._assistance.time = min_time
             self._assistance.set(level)
 
     def ramp_compensation(self, level: float, min_time: float) -> None:
@@ -142,7 +142,7 @@ class AdaptiveFFC:
         if min_time <= 0.0:
             self.compensation_level = level
         else:
-            self._compensation.min_time = self._compensation.duration = min_time
+            self._compensation.time = min_time
             self._compensation.set(level)
 
     @property

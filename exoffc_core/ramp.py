@@ -47,22 +47,19 @@ def interpolate_gains(start: FieldGains, target: FieldGains, alpha: float) -> Fi
 
 @dataclasses.dataclass
 class LevelRamp:
-    """A level in [0, 1] moving linearly to ``target`` at ``1 / duration`` per second at most."""
+    """A level in [0, 1] moving linearly to ``target``; every change takes ``time`` [s], whatever its size."""
 
     value: float
     target: float
-    duration: float = 1.0
-    """[s] for a full 0 → 1 change; a smaller change takes proportionally less, never less than ``min_time``."""
-    min_time: float = 1.0
-    """[s] the shortest time any change takes (the ramp issue's "at least 1 s")."""
+    time: float = 1.0
+    """[s] each change takes (the ramp issue's "at least 1 s": a level spans at most 1, so no faster than 1 per s)."""
     _rate: float = 0.0
 
     def set(self, target: float) -> None:
         """Aim at ``target`` from the value in force now."""
         span = abs(target - self.value)
-        time = max(self.min_time, self.duration * span)
         self.target = target
-        self._rate = span / time if span > 0 else 0.0
+        self._rate = span / self.time if span > 0 else 0.0
 
     def advance(self, dt: float) -> float:
         """Step by ``dt`` [s]; returns the new value."""
@@ -87,6 +84,7 @@ class GainRamp:
     target: FieldGains
     duration: float
     elapsed: float = 0.0
+    _effective: tuple[float, FieldGains] | None = dataclasses.field(default=None, compare=False, repr=False)
 
     @property
     def alpha(self) -> float:
@@ -103,10 +101,15 @@ class GainRamp:
         return self.start.normal_exponent != self.target.normal_exponent
 
     def effective(self) -> FieldGains:
-        """The set in force now (for an n change: the target, whose force weight is ``alpha``)."""
+        """The set in force now (for an n change: the target, whose force weight is ``alpha``).
+
+        Built once per step (the control law and the telemetry both ask for it every tick).
+        """
         if self.blends_forces:
             return self.target
-        return interpolate_gains(self.start, self.target, self.alpha)
+        if self._effective is None or self._effective[0] != self.elapsed:
+            self._effective = (self.elapsed, interpolate_gains(self.start, self.target, self.alpha))
+        return self._effective[1]
 
     def advance(self, dt: float) -> None:
         self.elapsed += dt

@@ -15,7 +15,7 @@ from exoffc_core.controller import AdaptiveFFC
 from exoffc_core.kinematics import foot_position
 from exoffc_core.loop_process import LoopConfig, build_loop
 from exoffc_core.patient import PatientModel
-from exoffc_core.plant import PlantState, SimulatedLeg
+from exoffc_core.plant import PlantState
 from exoffc_core.telemetry import FLAG_FAULT, FLAG_PAUSED, column
 
 

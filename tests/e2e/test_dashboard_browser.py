@@ -20,7 +20,7 @@ from playwright.sync_api import Page, expect, sync_playwright
 from app.server import Dashboard
 from exoffc_core.loop_process import LoopConfig, ProcessClient
 from exoffc_core.preset_store import PresetStore
-from exoffc_core.telemetry import FLAG_STOP
+from exoffc_core.telemetry import FLAG_STOP, column
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -229,8 +229,7 @@ def test_stop_from_the_viewer_zeroes_torque_and_latches_until_reset_and_arm(sess
     for page in (holder, viewer):
         expect(page.get_by_text("STOPPED (latched)").first).to_be_visible(timeout=10_000)
     time.sleep(1.0)
-    rows = client.history(0.8)
-    assert np.all(rows[:, 0] == rows[:, 0]) and np.all(client.latest().tau == 0.0), "still zero: latched"
+    assert np.all(column(client.history(0.8), "tau") == 0.0), "still zero over the last 0.8 s: latched"
     assert status(session)["fault"].startswith("STOP pressed by client-")
     # Only the holder can reset and arm; then torque comes back.
     click_tab(holder, "Session")
