@@ -18,6 +18,7 @@ from .adaptive import MODES
 from .errors import InvalidParameter
 from .gains import FieldGains
 from .patient import PatientModel
+from .safety import SafetyLimits
 
 
 def _finite(name: str, value: float, lo: float, hi: float) -> None:
@@ -90,6 +91,18 @@ class Arm(Command):
 @dataclasses.dataclass(frozen=True)
 class Disarm(Command):
     """Disarm: zero torque from the next tick (no fault; Arm brings it back with the ramp)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SetSafetyLimits(Command):
+    """New safety limits for the supervisor: lowering any applies at once; raising any needs the
+    system disarmed (and on hardware they must lie inside the device's own limits)."""
+
+    limits: SafetyLimits
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.limits, SafetyLimits):
+            raise InvalidParameter(f"limits must be a safety.SafetyLimits, got {type(self.limits).__name__}")
 
 
 @dataclasses.dataclass(frozen=True)

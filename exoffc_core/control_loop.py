@@ -1,8 +1,8 @@
 """``ControlLoop``: the one stateful, threaded object. It owns the plant, the controller and the per-tick state.
 
 Each tick, in order: apply queued commands whole (tick boundary) → read the sensors →
-estimate q̇ → control law → torque limit → actuators → publish telemetry (ring), metrics and
-recording. It runs on a background thread with deadline scheduling on a monotonic clock
+estimate q̇ → control law → safety supervisor (``loop_supervisor``, the one step no setting
+bypasses) → actuators → publish telemetry (ring), metrics and recording. It runs on a background thread with deadline scheduling on a monotonic clock
 (``start``/``stop`` or a ``with`` block), or synchronously as fast as possible (``run_for``)
 with any clock. On stop, on an exception inside the loop and at interpreter exit the last
 torque sent is zero.
@@ -28,6 +28,8 @@ from .controller import AdaptiveFFC
 from .errors import ExoffcError, InvalidParameter
 from .gains import check_sampled
 from .kinematics import foot_position
+from .loop_supervisor import LoopSupervisor
+from .safety import ARM_RAMP_S, SafetyLimits, fault_names
 from .loop_commands import describe, execute
 from .metrics import CycleMetrics, CycleTracker
 from .plant import Plant
@@ -100,11 +102,11 @@ class ControlLoop:
         clock: Clock for scheduling (default: monotonic wall clock).
         speed_factor: Multiple of real time for a simulated plant, 0.1–10.
         history_seconds: Length of the telemetry ring [s].
-        torque_limit: Per-joint torque limit [N·m] (reported in telemetry, never silent).
+        torque_limit: Per-joint torque limit [N·m] when ``safety_limits`` is not given.
+        safety_limits: The supervisor's limits (torque, torque rate, range of motion, velocity).
         velocity_cutoff_hz: Cutoff of the q̇ estimator [Hz].
         recorder: Optional ``recording.Recorder`` fed each tick.
         ramp_seconds: Gains and assistance levels reach newly set values over at least this [s].
-        arm_seconds: After ``Arm``, the torque ramps in from zero over this [s].
         realtime_priority: If given, the loop thread asks for SCHED_FIFO at this priority (1–99;
             Linux, needs the right to: root or CAP_SYS_NICE); refused, it runs on at normal priority.
     """
@@ -122,14 +124,14 @@ class ControlLoop:
         recorder=None,
         realtime_priority: int | None = None,
         ramp_seconds: float = 1.0,
-        arm_seconds: float = 0.5,
+        safety_limits: SafetyLimits | None = None,
     ) -> None:
         self.period = 1.0 / rate_hz
         self.realtime_priority = realtime_priority
         if abs(plant.period - self.period) > 1e-12:
             raise InvalidParameter(f"plant period {plant.period} s does not match the loop rate {rate_hz} Hz")
         check_sampled(controller.gains, rate_hz)
-        controller.torque_limit = torque_limit
+        controller.torque_limit = None  # the supervisor limits the torque
         self.plant, self.controller = plant, controller
         self.rate_hz = rate_hz
         self.clock: Clock = clock or MonotonicClock()
@@ -147,13 +149,14 @@ class ControlLoop:
         """Why the loop holds zero torque (latched until ResetFault), or None."""
         self.stop_latched = False
         """True from a STOP until ResetFault."""
-        self.armed = True
+        if ramp_seconds < 0:
+            raise InvalidParameter("ramp_seconds must be ≥ 0")
+        self.ramp_seconds = ramp_seconds
+        limits = safety_limits if safety_limits is not None else SafetyLimits(torque_limit=(torque_limit, torque_limit))
+        # The simulated leg starts armed (ramp done); hardware starts disarmed: an operator arms it.
+        self.supervisor = LoopSupervisor(limits, self.period, -ARM_RAMP_S if plant.is_simulated else None)
         """Torque reaches the plant only while armed; any fault disarms, and only ``Arm`` re-arms."""
-        self.armed_at = -math.inf
-        """Loop time [s] of the last Arm (the arming ramp starts there)."""
-        if ramp_seconds < 0 or arm_seconds < 0:
-            raise InvalidParameter("ramp_seconds and arm_seconds must be ≥ 0")
-        self.ramp_seconds, self.arm_seconds = ramp_seconds, arm_seconds
+        self._q_bad = False
         self.dead = False
         """True once an exception ended the loop: it will not tick again."""
         self._logged_fault: str | None = None
@@ -166,6 +169,7 @@ class ControlLoop:
         self._last_wall: float | None = None
         self._speed_ref: tuple[float, float] | None = None
         self._row = np.zeros(ROW_WIDTH)
+        self._verdict = None
         self._true_theta = plant.theta if plant.is_simulated else None  # type: ignore[attr-defined]
         _LIVE_LOOPS.add(self)
 
@@ -225,6 +229,10 @@ class ControlLoop:
             "simulated": self.plant.is_simulated,
             "patient": self.plant.patient.model.model_dump(mode="json") if self.plant.is_simulated else None,  # type: ignore[attr-defined]
             "cycles_completed": len(self.cycles.completed),
+            "source": "simulated" if self.plant.is_simulated else "hardware",
+            "link": None if self.plant.is_simulated else self.plant.link_status(),  # type: ignore[attr-defined]
+            "safety": {**self.supervisor.status(), "arm_block": self.arm_block() if not self.armed else ""},
+            "fault_log": self.supervisor.log.recent(),
             "path": {"l1": ctrl.path.l1, "l2": ctrl.path.l2, "length": ctrl.path.length, "source": ctrl.path.source},
         }
 
@@ -356,22 +364,57 @@ class ControlLoop:
             self._log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
             self._logged_fault = self.fault
         state = self.plant.read()
-        qd = self.velocity.update(state.q)
-        ctrl = self.controller
-        # One reading of the fault per tick: another thread (the process relay) may latch it meanwhile.
-        faulted = self.fault is not None
-        if faulted:
-            self.armed = False
-        if self.paused or faulted or not self.armed:
-            tau, out = np.zeros(2), None
-            # Paused, the simulated leg stands still (its time stops); hardware, and a faulted or
-            # disarmed simulation, get zero torque every tick.
-            if faulted or not self.armed or not self.plant.is_simulated:
-                self.plant.apply(tau)
+        q = state.q
+        finite = bool(np.all(np.isfinite(q)))
+        if finite:
+            if self._q_bad:  # a sensor came back: do not differentiate across the gap
+                self.velocity.reset(q)
+            qd = self.velocity.update(q)
         else:
-            tau = ctrl.step(state.q, qd, self.period, output_scale=self.arm_scale)
+            qd = np.full(2, np.nan)
+        self._q_bad = not finite
+        ctrl, sup, plant = self.controller, self.supervisor, self.plant
+        t_safe = self.safety_time()
+        if plant.is_simulated:
+            valid_t = t_safe
+        else:
+            last = getattr(plant, "last_valid_time", None)
+            valid_t = math.nan if last is None else last
+        # One reading of the fault per tick: another thread (the process relay) may latch it meanwhile.
+        external = self.fault is not None and int(sup.state.latched) == 0
+        if external:
+            sup.disarm()
+        armed = sup.armed
+        # Device stop and fault bits latch while armed; disarmed they block Arm (``arm_block``), so a
+        # device that clears its latch on the host's enable-low frame is not re-latched by the reply.
+        device_stop = armed and bool(getattr(state, "device_stop", False))
+        device_fault = armed and bool(getattr(state, "device_fault", False))
+        verdict = None
+        out = None
+        if armed and not self.paused and finite:
+
+            def gate(tau_cmd: np.ndarray) -> tuple[np.ndarray, bool]:
+                nonlocal verdict
+                verdict = sup.check(q, qd, tau_cmd, t_safe, valid_t, device_stop, device_fault)
+                return verdict.tau, bool(verdict.adapt_allowed)
+
+            ctrl.step(q, qd, self.period, gate=gate)
             out = ctrl.last
-            self.plant.apply(tau)
+        if verdict is None:
+            verdict = sup.check(q, qd, np.zeros(2), t_safe, valid_t, device_stop, device_fault)
+            out = None
+        tau = np.array(verdict.tau)
+        if int(verdict.latched) and self.fault is None:
+            self.fault = sup.cause or f"safety fault: {fault_names(int(verdict.latched))}"
+        faulted = self.fault is not None
+        if not plant.is_simulated:
+            plant.enable = sup.armed  # type: ignore[attr-defined]
+            plant.stop = self.stop_latched  # type: ignore[attr-defined]
+        # Paused and armed, the simulated leg stands still (its time stops); hardware, and a
+        # faulted or disarmed simulation, get the supervisor's torque (zero) every tick.
+        if not (self.paused and plant.is_simulated and sup.armed):
+            plant.apply(tau)
+        self._verdict = verdict
         self._publish(state, qd, tau, out, wall0, faulted)
         self.tick_count += 1
 
@@ -408,10 +451,13 @@ class ControlLoop:
         row[o["tunnel_half_width"]] = ctrl.effective_gains.tunnel_half_width
         row[o["compensation"]] = ctrl.compensation_level
         row[o["arm_scale"]] = self.arm_scale
+        v = self._verdict
+        row[o["faults"]] = 0 if v is None else int(v.faults)
+        row[o["latched"]] = int(self.supervisor.state.latched)
         flags = (FLAG_PAUSED if self.paused else 0) | (FLAG_FROZEN if ctrl.frozen else 0)
-        flags |= (FLAG_SATURATED if ctrl.saturated and out is not None else 0) | (FLAG_FAULT if faulted else 0)
+        flags |= (FLAG_SATURATED if v is not None and v.saturated else 0) | (FLAG_FAULT if faulted else 0)
         flags |= FLAG_PUSHING if getattr(self.plant, "pushing", False) else 0
-        flags |= (FLAG_STOP if self.stop_latched else 0) | (0 if self.armed else FLAG_DISARMED)
+        flags |= (FLAG_STOP if self.stop_latched else 0) | (0 if self.supervisor.armed else FLAG_DISARMED)
         flags |= FLAG_RAMPING if ctrl.ramping else 0
         row[o["flags"]] = flags
         wall1 = self.clock.now()
@@ -441,7 +487,7 @@ class ControlLoop:
             "mode": ctrl.mode,
             "assistance": ctrl.assistance,
             "exact_frame": ctrl.exact_frame,
-            "torque_limit_Nm": ctrl.torque_limit,
+            "safety_limits": self.supervisor.limits.model_dump(mode="json"),
             "velocity_cutoff_hz": self.velocity.cutoff_hz,
             "path": {"source": ctrl.path.source, "l1_m": ctrl.path.l1, "l2_m": ctrl.path.l2, "length_m": ctrl.path.length},
             "plant": "simulated" if self.plant.is_simulated else "hardware",
@@ -452,17 +498,78 @@ class ControlLoop:
 
     @property
     def arm_scale(self) -> float:
-        """The arming ramp on the torque now, in [0, 1] (0 while disarmed)."""
-        if not self.armed:
-            return 0.0
-        if self.arm_seconds <= 0.0:
-            return 1.0
-        return min(1.0, max(0.0, (self.loop_time - self.armed_at) / self.arm_seconds))
+        """The arming ramp on the torque in the last tick, in [0, 1] (0 while disarmed or faulted)."""
+        return self.supervisor.ramp
+
+    @property
+    def armed(self) -> bool:
+        """Armed and nothing latched: torque may reach the plant."""
+        return self.supervisor.armed
+
+    def safety_time(self) -> float:
+        """The supervisor's clock [s]: loop time for the simulated leg (deterministic), the
+        monotonic clock on hardware (the link stamps its frames with it, for the watchdog)."""
+        return self.loop_time if self.plant.is_simulated else self.clock.now()
 
     @property
     def loop_time(self) -> float:
         """Loop clock [s]: ticks × period (monotonic; the plant's own time restarts on ResetPose)."""
         return self.tick_count * self.period
+
+    # -- the supervisor's operator acts (called at a tick boundary by loop_commands) ------------
+    def arm_block(self) -> str:
+        """Why ``Arm`` would be refused now ("" when it would be taken)."""
+        if self.fault is not None:
+            return f"cannot arm while a fault holds ({self.fault}): reset it first"
+        plant = self.plant
+        if plant.is_simulated:
+            return ""
+        if plant.stale(self.clock.now()):  # type: ignore[attr-defined]
+            return "cannot arm: no valid state from the device within the watchdog time (is it on, is the link up?)"
+        state = plant.read()
+        if getattr(state, "device_stop", False):
+            return "cannot arm: the device's stop is active (release it, then Reset fault)"
+        if getattr(state, "device_fault", False):
+            return f"cannot arm: the device reports faults ({', '.join(plant.link_status()['fault_bits'])})"  # type: ignore[attr-defined]
+        if not getattr(plant, "calibrated", True):
+            return "cannot arm: the device's encoders are not referenced (STATUS_CALIBRATED low)"
+        lim = self.supervisor.limits
+        mismatch = plant.check_limits(lim.q_min, lim.q_max, lim.torque_limit)  # type: ignore[attr-defined]
+        if mismatch:
+            return f"cannot arm: the safety limits exceed the device's: {mismatch}"
+        return ""
+
+    def arm(self) -> None:
+        """Arm (the torque ramps in over ``safety.ARM_RAMP_S``); raises ``InvalidParameter`` with the reason if refused."""
+        block = self.arm_block()
+        if block:
+            raise InvalidParameter(block)
+        if not self.supervisor.armed:
+            tr = self.supervisor.arm(self.safety_time())
+            if not tr.accepted:
+                raise InvalidParameter(tr.reason)
+        if not self.plant.is_simulated:
+            self.plant.enable = True  # type: ignore[attr-defined]
+
+    def reset_fault(self) -> None:
+        """Clear latched faults and STOP; stays disarmed (no automatic restart)."""
+        self.fault = None
+        self.stop_latched = False
+        self.supervisor.reset()
+        if not self.plant.is_simulated:
+            self.plant.stop = False  # type: ignore[attr-defined]
+            self.plant.enable = False  # type: ignore[attr-defined]
+            self.plant.rebaseline()  # type: ignore[attr-defined]
+
+    def set_safety_limits(self, limits: SafetyLimits) -> None:
+        """New limits (lowering at once; raising needs disarmed; on hardware, inside the device's)."""
+        if not self.plant.is_simulated:
+            mismatch = self.plant.check_limits(limits.q_min, limits.q_max, limits.torque_limit)  # type: ignore[attr-defined]
+            if mismatch:
+                raise InvalidParameter(f"these limits exceed the device's: {mismatch}")
+        change = self.supervisor.set_limits(limits)
+        if not change.accepted:
+            raise InvalidParameter(change.reason)
 
     def _log_event(self, kind: str, sender: str, detail: dict | str) -> None:
         if self.recorder is not None:

@@ -9,6 +9,7 @@ limited, while frozen, and in the non-adaptive modes.
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -176,12 +177,24 @@ class AdaptiveFFC:
         """Restart adaptation from ``a_hat0`` (default: the initial estimate)."""
         self._a_hat = self._a_hat0.copy() if a_hat0 is None else _vector8(a_hat0, "a_hat0")
 
-    def step(self, q: np.ndarray, qd: np.ndarray, dt: float, output_scale: float = 1.0) -> np.ndarray:
+    def step(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        dt: float,
+        output_scale: float = 1.0,
+        gate: Callable[[np.ndarray], tuple[np.ndarray, bool]] | None = None,
+    ) -> np.ndarray:
         """Torque for this sample [N·m], shape (2,); then σ, â and any ramps advance by ``dt`` [s].
 
         ``output_scale`` in [0, 1] scales the torque sent (the arming ramp); below 1, adaptation
         holds, as it does while the torque is limited. A non-finite state gives zero torque and
         leaves σ and â untouched.
+
+        ``gate``, if given, stands between the control law and the actuators (the control loop
+        passes the safety supervisor): it gets the law's torque and returns the torque to send and
+        whether adaptation may advance this sample; it replaces ``torque_limit`` and
+        ``output_scale``. Adaptation then follows the gate's verdict on this same sample.
         """
         if self._checked_rate != dt:
             if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
@@ -220,11 +233,15 @@ class AdaptiveFFC:
         a_used = self._true_theta if self.mode == "known" else self._a_hat
         out = control_law(q, qd, self._s, a_used, settings)
         self.last = out
-        tau = out.tau * output_scale if output_scale < 1.0 else out.tau
-        self.saturated = False
-        if self.torque_limit is not None and np.any(np.abs(tau) > self.torque_limit):
-            tau = np.clip(tau, -self.torque_limit, self.torque_limit)
-            self.saturated = True
+        if gate is not None:
+            tau, adapt = gate(out.tau)
+            self.saturated = not adapt  # held: a limit engaged, the arming ramp, a fault
+        else:
+            tau = out.tau * output_scale if output_scale < 1.0 else out.tau
+            self.saturated = False
+            if self.torque_limit is not None and np.any(np.abs(tau) > self.torque_limit):
+                tau = np.clip(tau, -self.torque_limit, self.torque_limit)
+                self.saturated = True
         if not self.saturated:
             self._a_hat = self._clip_to_bounds(self._a_hat + dt * out.a_hat_dot)
         self._s = out.projection.s

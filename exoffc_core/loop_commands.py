@@ -37,15 +37,16 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         ctrl.ramp_compensation(cmd.level, loop.ramp_seconds)
     elif isinstance(cmd, C.Stop):
         loop.stop_latched = True
-        loop.fault = f"STOP pressed by {cmd.sender}"
-        loop.armed = False
+        if loop.fault is None:
+            loop.fault = f"STOP pressed by {cmd.sender}"
+        loop.supervisor.request_stop()
+        loop.supervisor.disarm()
     elif isinstance(cmd, C.Arm):
-        if loop.fault is not None:
-            raise InvalidParameter(f"cannot arm while a fault holds ({loop.fault}): reset it first")
-        if not loop.armed:
-            loop.armed, loop.armed_at = True, loop.loop_time
+        loop.arm()
     elif isinstance(cmd, C.Disarm):
-        loop.armed = False
+        loop.supervisor.disarm()
+    elif isinstance(cmd, C.SetSafetyLimits):
+        loop.set_safety_limits(cmd.limits)
     elif isinstance(cmd, C.Pause):
         loop.paused = True
     elif isinstance(cmd, C.Resume):
@@ -74,8 +75,7 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     elif isinstance(cmd, C.SetSpeedFactor):
         loop.speed_factor = cmd.factor
     elif isinstance(cmd, C.ResetFault):
-        loop.fault = None
-        loop.stop_latched = False
+        loop.reset_fault()
     elif isinstance(cmd, C.StartRecording):
         if loop.recorder is not None and loop.recorder.running:
             if isinstance(prepared, Recorder):

@@ -27,13 +27,14 @@ from . import commands as C
 from .adaptive import Mode
 from .control_loop import ControlLoop
 from .controller import AdaptiveFFC
-from .errors import ExoffcError
+from .errors import ExoffcError, InvalidParameter
 from .gains import FieldGains
 from .gait_path import GaitPath
 from .metrics import CycleMetrics, cycles_from_history
 from .patient import PatientModel
 from .plant import SimulatedLeg
 from .presets import PathChoice, build_path
+from .safety import SafetyLimits
 from .telemetry import ROW_WIDTH, Telemetry, TelemetryRing, ring_capacity
 
 
@@ -58,8 +59,10 @@ class LoopConfig:
     """SCHED_FIFO priority for the loop thread (None: normal). ``ProcessClient`` asks for 50."""
     ramp_seconds: float = 1.0
     """[s] gains and assistance levels reach newly set values over at least this (0: at the next tick)."""
-    arm_seconds: float = 0.5
-    """[s] the torque ramps in over this after Arm."""
+    safety: SafetyLimits | None = None
+    """The supervisor's limits (None: ``SafetyLimits`` defaults with ``torque_limit`` on both joints)."""
+    hardware: str | None = None
+    """``"host:port"`` of the exoskeleton (or ``exoffc emulate``) over UDP; None: the simulated leg."""
     path: PathChoice | None = None
     """The desired path (None: the normative ``speed_group``, regularized)."""
     start_paused: bool = False
@@ -68,30 +71,55 @@ class LoopConfig:
     def path_choice(self) -> PathChoice:
         return self.path if self.path is not None else PathChoice(speed_group=self.speed_group)
 
+    def safety_limits(self) -> SafetyLimits:
+        return self.safety if self.safety is not None else SafetyLimits(torque_limit=(self.torque_limit,) * 2)
+
     def build_path(self) -> GaitPath:
         params = self.patient.leg_params()
         return build_path(self.path_choice(), params.thigh_length, params.shank_length)
 
 
+def parse_address(address: str) -> tuple[str, int]:
+    """``"host:port"`` → (host, port); ``InvalidParameter`` naming what is wrong otherwise."""
+    host, sep, port = str(address).strip().rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise InvalidParameter(f"hardware address must be host:port with a port in 1-65535, got {address!r}")
+    return host.strip("[]"), int(port)
+
+
 def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
-    """The simulated leg, its reference path, the controller and the loop of ``config``."""
+    """The plant (the simulated leg, or the hardware link), its reference path, the controller and the loop."""
     path = config.build_path()
-    plant = SimulatedLeg(
-        path, config.patient, config.rate_hz, np.asarray(config.q0), default_cycle_time=path.length / config.gains.free_speed
-    )
+    if config.hardware is not None:
+        if config.mode == "known":
+            raise InvalidParameter("mode 'known' needs the true parameters: simulation only")
+        from .hardware_link import HardwareLink  # here: the simulated session needs no socket code
+
+        host, port = parse_address(config.hardware)
+        plant = HardwareLink(host, port, rate_hz=config.rate_hz)
+        true_theta = None
+    else:
+        plant = SimulatedLeg(
+            path, config.patient, config.rate_hz, np.asarray(config.q0),
+            default_cycle_time=path.length / config.gains.free_speed,
+        )  # fmt: skip
+        true_theta = plant.theta
     ctrl = AdaptiveFFC(
         path,
         gains=config.gains,
         mode=config.mode,
         a_hat0=None if config.a_hat0 is None else np.asarray(config.a_hat0),
-        true_theta=plant.theta,
+        true_theta=true_theta,
     )
-    loop = ControlLoop(
-        plant, ctrl, rate_hz=config.rate_hz, clock=clock, speed_factor=config.speed_factor,
-        history_seconds=config.history_seconds, torque_limit=config.torque_limit,
-        realtime_priority=config.realtime_priority, ramp_seconds=config.ramp_seconds,
-        arm_seconds=config.arm_seconds,
-    )  # fmt: skip
+    try:
+        loop = ControlLoop(
+            plant, ctrl, rate_hz=config.rate_hz, clock=clock, speed_factor=config.speed_factor,
+            history_seconds=config.history_seconds, realtime_priority=config.realtime_priority,
+            ramp_seconds=config.ramp_seconds, safety_limits=config.safety_limits(),
+        )  # fmt: skip
+    except Exception:
+        plant.close()
+        raise
     loop.paused = config.start_paused
     return loop
 

@@ -16,6 +16,7 @@ import numpy as np
 from .loop_process import LoopConfig
 from .patient import PatientModel
 from .presets import LearnedCompensation, Preset, PresetError, build_path, path_hash
+from .safety import SafetyLimits
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,7 +42,7 @@ def warm_start(preset: Preset) -> WarmStart:
 def loop_config(preset: Preset, use_learned: bool = True, **overrides) -> tuple[LoopConfig, WarmStart]:
     """The simulated session of ``preset`` (its patient model, or a passive leg of its lengths).
 
-    The torque limit is the lower of the preset's two joint limits (the loop has one per-joint value).
+    Its safety limits become the supervisor's (``preset_safety``).
     """
     ws = warm_start(preset) if use_learned else WarmStart(None, ())
     patient = preset.simulated_patient if preset.simulated_patient is not None else PatientModel()
@@ -59,9 +60,24 @@ def loop_config(preset: Preset, use_learned: bool = True, **overrides) -> tuple[
         path=preset.path,
         speed_group=preset.path.speed_group,
         torque_limit=min(preset.safety.torque_limit_Nm),
+        safety=preset_safety(preset),
         **overrides,
     )
     return config, ws
+
+
+def preset_safety(preset: Preset) -> SafetyLimits:
+    """The supervisor's limits of a preset: its ranges (deg → rad) and torque limits per joint.
+
+    The rate and velocity limits keep the supervisor's defaults; the range band (outward torque
+    removed) is 5°, or a quarter of the narrower range if that is less.
+    """
+    s = preset.safety
+    q_min = (math.radians(s.q1_range_deg[0]), math.radians(s.q2_range_deg[0]))
+    q_max = (math.radians(s.q1_range_deg[1]), math.radians(s.q2_range_deg[1]))
+    narrowest = min(hi - lo for lo, hi in zip(q_min, q_max))
+    margin = min(SafetyLimits().rom_margin, 0.25 * narrowest)
+    return SafetyLimits(torque_limit=s.torque_limit_Nm, q_min=q_min, q_max=q_max, rom_margin=margin)
 
 
 def learned_now(a_hat: np.ndarray, preset: Preset, learning_time: float, final_rms_d: float) -> LearnedCompensation:

@@ -7,7 +7,7 @@ found; it never clips silently and never raises in the loop. It fails closed: ze
 
 Checks, in order (signs from ``conventions``: τ_j > 0 drives q_j up):
 
-1. non-finite q, q̇ or τ_cmd; watchdog (t − t_valid > max(3 T, 20 ms)); STOP, device stop,
+1. non-finite q, q̇ or τ_cmd; watchdog (t − t_valid > max(3 T, 10 ms)); STOP, device stop,
    device fault → zero torque, latched (checked armed or not);
 2. disarmed or any fault latched → zero torque;
 3. q outside [q_min, q_max] (protective stop) or |q̇| > velocity limit → zero torque, latched;
@@ -40,7 +40,7 @@ from .errors import InvalidParameter
 ARM_RAMP_S = 0.5
 """[s] arming ramps the torque in from zero over this time; adaptation is held until it ends."""
 WATCHDOG_PERIODS = 3
-WATCHDOG_MIN_S = 0.020
+WATCHDOG_MIN_S = 0.010
 """The watchdog fires after no valid state frame for max(WATCHDOG_PERIODS · T, WATCHDOG_MIN_S) [s]."""
 JOINTS = ("hip", "knee")
 
@@ -100,10 +100,10 @@ class SafetyLimits(BaseModel):
 
     torque_limit: tuple[Positive, Positive] = Field((100.0, 100.0), description="|τ_j| ≤ this [N·m]")
     torque_rate_limit: tuple[Positive, Positive] = Field(
-        (5000.0, 2000.0), description="|τ_j − τ_j,prev| ≤ this · T [N·m/s]"
+        (10000.0, 4000.0), description="|τ_j − τ_j,prev| ≤ this · T [N·m/s]"
     )
     q_min: tuple[float, float] = Field(
-        (math.radians(100.0), math.radians(2.0)), description="lower joint limits (q1, q2) [rad]"
+        (math.radians(100.0), 0.0), description="lower joint limits (q1, q2) [rad] (knee: full extension)"
     )
     q_max: tuple[float, float] = Field(
         (math.radians(260.0), math.radians(110.0)), description="upper joint limits (q1, q2) [rad]"
@@ -111,7 +111,7 @@ class SafetyLimits(BaseModel):
     rom_margin: Positive = Field(
         math.radians(5.0), description="band inside each joint limit where outward torque is removed [rad]"
     )
-    velocity_limit: tuple[Positive, Positive] = Field((5.0, 8.0), description="|q̇_j| ≤ this [rad/s]")
+    velocity_limit: tuple[Positive, Positive] = Field((6.0, 10.0), description="|q̇_j| ≤ this [rad/s]")
     _arrays: _Arrays = PrivateAttr()
 
     def __init__(self, **data: Any) -> None:
@@ -145,7 +145,7 @@ class SafetyLimits(BaseModel):
         return SafetyLimits(**{**self.model_dump(), **change})
 
     def watchdog_timeout(self, period: float) -> float:
-        """[s] max(3 T, 20 ms) for a loop period T [s]: longer without a valid state frame is a fault."""
+        """[s] max(3 T, 10 ms) for a loop period T [s]: longer without a valid state frame is a fault."""
         return max(WATCHDOG_PERIODS * period, WATCHDOG_MIN_S)
 
     def raised_fields(self, other: SafetyLimits) -> tuple[str, ...]:

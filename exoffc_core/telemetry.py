@@ -45,6 +45,8 @@ FIELDS: tuple[tuple[str, int], ...] = (
     ("speed_factor", 1), # achieved speed factor (simulated s per wall s) over the last second
     ("compensation", 1), # level of the model compensation Y â [0, 1]
     ("arm_scale", 1),    # arming ramp on the torque [0, 1] (0 disarmed)
+    ("faults", 1),       # safety.Fault bits the supervisor found this tick
+    ("latched", 1),      # safety.Fault bits latched (zero torque until reset, then Arm)
 )  # fmt: skip
 
 FLAG_PAUSED = 1

@@ -103,7 +103,12 @@ def test_read_then_command_is_accepted_and_changes_nothing(loop, key: str) -> No
     assert isinstance(cmd, C.Command)
     result = apply(loop, cmd)
     assert result.accepted, result.reason
-    assert_same(status, loop.status())
+    assert_same(settled(status), settled(loop.status()))
+
+
+def settled(status: dict) -> dict:
+    """The status without what changes tick by tick (the supervisor's findings, the link)."""
+    return {k: v for k, v in status.items() if k not in ("safety", "link", "fault_log")}
 
 
 def test_displayed_values_are_in_gui_units(loop) -> None:

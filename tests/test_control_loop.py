@@ -6,6 +6,8 @@ import threading
 import time
 
 import numpy as np
+
+from exoffc_core.safety import Fault
 import pytest
 
 from exoffc_core import FieldGains
@@ -17,6 +19,7 @@ from exoffc_core.loop_process import LoopConfig, build_loop
 from exoffc_core.patient import PatientModel
 from exoffc_core.plant import PlantState
 from exoffc_core.telemetry import FLAG_FAULT, FLAG_PAUSED, column
+from stand_ins import HardwareStandIn
 
 
 def fast_loop(**kw) -> ControlLoop:
@@ -125,37 +128,15 @@ def test_rejected_commands_give_a_reason():
     assert not p.result(0).accepted and "does not match the path" in p.result(0).reason
 
 
-class HardwareStandIn:
-    """A non-simulated plant (what a hardware link looks like to the loop), recording what it is sent."""
-
-    is_simulated = False
-
-    def __init__(self, period: float = 0.001) -> None:
-        self.period = period
-        self.t = 0.0
-        self.sent: list[np.ndarray] = []
-        self.fail_at: int | None = None
-
-    def reset(self, q):
-        raise RuntimeError("hardware cannot be reset")
-
-    def read(self) -> PlantState:
-        if self.fail_at is not None and len(self.sent) >= self.fail_at:
-            raise OSError("sensor bus error (injected)")
-        return PlantState(self.t, np.radians([170.0, 25.0]), np.zeros(2))
-
-    def apply(self, tau):
-        self.sent.append(np.array(tau, dtype=float))
-        self.t += self.period
-
-    def close(self):
-        pass
-
-
-def hardware_loop(plant: HardwareStandIn) -> ControlLoop:
+def hardware_loop(plant: HardwareStandIn, arm: bool = True) -> ControlLoop:
+    """A loop on the stand-in (its clock), armed unless ``arm`` is False (hardware starts disarmed)."""
     from exoffc_core import GaitPath
 
-    return ControlLoop(plant, AdaptiveFFC(GaitPath.normative()), clock=FakeClock())
+    loop = ControlLoop(plant, AdaptiveFFC(GaitPath.normative()), clock=plant.clock)
+    assert not loop.armed, "hardware starts disarmed"
+    if arm:
+        loop.submit(C.Arm())
+    return loop
 
 
 def test_simulation_only_commands_are_rejected_on_hardware():
@@ -255,7 +236,7 @@ def test_push_moves_the_foot_off_the_path():
     pushed, free = fast_loop(), fast_loop()
     for loop in (pushed, free):
         loop.run_for(3.0)
-    pushed.submit(C.Push(200.0, np.pi / 2, 0.3))  # 200 N forward for 0.3 s
+    pushed.submit(C.Push(120.0, np.pi / 2, 0.3))  # 120 N forward for 0.3 s
     for loop in (pushed, free):
         loop.run_for(3.0)
     h_p, h_f = pushed.history(3.0), free.history(3.0)
@@ -264,6 +245,23 @@ def test_push_moves_the_foot_off_the_path():
     gap = np.linalg.norm(column(h_p, "foot") - column(h_f, "foot"), axis=1)
     assert np.max(gap[:400]) > 0.01
     assert abs(column(h_p, "d")[-1]) < FieldGains().tunnel_half_width
+
+
+def test_a_violent_push_trips_the_supervisors_protective_stop():
+    """200 N for 0.3 s swings the hip past its 6 rad/s velocity limit: zero torque from that tick, latched."""
+    loop = fast_loop()
+    loop.run_for(3.0)
+    loop.submit(C.Push(200.0, np.pi / 2, 0.3))
+    loop.run_for(1.0)
+    h = loop.history(1.0)
+    latched = column(h, "latched").astype(int)
+    first = int(np.argmax(latched != 0))
+    assert latched[first] == Fault.VELOCITY and np.all(latched[first:] == Fault.VELOCITY)
+    qd = column(h, "qd")
+    assert np.max(np.abs(qd[first])) > 6.0 and np.all(np.abs(qd[:first, 0]) <= 6.0)
+    np.testing.assert_array_equal(column(h, "tau")[first:], 0.0)
+    assert "VELOCITY" in loop.fault and not loop.armed
+    assert loop.status()["fault_log"][-1]["cause"] == "VELOCITY"
 
 
 def test_reset_pose_and_mode_change_are_applied():

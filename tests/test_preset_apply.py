@@ -75,6 +75,10 @@ def test_the_preset_limits_and_patient_reach_the_loop(store: PresetStore) -> Non
     assert config.patient == b.simulated_patient
     loop = build_loop(config, clock=FakeClock())
     assert loop.paused and loop.controller.gains == b.gains
+    limits = loop.supervisor.limits  # the supervisor enforces the preset's own limits, per joint
+    assert limits.torque_limit == b.safety.torque_limit_Nm
+    np.testing.assert_allclose(np.degrees(limits.q_min), [b.safety.q1_range_deg[0], b.safety.q2_range_deg[0]])
+    np.testing.assert_allclose(np.degrees(limits.q_max), [b.safety.q1_range_deg[1], b.safety.q2_range_deg[1]])
     assert loop.controller.path.l1 == pytest.approx(b.thigh_length)
     loop.close()
 

@@ -118,7 +118,13 @@ def test_stop_latches_until_reset_and_arm_then_torque_ramps_in() -> None:
     ramp = scale[(scale > 0.0) & (scale < 1.0)]
     assert np.all(np.diff(ramp) > 0.0) and len(ramp) == pytest.approx(500, abs=2), "0.5 s arming ramp"
     tau, tau_cmd = column(h, "tau"), column(h, "tau_cmd")
-    np.testing.assert_allclose(tau[:400], tau_cmd[:400] * scale[:400, None], atol=1e-12)
+    # Where no limit engaged, the torque sent is the law's scaled by the ramp; where one did, the
+    # supervisor's limits hold (±100 N·m under the ramp, the rate limit between ticks).
+    free = column(h, "faults")[:400] == 0
+    assert np.count_nonzero(free) > 200
+    np.testing.assert_allclose(tau[:400][free], (tau_cmd[:400] * scale[:400, None])[free], atol=1e-12)
+    assert np.all(np.abs(tau[:400]) <= 100.0 * scale[:400, None] + 1e-12)
+    assert np.all(np.abs(np.diff(tau, axis=0)) <= np.array([10.0, 4.0]) + 1e-9)
     assert np.all(scale[-100:] == 1.0)
     # Adaptation held during the ramp, then runs again.
     a_hat = column(h, "a_hat")

@@ -52,8 +52,8 @@ def test_within_every_limit_the_command_passes_unchanged_and_adaptation_runs():
     assert not v.tau.flags.writeable
 
 
-def test_defaults_are_the_issue_ranges():
-    np.testing.assert_allclose(np.degrees(LIM.q_min), [100.0, 2.0])
+def test_defaults_are_the_documented_ranges():
+    np.testing.assert_allclose(np.degrees(LIM.q_min), [100.0, 0.0])
     np.testing.assert_allclose(np.degrees(LIM.q_max), [260.0, 110.0])
     assert LIM.rom_margin == pytest.approx(math.radians(5.0))
 
@@ -86,8 +86,8 @@ def test_non_finite_value_gives_zero_torque_and_latches(where, joint, value, fau
     assert later.latched & fault and later.events == ()
 
 
-@pytest.mark.parametrize(("period", "timeout"), [(0.001, 0.020), (0.010, 0.030)])
-def test_watchdog_fires_just_past_max_of_3_periods_and_20_ms(period, timeout):
+@pytest.mark.parametrize(("period", "timeout"), [(0.001, 0.010), (0.002, 0.010), (0.005, 0.015), (0.010, 0.030)])
+def test_watchdog_fires_just_past_max_of_3_periods_and_10_ms(period, timeout):
     assert LIM.watchdog_timeout(period) == pytest.approx(timeout)
     boundary = LIM.watchdog_timeout(period)
     on = tick(running(), t=boundary, t_valid=0.0, period=period)
@@ -255,19 +255,19 @@ def test_rate_limit_bounds_the_step_per_tick_and_says_so():
 
 RAISED = {
     "torque_limit": (120.0, 100.0),
-    "torque_rate_limit": (6000.0, 2000.0),
-    "q_min": (math.radians(90.0), math.radians(2.0)),
+    "torque_rate_limit": (12000.0, 4000.0),
+    "q_min": (math.radians(90.0), 0.0),
     "q_max": (math.radians(260.0), math.radians(120.0)),
     "rom_margin": math.radians(3.0),
-    "velocity_limit": (5.0, 9.0),
+    "velocity_limit": (6.0, 11.0),
 }
 LOWERED = {
     "torque_limit": (80.0, 100.0),
-    "torque_rate_limit": (5000.0, 1000.0),
-    "q_min": (math.radians(110.0), math.radians(2.0)),
+    "torque_rate_limit": (8000.0, 4000.0),
+    "q_min": (math.radians(110.0), 0.0),
     "q_max": (math.radians(260.0), math.radians(100.0)),
     "rom_margin": math.radians(8.0),
-    "velocity_limit": (4.0, 8.0),
+    "velocity_limit": (5.0, 10.0),
 }
 
 
