@@ -1,7 +1,7 @@
 """``ControlLoop``: the one stateful, threaded object. It owns the plant, the controller and the per-tick state.
 
 Each tick, in order: apply queued commands whole (tick boundary) → read the sensors →
-estimate q̇ → control law → safety supervisor (``loop_supervisor``, the one step no setting
+q̇ (the device's, or estimated) → control law → safety supervisor (``loop_supervisor``, the one step no setting
 bypasses) → actuators → publish telemetry (ring), metrics and recording. It runs on a background thread with deadline scheduling on a monotonic clock
 (``start``/``stop`` or a ``with`` block), or synchronously as fast as possible (``run_for``)
 with any clock. On stop, on an exception inside the loop and at interpreter exit the last
@@ -30,7 +30,7 @@ from .gains import check_sampled
 from .kinematics import foot_position
 from .loop_supervisor import LoopSupervisor
 from .safety import ARM_RAMP_S, SafetyLimits, fault_names
-from .loop_commands import describe, execute
+from .loop_commands import arm_block, describe, execute
 from .metrics import CycleMetrics, CycleTracker
 from .plant import Plant
 from .recording import Recorder
@@ -157,6 +157,8 @@ class ControlLoop:
         self.supervisor = LoopSupervisor(limits, self.period, -ARM_RAMP_S if plant.is_simulated else None)
         """Torque reaches the plant only while armed; any fault disarms, and only ``Arm`` re-arms."""
         self._q_bad = False
+        self._seen_valid = getattr(plant, "last_valid_time", None)
+        self._valid_tick_time = 0.0  # a link is connected once its first state came
         self.dead = False
         """True once an exception ended the loop: it will not tick again."""
         self._logged_fault: str | None = None
@@ -354,6 +356,8 @@ class ControlLoop:
     def step(self) -> None:
         """One tick: commands, sensors, controller, limits, actuators, telemetry."""
         wall0 = self.clock.now()
+        if self.tick_count == 0 and hasattr(self.plant, "heartbeat"):
+            self.plant.heartbeat()  # a fresh state for the first tick, however long ago the link opened
         while True:
             try:
                 pending = self._queue.get_nowait()
@@ -366,7 +370,12 @@ class ControlLoop:
         state = self.plant.read()
         q = state.q
         finite = bool(np.all(np.isfinite(q)))
-        if finite:
+        device_qd = getattr(state, "qd", None)
+        if device_qd is not None:
+            # A device measures q̇ on its own clock; differencing the host's irregular samples of a
+            # free-running device would not (a tick that saw no new frame would read as a jolt).
+            qd = np.asarray(device_qd, dtype=float)
+        elif finite:
             if self._q_bad:  # a sensor came back: do not differentiate across the gap
                 self.velocity.reset(q)
             qd = self.velocity.update(q)
@@ -375,11 +384,7 @@ class ControlLoop:
         self._q_bad = not finite
         ctrl, sup, plant = self.controller, self.supervisor, self.plant
         t_safe = self.safety_time()
-        if plant.is_simulated:
-            valid_t = t_safe
-        else:
-            last = getattr(plant, "last_valid_time", None)
-            valid_t = math.nan if last is None else last
+        valid_t = self._last_valid_state_time(t_safe)
         # One reading of the fault per tick: another thread (the process relay) may latch it meanwhile.
         external = self.fault is not None and int(sup.state.latched) == 0
         if external:
@@ -391,7 +396,7 @@ class ControlLoop:
         device_fault = armed and bool(getattr(state, "device_fault", False))
         verdict = None
         out = None
-        if armed and not self.paused and finite:
+        if armed and not self.paused and finite and bool(np.all(np.isfinite(qd))):
 
             def gate(tau_cmd: np.ndarray) -> tuple[np.ndarray, bool]:
                 nonlocal verdict
@@ -506,70 +511,43 @@ class ControlLoop:
         """Armed and nothing latched: torque may reach the plant."""
         return self.supervisor.armed
 
+    @property
+    def _ticks_are_time(self) -> bool:
+        # The simulated leg and a lockstep device advance one period per tick, whatever the wall clock.
+        return self.plant.is_simulated or bool(getattr(self.plant, "lockstep", False))
+
     def safety_time(self) -> float:
-        """The supervisor's clock [s]: loop time for the simulated leg (deterministic), the
-        monotonic clock on hardware (the link stamps its frames with it, for the watchdog)."""
-        return self.loop_time if self.plant.is_simulated else self.clock.now()
+        """The supervisor's clock [s]: loop time (ticks × T) where the plant advances one period per
+        tick (the simulated leg, a lockstep device), so a stalled host is not a lost device; the
+        monotonic clock for a free-running device (the link stamps its frames with it)."""
+        return self.loop_time if self._ticks_are_time else self.clock.now()
+
+    def _last_valid_state_time(self, now: float) -> float:
+        """When the last valid state came, on the supervisor's clock (NaN: none yet)."""
+        plant = self.plant
+        if plant.is_simulated:
+            return now
+        last = getattr(plant, "last_valid_time", None)
+        if not self._ticks_are_time:
+            return math.nan if last is None else last
+        if last != self._seen_valid:  # a lockstep reply arrived since the last tick: fresh now
+            self._seen_valid, self._valid_tick_time = last, now
+        return self._valid_tick_time
+
 
     @property
     def loop_time(self) -> float:
         """Loop clock [s]: ticks × period (monotonic; the plant's own time restarts on ResetPose)."""
         return self.tick_count * self.period
 
-    # -- the supervisor's operator acts (called at a tick boundary by loop_commands) ------------
     def arm_block(self) -> str:
-        """Why ``Arm`` would be refused now ("" when it would be taken)."""
-        if self.fault is not None:
-            return f"cannot arm while a fault holds ({self.fault}): reset it first"
-        plant = self.plant
-        if plant.is_simulated:
-            return ""
-        if plant.stale(self.clock.now()):  # type: ignore[attr-defined]
-            return "cannot arm: no valid state from the device within the watchdog time (is it on, is the link up?)"
-        state = plant.read()
-        if getattr(state, "device_stop", False):
-            return "cannot arm: the device's stop is active (release it, then Reset fault)"
-        if getattr(state, "device_fault", False):
-            return f"cannot arm: the device reports faults ({', '.join(plant.link_status()['fault_bits'])})"  # type: ignore[attr-defined]
-        if not getattr(plant, "calibrated", True):
-            return "cannot arm: the device's encoders are not referenced (STATUS_CALIBRATED low)"
-        lim = self.supervisor.limits
-        mismatch = plant.check_limits(lim.q_min, lim.q_max, lim.torque_limit)  # type: ignore[attr-defined]
-        if mismatch:
-            return f"cannot arm: the safety limits exceed the device's: {mismatch}"
-        return ""
+        """Why ``Arm`` would be refused now ("" when it would be taken): ``loop_commands.arm_block``."""
+        return arm_block(self)
 
-    def arm(self) -> None:
-        """Arm (the torque ramps in over ``safety.ARM_RAMP_S``); raises ``InvalidParameter`` with the reason if refused."""
-        block = self.arm_block()
-        if block:
-            raise InvalidParameter(block)
-        if not self.supervisor.armed:
-            tr = self.supervisor.arm(self.safety_time())
-            if not tr.accepted:
-                raise InvalidParameter(tr.reason)
-        if not self.plant.is_simulated:
-            self.plant.enable = True  # type: ignore[attr-defined]
-
-    def reset_fault(self) -> None:
-        """Clear latched faults and STOP; stays disarmed (no automatic restart)."""
-        self.fault = None
-        self.stop_latched = False
-        self.supervisor.reset()
-        if not self.plant.is_simulated:
-            self.plant.stop = False  # type: ignore[attr-defined]
-            self.plant.enable = False  # type: ignore[attr-defined]
-            self.plant.rebaseline()  # type: ignore[attr-defined]
-
-    def set_safety_limits(self, limits: SafetyLimits) -> None:
-        """New limits (lowering at once; raising needs disarmed; on hardware, inside the device's)."""
-        if not self.plant.is_simulated:
-            mismatch = self.plant.check_limits(limits.q_min, limits.q_max, limits.torque_limit)  # type: ignore[attr-defined]
-            if mismatch:
-                raise InvalidParameter(f"these limits exceed the device's: {mismatch}")
-        change = self.supervisor.set_limits(limits)
-        if not change.accepted:
-            raise InvalidParameter(change.reason)
+    def stale(self) -> bool:
+        """No valid state within the watchdog time, on the supervisor's clock."""
+        now = self.safety_time()
+        return not (now - self._last_valid_state_time(now) <= self.supervisor.limits.watchdog_timeout(self.period))
 
     def _log_event(self, kind: str, sender: str, detail: dict | str) -> None:
         if self.recorder is not None:

@@ -1,89 +1,67 @@
-"""A device emulator: the simulated leg behind the UDP wire protocol (docs/hardware-protocol.md).
+"""A device emulator: the simulated leg behind the UDP wire protocol, version 2 (docs/hardware-protocol.md).
 
 ``Emulator`` binds a UDP socket and serves a ``SimulatedLeg`` from a thread of this process;
-``run_emulator`` does the same and blocks (the body of a separate process); ``main(argv)`` is
-the command line (``exoffc emulate --port P``, once the CLI wires it).
+``emulator_cli`` runs it as a process (``exoffc emulate``). A session opens with the host's
+HELLO (the device adopts its session id and answers with its CONFIG); frames of another session
+are counted (``counters["session"]``) and dropped. A new hello starts a new session: torque off,
+enable cleared, baselines reset, and the device latched until a frame with enable low.
 
-Device semantics (lock-step: the simulated clock only moves with commands):
+Two modes (``lockstep``):
 
-- Each accepted **command** frame (kind 0x02) holds its torque (zero unless enable is high, stop
-  is low and nothing is latched) for one period, advances the leg by exactly one period
-  (``SimulatedLeg.apply``) and replies with one state frame sampled after the step.
-- An accepted **heartbeat** does not advance the leg (a zero-torque step would make the leg's
-  trajectory depend on how often an idle host sends heartbeats). It is answered with the current
-  state; since every state frame must carry a strictly newer timestamp, the device clock is the
-  simulated time plus one microsecond per heartbeat answered so far (``device_time_us``), so a
-  command still advances it by exactly one period.
-- Rejected frames (decoder reasons, duplicate or out-of-order seq, old host timestamp) are
-  counted in ``counters`` and get no reply. The first accepted frame sets the baseline, and so
-  does the first one after the watchdog tripped.
-- The watchdog (armed by the first accepted frame): no accepted frame for
-  ``DEVICE_COMMAND_TIMEOUT`` (20 ms, wall clock) → zero torque, ``FAULT_COMMAND_TIMEOUT`` and
-  ``STATUS_STOP_LATCHED``. A stop request latches too. The latch clears only on an accepted frame
-  with enable and stop low (a heartbeat does); torque returns with a later enable.
+- **Lockstep** (CI's convergence test): each accepted command holds its torque (zero unless
+  enabled, no stop, nothing latched) for one period, advances the leg by exactly one period and
+  is answered with one state frame. A heartbeat does not advance the leg and is answered with the
+  current state (the device clock then moves by 1 µs, so each state's timestamp is newer). The
+  device watchdog runs on the wall clock.
+- **Free-running** (the default): a tick thread at ``rate_hz`` with deadline scheduling on the
+  device clock (device time = ticks × period, from the first hello; behind the wall clock it
+  catches up by running ticks back to back, as firmware would). Each tick checks the watchdog on
+  the device clock, applies the held torque for one period and sends one state frame to the
+  address the hello came from. Commands only update the held torque.
 
-``FaultInjection`` acts on the replies (the state frames on the wire), so the host link sees
-them as a real network or device would produce them; change it at run time with
-``Emulator.set_faults``.
+The device watchdog (both modes): no valid command or heartbeat for ``DEVICE_COMMAND_TIMEOUT``
+→ torque off, ``FAULT_COMMAND_TIMEOUT`` and the latch, recorded in ``watchdog_trips`` as (device
+time of the last valid frame, device time of the trip) [µs]. Free-running, frames are stamped on
+arrival with the device clock's wall-locked value (a receive interrupt's timer), so a trip comes
+at the first tick more than the timeout after the last valid frame: within timeout + one period. The latch
+clears only on an accepted frame with enable and stop low; torque returns with a later enable.
+
+The leg is simulated in the FORMULATION convention; the device's channels (``joint_order``,
+``signs``, ``offsets``) are applied to every frame, as a real device's would be, and reported in
+its CONFIG. ``FaultInjection`` acts on the state frames on the wire (``set_faults`` at run time).
 """
 
 from __future__ import annotations
 
-import argparse
-import heapq
+import dataclasses
 import math
-import random
-import signal
-import socket
 import select
+import socket
 import threading
 import time
 from collections import Counter
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from . import hardware_protocol as hp
+from .emulator_faults import FaultInjection, WireFaults
 from .gains import FieldGains
 from .patient import PatientModel
 from .plant import SimulatedLeg
+from .presets import DEVICE_RANGE_DEG, DEVICE_TORQUE_LIMIT
 
-__all__ = ["FaultInjection", "Emulator", "run_emulator", "main"]
+__all__ = ["Emulator", "FaultInjection", "main", "run_emulator"]
+
+Q0 = (math.radians(170.0), math.radians(25.0))
+Q_MIN = tuple(math.radians(r[0]) for r in DEVICE_RANGE_DEG)
+Q_MAX = tuple(math.radians(r[1]) for r in DEVICE_RANGE_DEG)
 
 
-class FaultInjection(BaseModel):
-    """Faults the emulator injects into its replies (all off by default). Validated, immutable."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    drop_pct: float = Field(0.0, ge=0.0, le=100.0)
-    """Percentage of state frames lost on the wire (their seq is used up: the host sees a gap)."""
-    delay_s: float = Field(0.0, ge=0.0, le=10.0)
-    """Extra delay of every reply [s]."""
-    duplicate_pct: float = Field(0.0, ge=0.0, le=100.0)
-    """Percentage of state frames sent twice."""
-    reorder_pct: float = Field(0.0, ge=0.0, le=100.0)
-    """Percentage of state frames held back and sent after the next one."""
-    corrupt_pct: float = Field(0.0, ge=0.0, le=100.0)
-    """Percentage of state frames with one byte flipped (the host's CRC check rejects them)."""
-    freeze: bool = False
-    """Repeat the last state frame sent, byte for byte, instead of new ones (the leg still moves)."""
-    silent: bool = False
-    """Accept commands (the leg moves, the watchdog is fed) but send no reply."""
-    die: bool = False
-    """Stop the emulator: its thread ends and its socket closes."""
-    nan: bool = False
-    """Send NaN for q (an encoder fault; FAULT_ENCODER is set as the protocol asks)."""
-    seed: int | None = None
-    """Seed of the fault dice (None: fresh entropy)."""
-
-    @field_validator("delay_s")
-    @classmethod
-    def _finite(cls, v: float) -> float:
-        if not math.isfinite(v):
-            raise ValueError("delay_s must be finite")
-        return v
+DEFAULT_PATIENT = PatientModel(effort=0.5, passive_damping=1.0)
+"""A patient who walks with half the healthy gait torque, with some joint damping: the leg stays in
+its range while the device is disarmed (a passive, undamped leg would swing on for ever, and, with
+no knee end stop in the simulation, hang at 10° of hyperextension)."""
 
 
 class Emulator:
@@ -92,10 +70,19 @@ class Emulator:
     Args:
         port: UDP port to listen on (0: a free one; read ``port`` after construction).
         host: Address to bind.
-        patient: The simulated patient.
-        q0: Initial joint angles [rad].
-        rate_hz: Control rate [Hz]: each command advances the leg by 1 / rate_hz.
+        patient: The simulated patient (default ``DEFAULT_PATIENT``).
+        q0: Initial joint angles, FORMULATION [rad].
+        rate_hz: Device rate [Hz].
         faults: Injected faults (``set_faults`` changes them while running).
+        lockstep: Lockstep mode (one state per command) instead of free-running.
+        joint_order: The joint each device channel carries (channel 0, channel 1).
+        signs: Per channel, +1 or −1 (q_formulation = sign · q_device + offset).
+        offsets: Per channel [rad].
+        q_min, q_max: The device's joint range, FORMULATION, hip first [rad].
+        torque_limit: The device's torque limits, hip first [N·m].
+        command_timeout: The device watchdog's T_dev [s] (``DEVICE_COMMAND_TIMEOUT``). Only a test of
+            something other than the watchdog loosens it (a lockstep leg stands still between
+            commands, so there a host's pause moves nothing; on a loaded machine it would trip).
     """
 
     def __init__(
@@ -103,41 +90,65 @@ class Emulator:
         port: int = 0,
         host: str = "127.0.0.1",
         patient: PatientModel | None = None,
-        q0: Sequence[float] = (math.radians(170.0), math.radians(25.0)),
+        q0: Sequence[float] = Q0,
         rate_hz: float = 1000.0,
         faults: FaultInjection | None = None,
+        lockstep: bool = False,
+        joint_order: Sequence[str] = ("hip", "knee"),
+        signs: Sequence[int] = (1, 1),
+        offsets: Sequence[float] = (0.0, 0.0),
+        q_min: Sequence[float] = Q_MIN,
+        q_max: Sequence[float] = Q_MAX,
+        torque_limit: Sequence[float] = DEVICE_TORQUE_LIMIT,
+        command_timeout: float = hp.DEVICE_COMMAND_TIMEOUT,
     ) -> None:
         from .loop_process import LoopConfig  # here: loop_process imports much of the package
 
-        patient = patient if patient is not None else PatientModel()
+        patient = patient if patient is not None else DEFAULT_PATIENT
         gains = FieldGains()
         config = LoopConfig(gains=gains, patient=patient, q0=tuple(float(x) for x in q0), rate_hz=rate_hz)
         path = config.build_path()
         self.leg = SimulatedLeg(
             path, patient, rate_hz, np.asarray(config.q0, dtype=float), default_cycle_time=path.length / gains.free_speed
         )
+        self.lockstep = bool(lockstep)
         self.period = 1.0 / rate_hz
+        if not (math.isfinite(command_timeout) and command_timeout > 0):
+            raise ValueError(f"command_timeout must be a positive time [s], got {command_timeout!r}")
+        self.command_timeout = float(command_timeout)
+        self._timeout_us = round(command_timeout * 1e6)
+        self.mapping = hp.DeviceConfig.from_formulation(
+            1, "lockstep" if lockstep else "free-running", rate_hz, q_min, q_max, torque_limit,
+            tuple(joint_order), tuple(signs), tuple(offsets),
+        )  # fmt: skip
+        """The device's CONFIG, but for its session id and clock (``config`` has those)."""
         self.counters: Counter[str] = Counter()
-        self._faults = faults if faults is not None else FaultInjection()
-        self._rng = random.Random(self._faults.seed)
-        self._lock = threading.Lock()
+        self.wire = WireFaults(faults if faults is not None else FaultInjection(), self.counters)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((host, port))
         self._sock.setblocking(False)
         self.host, self.port = self._sock.getsockname()[:2]
-        # Device state.
-        self._seq = 0  # next state seq to use
-        self._hb_us = 0  # one µs per heartbeat answered (keeps device_time_us strictly increasing)
-        self._last_seq: int | None = None  # baseline of the host's seq and time
-        self._last_host_us: int | None = None
-        self._last_valid: float | None = None  # wall clock of the last accepted frame (arms the watchdog)
+        # Device state (the tick thread's; tests read it).
+        self.session_id: int | None = None
+        self.host_addr: tuple | None = None
+        self.ticks = 0
+        """Free-running: ticks run since the first hello (device time = ticks × period)."""
         self.latched = False
-        self.faults_bits = 0
+        self.fault_bits = 0
         self.enabled = False
-        self._last_frame: bytes | None = None
-        self._held: tuple[bytes, tuple, float] | None = None  # a reordered frame waiting for the next
-        self._pending: list[tuple[float, int, bytes, tuple]] = []  # delayed sends (due, n, data, addr)
-        self._n = 0
+        self.applied_tau: tuple[float, float] = (0.0, 0.0)
+        """The torque the drives apply now, by device channel [N·m] (tau_measured in the state frames)."""
+        self.watchdog_trips: list[tuple[int, int]] = []
+        """Each trip of the device watchdog: (device time of the last valid frame, device time of the trip) [µs]."""
+        self._held = (0.0, 0.0)  # free-running: the torque of the last accepted command, device frame
+        self._seq = 0
+        self._hb_us = 0
+        self._echo = (0, 0)
+        self._last_seq: int | None = None
+        self._last_host_us: int | None = None
+        self._last_valid: float | None = None  # lockstep: wall clock of the last valid frame
+        self._last_valid_us: int | None = None  # device clock of the last valid frame
+        self._t0: float | None = None  # free-running: wall clock of device tick 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"exoffc-emulator:{self.port}", daemon=True)
         self._thread.start()
@@ -146,24 +157,34 @@ class Emulator:
 
     @property
     def faults(self) -> FaultInjection:
-        return self._faults
+        return self.wire.faults
 
     def set_faults(self, faults: FaultInjection | None = None, **changes: object) -> FaultInjection:
         """Replace the injected faults (a ``FaultInjection``), or change some of them by keyword."""
-        base = faults if faults is not None else self._faults
-        new = FaultInjection.model_validate({**base.model_dump(), **changes})
-        with self._lock:
-            if new.seed != self._faults.seed or faults is not None:
-                self._rng = random.Random(new.seed)
-            self._faults = new
-        return new
+        return self.wire.set(faults, **changes)
+
+    @property
+    def config(self) -> hp.DeviceConfig:
+        """The CONFIG this device sends (session id 1 before any hello)."""
+        return dataclasses.replace(self.mapping, session_id=self.session_id or 1, device_time_us=self.device_time_us())
 
     @property
     def alive(self) -> bool:
         return self._thread.is_alive()
 
     def device_time_us(self) -> int:
-        return round(self.leg.t * 1e6) + self._hb_us
+        if self.lockstep:
+            return round(self.leg.t * 1e6) + self._hb_us
+        return round(self.ticks * 1e6 / self.mapping.rate_hz)
+
+    def status(self) -> dict:
+        """A JSON-friendly summary (``exoffc emulate``'s ``status`` command prints it)."""
+        return {
+            "mode": self.mapping.mode, "session_id": self.session_id, "device_time_us": self.device_time_us(),
+            "enabled": self.enabled, "latched": self.latched, "fault_bits": self.fault_bits,
+            "applied_tau": list(self.applied_tau), "watchdog_trips": [list(t) for t in self.watchdog_trips],
+            "counters": dict(self.counters), "faults": self.faults.model_dump(),
+        }  # fmt: skip
 
     def join(self, timeout: float | None = None) -> None:
         self._thread.join(timeout)
@@ -188,52 +209,100 @@ class Emulator:
 
     def _run(self) -> None:
         try:
-            while not self._stop.is_set():
-                if self._faults.die:
-                    break
+            while not self._stop.is_set() and not self.faults.die:
                 now = time.monotonic()
-                self._watchdog(now)
-                self._flush(now)
-                if self._last_valid is not None and not self.latched or self._pending or self._held:
-                    wait = 0.001
+                self.wire.flush(self._sock, now)
+                if self.lockstep:
+                    self._drain()  # first: frames waiting while this thread was not scheduled are not late
+                    self._watchdog(time.monotonic())
+                    wait = 0.001 if self._last_valid is not None else 0.02
+                elif self._t0 is not None:
+                    due = self._t0 + (self.ticks + 1) * self.period
+                    if now >= due:  # on time or behind: tick now, back to back while behind
+                        self._drain()
+                        self._tick()
+                        continue
+                    wait = due - now
                 else:
-                    wait = 0.02  # idle: nothing to time, wake rarely
-                if self._pending:
-                    wait = max(0.0, min(wait, self._pending[0][0] - now))
+                    wait = 0.02  # no session yet: nothing to time
+                wait = min(wait, self.wire.next_due(now))
                 try:
-                    ready, _, _ = select.select([self._sock], [], [], wait)
+                    ready, _, _ = select.select([self._sock], [], [], max(0.0, wait))
                 except (OSError, ValueError):
                     break
-                if not ready:
-                    continue
-                for _ in range(64):  # drain what is there, bounded
-                    try:
-                        data, addr = self._sock.recvfrom(2048)
-                    except BlockingIOError:
-                        break
-                    except OSError:
-                        break
-                    self._receive(data, addr)
+                if ready:
+                    self._drain()
         finally:
             try:
                 self._sock.close()
             except OSError:
                 pass
 
+    def _drain(self) -> None:
+        for _ in range(64):  # bounded: a flood cannot starve the ticks
+            try:
+                data, addr = self._sock.recvfrom(2048)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ICMP port unreachable from a host that died: keep serving
+                self.counters["recv_error"] += 1
+                return
+            self._receive(data, addr)
+
+    def _trip(self) -> None:
+        self.latched = True
+        self.enabled = False
+        self._held = self.applied_tau = (0.0, 0.0)
+        self.fault_bits |= hp.FAULT_COMMAND_TIMEOUT
+        self.counters["watchdog"] += 1
+        self.watchdog_trips.append((self._last_valid_us or 0, self.device_time_us()))
+        self._last_valid = self._last_valid_us = None  # disarmed until the next valid frame: a new baseline
+        self._last_seq = self._last_host_us = None
+
     def _watchdog(self, now: float) -> None:
-        if self._last_valid is not None and now - self._last_valid > hp.DEVICE_COMMAND_TIMEOUT:
+        if self._last_valid is not None and now - self._last_valid > self.command_timeout:
+            self._trip()
+
+    def _tick(self) -> None:
+        """One free-running period: watchdog (device clock), hold the torque for one period, send a state."""
+        if self._last_valid_us is not None and self.device_time_us() - self._last_valid_us > self._timeout_us:
+            self._trip()
+        self._causes()
+        self.applied_tau = self._held if self.enabled else (0.0, 0.0)
+        self.leg.apply(np.array(self.mapping.to_formulation(self.applied_tau, offset=False)))
+        self.ticks += 1
+        if self.host_addr is not None:
+            self._send_state(self.host_addr)
+
+    def _causes(self) -> None:
+        """Latch while a device-side cause holds (the stop button, an encoder fault)."""
+        f = self.faults
+        if f.stop_button or f.nan:
             self.latched = True
             self.enabled = False
-            self.faults_bits |= hp.FAULT_COMMAND_TIMEOUT
-            self.counters["watchdog"] += 1
-            self._last_valid = None  # disarmed until the next accepted frame, which sets a new baseline
-            self._last_seq = self._last_host_us = None
+
+    def _valid(self) -> None:
+        now = time.monotonic()
+        if self.lockstep:
+            self._last_valid = now
+        elif self._t0 is not None:
+            # Stamped on arrival by the device's timer, as a receive interrupt would: when the tick
+            # thread lags (and catches up), frames that waited in the socket do not look late.
+            self._last_valid_us = max(self.device_time_us(), round((now - self._t0) * 1e6))
+            return
+        self._last_valid_us = self.device_time_us()
 
     def _receive(self, data: bytes, addr: tuple) -> None:
+        if bytes(data[:4]) == hp.HELLO_MAGIC:
+            self._hello(data, addr)
+            return
         try:
             cmd = hp.decode_command(data)
         except hp.ProtocolError as exc:
             self.counters[exc.reason] += 1
+            return
+        if cmd.session_id != self.session_id:
+            self.counters["session"] += 1
             return
         if self._last_seq is not None:
             if cmd.seq == self._last_seq:
@@ -246,159 +315,80 @@ class Emulator:
                 self.counters["old_timestamp"] += 1
                 return
         self._last_seq, self._last_host_us = cmd.seq, cmd.host_time_us
-        self._last_valid = time.monotonic()
+        self._echo = (cmd.seq, cmd.host_time_us)
+        self._valid()
         self.counters["heartbeat" if cmd.heartbeat else "command"] += 1
         if cmd.stop:
             self.latched = True
-        elif self.latched and not cmd.enable:
-            self.latched = False  # every cause is gone in the emulator once the frame arrives
-            self.faults_bits = 0
-        nan = self._faults.nan
-        self.enabled = (not cmd.heartbeat) and cmd.enable and not cmd.stop and not self.latched and not nan
+        elif self.latched and not cmd.enable and not (self.faults.stop_button or self.faults.nan):
+            self.latched = False  # every cause is gone: the enable edge's low half
+            self.fault_bits = 0
+        self.enabled = (not cmd.heartbeat) and cmd.enable and not cmd.stop and not self.latched
+        self._causes()
+        self._held = cmd.tau if self.enabled else (0.0, 0.0)
+        if not self.lockstep:
+            return  # the next tick applies it
         if cmd.heartbeat:
             self._hb_us += 1
         else:
-            self.leg.apply(np.array(cmd.tau) if self.enabled else np.zeros(2))
-        self._reply(addr)
+            self.applied_tau = self._held
+            self.leg.apply(np.array(self.mapping.to_formulation(self.applied_tau, offset=False)))
+        self._send_state(addr)
+
+    def _hello(self, data: bytes, addr: tuple) -> None:
+        try:
+            hello = hp.decode_hello(data)
+        except hp.ProtocolError as exc:
+            self.counters[exc.reason] += 1
+            return
+        if hello.session_id != self.session_id or addr != self.host_addr:  # a new session (a host restarted)
+            self.counters["session_start"] += 1
+            self.session_id, self.host_addr = hello.session_id, addr
+            self.enabled, self.latched = False, True  # torque only after a fresh enable edge
+            self._held = self.applied_tau = (0.0, 0.0)
+            self._last_seq = self._last_host_us = None
+            self._echo = (0, 0)
+            if not self.lockstep and self._t0 is None:
+                self._t0 = time.monotonic()  # the device clock starts with the first session
+            self._valid()
+        else:
+            self.counters["hello_repeat"] += 1
+        if not self.faults.silent:
+            self.wire.send(self._sock, hp.encode_config(self.config), addr, time.monotonic())
 
     def _state_frame(self) -> hp.StateFrame:
         st = self.leg.read()
-        q = (math.nan, math.nan) if self._faults.nan else (float(st.q[0]), float(st.q[1]))
+        m = self.mapping
+        q = (math.nan, math.nan) if self.faults.nan else m.to_device(st.q)
+        qd = m.to_device(st.qd_true if st.qd_true is not None else (0.0, 0.0), offset=False)
         status = hp.STATUS_CALIBRATED
-        if self.enabled:
-            status |= hp.STATUS_ENABLED
-        if self.latched:
-            status |= hp.STATUS_STOP_LATCHED
-        faults = self.faults_bits | (hp.FAULT_ENCODER if self._faults.nan else 0)
-        qd = st.qd_true if st.qd_true is not None else np.zeros(2)
+        status |= hp.STATUS_ENABLED if self.enabled else 0
+        status |= hp.STATUS_STOP_LATCHED if self.latched else 0
+        status |= hp.STATUS_STOP_BUTTON if self.faults.stop_button else 0
+        faults = self.fault_bits | (hp.FAULT_ENCODER if self.faults.nan else 0)
         frame = hp.StateFrame(
-            self._seq, self.device_time_us(), q, (float(qd[0]), float(qd[1])),
-            (float(st.tau_measured[0]), float(st.tau_measured[1])), status, faults,
+            self.session_id or 1, self._seq, self.device_time_us(), q, qd, self.applied_tau,
+            self._echo[0], self._echo[1], status, faults,
         )  # fmt: skip
         self._seq = hp.seq_next(self._seq)
         return frame
 
-    def _reply(self, addr: tuple) -> None:
-        f = self._faults
-        with self._lock:
-            rng = self._rng
-            if f.freeze and self._last_frame is not None:
-                self._state_frame()  # the device's counter runs on; the wire repeats the old bytes
-                data = self._last_frame
-            else:
-                data = hp.encode_state(self._state_frame())
-                self._last_frame = data
-            if f.silent:
-                self.counters["silent"] += 1
-                return
-            if f.drop_pct and rng.random() * 100.0 < f.drop_pct:
-                self.counters["dropped"] += 1
-                return
-            if f.corrupt_pct and rng.random() * 100.0 < f.corrupt_pct:
-                b = bytearray(data)
-                i = rng.randrange(len(b))
-                b[i] ^= 1 << rng.randrange(8)
-                data = bytes(b)
-                self.counters["corrupted"] += 1
-            copies = 2 if f.duplicate_pct and rng.random() * 100.0 < f.duplicate_pct else 1
-            if copies == 2:
-                self.counters["duplicated"] += 1
-            reorder = bool(f.reorder_pct) and self._held is None and rng.random() * 100.0 < f.reorder_pct
-        now = time.monotonic()
-        if reorder:
-            self.counters["reordered"] += 1
-            self._held = (data, addr, now)
-            return
-        for _ in range(copies):
-            self._send(data, addr, now + f.delay_s)
-        if self._held is not None:
-            held, held_addr, _ = self._held
-            self._held = None
-            self._send(held, held_addr, now + f.delay_s)
-
-    def _send(self, data: bytes, addr: tuple, due: float) -> None:
-        if due > time.monotonic():
-            self._n += 1
-            heapq.heappush(self._pending, (due, self._n, data, addr))
-            return
-        try:
-            self._sock.sendto(data, addr)
-            self.counters["sent"] += 1
-        except OSError:
-            self.counters["send_error"] += 1
-
-    def _flush(self, now: float) -> None:
-        while self._pending and self._pending[0][0] <= now:
-            _, _, data, addr = heapq.heappop(self._pending)
-            self._send(data, addr, 0.0)
-        if self._held is not None and now - self._held[2] > 0.010:  # no next frame came: let it go
-            data, addr, _ = self._held
-            self._held = None
-            self._send(data, addr, 0.0)
+    def _send_state(self, addr: tuple) -> None:
+        self.wire.reply(self._sock, self._state_frame(), addr, time.monotonic())
 
 
-def run_emulator(
-    port: int = 0,
-    host: str = "127.0.0.1",
-    patient: PatientModel | None = None,
-    q0: Sequence[float] = (math.radians(170.0), math.radians(25.0)),
-    rate_hz: float = 1000.0,
-    faults: FaultInjection | None = None,
-    ready=None,
-) -> None:
-    """Serve the emulator until it dies (``faults.die``), SIGTERM or SIGINT: the body of a process.
+def run_emulator(*args, **kwargs) -> None:
+    """Serve an ``Emulator(*args, **kwargs)`` until it dies, SIGTERM or SIGINT (``emulator_cli.run_emulator``)."""
+    from .emulator_cli import run_emulator as run
 
-    ``ready``, if given, is a ``multiprocessing`` connection or queue that receives the bound port.
-    """
-    emu = Emulator(port, host, patient, q0, rate_hz, faults)
-    done = threading.Event()
-
-    def _stop(signum, frame) -> None:
-        done.set()
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _stop)
-        signal.signal(signal.SIGINT, _stop)
-    if ready is not None:
-        (ready.send if hasattr(ready, "send") else ready.put)(emu.port)
-    try:
-        while not done.is_set() and emu.alive:
-            done.wait(0.2)
-    finally:
-        emu.close()
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="exoffc emulate", description="Serve the simulated leg over the exoffc UDP protocol.")
-    p.add_argument("--port", type=int, default=0, help="UDP port (0: a free one, printed)")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind")
-    p.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
-    p.add_argument("--drop-pct", type=float, default=0.0)
-    p.add_argument("--delay-s", type=float, default=0.0)
-    p.add_argument("--duplicate-pct", type=float, default=0.0)
-    p.add_argument("--reorder-pct", type=float, default=0.0)
-    p.add_argument("--corrupt-pct", type=float, default=0.0)
-    p.add_argument("--freeze", action="store_true")
-    p.add_argument("--silent", action="store_true")
-    p.add_argument("--nan", action="store_true")
-    p.add_argument("--seed", type=int, default=None)
-    return p
+    run(*args, **kwargs)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``exoffc emulate``: serve until SIGINT/SIGTERM. Returns the exit status."""
-    a = _parser().parse_args(argv)
-    faults = FaultInjection(
-        drop_pct=a.drop_pct, delay_s=a.delay_s, duplicate_pct=a.duplicate_pct, reorder_pct=a.reorder_pct,
-        corrupt_pct=a.corrupt_pct, freeze=a.freeze, silent=a.silent, nan=a.nan, seed=a.seed,
-    )  # fmt: skip
+    """``exoffc emulate`` (``emulator_cli.main``)."""
+    from .emulator_cli import main as cli_main
 
-    class _Announce:
-        def put(self, port: int) -> None:
-            print(f"exoffc emulator listening on udp://{a.host}:{port}", flush=True)
-
-    run_emulator(a.port, a.host, rate_hz=a.rate, faults=faults, ready=_Announce())
-    return 0
+    return cli_main(argv)
 
 
 if __name__ == "__main__":

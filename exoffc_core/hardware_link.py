@@ -1,16 +1,21 @@
-"""The host side of the UDP link to the exoskeleton: a ``Plant`` over ``hardware_protocol``.
+"""The host side of the UDP link to the exoskeleton (protocol v2): a ``Plant`` over ``hardware_protocol``.
 
-``HardwareLink(host, port)`` sends one command frame per ``apply`` and waits (bounded: about one
-period, ``select`` on a non-blocking socket) for the device's state reply, so the loop gets a
-fresh state each tick. Every received datagram is decoded and checked (docs/hardware-protocol.md,
-"What a receiver rejects"): decoder reasons, wrong sender, duplicate or out-of-order seq, old
-device timestamp. Rejections are counted in ``counters`` by reason; nothing a datagram holds
-makes ``read`` or ``apply`` raise. NaN in a decoded state is *not* rejected: ``read`` shows it
-and the supervisor faults on it.
+``HardwareLink(host, port)`` opens a session in its constructor: it sends a HELLO with a fresh
+random session id and its rate, takes the device's CONFIG (``device_config``: mode, rate, channel
+mapping, limits) and refuses a device of another protocol version or rate (``LinkError``). Every
+accepted state is mapped to the FORMULATION convention (hip first) through the config, and every
+torque command back to the device's channels.
 
-Staleness is a pure function of the host clock: ``stale(now)`` is ``now − last_valid_time >
-host_state_timeout(period)``, so a supervisor polling it each tick reports a dead device no later
-than the timeout plus one polling step.
+- **Lockstep** device: ``apply`` sends one command and waits (bounded: ``timeout``, one period by
+  default) for the state that echoes it, so the loop gets a fresh state each tick.
+- **Free-running** device: ``apply`` sends and returns; ``read`` takes whatever has arrived.
+
+Every received datagram is checked (docs/hardware-protocol.md, "What each side rejects"):
+decoder reasons, foreign sender, another session, duplicate or out-of-order seq, old device
+timestamp. Rejections are counted in ``counters`` by reason; nothing a datagram holds makes
+``read`` or ``apply`` raise. NaN in an accepted state is passed through: the supervisor faults
+on it. Staleness is a pure function of the host clock: ``stale(now)`` is ``now − last_valid_time
+> host_state_timeout(period)`` = max(3 periods, 10 ms).
 """
 
 from __future__ import annotations
@@ -20,32 +25,35 @@ import math
 import select
 import socket
 import time
-from collections import Counter, deque
+from collections import Counter
 
 import numpy as np
 
 from . import hardware_protocol as hp
 from .errors import ExoffcError
+from .link_quality import QUALITY_WINDOW, LinkQuality, QualityMeter
 from .plant import PlantState
 
-__all__ = ["HardwareLink", "LinkState", "LinkQuality", "LinkError"]
+__all__ = ["QUALITY_WINDOW", "HardwareLink", "LinkError", "LinkQuality", "LinkState"]
 
-QUALITY_WINDOW = 1.0
-"""[s] window of ``quality()``."""
+HELLO_RETRY = 0.020
+"""[s] the hello is sent again this often until a CONFIG comes."""
 
 
 class LinkError(ExoffcError, ConnectionError):
-    """The device did not answer when the link opened, or the link is used after close."""
+    """The device did not answer when the link opened, or does not match the host (version, rate)."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class LinkState(PlantState):
-    """A ``PlantState`` from the device, with the link's fields."""
+    """A ``PlantState`` from the device, mapped to the FORMULATION convention, with the link's fields."""
 
     qd: np.ndarray | None = None
-    """The device's joint rates [rad/s]."""
+    """The device's joint rates, FORMULATION, hip first [rad/s]."""
     seq: int = 0
     device_time_us: int = 0
+    echo_seq: int = 0
+    """The seq of the last command the device had accepted (0: none yet)."""
     status: int = 0
     faults: int = 0
     received_at: float = 0.0
@@ -56,22 +64,15 @@ class LinkState(PlantState):
         if self.qd is not None:
             self.qd.setflags(write=False)
 
+    @property
+    def device_stop(self) -> bool:
+        """The device's stop button is pressed or its emergency stop has cut power."""
+        return bool(self.status & hp.STATUS_STOP_BUTTON or self.faults & hp.FAULT_ESTOP)
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class LinkQuality:
-    """The link over the last ``QUALITY_WINDOW`` second."""
-
-    rate_hz: float
-    """Accepted states per second."""
-    loss_pct: float
-    """Frames sent (older than the state timeout) that got no accepted reply [%]."""
-    latency_ms: float
-    """Mean round trip, host send → accepted reply [ms] (nan: none measured)."""
-    latency_p99_ms: float
-    jitter_ms: float
-    """Mean |difference| of successive round trips [ms] (RFC 3550 style)."""
-    sent: int
-    accepted: int
+    @property
+    def device_fault(self) -> bool:
+        """Any fault bit is set (FAULT_COMMAND_TIMEOUT included)."""
+        return self.faults != 0
 
 
 class HardwareLink:
@@ -80,9 +81,9 @@ class HardwareLink:
     Args:
         host: Device address.
         port: Device UDP port.
-        rate_hz: Control rate [Hz]; ``period`` = 1 / rate_hz.
-        timeout: How long ``apply``/``heartbeat`` wait for the reply [s] (None: one period).
-        connect_timeout: How long the constructor waits for the device's first state [s].
+        rate_hz: Control rate [Hz]; ``period`` = 1 / rate_hz. The device's must be the same.
+        timeout: Lockstep: how long ``apply``/``heartbeat`` wait for the reply [s] (None: one period).
+        connect_timeout: How long the constructor waits for the CONFIG and the first state [s].
 
     Attributes ``enable`` (torque wanted; the owner clears it to disarm) and ``stop`` (stop
     request, sent with every frame while set) shape the frames ``apply`` sends.
@@ -98,8 +99,9 @@ class HardwareLink:
         timeout: float | None = None,
         connect_timeout: float = 1.0,
     ) -> None:
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
+        if isinstance(rate_hz, bool) or not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be a positive rate [Hz], got {rate_hz!r}")
+        self.rate_hz = float(rate_hz)
         self.period = 1.0 / rate_hz
         self.reply_timeout = self.period if timeout is None else float(timeout)
         self.state_timeout = hp.host_state_timeout(self.period)
@@ -109,30 +111,35 @@ class HardwareLink:
         self.counters: Counter[str] = Counter()
         self.last_valid_time: float | None = None
         """Host monotonic time of the last accepted state [s] (None: none yet)."""
+        self.session_id = hp.new_session_id()
+        self.address = f"{host}:{port}"
         self._closed = False
         self._seq = 0
-        self._index = 0  # frames sent (host-side count, for matching replies)
         self._last: LinkState | None = None
         self._last_seq: int | None = None
         self._last_dev_us: int | None = None
-        self._offset: int | None = None  # device seq − host frame index, set at each baseline
-        self._sends: deque[list] = deque()  # [time, index, answered], consecutive indices, bounded by time
-        self._accepts: deque[float] = deque()
-        self._lat: deque[tuple[float, float]] = deque()
+        self._last_echo: int | None = None
         info = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
         self.device = info[0][4][:2]
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1" if self.device[0].startswith("127.") else "0.0.0.0", 0))
         self._sock.setblocking(False)
-        deadline = time.monotonic() + connect_timeout
-        while self._last is None:
-            self.heartbeat()
-            if self._last is None and time.monotonic() > deadline:
-                self._sock.close()
-                self._closed = True
-                raise LinkError(f"no state frame from udp://{host}:{port} within {connect_timeout} s")
-            if self._last is None:
-                self._poll(min(hp.HEARTBEAT_INTERVAL, max(0.0, deadline - time.monotonic())))
+        try:
+            deadline = time.monotonic() + connect_timeout
+            self.device_config: hp.DeviceConfig = self._open_session(deadline)
+            self.lockstep = self.device_config.lockstep
+            self._meter = QualityMeter(self.lockstep, self.state_timeout)
+            while self._last is None:
+                self.heartbeat()
+                if self._last is None and time.monotonic() > deadline:
+                    raise LinkError(f"the device at udp://{self.address} sent its CONFIG but no state frame "
+                                    f"within {connect_timeout} s")  # fmt: skip
+                if self._last is None:
+                    self._poll(min(hp.HEARTBEAT_INTERVAL, max(0.0, deadline - time.monotonic())))
+        except BaseException:
+            self._sock.close()
+            self._closed = True
+            raise
 
     # -- Plant --------------------------------------------------------------------------------
 
@@ -147,14 +154,14 @@ class HardwareLink:
         return self._last
 
     def apply(self, tau: np.ndarray) -> None:
-        """Send ``tau`` [N·m] (enable unless disarmed), then wait up to ``timeout`` for the reply."""
+        """Send ``tau`` (FORMULATION, hip first) [N·m], enabled unless disarmed; lockstep: wait for the reply."""
         if self._closed:
             raise RuntimeError("the hardware link is closed")
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (2,) or not np.all(np.isfinite(tau)):
             raise ValueError(f"tau must be 2 finite torques [N·m], got {tau!r}")
         frame = hp.CommandFrame(
-            self._seq, time.monotonic_ns() // 1000, (float(tau[0]), float(tau[1])),
+            self.session_id, self._seq, _now_us(), self.device_config.to_device(tau, offset=False),
             enable=self.enable and not self.stop, stop=self.stop,
         )  # fmt: skip
         self._exchange(frame)
@@ -163,7 +170,7 @@ class HardwareLink:
         """Send a heartbeat (the idle keep-alive, every ``HEARTBEAT_INTERVAL``); True if a fresh state came."""
         if self._closed:
             raise RuntimeError("the hardware link is closed")
-        return self._exchange(hp.heartbeat_frame(self._seq, time.monotonic_ns() // 1000, stop=self.stop))
+        return self._exchange(hp.heartbeat_frame(self.session_id, self._seq, _now_us(), stop=self.stop))
 
     def close(self) -> None:
         """Command zero torque with enable low, then close the socket (idempotent)."""
@@ -171,7 +178,7 @@ class HardwareLink:
             return
         self._closed = True
         try:
-            frame = hp.CommandFrame(self._seq, time.monotonic_ns() // 1000, (0.0, 0.0), enable=False, stop=self.stop)
+            frame = hp.CommandFrame(self.session_id, self._seq, _now_us(), (0.0, 0.0), enable=False, stop=self.stop)
             self._sock.sendto(hp.encode_command(frame), self.device)
         except OSError:
             self.counters["send_error"] += 1
@@ -190,6 +197,15 @@ class HardwareLink:
     def closed(self) -> bool:
         return self._closed
 
+    @property
+    def calibrated(self) -> bool:
+        """The latest state says the encoders are referenced (STATUS_CALIBRATED)."""
+        return self._last is not None and bool(self._last.status & hp.STATUS_CALIBRATED)
+
+    def check_limits(self, q_min, q_max, torque_limit) -> str:
+        """Empty when the host's limits (FORMULATION, hip first, [rad], [N·m]) lie inside the device's; else why not (``DeviceConfig.check_limits``)."""
+        return self.device_config.check_limits(q_min, q_max, torque_limit)
+
     def stale(self, now: float | None = None, idle: bool = False) -> bool:
         """No valid state for longer than ``host_state_timeout`` (of the period, or of the heartbeat interval when idle)."""
         if self.last_valid_time is None:
@@ -199,25 +215,78 @@ class HardwareLink:
 
     def rebaseline(self) -> None:
         """Take the next frame as the new baseline of the seq and timestamp checks (after an operator's reset)."""
-        self._last_seq = self._last_dev_us = self._offset = None
+        self._last_seq = self._last_dev_us = None
 
     def quality(self, now: float | None = None) -> LinkQuality:
+        """The link over the last ``QUALITY_WINDOW`` second before ``now`` (host monotonic [s])."""
+        return self._meter.quality(time.monotonic() if now is None else now)
+
+    def link_status(self, now: float | None = None) -> dict:
+        """What a dashboard shows, JSON-friendly (NaN → None). Device limits are FORMULATION, hip first."""
         now = time.monotonic() if now is None else now
-        self._trim(now)
-        lo = now - QUALITY_WINDOW
-        accepted = sum(1 for t in self._accepts if t >= lo)
-        due = [ok for t, _, ok in self._sends if lo <= t <= now - self.state_timeout]
-        sent = sum(1 for t, _, _ in self._sends if t >= lo)
-        loss = 100.0 * due.count(False) / len(due) if due else 0.0
-        lat = np.array([x for t, x in self._lat if t >= lo])
-        if lat.size:
-            mean, p99 = float(lat.mean()) * 1e3, float(np.percentile(lat, 99)) * 1e3
-            jitter = float(np.mean(np.abs(np.diff(lat)))) * 1e3 if lat.size > 1 else 0.0
-        else:
-            mean = p99 = jitter = math.nan
-        return LinkQuality(accepted / QUALITY_WINDOW, loss, mean, p99, jitter, sent, accepted)
+        q, cfg, st = self.quality(now), self.device_config, self._last
+        q_min, q_max, torque_limit = cfg.formulation_limits()
+        return {
+            "address": self.address,
+            "mode": cfg.mode,
+            "session_id": self.session_id,
+            "stale": self.stale(now),
+            "age_ms": None if self.last_valid_time is None else _json((now - self.last_valid_time) * 1e3),
+            "quality": {k: _json(v) if isinstance(v, float) else v for k, v in dataclasses.asdict(q).items()},
+            "counters": dict(self.counters),
+            "device": {
+                "rate_hz": cfg.rate_hz, "joint_order": list(cfg.joint_order), "signs": list(cfg.signs),
+                "offsets_deg": [math.degrees(x) for x in cfg.offsets],
+                "q_min_deg": [math.degrees(x) for x in q_min], "q_max_deg": [math.degrees(x) for x in q_max],
+                "torque_limit_Nm": list(torque_limit),
+            },
+            "status_bits": hp.bit_names(st.status, hp.STATUS_NAMES) if st else [],
+            "fault_bits": hp.bit_names(st.faults, hp.FAULT_NAMES) if st else [],
+        }
 
     # -- internals ----------------------------------------------------------------------------
+
+    def _open_session(self, deadline: float) -> hp.DeviceConfig:
+        hello = hp.encode_hello(hp.HelloFrame(self.session_id, _now_us(), self.rate_hz))
+        versions: set[int] = set()
+        next_send = 0.0
+        while True:
+            now = time.monotonic()
+            if now > deadline:
+                if versions:
+                    raise LinkError(
+                        f"the device at udp://{self.address} speaks protocol version {sorted(versions)}, exoffc speaks "
+                        f"{hp.VERSION}: update the firmware or exoffc so that they match"
+                    )
+                raise LinkError(f"no CONFIG from udp://{self.address} in answer to a HELLO: is the device (or "
+                                f"exoffc emulate) running there, protocol v{hp.VERSION}?")  # fmt: skip
+            if now >= next_send:
+                try:
+                    self._sock.sendto(hello, self.device)
+                    self.counters["hello"] += 1
+                except OSError:
+                    self.counters["send_error"] += 1
+                next_send = now + HELLO_RETRY
+            for data, addr in self._receive(min(next_send, deadline) - now):
+                if tuple(addr[:2]) != tuple(self.device):
+                    self.counters["foreign"] += 1
+                    continue
+                try:
+                    cfg = hp.decode_config(data)
+                except hp.ProtocolError as exc:
+                    if exc.reason == "version" and len(data) >= 5:
+                        versions.add(data[4])
+                    self.counters["before_config"] += 1  # e.g. a state frame of a session ending
+                    continue
+                if cfg.session_id != self.session_id:
+                    self.counters["session"] += 1
+                    continue
+                if abs(cfg.rate_hz - self.rate_hz) > 1e-9 * self.rate_hz:
+                    raise LinkError(
+                        f"the device at udp://{self.address} runs at {cfg.rate_hz:g} Hz, the host at {self.rate_hz:g} "
+                        f"Hz: start both at the same rate (exoffc emulate --rate {self.rate_hz:g})"
+                    )
+                return cfg
 
     def _exchange(self, frame: hp.CommandFrame) -> bool:
         before = self._last
@@ -227,21 +296,22 @@ class HardwareLink:
             self.counters["sent"] += 1
         except OSError:
             self.counters["send_error"] += 1
-        self._sends.append([sent_at, self._index, False])
-        self._index += 1
+        self._meter.sent(sent_at, frame.seq)
         self._seq = hp.seq_next(self._seq)
+        if not self.lockstep:
+            self._poll(0.0)
+            return self._last is not before
         deadline = sent_at + self.reply_timeout
-        while self._last is before:
+        while self._last_echo != frame.seq:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self.counters["reply_timeout"] += 1
                 break
             self._poll(remaining)
-        self._trim(time.monotonic())
         return self._last is not before
 
-    def _poll(self, timeout: float) -> None:
-        """Take in every datagram waiting; wait up to ``timeout`` [s] for the first one."""
+    def _receive(self, timeout: float):
+        """The datagrams waiting, after waiting up to ``timeout`` [s] for the first one (at most 256)."""
         try:
             ready, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
         except (OSError, ValueError):
@@ -250,23 +320,33 @@ class HardwareLink:
             return
         for _ in range(256):  # bounded: a flood cannot hold the loop
             try:
-                data, addr = self._sock.recvfrom(2048)
+                yield self._sock.recvfrom(2048)
             except (BlockingIOError, InterruptedError):
                 return
-            except OSError:
+            except OSError:  # e.g. ICMP port unreachable: the device is gone
                 self.counters["recv_error"] += 1
                 return
+
+    def _poll(self, timeout: float) -> None:
+        for data, addr in self._receive(timeout):
             self._take(data, addr, time.monotonic())
 
     def _take(self, data: bytes, addr: tuple, now: float) -> None:
         if tuple(addr[:2]) != tuple(self.device):
             self.counters["foreign"] += 1
             return
+        if bytes(data[:4]) == hp.CONFIG_MAGIC:  # the answer to a repeated hello: not a bad state frame
+            self.counters["config_repeat"] += 1
+            return
         try:
             f = hp.decode_state(data)
         except hp.ProtocolError as exc:
             self.counters[exc.reason] += 1
             return
+        if f.session_id != self.session_id:
+            self.counters["session"] += 1
+            return
+        gap = 0
         if self._last_seq is not None:
             if f.seq == self._last_seq:
                 self.counters["duplicate"] += 1
@@ -280,39 +360,27 @@ class HardwareLink:
             gap = (f.seq - self._last_seq) % hp.SEQ_MODULUS - 1
             if gap:
                 self.counters["seq_gap"] += gap  # device frames that never arrived (lost or rejected)
-        else:
-            self._offset = (f.seq - (self._index - 1)) % hp.SEQ_MODULUS
         self._last_seq, self._last_dev_us = f.seq, f.device_time_us
         self.counters["accepted"] += 1
         self.last_valid_time = now
-        self._accepts.append(now)
-        self._match(f.seq, now)
+        self._meter.accepted(now, gap)
+        if f.echo_host_time_us and (self._last_echo is None or hp.seq_newer(f.echo_seq, self._last_echo)):
+            self._meter.echoed(now, f.echo_seq, now - f.echo_host_time_us * 1e-6)
+            self._last_echo = f.echo_seq
+        cfg = self.device_config
         self._last = LinkState(
-            t=f.device_time_us * 1e-6, q=np.array(f.q), tau_measured=np.array(f.tau_measured),
-            qd=np.array(f.qd), seq=f.seq, device_time_us=f.device_time_us, status=f.status, faults=f.faults,
-            received_at=now,
+            t=f.device_time_us * 1e-6, q=np.array(cfg.to_formulation(f.q)),
+            tau_measured=np.array(cfg.to_formulation(f.tau_measured, offset=False)),
+            qd=np.array(cfg.to_formulation(f.qd, offset=False)), seq=f.seq, device_time_us=f.device_time_us,
+            echo_seq=f.echo_seq, status=f.status, faults=f.faults, received_at=now,
         )  # fmt: skip
+        self._meter.trim(now)
 
-    def _match(self, seq: int, now: float) -> None:
-        """The host frame this state answers (the device replies once per accepted frame, in order)."""
-        index = (seq - self._offset) % hp.SEQ_MODULUS  # type: ignore[operator]
-        if index >= self._index:  # more replies than frames: the mapping slipped, take this as the baseline
-            self._offset = (seq - (self._index - 1)) % hp.SEQ_MODULUS
-            index = self._index - 1
-        if not self._sends:
-            return
-        i = index - self._sends[0][1]  # indices are consecutive: O(1)
-        if 0 <= i < len(self._sends):
-            entry = self._sends[i]
-            if not entry[2]:
-                entry[2] = True
-                self._lat.append((now, now - entry[0]))
 
-    def _trim(self, now: float) -> None:
-        lo = now - QUALITY_WINDOW - 2 * self.idle_timeout
-        while self._accepts and self._accepts[0] < lo:
-            self._accepts.popleft()
-        while self._lat and self._lat[0][0] < lo:
-            self._lat.popleft()
-        while self._sends and self._sends[0][0] < lo:
-            self._sends.popleft()
+def _now_us() -> int:
+    """Host monotonic clock [µs], the clock of ``time.monotonic`` (so echoed timestamps compare with it)."""
+    return time.monotonic_ns() // 1000
+
+
+def _json(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)

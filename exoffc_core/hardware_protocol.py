@@ -1,15 +1,20 @@
-"""UDP wire protocol to the exoskeleton: fixed-size little-endian frames, pure encode/decode (issue 6).
+"""UDP wire protocol to the exoskeleton, version 2: fixed-size little-endian frames, pure encode/decode (issue 6).
 
-The byte layout, rates, enable/stop semantics and watchdogs are written down for firmware
-authors in docs/hardware-protocol.md; this module is its executable form. One frame per datagram:
+The byte layout, session handshake, modes, enable/stop semantics and watchdogs are written down
+for firmware authors in docs/hardware-protocol.md; this module is its executable form. One frame
+per datagram, each starting with magic, version, kind and (at byte 8) the uint32 session id:
 
-- ``StateFrame``, device → host, magic ``b"EXOS"``, ``STATE_SIZE`` = 76 bytes: sequence number,
-  device timestamp, q, q̇, measured torque, status and fault bits.
+- ``StateFrame``, device → host, magic ``b"EXOS"``, ``STATE_SIZE`` = 92 bytes: sequence number,
+  the echo of the last accepted command (its seq and host timestamp), device timestamp, q, q̇,
+  measured torque, status and fault bits. Angles and torques are in the *device's* frame, by
+  device channel; ``DeviceConfig`` maps them to the FORMULATION convention.
 - ``CommandFrame``, host → device, magic ``b"EXOC"``, ``COMMAND_SIZE`` = 44 bytes: sequence
   number, host timestamp, torque command, enable, stop. With ``heartbeat=True`` (kind byte
   ``KIND_HEARTBEAT``) it carries no torque and enable is low: the host sends it when idle.
+- ``HelloFrame`` (host → device, 36 bytes) and the device's answer, the CONFIG frame
+  (``DeviceConfig``, 100 bytes), open a session: ``device_config.py``, re-exported here.
 
-Both end in a CRC-32 (``zlib.crc32``, IEEE 802.3) of every byte before it, as a little-endian
+All end in a CRC-32 (``zlib.crc32``, IEEE 802.3) of every byte before it, as a little-endian
 uint32. Decoders check size, magic, version, CRC, then field values, in that order, and raise
 ``ProtocolError`` with ``reason`` in ``REASONS`` and nothing else, whatever they are given, so a
 link can count rejections by reason. Nothing here touches a socket, a clock or any state:
@@ -20,7 +25,7 @@ Non-finite numbers. A state frame with NaN or ±inf in q, q̇ or tau_measured *d
 shows these are the bytes the device sent, so this is a sensor fault the device reports, not a
 link fault. The consumer must treat it as a fault (the supervisor's SENSOR_NOT_FINITE: zero
 torque), and it sees it in the same tick. Rejecting the frame would instead keep the last good
-sample in use until the watchdog fires (20 ms at 1 kHz), and would make a sensor fault look
+sample in use until the watchdog fires (10 ms at 1 kHz), and would make a sensor fault look
 like a lost datagram in the rejection counts. A command's torque, in contrast, must be finite
 (reason ``"value"`` from the constructor, the encoder and the decoder). A host never has a reason
 to send a non-finite torque, and a device must never apply one.
@@ -40,13 +45,19 @@ from .errors import ExoffcError
 
 STATE_MAGIC: Final = b"EXOS"
 COMMAND_MAGIC: Final = b"EXOC"
-VERSION: Final = 1
+VERSION: Final = 2
 """Protocol version (byte 4 of every frame). Any change of layout or meaning bumps it."""
+HELLO_MAGIC: Final = b"EXOH"
+CONFIG_MAGIC: Final = b"EXOF"
 
 KIND_STATE: Final = 0x01
 KIND_COMMAND: Final = 0x02
 KIND_HEARTBEAT: Final = 0x03
 """A command frame from an idle host: no torque, enable low (the device still replies with a state)."""
+KIND_HELLO: Final = 0x04
+"""The host opens a session (``HelloFrame``)."""
+KIND_CONFIG: Final = 0x05
+"""The device's answer to a hello (``DeviceConfig``)."""
 
 FLAG_ENABLE: Final = 0x01
 """Command flags byte: the host asks for torque output."""
@@ -80,10 +91,11 @@ FAULT_MASK: Final = (
 )  # fmt: skip
 
 # Every field sits at a multiple of its own size, so a firmware's packed struct needs no padding.
-STATE_FORMAT: Final = "<4sBBHIHHQ6dI"
-"""magic, version, kind, reserved, seq, status, faults, device_time_us, q[2], qd[2], tau_measured[2], crc."""
+STATE_FORMAT: Final = "<4sBBHIIIHHQQ6dI"
+"""magic, version, kind, reserved, session_id, seq, echo_seq, status, faults, device_time_us,
+echo_host_time_us, q[2], qd[2], tau_measured[2], crc."""
 COMMAND_FORMAT: Final = "<4sBBBBIIQ2dI"
-"""magic, version, kind, flags, reserved, seq, reserved, host_time_us, tau[2], crc."""
+"""magic, version, kind, flags, reserved, session_id, seq, host_time_us, tau[2], crc."""
 STATE_SIZE: Final = struct.calcsize(STATE_FORMAT)
 COMMAND_SIZE: Final = struct.calcsize(COMMAND_FORMAT)
 _STATE_BODY = struct.Struct(STATE_FORMAT[:-1])
@@ -96,8 +108,12 @@ HEARTBEAT_INTERVAL: Final = 0.010
 DEVICE_COMMAND_TIMEOUT: Final = 0.020
 """The device zeroes torque and latches FAULT_COMMAND_TIMEOUT after this long without a valid command [s]."""
 
-REASONS: Final = ("size", "magic", "version", "crc", "value")
-"""Every ``ProtocolError.reason``, in the order a decoder checks them."""
+HOST_STATE_TIMEOUT_MIN: Final = 0.010
+"""The host watchdog's floor [s] (``host_state_timeout``)."""
+
+REASONS: Final = ("size", "magic", "version", "crc", "value", "session")
+"""Every ``ProtocolError.reason``: the decoders check the first five in this order; ``"session"``
+is the link's (a valid frame of another session id), since a decoder cannot know the session."""
 
 
 class ProtocolError(ExoffcError, ValueError):
@@ -139,6 +155,13 @@ def _pair(name: str, value: object, *, finite: bool) -> tuple[float, float]:
     return pair
 
 
+def _session(value: object) -> int:
+    v = _uint("session_id", value, 32)
+    if v == 0:
+        raise ProtocolError("value", "session_id must be non-zero (0 means no session); pick a random uint32")
+    return v
+
+
 def _flag(name: str, value: object) -> bool:
     if not isinstance(value, bool):
         raise ProtocolError("value", f"{name} must be a bool, got {value!r}")
@@ -149,24 +172,33 @@ def _flag(name: str, value: object) -> bool:
 class StateFrame:
     """What the device measured at one instant (device → host). Validated when built."""
 
+    session_id: int
+    """The session the device is in (the host's hello chose it), uint32, non-zero."""
     seq: int
     """Device sequence number, uint32, +1 per frame sent, wrapping (``seq_newer``)."""
     device_time_us: int
     """Device monotonic clock at sampling [µs], uint64; unrelated to the host's clock."""
     q: tuple[float, float]
-    """Joint angles (q1 hip, q2 knee) [rad] (``conventions``). May be non-finite: see the module docstring."""
+    """Joint angles by device channel [rad], device frame (``DeviceConfig`` maps them). May be non-finite."""
     qd: tuple[float, float]
-    """Joint rates (q̇1, q̇2) [rad/s]."""
+    """Joint rates by device channel [rad/s], device frame."""
     tau_measured: tuple[float, float]
-    """Joint torques the actuators produce (hip, knee) [N·m]."""
+    """Torques the actuators produce, by device channel [N·m], device frame."""
+    echo_seq: int = 0
+    """The seq of the last command or heartbeat the device accepted in this session (0: none yet)."""
+    echo_host_time_us: int = 0
+    """That frame's host_time_us, echoed (0: none yet), so the host times round trips on its own clock."""
     status: int = 0
     """uint16 bit field of ``STATUS_*``; undefined bits must be zero."""
     faults: int = 0
     """uint16 bit field of ``FAULT_*``; undefined bits must be zero. Non-zero means zero torque."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "session_id", _session(self.session_id))
         object.__setattr__(self, "seq", _uint("seq", self.seq, 32))
+        object.__setattr__(self, "echo_seq", _uint("echo_seq", self.echo_seq, 32))
         object.__setattr__(self, "device_time_us", _uint("device_time_us [µs]", self.device_time_us, 64))
+        object.__setattr__(self, "echo_host_time_us", _uint("echo_host_time_us [µs]", self.echo_host_time_us, 64))
         for name, unit in (("q", "rad"), ("qd", "rad/s"), ("tau_measured", "N·m")):
             object.__setattr__(self, name, _pair(f"{name} [{unit}]", getattr(self, name), finite=False))
         for name, mask in (("status", STATUS_MASK), ("faults", FAULT_MASK)):
@@ -180,12 +212,14 @@ class StateFrame:
 class CommandFrame:
     """What the host asks of the device (host → device). Validated when built."""
 
+    session_id: int
+    """The host's session id (sent in its hello), uint32, non-zero."""
     seq: int
     """Host sequence number, uint32, +1 per frame sent (commands and heartbeats), wrapping."""
     host_time_us: int
     """Host monotonic clock when sent [µs], uint64; unrelated to the device's clock."""
     tau: tuple[float, float] = (0.0, 0.0)
-    """Torque command (hip, knee) [N·m], finite. Applied only while enabled."""
+    """Torque command by device channel [N·m], device frame, finite. Applied only while enabled."""
     enable: bool = False
     """Torque output wanted. A frame with enable and stop low clears the latch once its causes are gone."""
     stop: bool = False
@@ -194,6 +228,7 @@ class CommandFrame:
     """An idle host's keep-alive (kind ``KIND_HEARTBEAT``): tau must be zero and enable low."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "session_id", _session(self.session_id))
         object.__setattr__(self, "seq", _uint("seq", self.seq, 32))
         object.__setattr__(self, "host_time_us", _uint("host_time_us [µs]", self.host_time_us, 64))
         object.__setattr__(self, "tau", _pair("tau [N·m]", self.tau, finite=True))
@@ -207,9 +242,9 @@ class CommandFrame:
             )
 
 
-def heartbeat_frame(seq: int, host_time_us: int, *, stop: bool = False) -> CommandFrame:
+def heartbeat_frame(session_id: int, seq: int, host_time_us: int, *, stop: bool = False) -> CommandFrame:
     """The keep-alive an idle host sends every ``HEARTBEAT_INTERVAL``: no torque, enable low."""
-    return CommandFrame(seq, host_time_us, (0.0, 0.0), enable=False, stop=stop, heartbeat=True)
+    return CommandFrame(session_id, seq, host_time_us, (0.0, 0.0), enable=False, stop=stop, heartbeat=True)
 
 
 def _crc(body: bytes) -> bytes:
@@ -222,8 +257,9 @@ def encode_state(frame: StateFrame) -> bytes:
         raise ProtocolError("value", f"encode_state takes a StateFrame, got {type(frame).__name__}")
     f = frame
     body = _STATE_BODY.pack(
-        STATE_MAGIC, VERSION, KIND_STATE, 0, f.seq, f.status, f.faults, f.device_time_us, *f.q, *f.qd, *f.tau_measured
-    )
+        STATE_MAGIC, VERSION, KIND_STATE, 0, f.session_id, f.seq, f.echo_seq, f.status, f.faults,
+        f.device_time_us, f.echo_host_time_us, *f.q, *f.qd, *f.tau_measured,
+    )  # fmt: skip
     return body + _crc(body)
 
 
@@ -235,7 +271,7 @@ def encode_command(frame: CommandFrame) -> bytes:
     kind = KIND_HEARTBEAT if f.heartbeat else KIND_COMMAND
     flags = (FLAG_ENABLE if f.enable else 0) | (FLAG_STOP if f.stop else 0)
     tau = (0.0, 0.0) if f.heartbeat else f.tau  # a heartbeat's −0.0 still goes out as zero bytes
-    body = _COMMAND_BODY.pack(COMMAND_MAGIC, VERSION, kind, flags, 0, f.seq, 0, f.host_time_us, *tau)
+    body = _COMMAND_BODY.pack(COMMAND_MAGIC, VERSION, kind, flags, 0, f.session_id, f.seq, f.host_time_us, *tau)
     return body + _crc(body)
 
 
@@ -271,28 +307,43 @@ def decode_state(data: bytes | bytearray | memoryview) -> StateFrame:
     treat such a frame as a sensor fault.
     """
     buf = _envelope(data, STATE_SIZE, STATE_MAGIC, "state")
-    _, _, kind, reserved, seq, status, faults, t_us, q1, q2, qd1, qd2, tau1, tau2 = _STATE_BODY.unpack_from(buf)
+    _, _, kind, reserved, session, seq, echo, status, faults, t_us, echo_us, *x = _STATE_BODY.unpack_from(buf)
     if kind != KIND_STATE:
         raise ProtocolError("value", f"a state frame has kind {KIND_STATE}, got {kind}")
     if reserved:
         raise ProtocolError("value", f"reserved bytes 6-7 must be zero, got 0x{reserved:04x}")
-    return StateFrame(seq, t_us, (q1, q2), (qd1, qd2), (tau1, tau2), status, faults)  # checks the bit fields
+    q1, q2, qd1, qd2, tau1, tau2 = x
+    # the constructor checks the session id and the bit fields
+    return StateFrame(session, seq, t_us, (q1, q2), (qd1, qd2), (tau1, tau2), echo, echo_us, status, faults)
 
 
 def decode_command(data: bytes | bytearray | memoryview) -> CommandFrame:
     """The command or heartbeat frame in ``data``; ``ProtocolError`` (and nothing else) for any other input."""
     buf = _envelope(data, COMMAND_SIZE, COMMAND_MAGIC, "command")
-    _, _, kind, flags, reserved1, seq, reserved2, t_us, tau1, tau2 = _COMMAND_BODY.unpack_from(buf)
+    _, _, kind, flags, reserved, session, seq, t_us, tau1, tau2 = _COMMAND_BODY.unpack_from(buf)
     if kind not in (KIND_COMMAND, KIND_HEARTBEAT):
         raise ProtocolError("value", f"a command frame has kind {KIND_COMMAND} or {KIND_HEARTBEAT}, got {kind}")
     if flags & ~_FLAG_MASK:
         raise ProtocolError("value", f"flags has undefined bits 0x{flags & ~_FLAG_MASK:02x}")
-    if reserved1 or reserved2:
-        raise ProtocolError("value", "reserved bytes 7 and 12-15 must be zero")
+    if reserved:
+        raise ProtocolError("value", f"reserved byte 7 must be zero, got 0x{reserved:02x}")
     if kind == KIND_HEARTBEAT and buf[24:40] != bytes(16):
         raise ProtocolError("value", "a heartbeat's torque bytes 24-39 must be zero")
     enable, stop = bool(flags & FLAG_ENABLE), bool(flags & FLAG_STOP)
-    return CommandFrame(seq, t_us, (tau1, tau2), enable, stop, heartbeat=kind == KIND_HEARTBEAT)
+    return CommandFrame(session, seq, t_us, (tau1, tau2), enable, stop, heartbeat=kind == KIND_HEARTBEAT)
+
+
+STATUS_NAMES: Final = {STATUS_ENABLED: "ENABLED", STATUS_STOP_LATCHED: "STOP_LATCHED",
+                       STATUS_STOP_BUTTON: "STOP_BUTTON", STATUS_CALIBRATED: "CALIBRATED"}  # fmt: skip
+FAULT_NAMES: Final = {
+    FAULT_OVERCURRENT: "OVERCURRENT", FAULT_ENCODER: "ENCODER", FAULT_OVERTEMP: "OVERTEMP", FAULT_ESTOP: "ESTOP",
+    FAULT_UNDERVOLTAGE: "UNDERVOLTAGE", FAULT_JOINT_LIMIT: "JOINT_LIMIT", FAULT_COMMAND_TIMEOUT: "COMMAND_TIMEOUT",
+}  # fmt: skip
+
+
+def bit_names(bits: int, names: dict[int, str]) -> list[str]:
+    """The names of the set bits of ``bits`` (``STATUS_NAMES`` or ``FAULT_NAMES``), lowest bit first."""
+    return [name for mask, name in sorted(names.items()) if bits & mask]
 
 
 def seq_newer(a: int, b: int) -> bool:
@@ -314,8 +365,24 @@ def seq_next(seq: int) -> int:
 def host_state_timeout(period: float) -> float:
     """The host's watchdog: no valid state for longer than this [s] → zero torque, fault latched.
 
-    max(3 periods, 20 ms) for a control (or heartbeat) period ``period`` [s].
+    max(3 periods, 10 ms) for a control (or heartbeat) period ``period`` [s]: 10 ms at 1 kHz, 30 ms
+    for an idle host's heartbeat interval. Three periods let two frames in a row be lost.
     """
     if isinstance(period, bool) or not (isinstance(period, numbers.Real) and math.isfinite(period) and period > 0):
         raise ProtocolError("value", f"period must be a finite number of seconds > 0, got {period!r}")
-    return max(3.0 * period, 0.020)
+    return max(3.0 * period, HOST_STATE_TIMEOUT_MIN)
+
+
+_HANDSHAKE = frozenset({
+    "CONFIG_SIZE", "HELLO_SIZE", "MODES", "JOINTS", "DeviceConfig", "HelloFrame", "decode_config", "decode_hello",
+    "encode_config", "encode_hello", "new_session_id",
+})  # fmt: skip
+
+
+def __getattr__(name: str) -> object:
+    # The session handshake lives in device_config.py (which imports this module): re-exported lazily.
+    if name in _HANDSHAKE:
+        from . import device_config
+
+        return getattr(device_config, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

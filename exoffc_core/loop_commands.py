@@ -7,6 +7,7 @@ command with the exception's message as the reason.
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 from typing import TYPE_CHECKING
 
@@ -16,6 +17,7 @@ from . import commands as C
 from .errors import InvalidParameter
 from .gains import check_sampled
 from .recording import Recorder
+from .safety import SafetyLimits
 
 if TYPE_CHECKING:
     from .control_loop import ControlLoop
@@ -42,11 +44,11 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         loop.supervisor.request_stop()
         loop.supervisor.disarm()
     elif isinstance(cmd, C.Arm):
-        loop.arm()
+        _arm(loop)
     elif isinstance(cmd, C.Disarm):
         loop.supervisor.disarm()
     elif isinstance(cmd, C.SetSafetyLimits):
-        loop.set_safety_limits(cmd.limits)
+        _set_safety_limits(loop, cmd.limits)
     elif isinstance(cmd, C.Pause):
         loop.paused = True
     elif isinstance(cmd, C.Resume):
@@ -75,7 +77,7 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     elif isinstance(cmd, C.SetSpeedFactor):
         loop.speed_factor = cmd.factor
     elif isinstance(cmd, C.ResetFault):
-        loop.reset_fault()
+        _reset_fault(loop)
     elif isinstance(cmd, C.StartRecording):
         if loop.recorder is not None and loop.recorder.running:
             if isinstance(prepared, Recorder):
@@ -93,6 +95,69 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         threading.Thread(target=rec.stop, name="exoffc-recording-stop", daemon=False).start()
     else:
         raise InvalidParameter(f"unknown command {type(cmd).__name__}")
+
+
+def arm_block(loop: ControlLoop) -> str:
+    """Why ``Arm`` would be refused now ("" when it would be taken)."""
+    if loop.fault is not None:
+        return f"cannot arm while a fault holds ({loop.fault}): reset it first"
+    plant = loop.plant
+    if plant.is_simulated:
+        return ""
+    state = plant.read()  # takes in what has arrived: the freshest state there is
+    if loop.stale():
+        return "cannot arm: no valid state from the device within the watchdog time (is it on, is the link up?)"
+    if getattr(state, "device_stop", False):
+        return "cannot arm: the device's stop is active (release it, then Reset fault)"
+    if getattr(state, "device_fault", False):
+        return f"cannot arm: the device reports faults ({', '.join(plant.link_status()['fault_bits'])})"  # type: ignore[attr-defined]
+    if not getattr(plant, "calibrated", True):
+        return "cannot arm: the device's encoders are not referenced (STATUS_CALIBRATED low)"
+    lim = loop.supervisor.limits
+    q = np.asarray(state.q, dtype=float)
+    outside = [
+        f"{name} {math.degrees(q[j]):.1f}° not in [{math.degrees(lim.q_min[j]):.1f}, {math.degrees(lim.q_max[j]):.1f}]°"
+        for j, name in enumerate(("hip", "knee"))
+        if not lim.q_min[j] <= q[j] <= lim.q_max[j]
+    ]
+    if outside:
+        return f"cannot arm outside the safety range ({'; '.join(outside)}): move the leg inside it first"
+    mismatch = plant.check_limits(lim.q_min, lim.q_max, lim.torque_limit)  # type: ignore[attr-defined]
+    if mismatch:
+        return f"cannot arm: the safety limits exceed the device's: {mismatch}"
+    return ""
+
+def _arm(loop: ControlLoop) -> None:
+    """Arm (the torque ramps in over ``safety.ARM_RAMP_S``); raises ``InvalidParameter`` with the reason if refused."""
+    block = arm_block(loop)
+    if block:
+        raise InvalidParameter(block)
+    if not loop.supervisor.armed:
+        tr = loop.supervisor.arm(loop.safety_time())
+        if not tr.accepted:
+            raise InvalidParameter(tr.reason)
+    if not loop.plant.is_simulated:
+        loop.plant.enable = True  # type: ignore[attr-defined]
+
+def _reset_fault(loop: ControlLoop) -> None:
+    """Clear latched faults and STOP; stays disarmed (no automatic restart)."""
+    loop.fault = None
+    loop.stop_latched = False
+    loop.supervisor.reset()
+    if not loop.plant.is_simulated:
+        loop.plant.stop = False  # type: ignore[attr-defined]
+        loop.plant.enable = False  # type: ignore[attr-defined]
+        loop.plant.rebaseline()  # type: ignore[attr-defined]
+
+def _set_safety_limits(loop: ControlLoop, limits: SafetyLimits) -> None:
+    """New limits (lowering at once; raising needs disarmed; on hardware, inside the device's)."""
+    if not loop.plant.is_simulated:
+        mismatch = loop.plant.check_limits(limits.q_min, limits.q_max, limits.torque_limit)  # type: ignore[attr-defined]
+        if mismatch:
+            raise InvalidParameter(f"these limits exceed the device's: {mismatch}")
+    change = loop.supervisor.set_limits(limits)
+    if not change.accepted:
+        raise InvalidParameter(change.reason)
 
 
 def describe(cmd: C.Command) -> dict:

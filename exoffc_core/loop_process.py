@@ -79,6 +79,10 @@ class LoopConfig:
         return build_path(self.path_choice(), params.thigh_length, params.shank_length)
 
 
+LOCKSTEP_REPLY_TIMEOUT = 0.1
+"""[s] how long a tick waits for a lockstep device's reply (the watchdog then counts ticks)."""
+
+
 def parse_address(address: str) -> tuple[str, int]:
     """``"host:port"`` → (host, port); ``InvalidParameter`` naming what is wrong otherwise."""
     host, sep, port = str(address).strip().rpartition(":")
@@ -97,6 +101,10 @@ def build_loop(config: LoopConfig, clock=None) -> ControlLoop:
 
         host, port = parse_address(config.hardware)
         plant = HardwareLink(host, port, rate_hz=config.rate_hz)
+        if plant.lockstep:
+            # The device waits for each command, so its time is ticks: wait for every reply rather
+            # than count a slow one as lost (two busy cores must not fault a CI run).
+            plant.reply_timeout = max(plant.reply_timeout, LOCKSTEP_REPLY_TIMEOUT)
         true_theta = None
     else:
         plant = SimulatedLeg(
@@ -213,7 +221,12 @@ def _serve(config: LoopConfig, shm_name: str, conn) -> None:
     # (after a kill -9 of the client, when this process exits).
     shm = shared_memory.SharedMemory(name=shm_name)
     window = max(1, round(config.history_seconds * config.rate_hz))
-    loop = build_loop(config)
+    try:
+        loop = build_loop(config)
+    except Exception as exc:  # e.g. no device at the hardware address: say why, do not die silently
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        shm.close()
+        return
     loop.ring = _ring_on(shm, window)
     # SIGTERM (what multiprocessing sends a daemonic child at exit, and what an operator sends)
     # unwinds through the finally below, so the last torque is zero.
@@ -264,13 +277,16 @@ class ProcessClient:
         try:
             if not self._conn.poll(start_timeout):
                 raise EOFError
-            self._conn.recv()
+            kind, detail = self._conn.recv()
         except (EOFError, OSError):
             self.close()
             raise ExoffcError(
                 "the loop process did not start (see its error above; scripts that start it need an "
                 "`if __name__ == '__main__':` guard, as multiprocessing's spawn requires)"
             ) from None
+        if kind == "error":
+            self.close()
+            raise ExoffcError(f"the loop could not be built: {detail}")
 
     @property
     def shm_name(self) -> str:
