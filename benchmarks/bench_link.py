@@ -63,6 +63,8 @@ def trial(run_s: float) -> dict:
         events = [e for e in loop.status()["fault_log"] if e["cause"] == "WATCHDOG"]
     finally:
         loop.close()
+        if proc.is_alive():  # a trial that never armed: its emulator must not outlive it
+            proc.kill()
         proc.join(2.0)
     after = [(t, zero) for t, zero in sent if t > t_kill]
     last_nonzero = max((i for i, (_, zero) in enumerate(after) if not zero), default=-1)

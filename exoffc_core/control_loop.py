@@ -51,6 +51,8 @@ from .telemetry import (
 from .velocity import VelocityEstimator
 
 log = logging.getLogger(__name__)
+STATUS_EVERY = 50
+"""Ticks between refreshes of the device part of ``status`` (link meters, why Arm would be refused)."""
 _LIVE_LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
 
 
@@ -172,7 +174,9 @@ class ControlLoop:
         self._speed_ref: tuple[float, float] | None = None
         self._row = np.zeros(ROW_WIDTH)
         self._verdict = None
+        self._device_view: dict = {"link": None, "arm_block": ""}
         self._true_theta = plant.theta if plant.is_simulated else None  # type: ignore[attr-defined]
+        self._refresh_device_view()
         _LIVE_LOOPS.add(self)
 
     # -- the client side ----------------------------------------------------------------------
@@ -232,8 +236,8 @@ class ControlLoop:
             "patient": self.plant.patient.model.model_dump(mode="json") if self.plant.is_simulated else None,  # type: ignore[attr-defined]
             "cycles_completed": len(self.cycles.completed),
             "source": "simulated" if self.plant.is_simulated else "hardware",
-            "link": None if self.plant.is_simulated else self.plant.link_status(),  # type: ignore[attr-defined]
-            "safety": {**self.supervisor.status(), "arm_block": self.arm_block() if not self.armed else ""},
+            "link": self._device_view["link"],
+            "safety": {**self.supervisor.status(), "arm_block": self._device_view["arm_block"]},
             "fault_log": self.supervisor.log.recent(),
             "path": {"l1": ctrl.path.l1, "l2": ctrl.path.l2, "length": ctrl.path.length, "source": ctrl.path.source},
         }
@@ -348,6 +352,8 @@ class ControlLoop:
 
     def _zero_torque(self) -> None:
         try:
+            if not self.plant.is_simulated:
+                self.plant.enable = False  # type: ignore[attr-defined]  (the device disables, too)
             self.plant.apply(np.zeros(2))
         except Exception:
             log.exception("could not command zero torque")
@@ -422,6 +428,18 @@ class ControlLoop:
         self._verdict = verdict
         self._publish(state, qd, tau, out, wall0, faulted)
         self.tick_count += 1
+        if self.tick_count % STATUS_EVERY == 1 or self._view_key != (self.armed, self.fault):
+            self._refresh_device_view()
+
+    def _refresh_device_view(self) -> None:
+        """What ``status`` reports of the device and of Arm, computed here on the loop's thread:
+        the link's meters and socket belong to this thread, and ``status`` is asked from others."""
+        hardware = not self.plant.is_simulated
+        self._view_key = (self.armed, self.fault)
+        self._device_view = {
+            "link": self.plant.link_status() if hardware else None,  # type: ignore[attr-defined]
+            "arm_block": "" if self.armed else self.arm_block(),
+        }
 
     def _publish(self, state, qd, tau, out, wall0: float, faulted: bool) -> None:
         row, o = self._row, OFFSETS

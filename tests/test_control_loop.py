@@ -152,10 +152,11 @@ def test_simulation_only_commands_are_rejected_on_hardware():
 def test_zero_torque_on_stop():
     plant = HardwareStandIn()
     loop = hardware_loop(plant)
-    loop.run_for(0.05)
-    assert np.any(np.abs(plant.sent[-1]) > 0.0)
+    loop.run_for(0.6)  # through the arming ramp
+    assert np.any(np.abs(plant.sent[-1]) > 0.0) and plant.enables[-1]
     loop.stop()
     np.testing.assert_array_equal(plant.sent[-1], np.zeros(2))
+    assert not plant.enables[-1], "and the device is told to disable"
 
 
 def test_zero_torque_on_an_exception_inside_the_loop():
