@@ -1,12 +1,14 @@
 """``exoffc``: the command line with the dashboard (``exoffc serve``); the other commands are the core's.
 
-``exoffc serve`` starts the control loop with the simulated leg in its own process, the viser
-dashboard in this one, and prints the URL. Ctrl-C or SIGTERM stops both, torque zero.
+``exoffc serve`` starts the control loop in its own process, on the simulated leg or (``--hardware
+host:port``) on a device over UDP, the viser dashboard in this one, and prints the URL. Ctrl-C or
+SIGTERM stops both, torque zero.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import ipaddress
 import logging
 import signal
@@ -16,7 +18,7 @@ import threading
 from pydantic import ValidationError
 
 from exoffc_core import cli as core_cli
-from exoffc_core.errors import ExoffcError
+from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.gains import check_sampled
 
 LOOPBACK_NAMES = ("localhost",)
@@ -36,11 +38,14 @@ def is_loopback(host: str) -> bool:
 
 
 def _add_serve(sub) -> None:
-    s = sub.add_parser("serve", help="start the dashboard: the control loop with the simulated leg, and a browser GUI")
+    s = sub.add_parser("serve", help="start the dashboard: the control loop (simulated leg or a device), a browser GUI")
     s.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     s.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
     s.add_argument("--preset", default="default", help="patient preset to start with (default: 'default')")
     s.add_argument("--presets-dir", default=None, help="preset directory (default: the shipped presets/)")
+    s.add_argument("--hardware", default=None, metavar="HOST:PORT",
+                   help="drive the device at udp://HOST:PORT (e.g. `exoffc emulate`) instead of the simulated leg; "
+                        "it starts disarmed")  # fmt: skip
     s.add_argument("--allow-remote", action="store_true",
                    help="allow binding an address other than loopback (the dashboard has no login)")  # fmt: skip
 
@@ -52,6 +57,7 @@ def parser() -> argparse.ArgumentParser:
 def serve(args: argparse.Namespace) -> int:
     from exoffc_core.loop_process import ProcessClient
 
+    from .hardware_panel import parse_address
     from .server import Dashboard
 
     if not is_loopback(args.host):
@@ -60,6 +66,11 @@ def serve(args: argparse.Namespace) -> int:
                   "pass --allow-remote to do it anyway", file=sys.stderr)  # fmt: skip
             return 2
         print(NO_LOGIN_WARNING.format(host=args.host, port=args.port), file=sys.stderr, flush=True)
+    try:
+        hardware = None if args.hardware is None else parse_address(args.hardware)
+    except InvalidParameter as exc:
+        print(f"exoffc serve: error: --hardware: {exc}", file=sys.stderr)
+        return 2
     from exoffc_core.preset_apply import loop_config
     from exoffc_core.preset_store import PresetStore
 
@@ -68,6 +79,8 @@ def serve(args: argparse.Namespace) -> int:
         preset = store.load(args.preset)
         check_sampled(preset.gains, 1000.0)
         config, ws = loop_config(preset)
+        if hardware is not None:
+            config = dataclasses.replace(config, hardware=hardware)
     except (ExoffcError, ValidationError) as exc:
         print(f"exoffc serve: error: preset {args.preset!r}: {exc}", file=sys.stderr)
         return 2
@@ -80,14 +93,19 @@ def serve(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
-    client = ProcessClient(config)
+    try:
+        client = ProcessClient(config)
+    except ExoffcError as exc:  # LinkError: the device did not answer
+        print(f"exoffc serve: error: {'udp://' + hardware if hardware else 'the control loop'}: {exc}", file=sys.stderr)
+        return 1
     dashboard = None
     try:
         dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=config.path_choice().speed_group,
                               store=store, preset_name=args.preset, preset=preset)  # fmt: skip
         print(f"exoffc dashboard: {dashboard.url}  (Ctrl-C to stop)", flush=True)
         while not done.wait(0.5):
-            if not client.process.is_alive():
+            # The dashboard's client: a rebuilt session (another source, leg or path) has a new one.
+            if not dashboard.client.process.is_alive():  # type: ignore[attr-defined]
                 print("exoffc serve: error: the control loop process ended", file=sys.stderr)
                 return 1
     finally:

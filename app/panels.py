@@ -13,8 +13,9 @@ import math
 import viser
 
 from .geometry import ARROW_LEGEND
+from .hardware_panel import arm_note, fault_banner_html, fault_is_latched, on_hardware
 from .session import Outcome, Session
-from .settings import SETTINGS
+from .settings import BY_KEY, SETTINGS
 
 log = logging.getLogger(__name__)
 
@@ -23,6 +24,8 @@ ESTIMATES_NOTE = (
     "â is a compensation learned for this gait, **not an identified model** of the leg: it is not "
     "expected to converge to the true values."
 )
+SIMULATED_ONLY_ACTIONS = ("reset_pose", "push")
+"""Buttons that act on the simulated leg only (disabled on hardware)."""
 
 
 class ClientPanel:
@@ -35,6 +38,14 @@ class ClientPanel:
         self.stop = gui.add_button("STOP", color="red", icon=viser.Icon.HAND_STOP,
                                    hint="Zero torque now, latched (every browser can press it)")  # fmt: skip
         self.stop.on_click(lambda e: self._stop(e))
+        self.buttons: list[viser.GuiButtonHandle] = []
+        self.sim_buttons: list[viser.GuiButtonHandle] = []
+        # Beside STOP: the latched fault and the safety buttons, whatever tab is open.
+        self.fault = gui.add_html("", visible=False)
+        self.reset_fault = self._button("Reset fault", "reset_fault", viser.Icon.RESTORE, color="orange")
+        self.arm = self._button("Arm", "arm", viser.Icon.POWER, color="green")
+        self.disarm = self._button("Disarm", "disarm", viser.Icon.PLAYER_STOP, color="yellow")
+        self.arm_note = gui.add_markdown("")
         self.banner = gui.add_markdown("")
         gui.add_markdown(ARROW_LEGEND)
         self.role = gui.add_markdown("")
@@ -43,14 +54,12 @@ class ClientPanel:
         self.release = gui.add_button("Release control", icon=viser.Icon.LOCK)
         self.release.on_click(lambda e: self._report(session.release(self.id), "Release control", ok_note=True))
         tabs = gui.add_tab_group()
-        self.tabs = {name: tabs.add_tab(name) for name in (*FOLDERS, "Plots", "Metrics", "Presets")}
+        self.tabs = {name: tabs.add_tab(name) for name in (*FOLDERS, "Plots", "Metrics", "Presets", "Hardware")}
         self.inputs: dict[str, viser.GuiInputHandle] = {}
-        self.buttons: list[viser.GuiButtonHandle] = []
         with self.tabs["Session"]:
             for label, action, icon in (
                 ("Start", "start", viser.Icon.PLAYER_PLAY), ("Pause", "pause", viser.Icon.PLAYER_PAUSE),
-                ("Reset pose", "reset_pose", viser.Icon.REFRESH), ("Reset fault", "reset_fault", viser.Icon.RESTORE),
-                ("Arm", "arm", viser.Icon.POWER),
+                ("Reset pose", "reset_pose", viser.Icon.REFRESH),
             ):  # fmt: skip
                 self._button(label, action, icon)
         self._build_inputs("Session")
@@ -70,22 +79,25 @@ class ClientPanel:
             push = gui.add_button("Push", icon=viser.Icon.ARROW_RIGHT)
             push.on_click(lambda e: self._push(e))
             self.buttons.append(push)
+            self.sim_buttons.append(push)
         self.sync(force=True)
 
     # -- building ------------------------------------------------------------------------------
-    def _button(self, label: str, action: str, icon) -> None:
-        b = self.client.gui.add_button(label, icon=icon)
+    def _button(self, label: str, action: str, icon, color: str | None = None) -> viser.GuiButtonHandle:
+        b = self.client.gui.add_button(label, icon=icon, color=color)  # type: ignore[arg-type]
         b.on_click(lambda e: self._act(e, action, label))
         self.buttons.append(b)
+        if action in SIMULATED_ONLY_ACTIONS:
+            self.sim_buttons.append(b)
+        return b
 
     def _build_inputs(self, folder: str) -> None:
         gui = self.client.gui
-        simulated = self.session.status.get("simulated", True)
         with self.tabs[folder]:
             container = gui.add_folder("Per-parameter factors of P", expand_by_default=False) if folder == "Adaptation" else None
             for s in SETTINGS:
-                if s.folder != folder or (s.simulated_only and not simulated):
-                    continue
+                if s.folder != folder:
+                    continue  # simulated-only settings are built too, and disabled on hardware (the source can change)
                 value = self.session.display(s.key)
                 hint = s.hint or None
                 if container is not None and s.key.startswith("P_factor_"):
@@ -150,13 +162,16 @@ class ClientPanel:
             return
         self.synced_revision = s.revision
         holds = s.can_edit(self.id)
+        status = s.status
+        hardware = on_hardware(status)
         for key, h in self.inputs.items():
             value = s.display(key)
             if h.value != value:
                 h.value = value
-            h.disabled = not holds
+            h.disabled = not holds or (hardware and BY_KEY[key].simulated_only)
         for b in self.buttons:
-            b.disabled = not holds
+            b.disabled = not holds or (hardware and b in self.sim_buttons)
+        self._sync_safety(status)
         self.take.visible = not holds
         self.release.visible = holds
         holder = "nobody" if s.holder is None else ("you" if holds else f"browser {s.holder}")
@@ -165,6 +180,20 @@ class ClientPanel:
         )
         g = s.status["gains"]
         self.free_speed.content = f"Free speed c = K_ft / K_dt = **{g['tangential_push'] / g['tangential_damping']:.3f} m/s**"
+
+    def _sync_safety(self, status: dict) -> None:
+        """The fault banner, Reset fault while a fault holds, Arm or Disarm (whichever applies)."""
+        latched, armed = fault_is_latched(status), bool(status.get("armed"))
+        fault = fault_banner_html(status)
+        if self.fault.content != fault:
+            self.fault.content = fault
+        self.fault.visible = bool(fault)
+        self.reset_fault.visible = latched
+        self.arm.visible = not armed
+        self.disarm.visible = armed
+        note = arm_note(status)
+        if self.arm_note.content != note:
+            self.arm_note.content = note
 
     def show(self, banner: str, estimates: str) -> None:
         """Per-frame text: the status banner and the estimates table."""

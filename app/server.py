@@ -1,12 +1,14 @@
 """The dashboard: a viser server in this process, the control loop in its own, a frame thread between.
 
 The frame thread reads the loop's telemetry at ``frame_hz`` (30 Hz) and moves the shared scene;
-at lower rates it refreshes the loop status (5 Hz), the plots (5 Hz) and the per-cycle metrics
-(1 Hz) of every connected browser. It never writes to the loop: edits go through ``Session``.
+at lower rates it refreshes the loop status (5 Hz), the plots (5 Hz), the per-cycle metrics and
+the link status (1 Hz) of every connected browser. It never writes to the loop: edits go through
+``Session``; a switch of source (simulated leg or a device over UDP) rebuilds the session.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -30,10 +32,11 @@ from exoffc_core.telemetry import (
     column,
 )
 
+from .hardware_panel import HardwarePanel, SourceSwitch
 from .panels import ClientPanel
+from .plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
 from .preset_panel import PresetPanel
 from .preset_session import PresetSession
-from .plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
 from .scene import SceneView
 from .session import LoopClient, Session
 
@@ -75,10 +78,14 @@ class Dashboard:
         self.server.initial_camera.look_at = CAMERA_LOOK_AT
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.session = Session(client, rate_hz)
+        self.config: LoopConfig | None = getattr(client, "config", None)
+        """The configuration of the running loop (None: a client that does not say; no source switch)."""
         self.path = _loop_path(self.session.status["path"], (preset.path, PathChoice(speed_group=speed_group)))
         self.scene = SceneView(self.server, self.path)
-        self.presets = PresetSession(self.session, self.store, preset_name, preset, self.restart)
+        self.presets = PresetSession(self.session, self.store, preset_name, preset, self._restart_on_same_source)
+        self.source = SourceSwitch(self.session, lambda: self.config, self.restart)
         self.preset_panels: dict[int, PresetPanel] = {}
+        self.hardware_panels: dict[int, HardwarePanel] = {}
         self.panels: dict[int, ClientPanel] = {}
         self.plots: dict[int, PlotsPanel] = {}
         self.metrics: dict[int, viser.GuiMarkdownHandle] = {}
@@ -110,16 +117,19 @@ class Dashboard:
             metrics = client.gui.add_markdown(metrics_markdown(self._cycles))
         with panel.tabs["Presets"]:
             presets = PresetPanel(client, self.presets)
+        with panel.tabs["Hardware"]:
+            hardware = HardwarePanel(client, self.session, self.source)
         with self._clients_lock:
             self.panels[client.client_id], self.plots[client.client_id] = panel, plots
             self.metrics[client.client_id] = metrics
             self.preset_panels[client.client_id] = presets
+            self.hardware_panels[client.client_id] = hardware
         log.info("browser %d connected (%d now)", client.client_id, len(self.panels))
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         self.session.disconnect(client.client_id)
         with self._clients_lock:
-            for d in (self.panels, self.plots, self.metrics, self.preset_panels):
+            for d in (self.panels, self.plots, self.metrics, self.preset_panels, self.hardware_panels):
                 d.pop(client.client_id, None)
 
     # -- the frame thread ----------------------------------------------------------------------
@@ -138,10 +148,14 @@ class Dashboard:
             self._stop.wait(max(0.0, delay))
 
     def restart(self, config: LoopConfig) -> None:
-        """Rebuild the session for ``config`` (another leg, path or limits): a new loop process, a new scene."""
+        """Rebuild the session for ``config`` (another leg, path, limits or source): a new loop process, a new scene.
+
+        Raises ``ExoffcError`` (``LinkError`` when the device does not answer) with the running session untouched.
+        """
         new = ProcessClient(config)
         with self._swap:
             old, self.client = self.client, new
+            self.config = config
             self.session.client = new
             self.session.refresh()
             p = self.session.status["path"]
@@ -152,7 +166,13 @@ class Dashboard:
         if old in self._owned:
             self._owned.remove(old)
         old.close()  # type: ignore[attr-defined]
-        log.info("session rebuilt (l1 %.3f m, l2 %.3f m)", p["l1"], p["l2"])
+        source = getattr(config, "hardware", None) or "simulated leg"
+        log.info("session rebuilt (l1 %.3f m, l2 %.3f m, %s)", p["l1"], p["l2"], source)
+
+    def _restart_on_same_source(self, config: LoopConfig) -> None:
+        """A rebuild for a preset (another leg or path) stays on the device the session drives."""
+        current = getattr(self.config, "hardware", None)
+        self.restart(config if current is None else dataclasses.replace(config, hardware=current))
 
     def frame(self) -> None:
         """One frame: the scene every time; status, plots and metrics every few frames."""
@@ -203,8 +223,11 @@ class Dashboard:
                 plot.show_gait(angles, len(self._cycles))
             with self._clients_lock:
                 preset_panels = list(self.preset_panels.values())
+                hardware_panels = list(self.hardware_panels.values())
             for pp in preset_panels:
                 pp.refresh()
+            for hp in hardware_panels:
+                hp.refresh()
 
     def close(self) -> None:
         """Stop the frame thread and the viser server (the loop client is the caller's to close)."""

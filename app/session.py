@@ -108,7 +108,9 @@ class Session:
 
     @property
     def armed_on_hardware(self) -> bool:
-        return bool(self.status.get("armed")) and not self.status.get("simulated", True)
+        # Either key saying hardware is enough: the stricter reading wins.
+        hardware = self.status.get("source") == "hardware" or not self.status.get("simulated", True)
+        return bool(self.status.get("armed")) and hardware
 
     def _transfer(self, holder: int | None, how: str) -> None:
         t = Transfer(time.time(), self.holder, holder, how)

@@ -51,7 +51,7 @@ from .telemetry import (
 from .velocity import VelocityEstimator
 
 log = logging.getLogger(__name__)
-STATUS_EVERY = 50
+STATUS_EVERY = 200
 """Ticks between refreshes of the device part of ``status`` (link meters, why Arm would be refused)."""
 _LIVE_LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
 

@@ -236,8 +236,18 @@ def test_stop_from_the_viewer_zeroes_torque_and_latches_until_reset_and_arm(sess
     holder.get_by_role("button", name="Reset fault").click()
     wait_until(lambda: not status(session)["stop_latched"], "STOP cleared")
     assert np.all(client.latest().tau == 0.0), "cleared but not armed: still no torque"
+    # The unpowered simulated leg has swung since STOP (it may hang past the knee's range, where
+    # Arm is refused): hold it (Pause), put it back at the start pose, arm, then start again.
+    holder.get_by_role("button", name="Pause").click()
+    wait_until(lambda: status(session)["paused"], "paused")
+    holder.get_by_role("button", name="Reset pose").click()
+    wait_until(lambda: status(session)["safety"]["arm_block"] == "", "the leg back inside its range", 5.0)
     holder.get_by_role("button", name="Arm").click()
-    wait_until(lambda: np.any(client.latest().tau != 0.0), "torque after Arm", 10.0)
+    wait_until(lambda: status(session)["armed"], "armed")
+    holder.get_by_role("button", name="Start", exact=True).click()
+    st = status(session)
+    wait_until(lambda: np.any(client.latest().tau != 0.0), f"torque after Arm (status then: paused {st['paused']}, "
+               f"armed {st['armed']}, fault {st['fault']}, safety {st['safety']['latched']})", 10.0)
 
 
 def test_the_viewer_takes_control_explicitly(session) -> None:

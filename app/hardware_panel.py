@@ -1,0 +1,346 @@
+"""The source of the session (simulated leg or a device over UDP), its link status and the fault texts.
+
+``parse_address`` and ``SourceSwitch`` decide whether and how to switch; the ``*_markdown`` /
+``fault_banner_html`` functions turn a loop status (``ControlLoop.status()``) into text. None of
+those touch viser, so they are tested with plain dicts. ``HardwarePanel`` is one browser's tab.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import html
+import ipaddress
+import logging
+import math
+import re
+import threading
+import time
+from collections.abc import Callable
+
+import viser
+
+from exoffc_core.errors import ExoffcError, InvalidParameter
+from exoffc_core.loop_process import LoopConfig
+
+from .session import Outcome, Session
+
+log = logging.getLogger(__name__)
+
+SIMULATED, HARDWARE = "Simulated leg", "Hardware (UDP)"
+SOURCES = (SIMULATED, HARDWARE)
+ADDRESS_LABEL = "Device address [host:port]"
+_HOSTNAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$")  # fmt: skip
+LOG_ROWS = 10
+
+
+def parse_address(text: str) -> str:
+    """``"host:port"`` normalized; raises ``InvalidParameter`` naming the field (host or port) otherwise."""
+    text = str(text).strip()
+    host, sep, port_text = text.rpartition(":")
+    if not sep:
+        raise InvalidParameter(f"{ADDRESS_LABEL}: expected host:port (e.g. 127.0.0.1:9000), got {text!r}")
+    if not host or not (_is_ipv4(host) or _HOSTNAME.match(host)):
+        raise InvalidParameter(f"{ADDRESS_LABEL}: host must be an IPv4 address or a host name, got {host!r}")
+    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
+        raise InvalidParameter(f"{ADDRESS_LABEL}: port must be a whole number in 1–65535, got {port_text!r}")
+    return f"{host}:{int(port_text)}"
+
+
+def _is_ipv4(host: str) -> bool:
+    try:
+        return isinstance(ipaddress.ip_address(host), ipaddress.IPv4Address)
+    except ValueError:
+        return False
+
+
+def on_hardware(status: dict) -> bool:
+    """Either key saying hardware is enough (the stricter reading wins)."""
+    return status.get("source") == "hardware" or not status.get("simulated", True)
+
+
+class SourceSwitch:
+    """Switching the session between the simulated leg and a device (rebuilds it through ``restart``).
+
+    Args:
+        session: Who holds control, and the loop status.
+        config: The loop configuration in use now (None: unknown, switching is unavailable).
+        restart: Rebuilds the session from a configuration; raises ``ExoffcError`` (``LinkError``) and
+            keeps the running session when the new one cannot start.
+    """
+
+    def __init__(self, session: Session, config: Callable[[], LoopConfig | None],
+                 restart: Callable[[LoopConfig], None]) -> None:  # fmt: skip
+        self.session, self.config, self.restart = session, config, restart
+        self._busy = threading.Lock()
+        self.last: Outcome | None = None
+        """The outcome of the last attempt (every browser's Hardware tab shows it)."""
+        self.revision = 0
+
+    def check(self, client_id: int) -> Outcome:
+        """May ``client_id`` switch the source now?"""
+        if not self.session.can_edit(client_id):
+            return Outcome(False, "read-only: take control to switch the source")
+        if self.session.armed_on_hardware:
+            return Outcome(False, "armed on hardware: press Disarm first, then switch the source")
+        if self.config() is None:
+            return Outcome(False, "this dashboard cannot rebuild its session (no loop configuration)")
+        return Outcome(True)
+
+    def switch(self, client_id: int, source: str, address_text: str = "") -> Outcome:
+        """Rebuild the session on ``source`` (``SIMULATED`` or ``HARDWARE`` at ``address_text``)."""
+        if source not in SOURCES:
+            return Outcome(False, f"Source: must be one of {SOURCES}, got {source!r}")
+        try:
+            address = parse_address(address_text) if source == HARDWARE else None
+        except InvalidParameter as exc:
+            return Outcome(False, str(exc))
+        allowed = self.check(client_id)
+        if not allowed.ok:
+            return allowed
+        if not self._busy.acquire(blocking=False):
+            return Outcome(False, "a source switch is already in progress")
+        try:
+            config = self.config()
+            assert config is not None  # checked above
+            where = f"udp://{address}" if address else "the simulated leg"
+            was = self.describe()
+            try:
+                self.restart(dataclasses.replace(config, hardware=address))
+            except ExoffcError as exc:
+                log.warning("switch to %s failed: %s", where, exc)
+                outcome = Outcome(False, f"could not connect to {where}: {exc}. Still on {was}.")
+            else:
+                log.info("session switched to %s by client-%s", where, client_id)
+                done = f"connected to {where} (disarmed: press Arm)" if address else "on the simulated leg"
+                outcome = Outcome(True, done)
+            self.last = outcome
+            self.revision += 1
+            return outcome
+        finally:
+            self._busy.release()
+
+    @property
+    def busy(self) -> bool:
+        return self._busy.locked()
+
+    def describe(self) -> str:
+        config = self.config()
+        address = getattr(config, "hardware", None)
+        return f"hardware at udp://{address}" if address else "the simulated leg"
+
+
+# -- status → text --------------------------------------------------------------------------------
+def _num(x: object, fmt: str = ".1f") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    try:
+        return format(x, fmt)
+    except (TypeError, ValueError):
+        return str(x)
+
+
+def _pair(x: object, fmt: str = ".1f") -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, (list, tuple)):
+        return ", ".join(_num(v, fmt) for v in x)
+    return _num(x, fmt)
+
+
+def _names(bits: object) -> str:
+    return ", ".join(str(b) for b in bits) if bits else "none"  # type: ignore[union-attr]
+
+
+NOT_REJECTIONS = ("sent", "accepted", "hello", "config_repeat", "seq_gap", "reply_timeout")
+"""Link counters that are not rejected frames (sent, accepted, the session's set-up, gaps)."""
+MISSING = ("seq_gap", "reply_timeout")
+"""Device frames that never arrived (gaps in its sequence) and replies that came too late."""
+
+
+def link_markdown(status: dict) -> str:
+    """The link status of a hardware session (1 Hz); a one-liner for the simulated leg."""
+    link = status.get("link")
+    if not on_hardware(status) or link is None:
+        return "Simulated leg: no link." if not on_hardware(status) else "**Hardware**: no link status yet."
+    q = link.get("quality") or {}
+    dev = link.get("device") or {}
+    health = "⚠️ **STALE** (no valid state frame within the timeout)" if link.get("stale") else "● **connected**"
+    counts = link.get("counters") or {}
+    rejected = " · ".join(f"{k} {v}" for k, v in sorted(counts.items()) if k not in NOT_REJECTIONS and v) or "none"
+    missing = " · ".join(f"{k} {counts[k]}" for k in MISSING if counts.get(k)) or "none"
+    lo, hi = dev.get("q_min_deg"), dev.get("q_max_deg")
+    joints = list(dev.get("joint_order") or ("hip", "knee"))
+    rom = "; ".join(
+        f"{j} [{_num(lo[i] if lo else None)}, {_num(hi[i] if hi else None)}]" for i, j in enumerate(joints[:2])
+    )
+    return "\n".join([
+        f"**Hardware** udp://{link.get('address')} · {link.get('mode', '—')} · session {link.get('session_id', '—')}",
+        "",
+        f"{health} · last valid state **{_num(link.get('age_ms'))} ms** ago",
+        "",
+        "| rate [Hz] | loss [%] | latency mean / p99 [ms] | jitter [ms] | sent / accepted |",
+        "|---|---|---|---|---|",
+        (f"| {_num(q.get('rate_hz'))} | {_num(q.get('loss_pct'), '.2f')} | {_num(q.get('latency_ms'), '.2f')} / "
+         f"{_num(q.get('latency_p99_ms'), '.2f')} | {_num(q.get('jitter_ms'), '.2f')} | "
+         f"{_num(q.get('sent'), 'd')} / {_num(q.get('accepted'), 'd')} |"),
+        "",
+        f"Rejected frames by reason: {rejected}",
+        "",
+        f"Missing and late: {missing}",
+        "",
+        (f"**Device**: rate {_num(dev.get('rate_hz'), '.0f')} Hz · joint order {', '.join(joints)} · "
+         f"signs {_pair(dev.get('signs'), '+.0f')} · offsets [deg] {_pair(dev.get('offsets_deg'))}"),
+        "",
+        f"Device limits: range [deg] {rom} · torque [N·m] {_pair(dev.get('torque_limit_Nm'))}",
+        "",
+        f"Device status: {_names(link.get('status_bits'))} · device faults: {_names(link.get('fault_bits'))}",
+    ])  # fmt: skip
+
+
+def source_markdown(status: dict, switch: SourceSwitch | None) -> str:
+    now = f"**Source now**: {switch.describe() if switch else ('hardware' if on_hardware(status) else 'the simulated leg')}"
+    if switch is not None and switch.busy:
+        now += " · switching…"
+    last = switch.last if switch is not None else None
+    if last is None:
+        return now
+    return f"{now}\n\n{'✓' if last.ok else '❌ **Connect failed**:'} {last.message}"
+
+
+def latched_names(status: dict) -> list[str]:
+    latched = (status.get("safety") or {}).get("latched", "NONE")
+    return [n for n in str(latched).split("|") if n and n != "NONE"]
+
+
+def first_latching_event(status: dict) -> dict | None:
+    """The fault log event that latched the fault holding now (the earliest of the latched causes).
+
+    A latched cause raises no new event until reset, so each cause's newest event is the one that
+    latched it; the first of those is the cause of the stop.
+    """
+    names = set(latched_names(status))
+    newest: dict[str, tuple[int, dict]] = {}
+    for i, e in enumerate(status.get("fault_log") or ()):
+        if e.get("cause") in names:
+            newest[e["cause"]] = (i, e)
+    if not newest:
+        return None
+    return min(newest.values(), key=lambda ie: (ie[1].get("time", 0.0), ie[0]))[1]
+
+
+def _value(e: dict) -> str:
+    """An event's value and limit in the dashboard's units (degrees, milliseconds)."""
+    quantity, v, lim = str(e.get("quantity", "")), e.get("value"), e.get("limit")
+    scale, unit, name = 1.0, "", quantity
+    if "[rad/s]" in quantity:
+        scale, unit, name = math.degrees(1.0), " deg/s", quantity.replace(" [rad/s]", "")
+    elif "[rad]" in quantity:
+        scale, unit, name = math.degrees(1.0), " deg", quantity.replace(" [rad]", "")
+    elif quantity.endswith("[s]"):
+        scale, unit, name = 1e3, " ms", quantity.replace(" [s]", "")
+
+    def f(x):  # NaN is shown as "nan": it is what the sensor said
+        return "—" if x is None else format(float(x) * scale, ".4g")
+
+    return f"{name} = {f(v)}{unit}" + ("" if lim is None else f" (limit {f(lim)}{unit})")
+
+
+def fault_is_latched(status: dict) -> bool:
+    return bool(latched_names(status) or status.get("stop_latched") or status.get("fault"))
+
+
+def fault_banner_html(status: dict) -> str:
+    """Red banner of the latched fault (empty when none): its cause, then what to do."""
+    if not fault_is_latched(status):
+        return ""
+    e = first_latching_event(status)
+    if e is not None:
+        joint = f" · {e['joint']}" if e.get("joint") else ""
+        cause = f"{e.get('cause')}{joint}: {_value(e)}"
+        device_bits = (status.get("link") or {}).get("fault_bits") or []
+        if str(e.get("cause", "")).startswith("DEVICE_") and device_bits:
+            cause += f" (device reports {', '.join(map(str, device_bits))})"
+    else:
+        cause = str(status.get("fault") or "|".join(latched_names(status)) or "fault")
+    lines = [f"⛔ FAULT LATCHED — {html.escape(cause)}"]
+    text = status.get("fault")
+    if text and e is not None and text != e.get("text"):  # the loop's own words, when they say more
+        lines.append(f"<span style='font-weight:400'>{html.escape(str(text))}</span>")
+    if len(latched_names(status)) > 1:
+        lines.append(f"<span style='font-weight:400'>latched: {html.escape(' | '.join(latched_names(status)))}</span>")
+    lines.append("Torque is zero. Remove the cause, press <b>Reset fault</b>, then <b>Arm</b>.")
+    return (
+        "<div style='color:#b00020;background:#fdecee;border:2px solid #b00020;border-radius:6px;"
+        "padding:6px 10px;font-weight:600;font-size:0.9em'>" + "<br>".join(lines) + "</div>"
+    )
+
+
+def arm_note(status: dict) -> str:
+    """Armed or not, and why Arm would be refused now (a latched fault is the banner's to say)."""
+    block = (status.get("safety") or {}).get("arm_block", "")
+    if status.get("armed"):
+        return "**Armed** on " + ("hardware" if on_hardware(status) else "the simulated leg")
+    if fault_is_latched(status):
+        return "Disarmed: torque is zero."
+    return f"Disarmed. **Arm is refused now**: {block}" if block else "Disarmed: torque is zero until Arm."
+
+
+def fault_log_markdown(status: dict, rows: int = LOG_ROWS, now: float | None = None) -> str:
+    """The last ``rows`` fault events, newest first; with ``now`` (the loop's clock [s]), how long ago."""
+    events = list(status.get("fault_log") or ())[-rows:]
+    if not events:
+        return "**Fault log**: no faults."
+    lines = ["**Fault log** (newest first)", "", "| time [s] | ago [s] | cause | joint | value (limit) |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for e in reversed(events):
+        t = e.get("time")
+        ago = None if now is None or t is None or not 0.0 <= now - t < 1e6 else now - t
+        joint = e.get("joint") or "—"
+        lines.append(f"| {_num(t, '.3f')} | {_num(ago, '.1f')} | {e.get('cause')} | {joint} | {_value(e)} |")
+    return "\n".join(lines)
+
+
+class HardwarePanel:
+    """One browser's Hardware tab (built inside that tab): source, address, Connect, link, fault log."""
+
+    def __init__(self, client: viser.ClientHandle, session: Session, switch: SourceSwitch) -> None:
+        self.client, self.session, self.switch, self.id = client, session, switch, client.client_id
+        gui = client.gui
+        config = switch.config()
+        address = getattr(config, "hardware", None)
+        self.source = gui.add_dropdown("Source", SOURCES, initial_value=HARDWARE if address else SIMULATED)
+        self.address = gui.add_text(ADDRESS_LABEL, address or "127.0.0.1:9000")
+        self.connect = gui.add_button("Connect", icon=viser.Icon.PLUG_CONNECTED)
+        self.connect.on_click(lambda e: self._connect())
+        self.outcome = gui.add_markdown("")
+        self.link = gui.add_markdown("")
+        self.log = gui.add_markdown("")
+        self.note = ""
+        """This browser's last refusal (a bad address, not the holder), shown until its next attempt."""
+        self.refresh()
+
+    def _connect(self) -> None:
+        source, address = str(self.source.value), str(self.address.value)
+        self.note = f"Connecting to udp://{address.strip()}… (starting the loop)" if source == HARDWARE else ""
+        self.refresh()
+        outcome = self.switch.switch(self.id, source, address)
+        failed = "could not connect" in outcome.message
+        self.note = "" if outcome.ok or failed else f"❌ **Refused**: {outcome.message}"
+        if outcome.ok:
+            self.client.add_notification("Source", outcome.message, auto_close_seconds=4.0)
+        else:
+            self.client.add_notification("Connect failed" if failed else "Connect refused", outcome.message,
+                                         auto_close_seconds=10.0, color="red")  # fmt: skip
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Roles, the source line, the link status and the fault log (1 Hz, and after Connect)."""
+        status = self.session.status
+        holds = self.session.can_edit(self.id)
+        for h in (self.source, self.address, self.connect):
+            h.disabled = not holds
+        source = source_markdown(status, self.switch) + (f"\n\n{self.note}" if self.note else "")
+        for handle, text in ((self.outcome, source), (self.link, link_markdown(status)),
+                             (self.log, fault_log_markdown(status, now=time.monotonic()))):  # fmt: skip
+            if handle.content != text:
+                handle.content = text
