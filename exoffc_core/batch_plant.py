@@ -1,0 +1,217 @@
+"""N simulated legs at once: the plant of ``plant.SimulatedLeg`` (leg and patient) and the q̇ estimator, vectorized.
+
+``rk4_steps`` is ``simulation.rk4_step`` (classical RK4, zero-order-hold torque) repeated
+``substeps`` times per control period, with ``simulation._acceleration``'s scalar formulas
+(τ = M q̈ + C q̇ + G, FORMULATION.md §Dynamics) evaluated on arrays of shape (N,) in the same
+order. ``BatchVelocity`` is ``velocity.VelocityEstimator`` per leg: backward difference (hip
+angle difference wrapped to (−π, π]) through a first-order low-pass. ``BatchPatient`` is
+``patient.SimulatedPatient.torque`` per leg, evaluated once per control period and held, as
+``SimulatedLeg.apply`` does.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .gait_path import GaitPath
+from .patient import DesiredGait, PatientModel
+from .velocity import VelocityEstimator
+
+
+def _acceleration(a: tuple[np.ndarray, ...], l1: np.ndarray, q1, q2, w1, w2, t1, t2) -> tuple[np.ndarray, np.ndarray]:
+    """q̈ (``simulation._acceleration``) for N legs; ``a`` is the 8 columns of the true parameters."""
+    c2, s2 = np.cos(q2), np.sin(q2)
+    k = l1 * (a[0] * c2 + a[1] * s2)
+    h = l1 * (a[1] * c2 - a[0] * s2)
+    q12 = q1 + q2
+    s12, c12 = np.sin(q12), np.cos(q12)
+    g2 = -(a[4] * s12 - a[5] * c12)
+    g1 = g2 - (a[7] * np.sin(q1) - a[6] * np.cos(q1))
+    r1 = t1 - h * w2 * w1 - h * (w1 + w2) * w2 - g1
+    r2 = t2 + h * w1 * w1 - g2
+    m11, m12, m22 = a[3] + 2.0 * k, a[2] + k, a[2]
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+def rk4_steps(
+    theta: np.ndarray, l1: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, period: float, substeps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance N legs by one control period [s] under held torques: ``substeps`` RK4 steps each.
+
+    Args:
+        theta: True parameters a per leg, shape (N, 8).
+        l1: Thigh lengths [m], shape (N,).
+        q: Joint angles [rad], shape (N, 2).
+        qd: Joint rates [rad/s], shape (N, 2).
+        tau: Joint torques held over the period [N·m], shape (N, 2).
+        period: Control period T [s].
+        substeps: RK4 steps per period (h = T / substeps).
+
+    Returns:
+        (q, q̇) after the period, shapes (N, 2).
+    """
+    # Contiguous columns: numpy's sin and cos run at half speed on strided views.
+    a = tuple(np.ascontiguousarray(theta[:, j]) for j in range(8))
+    t1, t2 = np.ascontiguousarray(tau[:, 0]), np.ascontiguousarray(tau[:, 1])
+    h = period / substeps
+    half, sixth = 0.5 * h, h / 6.0
+    x = [np.ascontiguousarray(v) for v in (q[:, 0], q[:, 1], qd[:, 0], qd[:, 1])]
+
+    def f(y):
+        return (y[2], y[3], *_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2))
+
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f([xi + half * ki for xi, ki in zip(x, k1)])
+        k3 = f([xi + half * ki for xi, ki in zip(x, k2)])
+        k4 = f([xi + h * ki for xi, ki in zip(x, k3)])
+        x = [xi + sixth * (b1 + 2 * b2 + 2 * b3 + b4) for xi, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    return np.stack(x[:2], axis=-1), np.stack(x[2:], axis=-1)
+
+
+class BatchVelocity:
+    """``VelocityEstimator`` for N legs (the same α and the same first sample: q̇ = 0).
+
+    Args:
+        n_legs: N.
+        period: Sample period T [s].
+        cutoff_hz: Low-pass cutoff f_c [Hz].
+    """
+
+    def __init__(self, n_legs: int, period: float, cutoff_hz: float = 200.0) -> None:
+        self.alpha = VelocityEstimator(period, cutoff_hz).alpha  # validates, and one formula for α
+        self.period = period
+        self._q: np.ndarray | None = None
+        self._qd = np.zeros((n_legs, 2))
+
+    def update(self, q: np.ndarray) -> np.ndarray:
+        """Feed one sample of angles [rad], shape (N, 2); returns the rate estimates [rad/s], shape (N, 2)."""
+        if self._q is not None:
+            dq = q - self._q
+            # math.remainder(x, 2π) is x itself for |x| ≤ π (every sample of a running leg).
+            hip = dq[:, 0]
+            wrapped = np.where(np.abs(hip) <= math.pi, hip, hip - 2 * math.pi * np.round(hip / (2 * math.pi)))
+            raw = np.stack([wrapped, dq[:, 1]], axis=-1) / self.period
+            self._qd = self._qd + self.alpha * (raw - self._qd)
+        self._q = q.copy()
+        return self._qd.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _gait_table(path: GaitPath) -> tuple[np.ndarray, np.ndarray]:
+    # q_d(φ) depends on the path only (θ enters τ_ID at evaluation): one table per path. The
+    # periodic splines of q_d, q̇_d, q̈_d are read from ``DesiredGait`` itself (same coefficients).
+    g = DesiredGait(path, np.zeros(8))
+    table = np.concatenate([g._q.c, g._dq.c, g._ddq.c], axis=0)  # (4 + 3 + 2, segments, 2)
+    return np.ascontiguousarray(np.transpose(table, (1, 0, 2))), np.asarray(g._q.x)
+
+
+def _poly(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Σ_k c[deg − k] s^k, lowest power first (scipy's ``PPoly`` evaluation), c shape (N, deg + 1, 2)."""
+    deg = c.shape[1] - 1
+    res = np.zeros((c.shape[0], 2))
+    z = np.ones((c.shape[0], 1))
+    for kp in range(deg + 1):
+        res = res + c[:, deg - kp] * z
+        if kp < deg:
+            z = z * s[:, None]
+    return res
+
+
+class BatchPatient:
+    """``patient.SimulatedPatient.torque`` for N legs (no torque noise: refused by ``LegBatch``).
+
+    τ_p = effort · [τ_ID(φ) + K_pd (q_d(φ) − q) + D_pd (q̇_d(φ) − q̇)], then the flexion
+    strengths, spasticity, tremor and passive damping, with φ the patient's own gait clock.
+
+    Args:
+        patients: The patient models, one per leg.
+        paths: The legs' paths (the desired gait q_d is built from each).
+        theta: True parameters a per leg, shape (N, 8).
+        l1: Thigh lengths [m], shape (N,).
+        start_phase: Gait phase of each patient's clock at t = 0, shape (N,).
+        default_cycle_time: T_cycle [s] per leg where the model gives none, shape (N,).
+    """
+
+    def __init__(self, patients: Sequence[PatientModel], paths: Sequence[GaitPath], theta: np.ndarray,
+                 l1: np.ndarray, start_phase: np.ndarray, default_cycle_time: np.ndarray) -> None:  # fmt: skip
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(p, name) for p in patients], dtype=float)
+
+        self.effort = col("effort")
+        self.active = bool(np.any(self.effort > 0.0))
+        self.cycle_time = np.array([p.cycle_time or c for p, c in zip(patients, default_cycle_time)])
+        self.start_phase = np.asarray(start_phase, dtype=float)
+        self.pd_stiffness, self.pd_damping = col("pd_stiffness"), col("pd_damping")
+        self.knee_strength, self.hip_strength = col("knee_flexion_strength"), col("hip_flexion_strength")
+        self.spasticity = np.array([p.spasticity for p in patients], dtype=float)
+        self.spasticity_threshold = col("spasticity_threshold")
+        self.tremor_amplitude, self.tremor_frequency = col("tremor_amplitude"), col("tremor_frequency")
+        self.passive_damping = col("passive_damping")
+        self.theta = tuple(np.ascontiguousarray(theta[:, j]) for j in range(8))
+        self.l1 = l1
+        if self.active:
+            unique = {id(p): p for p in paths}
+            slot = {key: u for u, key in enumerate(unique)}
+            tables = [_gait_table(p) for p in unique.values()]
+            self._breaks = tables[0][1]
+            self._table = np.stack([t for t, _ in tables])
+            self._which = np.array([slot[id(p)] for p in paths])
+
+    def _desired(self, phase: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``DesiredGait.pose``: q_d [rad], q̇_d [rad/s], q̈_d [rad/s²], shapes (N, 2)."""
+        p = np.mod(phase, 1.0)
+        w = 1.0 / self.cycle_time[:, None]
+        i = np.clip(np.searchsorted(self._breaks, p, side="right") - 1, 0, self._table.shape[1] - 1)
+        s = p - self._breaks[i]
+        c = self._table[self._which, i]
+        return _poly(c[:, 0:4], s), _poly(c[:, 4:7], s) * w, _poly(c[:, 7:9], s) * w * w
+
+    def _inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """``leg_model.inverse_dynamics``: M q̈ + C q̇ + G [N·m], shape (N, 2)."""
+        a, l1 = self.theta, self.l1
+        q1, q2 = q[:, 0], q[:, 1]
+        c2, s2 = np.cos(q2), np.sin(q2)
+        k = l1 * (a[0] * c2 + a[1] * s2)
+        m12 = a[2] + k
+        h = l1 * (a[1] * c2 - a[0] * s2)
+        s12, c12 = np.sin(q1 + q2), np.cos(q1 + q2)
+        g2 = -(a[4] * s12 - a[5] * c12)
+        g1 = g2 - (a[7] * np.sin(q1) - a[6] * np.cos(q1))
+        t1 = (
+            (a[3] + 2.0 * k) * qdd[:, 0]
+            + m12 * qdd[:, 1]
+            + (h * qd[:, 1] * qd[:, 0] + h * (qd[:, 0] + qd[:, 1]) * qd[:, 1])
+            + g1
+        )
+        t2 = m12 * qdd[:, 0] + a[2] * qdd[:, 1] + (-h * qd[:, 0] * qd[:, 0] + 0.0 * qd[:, 1]) + g2
+        return np.stack([t1, t2], axis=-1)
+
+    def torque(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The patients' joint torques during the control sample at time t [s] [N·m], shape (N, 2) (q, q̇ true)."""
+        tau = np.zeros_like(qd)
+        if self.active:
+            phase = np.mod(self.start_phase + t / self.cycle_time, 1.0)
+            q_d, qd_d, qdd_d = self._desired(phase)
+            e = q_d[:, 0] - q[:, 0]
+            e = np.where(np.abs(e) <= math.pi, e, e - 2 * math.pi * np.round(e / (2 * math.pi)))  # math.remainder
+            q_err = np.stack([e, q_d[:, 1] - q[:, 1]], axis=-1)
+            pd = self.pd_stiffness[:, None] * q_err + self.pd_damping[:, None] * (qd_d - qd)
+            tau_id = self._inverse_dynamics(q_d, qd_d, qdd_d)
+            tau = np.where(self.effort[:, None] > 0.0, self.effort[:, None] * (tau_id + pd), 0.0)
+            knee = np.where(tau[:, 1] > 0.0, tau[:, 1] * self.knee_strength, tau[:, 1])
+            hip = np.where(tau[:, 0] < 0.0, tau[:, 0] * self.hip_strength, tau[:, 0])
+            tau = np.stack([hip, knee], axis=-1)
+        excess = np.abs(qd) - self.spasticity_threshold[:, None]
+        resist = (self.spasticity > 0.0) & (excess > 0.0)
+        tau = np.where(resist, tau - self.spasticity * excess * np.copysign(1.0, qd), tau)
+        if np.any(self.tremor_amplitude > 0.0):
+            w = 2 * math.pi * self.tremor_frequency * t
+            tremor = self.tremor_amplitude[:, None] * np.stack([np.sin(w), np.sin(w + 1.3)], axis=-1)
+            tau = np.where(self.tremor_amplitude[:, None] > 0.0, tau + tremor, tau)
+        return tau - self.passive_damping[:, None] * qd
