@@ -9,10 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import html
-import ipaddress
 import logging
 import math
-import re
 import threading
 import time
 from collections.abc import Callable
@@ -21,6 +19,7 @@ import viser
 
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.loop_process import LoopConfig
+from exoffc_core.loop_process import parse_address as core_parse_address
 
 from .session import Outcome, Session
 
@@ -29,28 +28,16 @@ log = logging.getLogger(__name__)
 SIMULATED, HARDWARE = "Simulated leg", "Hardware (UDP)"
 SOURCES = (SIMULATED, HARDWARE)
 ADDRESS_LABEL = "Device address [host:port]"
-_HOSTNAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$")  # fmt: skip
 LOG_ROWS = 10
 
 
 def parse_address(text: str) -> str:
     """``"host:port"`` normalized; raises ``InvalidParameter`` naming the field (host or port) otherwise."""
-    text = str(text).strip()
-    host, sep, port_text = text.rpartition(":")
-    if not sep:
-        raise InvalidParameter(f"{ADDRESS_LABEL}: expected host:port (e.g. 127.0.0.1:9000), got {text!r}")
-    if not host or not (_is_ipv4(host) or _HOSTNAME.match(host)):
-        raise InvalidParameter(f"{ADDRESS_LABEL}: host must be an IPv4 address or a host name, got {host!r}")
-    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
-        raise InvalidParameter(f"{ADDRESS_LABEL}: port must be a whole number in 1–65535, got {port_text!r}")
-    return f"{host}:{int(port_text)}"
-
-
-def _is_ipv4(host: str) -> bool:
     try:
-        return isinstance(ipaddress.ip_address(host), ipaddress.IPv4Address)
-    except ValueError:
-        return False
+        host, port = core_parse_address(text)
+    except InvalidParameter as exc:
+        raise InvalidParameter(f"{ADDRESS_LABEL}: {exc}") from None
+    return f"{host}:{port}"
 
 
 def on_hardware(status: dict) -> bool:

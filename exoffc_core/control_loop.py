@@ -19,6 +19,7 @@ import queue
 import threading
 import weakref
 from pathlib import Path
+
 import numpy as np
 
 from . import commands as C
@@ -28,18 +29,18 @@ from .controller import AdaptiveFFC
 from .errors import ExoffcError, InvalidParameter
 from .gains import check_sampled
 from .kinematics import foot_position
-from .loop_supervisor import LoopSupervisor
-from .safety import ARM_RAMP_S, SafetyLimits, fault_names
 from .loop_commands import arm_block, describe, execute
+from .loop_supervisor import LoopSupervisor
 from .metrics import CycleMetrics, CycleTracker
 from .plant import Plant
 from .recording import Recorder
+from .safety import ARM_RAMP_S, SafetyLimits, fault_names
 from .telemetry import (
+    FLAG_DISARMED,
     FLAG_FAULT,
     FLAG_FROZEN,
     FLAG_PAUSED,
     FLAG_PUSHING,
-    FLAG_DISARMED,
     FLAG_RAMPING,
     FLAG_SATURATED,
     FLAG_STOP,

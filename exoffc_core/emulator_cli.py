@@ -21,8 +21,8 @@ from pydantic import ValidationError
 
 from . import hardware_protocol as hp
 from .emulator import DEFAULT_PATIENT, Emulator
-from .patient import PatientModel
 from .emulator_faults import FaultInjection
+from .patient import PatientModel
 
 __all__ = ["fault_command", "main", "run_emulator", "serve"]
 

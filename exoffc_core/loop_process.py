@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import ipaddress
 import multiprocessing as mp
+import re
 import signal
 import threading
 import time
@@ -83,12 +85,30 @@ LOCKSTEP_REPLY_TIMEOUT = 0.1
 """[s] how long a tick waits for a lockstep device's reply (the watchdog then counts ticks)."""
 
 
+_HOSTNAME = re.compile(
+    r"^(?=.{1,253}$)[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$"
+)
+
+
 def parse_address(address: str) -> tuple[str, int]:
-    """``"host:port"`` → (host, port); ``InvalidParameter`` naming what is wrong otherwise."""
-    host, sep, port = str(address).strip().rpartition(":")
-    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise InvalidParameter(f"hardware address must be host:port with a port in 1-65535, got {address!r}")
-    return host.strip("[]"), int(port)
+    """``"host:port"`` → (host, port), host an IPv4 address or a host name (``HardwareLink`` speaks
+    IPv4); ``InvalidParameter`` saying which part is wrong otherwise."""
+    text = str(address).strip()
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        raise InvalidParameter(f"expected host:port (e.g. 127.0.0.1:9000), got {text!r}")
+    if not host or not (_is_ipv4(host) or _HOSTNAME.match(host)):
+        raise InvalidParameter(f"host must be an IPv4 address or a host name, got {host!r}")
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise InvalidParameter(f"port must be a whole number in 1–65535, got {port!r}")
+    return host, int(port)
+
+
+def _is_ipv4(host: str) -> bool:
+    try:
+        return isinstance(ipaddress.ip_address(host), ipaddress.IPv4Address)
+    except ValueError:
+        return False
 
 
 def build_loop(config: LoopConfig, clock=None) -> ControlLoop:

@@ -6,9 +6,8 @@ import threading
 import time
 
 import numpy as np
-
-from exoffc_core.safety import Fault
 import pytest
+from stand_ins import HardwareStandIn
 
 from exoffc_core import FieldGains
 from exoffc_core import commands as C
@@ -17,9 +16,8 @@ from exoffc_core.controller import AdaptiveFFC
 from exoffc_core.kinematics import foot_position
 from exoffc_core.loop_process import LoopConfig, build_loop
 from exoffc_core.patient import PatientModel
-from exoffc_core.plant import PlantState
+from exoffc_core.safety import Fault
 from exoffc_core.telemetry import FLAG_FAULT, FLAG_PAUSED, column
-from stand_ins import HardwareStandIn
 
 
 def fast_loop(**kw) -> ControlLoop:

@@ -14,6 +14,7 @@ import threading
 
 import numpy as np
 import pytest
+from stand_ins import HardwareStandIn
 
 from exoffc_core import commands as C
 from exoffc_core import controller as controller_module
@@ -25,7 +26,6 @@ from exoffc_core.gait_path import GaitPath
 from exoffc_core.loop_process import LoopConfig, build_loop
 from exoffc_core.safety import Fault, SafetyLimits
 from exoffc_core.telemetry import FLAG_DISARMED, FLAG_FAULT, column
-from stand_ins import HardwareStandIn
 
 WATCHDOG = 0.010  # max(3 T, 10 ms) at 1 kHz
 

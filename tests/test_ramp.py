@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from exoffc_core import commands as C
+from exoffc_core.clock import FakeClock
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.force_field import force_field
 from exoffc_core.gains import FieldGains
 from exoffc_core.loop_process import LoopConfig, build_loop
-from exoffc_core.clock import FakeClock
 from exoffc_core.ramp import CONTINUOUS_GAINS, GainRamp, LevelRamp, interpolate_gains
 from exoffc_core.telemetry import FLAG_DISARMED, FLAG_FAULT, FLAG_RAMPING, FLAG_STOP, column
 
