@@ -422,9 +422,9 @@ class ControlLoop:
         if not plant.is_simulated:
             plant.enable = sup.armed  # type: ignore[attr-defined]
             plant.stop = self.stop_latched  # type: ignore[attr-defined]
-        # Paused and armed, the simulated leg stands still (its time stops); hardware, and a
-        # faulted or disarmed simulation, get the supervisor's torque (zero) every tick.
-        if not (self.paused and plant.is_simulated and sup.armed):
+        # Paused, the simulated leg stands still (its time stops, armed or not: an operator can
+        # hold it, reset its pose and arm); hardware gets the supervisor's torque every tick.
+        if not (self.paused and plant.is_simulated):
             plant.apply(tau)
         self._verdict = verdict
         self._publish(state, qd, tau, out, wall0, faulted)

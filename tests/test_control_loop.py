@@ -106,6 +106,11 @@ def test_pause_freezes_the_simulated_leg_and_the_estimate():
     np.testing.assert_array_equal(loop.plant.read().q, q0)
     np.testing.assert_array_equal(loop.controller.a_hat, a0)
     assert np.all(loop.latest().tau == 0.0)
+    loop.submit(C.Stop())  # held still disarmed and faulted too: an operator resets its pose, then arms
+    loop.run_for(0.3)
+    np.testing.assert_array_equal(loop.plant.read().q, q0)
+    loop.submit(C.ResetFault())
+    loop.submit(C.Arm())
     loop.submit(C.Resume())
     loop.run_for(0.1)
     assert not loop.latest().flag(FLAG_PAUSED)

@@ -195,7 +195,8 @@ def test_stop_from_a_second_client_holds_on_the_device_until_reset(free_running)
         time.sleep(0.1)
         st = loop.status()
         assert st["stop_latched"] and int(loop.latest().latched) & Fault.STOP
-        assert "STOP_LATCHED" in st["link"]["status_bits"], "the device latched the stop too"
+        # (status() refreshes the link's part every 200 ticks: wait for the device's next report.)
+        assert wait_for(lambda: "STOP_LATCHED" in loop.status()["link"]["status_bits"]), "the device latched the stop too"
         assert np.all(column(loop.history(0.05), "tau") == 0.0)
         assert not loop.submit(C.Arm(sender="clinician")).result(2.0).accepted
         time.sleep(0.3)
