@@ -1,9 +1,8 @@
 """N simulated legs at once: the plant of ``plant.SimulatedLeg`` (leg and patient) and the q̇ estimator, vectorized.
 
 ``rk4_steps`` is ``simulation.rk4_step`` (classical RK4, zero-order-hold torque) repeated
-``substeps`` times per control period, with ``simulation._acceleration``'s scalar formulas
-(τ = M q̈ + C q̇ + G, FORMULATION.md §Dynamics) evaluated on arrays of shape (N,) in the same
-order. ``BatchVelocity`` is ``velocity.VelocityEstimator`` per leg: backward difference (hip
+``substeps`` times per control period, with ``simulation._acceleration`` itself (τ = M q̈ + C q̇ + G,
+FORMULATION.md §Dynamics) evaluated on arrays of shape (N,). ``BatchVelocity`` is ``velocity.VelocityEstimator`` per leg: backward difference (hip
 angle difference wrapped to (−π, π]) through a first-order low-pass. ``BatchPatient`` is
 ``patient.SimulatedPatient.torque`` per leg, evaluated once per control period and held, as
 ``SimulatedLeg.apply`` does.
@@ -19,23 +18,8 @@ import numpy as np
 
 from .gait_path import GaitPath
 from .patient import DesiredGait, PatientModel
+from .simulation import _acceleration
 from .velocity import VelocityEstimator
-
-
-def _acceleration(a: tuple[np.ndarray, ...], l1: np.ndarray, q1, q2, w1, w2, t1, t2) -> tuple[np.ndarray, np.ndarray]:
-    """q̈ (``simulation._acceleration``) for N legs; ``a`` is the 8 columns of the true parameters."""
-    c2, s2 = np.cos(q2), np.sin(q2)
-    k = l1 * (a[0] * c2 + a[1] * s2)
-    h = l1 * (a[1] * c2 - a[0] * s2)
-    q12 = q1 + q2
-    s12, c12 = np.sin(q12), np.cos(q12)
-    g2 = -(a[4] * s12 - a[5] * c12)
-    g1 = g2 - (a[7] * np.sin(q1) - a[6] * np.cos(q1))
-    r1 = t1 - h * w2 * w1 - h * (w1 + w2) * w2 - g1
-    r2 = t2 + h * w1 * w1 - g2
-    m11, m12, m22 = a[3] + 2.0 * k, a[2] + k, a[2]
-    det = m11 * m22 - m12 * m12
-    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
 def rk4_steps(
@@ -63,7 +47,7 @@ def rk4_steps(
     x = [np.ascontiguousarray(v) for v in (q[:, 0], q[:, 1], qd[:, 0], qd[:, 1])]
 
     def f(y):
-        return (y[2], y[3], *_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2))
+        return (y[2], y[3], *_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2, xp=np))
 
     for _ in range(substeps):
         k1 = f(x)

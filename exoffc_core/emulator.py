@@ -301,19 +301,10 @@ class Emulator:
         except hp.ProtocolError as exc:
             self.counters[exc.reason] += 1
             return
-        if cmd.session_id != self.session_id:
-            self.counters["session"] += 1
+        reason = hp.reject_reason(cmd.session_id, cmd.seq, cmd.host_time_us, self.session_id, self._last_seq, self._last_host_us)
+        if reason is not None:
+            self.counters[reason] += 1
             return
-        if self._last_seq is not None:
-            if cmd.seq == self._last_seq:
-                self.counters["duplicate"] += 1
-                return
-            if not hp.seq_newer(cmd.seq, self._last_seq):
-                self.counters["out_of_order"] += 1
-                return
-            if cmd.host_time_us <= self._last_host_us:  # type: ignore[operator]
-                self.counters["old_timestamp"] += 1
-                return
         self._last_seq, self._last_host_us = cmd.seq, cmd.host_time_us
         self._echo = (cmd.seq, cmd.host_time_us)
         self._valid()

@@ -55,6 +55,8 @@ class FaultLog:
         """Events recorded so far."""
         self.counts: Counter[str] = Counter()
         """Events by cause name."""
+        self.write_errors = 0
+        """Events the logger failed to write (they stay in ``counts`` and, if latching, ``recent``)."""
 
     def record(self, events: tuple[FaultEvent, ...]) -> None:
         """Keep and queue ``events`` for logging; never blocks, never raises for a slow logger."""
@@ -96,5 +98,5 @@ class FaultLog:
                     self._logger.debug("safety limit engaged: %s", event)
                 else:
                     self._logger.warning("safety fault: %s", event)
-            except Exception:  # noqa: BLE001  (a broken handler must not end the log)
-                pass
+            except Exception:  # noqa: BLE001  (a broken handler must not end the log: count, go on)
+                self.write_errors += 1

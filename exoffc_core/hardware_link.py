@@ -343,20 +343,12 @@ class HardwareLink:
         except hp.ProtocolError as exc:
             self.counters[exc.reason] += 1
             return
-        if f.session_id != self.session_id:
-            self.counters["session"] += 1
+        reason = hp.reject_reason(f.session_id, f.seq, f.device_time_us, self.session_id, self._last_seq, self._last_dev_us)
+        if reason is not None:
+            self.counters[reason] += 1
             return
         gap = 0
         if self._last_seq is not None:
-            if f.seq == self._last_seq:
-                self.counters["duplicate"] += 1
-                return
-            if not hp.seq_newer(f.seq, self._last_seq):
-                self.counters["out_of_order"] += 1
-                return
-            if f.device_time_us <= self._last_dev_us:  # type: ignore[operator]
-                self.counters["old_timestamp"] += 1
-                return
             gap = (f.seq - self._last_seq) % hp.SEQ_MODULUS - 1
             if gap:
                 self.counters["seq_gap"] += gap  # device frames that never arrived (lost or rejected)

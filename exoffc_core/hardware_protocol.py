@@ -357,6 +357,29 @@ def seq_newer(a: int, b: int) -> bool:
     return 0 < (a - b) % SEQ_MODULUS < SEQ_MODULUS // 2
 
 
+def reject_reason(
+    session_id: int, seq: int, time_us: int, expected_session: int | None, last_seq: int | None, last_time_us: int | None
+) -> str | None:
+    """Why a receiver drops a decoded frame (docs/hardware-protocol.md, "What a receiver rejects"), or None.
+
+    In order: another session (``"session"``), the last seq again (``"duplicate"``), an older seq
+    (``"out_of_order"``), a timestamp not after the last accepted one (``"old_timestamp"``). With
+    no baseline yet (``last_seq`` None) only the session is checked. Both ends use it: the host on
+    state frames (device time), the device on commands (host time).
+    """
+    if expected_session is not None and session_id != expected_session:
+        return "session"
+    if last_seq is None:
+        return None
+    if seq == last_seq:
+        return "duplicate"
+    if not seq_newer(seq, last_seq):
+        return "out_of_order"
+    if last_time_us is not None and time_us <= last_time_us:
+        return "old_timestamp"
+    return None
+
+
 def seq_next(seq: int) -> int:
     """The sequence number after ``seq`` (wraps from 2**32 − 1 to 0)."""
     return (_uint("seq", seq, 32) + 1) % SEQ_MODULUS

@@ -133,4 +133,5 @@ class LoopSupervisor:
             "watchdog_s": self.limits.watchdog_timeout(self.period),
             "events_recorded": self.log.recorded,
             "event_counts": dict(self.log.counts),
+            "log_write_errors": self.log.write_errors,
         }

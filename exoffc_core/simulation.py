@@ -106,14 +106,18 @@ def simulate_continuous(
     )
 
 
-def _acceleration(a: tuple[float, ...], l1: float, q1: float, q2: float, w1: float, w2: float, t1: float, t2: float):
-    """q̈ of the plant (``leg_model.forward_dynamics`` in scalar form: the sampled loop's hot path)."""
-    c2, s2 = math.cos(q2), math.sin(q2)
+def _acceleration(a, l1, q1, q2, w1, w2, t1, t2, xp=math):
+    """q̈ of the plant (``leg_model.forward_dynamics`` in closed form: the sampled loop's hot path).
+
+    Scalars with ``xp=math`` (the single leg: math's sin and cos are the fast ones on floats);
+    arrays of N legs with ``xp=numpy`` (``batch_plant``): one formula for both loops.
+    """
+    c2, s2 = xp.cos(q2), xp.sin(q2)
     k = l1 * (a[0] * c2 + a[1] * s2)
     h = l1 * (a[1] * c2 - a[0] * s2)
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    s12, c12 = xp.sin(q1 + q2), xp.cos(q1 + q2)
     g2 = -(a[4] * s12 - a[5] * c12)
-    g1 = g2 - (a[7] * math.sin(q1) - a[6] * math.cos(q1))
+    g1 = g2 - (a[7] * xp.sin(q1) - a[6] * xp.cos(q1))
     r1 = t1 - h * w2 * w1 - h * (w1 + w2) * w2 - g1
     r2 = t2 + h * w1 * w1 - g2
     m11, m12, m22 = a[3] + 2.0 * k, a[2] + k, a[2]

@@ -762,3 +762,23 @@ def test_bit_names() -> None:
     assert hp.bit_names(hp.STATUS_ENABLED | hp.STATUS_CALIBRATED, hp.STATUS_NAMES) == ["ENABLED", "CALIBRATED"]
     assert hp.bit_names(hp.FAULT_MASK, hp.FAULT_NAMES)[-1] == "COMMAND_TIMEOUT"
     assert hp.bit_names(0, hp.FAULT_NAMES) == []
+
+
+@pytest.mark.parametrize(
+    ("frame", "expected"),
+    [
+        ((7, 11, 1001), None),  # the next frame of the session
+        ((8, 11, 1001), "session"),
+        ((7, 10, 1001), "duplicate"),
+        ((7, 9, 1001), "out_of_order"),
+        ((7, 11, 1000), "old_timestamp"),
+        ((7, 0, 1001), "out_of_order"),  # 0 is 2**32 - 10 ahead of 10 modulo 2**32: older
+    ],
+)
+def test_reject_reason_is_the_receivers_rule_in_order(frame, expected):
+    """Session, then duplicate, then order, then timestamp, as both ends check them."""
+    session, seq, t_us = frame
+    assert hp.reject_reason(session, seq, t_us, expected_session=7, last_seq=10, last_time_us=1000) == expected
+    assert hp.reject_reason(session, seq, t_us, expected_session=7, last_seq=None, last_time_us=None) == (
+        "session" if session != 7 else None
+    ), "before any baseline only the session is checked"

@@ -245,3 +245,30 @@ def test_the_fault_log_never_blocks_the_loop_when_its_handler_does():
             break
         threading.Event().wait(0.01)
     assert len([m for m in seen if "WATCHDOG" in m]) == 5, "and every fault reached the log afterwards"
+
+
+def test_a_logger_that_raises_is_counted_and_the_log_goes_on():
+    class Broken(logging.Handler):
+        def emit(self, record):
+            raise OSError("disk full (injected)")
+
+    logger = logging.getLogger("exoffc.test.broken")
+    logger.addHandler(Broken())
+    logger.propagate = False
+    log = FaultLog(logger)
+    loop, plant = armed_hardware()
+    loop.supervisor.log = log
+    for _ in range(3):
+        plant.silent = True
+        loop.run_for(0.02)
+        plant.silent = False
+        loop.submit(C.ResetFault())
+        loop.submit(C.Arm())
+        loop.run_for(0.6)
+    for _ in range(200):
+        if log.write_errors >= 3:
+            break
+        threading.Event().wait(0.01)
+    assert log.write_errors == 3, "each failed write is counted, none silently dropped"
+    assert log.counts["WATCHDOG"] == 3 and [e["cause"] for e in log.recent()] == ["WATCHDOG"] * 3
+    assert loop.armed and loop.status()["safety"]["log_write_errors"] == 3, "the loop ran on and says so"
