@@ -208,6 +208,17 @@ def test_a_fuzzed_controller_output_never_gets_past_the_limits(monkeypatch):
     assert np.count_nonzero(np.any(sent != 0.0, axis=1)) > ticks // 4, "the fuzz reached the actuators often"
 
 
+def watchdog_faults(loop: ControlLoop, plant: HardwareStandIn, n: int) -> None:
+    """``n`` watchdog faults: the stand-in goes silent for 20 ms, then the operator resets and re-arms."""
+    for _ in range(n):
+        plant.silent = True
+        loop.run_for(0.02)
+        plant.silent = False
+        loop.submit(C.ResetFault())
+        loop.submit(C.Arm())
+        loop.run_for(0.6)
+
+
 def test_the_fault_log_never_blocks_the_loop_when_its_handler_does():
     release = threading.Event()
     seen: list[str] = []
@@ -225,13 +236,7 @@ def test_the_fault_log_never_blocks_the_loop_when_its_handler_does():
     done = threading.Event()
 
     def run():
-        for _ in range(5):  # five watchdog faults, each reset and re-armed
-            plant.silent = True
-            loop.run_for(0.02)
-            plant.silent = False
-            loop.submit(C.ResetFault())
-            loop.submit(C.Arm())
-            loop.run_for(0.6)
+        watchdog_faults(loop, plant, 5)
         done.set()
 
     worker = threading.Thread(target=run)
@@ -258,13 +263,7 @@ def test_a_logger_that_raises_is_counted_and_the_log_goes_on():
     log = FaultLog(logger)
     loop, plant = armed_hardware()
     loop.supervisor.log = log
-    for _ in range(3):
-        plant.silent = True
-        loop.run_for(0.02)
-        plant.silent = False
-        loop.submit(C.ResetFault())
-        loop.submit(C.Arm())
-        loop.run_for(0.6)
+    watchdog_faults(loop, plant, 3)
     for _ in range(200):
         if log.write_errors >= 3:
             break
