@@ -6,7 +6,7 @@
 #   docker build -t exoffc .
 #   docker run --rm --init -p 127.0.0.1:8080:8080 exoffc    # then open http://127.0.0.1:8080/
 #
-# tests/test_docker.py lints this file with hadolint and replays it outside Docker: the RUN steps
+# tests/app/test_docker.py lints this file with hadolint and replays it outside Docker: the RUN steps
 # after USER run as a non-root user in a fresh venv, then CMD and HEALTHCHECK run against each
 # other. Keep one COPY per source, the install steps plain shell, and CMD/HEALTHCHECK in JSON form.
 FROM python:3.11.13-slim-bookworm

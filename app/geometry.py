@@ -11,8 +11,8 @@ import dataclasses
 
 import numpy as np
 
-from exoffc_core.gait_path import GaitPath
-from exoffc_core.kinematics import foot_position, inverse_kinematics, knee_position
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.kinematics import foot_position, inverse_kinematics, knee_position
 
 FORCE_SCALE_N_PER_M = 2000.0
 """Arrow length: 20 N per cm of arrow (2000 N per m)."""
@@ -67,7 +67,9 @@ class PathDrawing:
             pts.append(pr.point)
             nrm.append(pr.n)
         points, normals = np.array(pts), np.array(nrm)
-        reach = np.array([[_reach(path, p, sign * nv, max_reach) for sign in (1.0, -1.0)] for p, nv in zip(points, normals)])
+        reach = np.array(
+            [[_reach(path, p, sign * nv, max_reach) for sign in (1.0, -1.0)] for p, nv in zip(points, normals)]
+        )
         return cls(points, normals, reach)
 
 

@@ -17,11 +17,10 @@ from collections.abc import Callable
 
 import viser
 
+from app.session import Outcome, Session
 from exoffc_core.errors import ExoffcError, InvalidParameter
-from exoffc_core.loop_process import LoopConfig
-from exoffc_core.loop_process import parse_address as core_parse_address
-
-from .session import Outcome, Session
+from exoffc_core.runtime.process import LoopConfig
+from exoffc_core.runtime.process import parse_address as core_parse_address
 
 log = logging.getLogger(__name__)
 

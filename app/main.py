@@ -18,9 +18,9 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from exoffc_core import cli as core_cli
+from exoffc_core.cli import main as core_cli
+from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import ExoffcError, InvalidParameter
-from exoffc_core.gains import check_sampled
 
 LOOPBACK_NAMES = ("localhost",)
 NO_LOGIN_WARNING = (
@@ -59,10 +59,9 @@ def parser() -> argparse.ArgumentParser:
 
 
 def serve(args: argparse.Namespace) -> int:
-    from exoffc_core.loop_process import ProcessClient
-
-    from .hardware_panel import parse_address
-    from .server import Dashboard
+    from app.hardware_panel import parse_address
+    from app.server import Dashboard
+    from exoffc_core.runtime.process import ProcessClient
 
     if not is_loopback(args.host):
         if not args.allow_remote:
@@ -78,8 +77,8 @@ def serve(args: argparse.Namespace) -> int:
     if args.studies_dir is not None and not Path(args.studies_dir).is_dir():
         print(f"exoffc serve: error: --studies-dir {args.studies_dir}: not a directory", file=sys.stderr)
         return 2
-    from exoffc_core.preset_apply import loop_config
-    from exoffc_core.preset_store import PresetStore
+    from exoffc_core.presets.apply import loop_config
+    from exoffc_core.presets.store import PresetStore
 
     try:
         store = PresetStore(args.presets_dir)
@@ -127,7 +126,7 @@ def serve(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["emulate"]:  # its options are the emulator's own (exoffc emulate --help)
-        from exoffc_core.emulator import main as emulate
+        from exoffc_core.hardware.emulator.cli import main as emulate
 
         return emulate(argv[1:])
     args = parser().parse_args(argv)

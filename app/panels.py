@@ -12,10 +12,10 @@ import math
 
 import viser
 
-from .geometry import ARROW_LEGEND
-from .hardware_panel import arm_note, fault_banner_html, fault_is_latched, on_hardware
-from .session import Outcome, Session
-from .settings import BY_KEY, SETTINGS
+from app.geometry import ARROW_LEGEND
+from app.hardware_panel import arm_note, fault_banner_html, fault_is_latched, on_hardware
+from app.session import Outcome, Session
+from app.settings import BY_KEY, SETTINGS
 
 log = logging.getLogger(__name__)
 
@@ -95,7 +95,11 @@ class ClientPanel:
     def _build_inputs(self, folder: str) -> None:
         gui = self.client.gui
         with self.tabs[folder]:
-            container = gui.add_folder("Per-parameter factors of P", expand_by_default=False) if folder == "Adaptation" else None
+            container = (
+                gui.add_folder("Per-parameter factors of P", expand_by_default=False)
+                if folder == "Adaptation"
+                else None
+            )
             for s in SETTINGS:
                 if s.folder != folder:
                     continue  # simulated-only settings are built too, and disabled on hardware (the source can change)
@@ -139,7 +143,11 @@ class ClientPanel:
         self._report(self.session.act(self.id, action), label)
 
     def _push(self, event) -> None:
-        kw = {"force": self.push_size.value, "direction_deg": self.push_direction.value, "duration": self.push_duration.value}
+        kw = {
+            "force": self.push_size.value,
+            "direction_deg": self.push_direction.value,
+            "duration": self.push_duration.value,
+        }
         self._report(self.session.act(self.id, "push", **kw), "Push")
 
     def _stop(self, event) -> None:
@@ -177,10 +185,14 @@ class ClientPanel:
         self.release.visible = holds
         holder = "nobody" if s.holder is None else ("you" if holds else f"browser {s.holder}")
         self.role.content = (
-            "**You hold control.**" if holds else f"**Read-only**: control is held by {holder}. STOP works for everyone."
+            "**You hold control.**"
+            if holds
+            else f"**Read-only**: control is held by {holder}. STOP works for everyone."
         )
         g = s.status["gains"]
-        self.free_speed.content = f"Free speed c = K_ft / K_dt = **{g['tangential_push'] / g['tangential_damping']:.3f} m/s**"
+        self.free_speed.content = (
+            f"Free speed c = K_ft / K_dt = **{g['tangential_push'] / g['tangential_damping']:.3f} m/s**"
+        )
 
     def _sync_safety(self, status: dict) -> None:
         """The fault banner, Reset fault while a fault holds, Arm or Disarm (whichever applies)."""

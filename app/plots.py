@@ -12,8 +12,8 @@ import math
 import numpy as np
 from viser import uplot
 
-from exoffc_core.gait_data import normative_table
-from exoffc_core.telemetry import column
+from exoffc_core.model.gait_data import normative_table
+from exoffc_core.runtime.telemetry import column
 
 POINTS = 300
 """Points per time plot."""
@@ -127,7 +127,14 @@ class PlotsPanel:
         hip, hsd = table["hip_flexion_deg"], table["hip_flexion_sd_deg"]
         knee, ksd = table["knee_flexion_deg"], table["knee_flexion_sd_deg"]
         self.normative = (hip - hsd, hip + hsd, knee - ksd, knee + ksd)
-        labels = ("hip −1 SD", "hip +1 SD", "knee −1 SD", "knee +1 SD", "hip, last cycle [deg]", "knee, last cycle [deg]")
+        labels = (
+            "hip −1 SD",
+            "hip +1 SD",
+            "knee −1 SD",
+            "knee +1 SD",
+            "hip, last cycle [deg]",
+            "knee, last cycle [deg]",
+        )
         colors = ("#9ecae1", "#9ecae1", "#fdae6b", "#fdae6b", "#08519c", "#a63603")
         series = (uplot.Series(label="% gait cycle"),) + tuple(
             uplot.Series(label=lab, stroke=c, width=2.0 if "last" in lab else 1.0) for lab, c in zip(labels, colors)

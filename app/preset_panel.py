@@ -6,8 +6,8 @@ import logging
 
 import viser
 
-from .preset_session import PresetSession
-from .session import Outcome
+from app.preset_session import PresetSession
+from app.session import Outcome
 
 log = logging.getLogger(__name__)
 
@@ -27,18 +27,24 @@ class PresetPanel:
         gui = client.gui
         self.synced = -1
         names = tuple(presets.store.names()) or (presets.name,)
-        self.choice = gui.add_dropdown("Patient preset", names, initial_value=presets.name if presets.name in names else names[0])
+        self.choice = gui.add_dropdown(
+            "Patient preset", names, initial_value=presets.name if presets.name in names else names[0]
+        )
         self.load = gui.add_button("Load preset", icon=viser.Icon.UPLOAD)
         self.anyway = gui.add_checkbox("Use its learned â even if learned on another leg or path", False,
                                        hint="offered with a warning; it must still lie inside the adaptation box")  # fmt: skip
         self.load.on_click(
             lambda e: self._report(presets.load(self.id, str(self.choice.value), bool(self.anyway.value)), "Load")
         )
-        self.save = gui.add_button("Save", icon=viser.Icon.DEVICE_FLOPPY, hint="save the live settings and the learned â")
+        self.save = gui.add_button(
+            "Save", icon=viser.Icon.DEVICE_FLOPPY, hint="save the live settings and the learned â"
+        )
         self.save.on_click(lambda e: self._report(presets.save(self.id), "Save"))
         self.new_name = gui.add_text("New preset name", "")
         self.save_as = gui.add_button("Save as", icon=viser.Icon.COPY)
-        self.save_as.on_click(lambda e: self._report(presets.save(self.id, str(self.new_name.value).strip(), as_new=True), "Save as"))
+        self.save_as.on_click(
+            lambda e: self._report(presets.save(self.id, str(self.new_name.value).strip(), as_new=True), "Save as")
+        )
         self.revert = gui.add_button("Revert to saved", icon=viser.Icon.ARROW_BACK_UP)
         self.revert.on_click(lambda e: self._report(presets.revert(self.id), "Revert"))
         self.delete = gui.add_button("Delete preset…", color="red", icon=viser.Icon.TRASH)
@@ -51,7 +57,9 @@ class PresetPanel:
     def _confirm_delete(self) -> None:
         name = str(self.choice.value)
         with self.client.gui.add_modal(f"Delete preset {name!r}?") as modal:
-            self.client.gui.add_markdown(f"This removes **{name}** and its history from `{self.presets.store.directory}`.")
+            self.client.gui.add_markdown(
+                f"This removes **{name}** and its history from `{self.presets.store.directory}`."
+            )
             yes = self.client.gui.add_button("Delete", color="red")
             no = self.client.gui.add_button("Cancel")
 

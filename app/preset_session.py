@@ -12,20 +12,23 @@ import dataclasses
 import datetime as dt
 import logging
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-from exoffc_core import commands as C
+from app.session import Outcome, Session
+from exoffc_core.control.gains import FieldGains, check_sampled
 from exoffc_core.errors import ExoffcError
-from exoffc_core.gains import FieldGains, check_sampled
-from exoffc_core.loop_process import LoopConfig
-from exoffc_core.patient import PatientModel
-from exoffc_core.preset_apply import learned_now, loop_config, warm_start
-from exoffc_core.preset_store import PresetStore
-from exoffc_core.presets import Preset, PresetError, differences
-
-from .session import Outcome, Session
+from exoffc_core.presets.apply import learned_now, loop_config, warm_start
+from exoffc_core.presets.schema import (
+    Preset,
+    PresetError,
+    differences,
+)
+from exoffc_core.presets.store import PresetStore
+from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.process import LoopConfig
+from exoffc_core.sim.patient import PatientModel
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +90,7 @@ class PresetSession:
                 live = self.live()
                 live = live.model_copy(update={"learned": self._learned(live)})
                 if as_new:
-                    live = live.model_copy(update={"created": dt.datetime.now(dt.timezone.utc).replace(microsecond=0)})
+                    live = live.model_copy(update={"created": dt.datetime.now(dt.UTC).replace(microsecond=0)})
                 written = self.store.save(target, live, who=f"client-{client_id}", must_exist=False if as_new else None)
             except (PresetError, ExoffcError, ValueError) as exc:
                 return Outcome(False, str(exc))
@@ -151,7 +154,10 @@ class PresetSession:
             except ExoffcError as exc:
                 return Outcome(False, f"the session could not be rebuilt: {exc}")
             sender = f"client-{client_id}"
-            for cmd in (C.SetAssistance(preset.assistance, sender=sender), C.SetCompensation(preset.compensation, sender=sender)):
+            for cmd in (
+                C.SetAssistance(preset.assistance, sender=sender),
+                C.SetCompensation(preset.compensation, sender=sender),
+            ):
                 result = self.session.client.submit(cmd)
                 if not result.accepted:
                     return Outcome(False, f"{type(cmd).__name__}: {result.reason}")
@@ -177,7 +183,9 @@ class PresetSession:
 
     def _loaded(self, name: str, preset: Preset) -> None:
         """``preset`` is now the session's: the adaptation gain is shown again as scale 1 of its P."""
-        self.session.local.update({"base_P": preset.gains.adaptation.P.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8})
+        self.session.local.update(
+            {"base_P": preset.gains.adaptation.P.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8}
+        )
         self.session.refresh()
         self.session.revision += 1
         with self._lock:

@@ -11,10 +11,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from exoffc_core.gait_path import GaitPath
-from exoffc_core.telemetry import FLAG_DISARMED, FLAG_FAULT, FLAG_PAUSED, FLAG_STOP, Telemetry, column
-
-from .geometry import (
+from app.geometry import (
     ARROW_COLORS,
     PathDrawing,
     desired_pose,
@@ -27,6 +24,8 @@ from .geometry import (
     tunnel_band,
     tunnel_walls,
 )
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.runtime.telemetry import FLAG_DISARMED, FLAG_FAULT, FLAG_PAUSED, FLAG_STOP, Telemetry, column
 
 LEG_COLOR = (90, 110, 140)
 FAULT_COLOR = (220, 40, 40)
@@ -50,8 +49,12 @@ class SceneView:
         verts, faces = tunnel_band(self.drawing, 0.05)
         self.band = sc.add_mesh_simple("/tunnel/band", verts, faces, color=(120, 200, 140), opacity=0.25, side="double")
         inner, outer = tunnel_walls(self.drawing, 0.05)
-        self.inner = sc.add_line_segments("/tunnel/inner", polyline_segments(inner, True), (60, 140, 90), thickness=0.002)
-        self.outer = sc.add_line_segments("/tunnel/outer", polyline_segments(outer, True), (60, 140, 90), thickness=0.002)
+        self.inner = sc.add_line_segments(
+            "/tunnel/inner", polyline_segments(inner, True), (60, 140, 90), thickness=0.002
+        )
+        self.outer = sc.add_line_segments(
+            "/tunnel/outer", polyline_segments(outer, True), (60, 140, 90), thickness=0.002
+        )
         l1, l2 = path.l1, path.l2
         self.thigh = sc.add_cylinder("/leg/thigh", radius=SEGMENT_RADIUS, height=l1, color=LEG_COLOR)
         self.shank = sc.add_cylinder("/leg/shank", radius=SEGMENT_RADIUS * 0.85, height=l2, color=LEG_COLOR)
@@ -93,7 +96,13 @@ class SceneView:
         hip, knee, foot = leg_points(self.path.l1, self.path.l2, t.q)
         (c1, _, r1), (c2, _, r2) = segment_pose(hip, knee), segment_pose(knee, foot)
         flags = int(t.flags)
-        color = FAULT_COLOR if flags & (FLAG_FAULT | FLAG_STOP) else PAUSE_COLOR if flags & (FLAG_PAUSED | FLAG_DISARMED) else LEG_COLOR
+        color = (
+            FAULT_COLOR
+            if flags & (FLAG_FAULT | FLAG_STOP)
+            else PAUSE_COLOR
+            if flags & (FLAG_PAUSED | FLAG_DISARMED)
+            else LEG_COLOR
+        )
         arrows = force_arrows(t.foot, t.t_hat, t.n_hat, t.F_total, t.F) if np.all(np.isfinite(t.t_hat)) else None
         with self.server.atomic():
             self.thigh.position, self.thigh.wxyz = c1, r1

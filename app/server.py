@@ -17,12 +17,24 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from app.hardware_panel import HardwarePanel, SourceSwitch
+from app.panels import ClientPanel
+from app.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
+from app.preset_panel import PresetPanel
+from app.preset_session import PresetSession
+from app.scene import SceneView
+from app.session import LoopClient, Session
+from app.study_panel import StudyPanel
+from app.study_replay import StudyReplay
 from exoffc_core.errors import ExoffcError
-from exoffc_core.gait_path import GaitPath
-from exoffc_core.loop_process import LoopConfig, ProcessClient
-from exoffc_core.preset_store import PresetStore
-from exoffc_core.presets import PathChoice, Preset, build_path
-from exoffc_core.telemetry import (
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.path_choice import PathChoice, build_path
+from exoffc_core.presets.schema import (
+    Preset,
+)
+from exoffc_core.presets.store import PresetStore
+from exoffc_core.runtime.process import LoopConfig, ProcessClient
+from exoffc_core.runtime.telemetry import (
     FLAG_DISARMED,
     FLAG_FAULT,
     FLAG_PAUSED,
@@ -32,16 +44,6 @@ from exoffc_core.telemetry import (
     Telemetry,
     column,
 )
-
-from .hardware_panel import HardwarePanel, SourceSwitch
-from .panels import ClientPanel
-from .plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
-from .preset_panel import PresetPanel
-from .preset_session import PresetSession
-from .scene import SceneView
-from .session import LoopClient, Session
-from .study_panel import StudyPanel
-from .study_replay import StudyReplay
 
 log = logging.getLogger(__name__)
 
@@ -227,7 +229,11 @@ class Dashboard:
             if new:
                 self._cycles.extend(new)  # type: ignore[arg-type]
             text = metrics_markdown(self._cycles)
-            angles = last_cycle_angles(self.client.history(8.0, stride=4), plots[0].grid, self.speed_group) if plots else None
+            angles = (
+                last_cycle_angles(self.client.history(8.0, stride=4), plots[0].grid, self.speed_group)
+                if plots
+                else None
+            )
             for m in metrics:
                 if m.content != text:
                     m.content = text

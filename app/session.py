@@ -17,18 +17,17 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from exoffc_core import commands as C
+from app.settings import BY_KEY, explain
+from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError, InvalidParameter
-from exoffc_core.gains import FieldGains
-from exoffc_core.telemetry import Telemetry
-
-from .settings import BY_KEY, explain
+from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 
 
 class LoopClient(Protocol):
-    """What the session needs of a loop client (``exoffc_core.loop_process``)."""
+    """What the session needs of a loop client (``exoffc_core.runtime.process``)."""
 
     def submit(self, command: C.Command, timeout: float = 5.0) -> C.CommandResult: ...
     def latest(self) -> Telemetry | None: ...

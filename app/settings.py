@@ -8,18 +8,19 @@ raises with a message naming the field. Nothing here touches viser, so the rules
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
 
-from exoffc_core import commands as C
+from exoffc_core.control.gains import AdaptationGains, FieldGains, check_sampled
 from exoffc_core.errors import InvalidParameter
-from exoffc_core.gains import AdaptationGains, FieldGains, check_sampled
-from exoffc_core.patient import PatientModel
+from exoffc_core.runtime import commands as C
+from exoffc_core.sim.patient import PatientModel
 
 MODE_LABELS = {"adaptive": "adaptive", "known": "known model", "field_only": "field only", "none": "no assistance"}
-"""Dropdown label of each controller mode (``exoffc_core.adaptive.MODES``)."""
+"""Dropdown label of each controller mode (``exoffc_core.control.law.MODES``)."""
 MODE_BY_LABEL = {v: k for k, v in MODE_LABELS.items()}
 
 

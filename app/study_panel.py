@@ -12,9 +12,9 @@ import threading
 
 import viser
 
-from .hardware_panel import on_hardware
-from .session import Outcome
-from .study_replay import StudyReplay
+from app.hardware_panel import on_hardware
+from app.session import Outcome
+from app.study_replay import StudyReplay
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,7 @@ the dashboard's simulated session as the study ran that leg: patient i's ``Patie
 start pose from ``population.sample_patient`` (its own random stream, so the same patient in any
 study size or chunk), g's gains, the study's safety limits, path and rate, adaptive from the
 default â, armed, full assistance and compensation, from t = 0. The batched loop that made the
-rows is tested equal to this single-leg loop (``tests/test_batch_loop.py``), so the live session
+rows is tested equal to this single-leg loop (``tests/batch/test_batch_loop.py``), so the live session
 walks as the study's run did, and the row's figures are shown beside it for comparison.
 
 Names come from the listing of the studies directory only: a name typed by a user is matched
@@ -28,14 +28,13 @@ from typing import NamedTuple
 
 from pydantic import ValidationError
 
+from app.hardware_panel import on_hardware
+from app.session import Outcome, Session
 from exoffc_core.errors import ExoffcError
-from exoffc_core.loop_process import LoopConfig
-from exoffc_core.population import VirtualPatient, sample_patient
-from exoffc_core.sweep import GainSet, SweepSpec
-from exoffc_core.sweep_report import read_rows
-
-from .hardware_panel import on_hardware
-from .session import Outcome, Session
+from exoffc_core.runtime.process import LoopConfig
+from exoffc_core.studies.population import VirtualPatient, sample_patient
+from exoffc_core.studies.report import read_rows
+from exoffc_core.studies.sweep import GainSet, SweepSpec
 
 log = logging.getLogger(__name__)
 

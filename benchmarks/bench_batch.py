@@ -24,13 +24,13 @@ import tracemalloc
 
 import numpy as np
 
-from exoffc_core import batch_kernels
-from exoffc_core.anthropometry import Anthropometry
-from exoffc_core.batch_loop import LegBatch, run_batch
-from exoffc_core.clock import FakeClock
-from exoffc_core.gait_path import NEWTON_ITERATIONS
-from exoffc_core.loop_process import LoopConfig, build_loop
-from exoffc_core.patient import PatientModel
+from exoffc_core.batch import kernels as batch_kernels
+from exoffc_core.batch.loop import LegBatch, run_batch
+from exoffc_core.model.anthropometry import Anthropometry
+from exoffc_core.model.gait_path import NEWTON_ITERATIONS
+from exoffc_core.runtime.clock import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.sim.patient import PatientModel
 
 BODIES = ((1.62, "female"), (1.75, "male"), (1.90, "male"))
 
@@ -56,8 +56,8 @@ def cold_compile_seconds() -> str:
         "import time; t0 = time.perf_counter()\n"
         "import numpy as np\n"
         "from exoffc_core import batch_kernels\n"
-        "from exoffc_core.batch_loop import LegBatch, run_batch\n"
-        "from exoffc_core.patient import PatientModel\n"
+        "from exoffc_core.batch.loop import LegBatch, run_batch\n"
+        "from exoffc_core.sim.patient import PatientModel\n"
         "b = LegBatch(tuple(PatientModel(effort=0.5) for _ in range(1000)))\n"
         "t1 = time.perf_counter(); run_batch(b.select([0]), 0.002); run_batch(b, 0.002); t2 = time.perf_counter()\n"
         "parts = ', '.join(f'{k} {v:.2f}' for k, v in sorted(batch_kernels.compile_seconds.items()))\n"

@@ -22,7 +22,7 @@ from exoffc_core import (
     simulate_continuous,
     simulate_sampled,
 )
-from exoffc_core.kinematics import inverse_kinematics
+from exoffc_core.model.kinematics import inverse_kinematics
 
 START_POSES_DEG = [(170.0, 25.0), (180.0, 25.0), (180.0, 35.0)]
 
@@ -123,7 +123,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--quick", action="store_true", help="timings only, no closed-loop study figures")
     args = p.parse_args()
-    print(f"exoffc core benchmark on {platform.processor() or platform.machine()}, Python {platform.python_version()}\n")
+    print(
+        f"exoffc core benchmark on {platform.processor() or platform.machine()}, Python {platform.python_version()}\n"
+    )
     bench_calls()
     print()
     bench_simulations()

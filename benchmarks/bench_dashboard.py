@@ -339,9 +339,9 @@ def _realtime(pid: int) -> str:
 
 def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 0.0) -> dict:
     from app.server import Dashboard
-    from exoffc_core.gains import FieldGains
-    from exoffc_core.loop_process import LoopConfig, ProcessClient
-    from exoffc_core.telemetry import column
+    from exoffc_core.control.gains import FieldGains
+    from exoffc_core.runtime.process import LoopConfig, ProcessClient
+    from exoffc_core.runtime.telemetry import column
 
     quiet = wait_quiet(quiet_wait)
     print(f"-- {title}: starting{'; ' + quiet if quiet else ''}", flush=True)
@@ -551,11 +551,15 @@ def table(results: list[dict]) -> None:
             notes.append("Chromium CPU % by process type: " + ", ".join(f"{k} {v:.1f}" for k, v in by_type))
         if r["clients"] and r["clients"][0]["types"]:
             top = sorted(r["clients"][0]["types"].items(), key=lambda kv: -kv[1][1])[:8]
-            notes.append("client 0 by message type, per s (count, kB before zstd): "
-                         + ", ".join(f"{t} {k:.0f} {b / 1e3:.1f}" for t, (k, b) in top))
+            notes.append(
+                "client 0 by message type, per s (count, kB before zstd): "
+                + ", ".join(f"{t} {k:.0f} {b / 1e3:.1f}" for t, (k, b) in top)
+            )
         if r["cpu_others"] > 20.0:
-            notes.append(f"WARNING: processes not of this benchmark used {r['cpu_others']:.0f} % of a core "
-                         f"({r['cpu_others'] / (os.cpu_count() or 1) / 100:.0%} of the machine) in this window")
+            notes.append(
+                f"WARNING: processes not of this benchmark used {r['cpu_others']:.0f} % of a core "
+                f"({r['cpu_others'] / (os.cpu_count() or 1) / 100:.0%} of the machine) in this window"
+            )
         if r["others_top"]:
             busy = "; ".join(f"{c:.0f} % pid {p} {cmd}" for c, p, cmd in r["others_top"])
             notes.append("busy other processes: " + busy)
@@ -567,8 +571,10 @@ def main(seconds: float, browser: bool, quiet_wait: float = 0.0) -> None:
     print(f"machine: {platform.platform()}, Python {platform.python_version()}, {os.cpu_count()} CPUs, "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; viser {importlib.metadata.version('viser')}; "
           f"CPU % is of one core, from /proc stat utime+stime")  # fmt: skip
-    print(f"each scenario: fresh loop process + Dashboard, clients registered, {WARMUP_S:g} s warm-up, "
-          f"{seconds:g} s measured")
+    print(
+        f"each scenario: fresh loop process + Dashboard, clients registered, {WARMUP_S:g} s warm-up, "
+        f"{seconds:g} s measured"
+    )
     results = [scenario("0 clients", "none", 0, seconds, quiet_wait),
                scenario("2 ws clients", "ws", 2, seconds, quiet_wait)]  # fmt: skip
     if browser:
@@ -580,8 +586,13 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0, help="measured window of each scenario [s] (default 30)")
     parser.add_argument("--browser", action="store_true", help="also run with one headless Chromium (Playwright)")
-    parser.add_argument("--quiet-wait", type=float, default=0.0, metavar="S",
-                        help="before each scenario wait up to S s for the machine to be idle (default 0: no wait)")
+    parser.add_argument(
+        "--quiet-wait",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="before each scenario wait up to S s for the machine to be idle (default 0: no wait)",
+    )
     parser.add_argument("--_client", choices=("ws", "browser"), help=argparse.SUPPRESS)
     parser.add_argument("--_port", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--_n", type=int, default=2, help=argparse.SUPPRESS)

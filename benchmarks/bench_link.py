@@ -25,9 +25,9 @@ import time
 
 import numpy as np
 
-from exoffc_core import commands as C
-from exoffc_core.emulator import run_emulator
-from exoffc_core.loop_process import LoopConfig, build_loop
+from exoffc_core.hardware.emulator.cli import run_emulator
+from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.process import LoopConfig, build_loop
 
 
 def _serve(ready) -> None:

@@ -23,9 +23,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from exoffc_core.control_loop import FakeClock, MonotonicClock
-from exoffc_core.loop_process import InThreadClient, LoopConfig, ProcessClient, build_loop
-from exoffc_core.telemetry import column
+from exoffc_core.runtime.loop import FakeClock, MonotonicClock
+from exoffc_core.runtime.process import InThreadClient, LoopConfig, ProcessClient, build_loop
+from exoffc_core.runtime.telemetry import column
 
 try:  # optional: used when installed, never required
     import psutil  # type: ignore[import-not-found]
@@ -221,8 +221,10 @@ def bench_baseline(seconds: float) -> None:
         if realtime:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         ms = np.array(late) * 1e3
-        print(f"  {'SCHED_FIFO 50' if realtime else 'normal priority':15s}  period error p99 {np.percentile(ms, 99):.3f} ms   "
-              f"p99.9 {np.percentile(ms, 99.9):.3f} ms   max {ms.max():.2f} ms   ticks later than 5 ms {int((ms > 5).sum())}")
+        print(
+            f"  {'SCHED_FIFO 50' if realtime else 'normal priority':15s}  period error p99 {np.percentile(ms, 99):.3f} ms   "
+            f"p99.9 {np.percentile(ms, 99.9):.3f} ms   max {ms.max():.2f} ms   ticks later than 5 ms {int((ms > 5).sum())}"
+        )
 
 
 def bench_fast_clock(sim_seconds: float = 10.0) -> None:

@@ -27,11 +27,11 @@ import mujoco
 import numpy as np
 from mujoco_leg import MujocoLeg, mujoco_loop
 
-from exoffc_core.clock import FakeClock
-from exoffc_core.gait_path import GaitPath
-from exoffc_core.loop_process import LoopConfig, build_loop
-from exoffc_core.plant import SimulatedLeg
-from exoffc_core.telemetry import column
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.runtime.clock import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.runtime.telemetry import column
+from exoffc_core.sim.simulated_leg import SimulatedLeg
 
 Q0_SWING = np.radians([150.0, 40.0])
 """Start of the open-loop swing [rad]: thigh 30° forward of hanging, knee flexed 40°."""
@@ -144,7 +144,7 @@ def main(seconds: float = 6.0, repeats: int = 3, plant_ticks: int = 5000) -> Non
     print(
         f"Python {platform.python_version()}, numpy {np.__version__}, MuJoCo {mujoco.__version__}, {platform.machine()}"
     )
-    print(f"ours:   SimulatedLeg, closed-form q̈ (simulation._acceleration) + classical RK4 (simulation.rk4_step), "
+    print(f"ours:   SimulatedLeg, closed-form q̈ (simulation.joint_acceleration) + classical RK4 (simulation.rk4_step), "
           f"{ours.substeps} × {ours.period / ours.substeps * 1e3:g} ms per {ours.period * 1e3:g} ms tick")  # fmt: skip
     print(f"MuJoCo: MujocoLeg, {theirs.integrator} (MJCF of the Table 1 leg, no contacts, no damping/armature)")
     plant_only(path, plant_ticks, repeats)

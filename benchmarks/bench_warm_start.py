@@ -33,13 +33,17 @@ import time
 
 import numpy as np
 
-from exoffc_core.anthropometry import Anthropometry
-from exoffc_core.clock import FakeClock
-from exoffc_core.gains import FieldGains
-from exoffc_core.loop_process import LoopConfig, build_loop
-from exoffc_core.patient import PatientModel
-from exoffc_core.presets import LearnedCompensation, PathChoice, path_hash
-from exoffc_core.telemetry import FLAG_SATURATED, column
+from exoffc_core.control.gains import FieldGains
+from exoffc_core.model.anthropometry import Anthropometry
+from exoffc_core.model.path_choice import PathChoice
+from exoffc_core.presets.schema import (
+    LearnedCompensation,
+    path_hash,
+)
+from exoffc_core.runtime.clock import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.runtime.telemetry import FLAG_SATURATED, column
+from exoffc_core.sim.patient import PatientModel
 
 E1, E2 = 0.2, 0.3
 NOISE = {"sensor_noise": 2e-4, "torque_noise": 0.5}
@@ -104,7 +108,7 @@ def learned_of(run: Run, seconds: float) -> LearnedCompensation:
 
     return LearnedCompensation(
         a_hat=run.a_hat, thigh_length=run.l1, shank_length=run.l2, path_id=PathChoice().path_id,
-        path_hash=run.path_hash, gains=FieldGains(), learned_at=dt.datetime.now(dt.timezone.utc).replace(microsecond=0),
+        path_hash=run.path_hash, gains=FieldGains(), learned_at=dt.datetime.now(dt.UTC).replace(microsecond=0),
         learning_time_s=seconds, final_rms_d_m=run.rms[-1],
     )  # fmt: skip
 
@@ -123,7 +127,9 @@ def fmt_vec(v) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--learn-seconds", type=float, default=60.0, help="learning time on patient 1 and the other patient [s]")
+    ap.add_argument(
+        "--learn-seconds", type=float, default=60.0, help="learning time on patient 1 and the other patient [s]"
+    )
     ap.add_argument("--run-seconds", type=float, default=40.0, help="length of each returning-patient run [s]")
     ap.add_argument("--bar", type=float, default=1.1, help="settled: RMS |d| ≤ bar × steady RMS")
     ap.add_argument("--per-cycle", action="store_true", help="also print every run's per-cycle RMS |d|")
@@ -138,13 +144,17 @@ def main() -> None:
         stored, foreign = learned_of(p1, args.learn_seconds), learned_of(other, args.learn_seconds)
         starts = {"stored": stored.a_hat, "zero": None, "other": foreign.a_hat}
         jobs = [(pose, est) for pose in POSES_DEG for est in ESTIMATES]
-        runs = dict(zip(jobs, pool.map(simulate, [(PATIENT_2, pose, starts[est], args.run_seconds) for pose, est in jobs])))
+        runs = dict(
+            zip(jobs, pool.map(simulate, [(PATIENT_2, pose, starts[est], args.run_seconds) for pose, est in jobs]))
+        )
 
     print(f"Warm start: learn {args.learn_seconds:g} s, then {args.run_seconds:g} s per returning run; "
           f"default gains, adaptive, 1 kHz, FakeClock; noise: sensor {NOISE['sensor_noise']:g} rad, "
           f"torque {NOISE['torque_noise']:g} N·m")  # fmt: skip
     print("\nLearning runs (â(0) = 0, q0 = (170°, 25°)):")
-    print("  patient             effort  seed  l1 [m]  l2 [m]  cycles  RMS cycle 0 / last [mm]  ‖â−a‖/‖a‖ end  sat. ticks  max|τ| [N·m]")
+    print(
+        "  patient             effort  seed  l1 [m]  l2 [m]  cycles  RMS cycle 0 / last [mm]  ‖â−a‖/‖a‖ end  sat. ticks  max|τ| [N·m]"
+    )
     for name, model, run in (("patient 1 (Table 1)", PATIENT_1, p1), ("other (88 kg 1.84 m)", OTHER, other)):
         print(f"  {name:20s} {model.effort:5.1f}  {model.seed:4d}  {run.l1:6.3f}  {run.l2:6.3f}  {len(run.rms):6d}  "
               f"{run.rms[0] * 1e3:11.2f} / {run.rms[-1] * 1e3:5.2f}  {run.a_err_rel[-1]:13.3f}  "

@@ -31,11 +31,11 @@ import math
 import mujoco
 import numpy as np
 
-from exoffc_core.control_loop import ControlLoop
-from exoffc_core.leg_model import LegParams, parameter_vector
-from exoffc_core.loop_process import LoopConfig, build_loop
-from exoffc_core.patient import PatientModel
+from exoffc_core.model.leg_model import LegParams, parameter_vector
 from exoffc_core.plant import PlantState
+from exoffc_core.runtime.loop import ControlLoop
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.sim.patient import PatientModel
 
 AXIAL_INERTIA_FRACTION = 0.01
 """Inertia about each link's own long axis, as a fraction of I_i (never excited: the motion is planar)."""

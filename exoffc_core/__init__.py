@@ -11,26 +11,27 @@ equation numbers in each docstring).
     tau = ctrl.step(q, qd, dt)
 """
 
-from . import commands
-from .adaptive import ControlOutput, ControlSettings, control_law, path_regressor
-from .anthropometry import Anthropometry
-from .control_loop import ControlLoop, FakeClock, MonotonicClock
-from .controller import AdaptiveFFC
-from .errors import ExoffcError, GainSetNotAllowed, InvalidParameter, PathError
-from .force_field import force_field
-from .gains import AdaptationGains, FieldGains, check_sampled
-from .gait_path import GaitPath, PathProjection
-from .leg_model import LegModel, LegParams
-from .loop_process import InThreadClient, LoopConfig, ProcessClient, build_loop
-from .metrics import CycleMetrics, CycleTracker
-from .path_geometry import Regularization, RegularizationReport
-from .patient import PatientModel, SimulatedPatient
-from .plant import Plant, PlantState, SimulatedLeg, check_plant
-from .recording import Recorder, load_recording
-from .results import SimulationResult
-from .simulation import simulate_continuous, simulate_sampled
-from .telemetry import Telemetry, TelemetryRing
-from .velocity import VelocityEstimator
+from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.force_field import force_field
+from exoffc_core.control.gains import AdaptationGains, FieldGains, check_sampled
+from exoffc_core.control.law import ControlOutput, ControlSettings, control_law, path_regressor
+from exoffc_core.control.velocity import VelocityEstimator
+from exoffc_core.errors import ExoffcError, GainSetNotAllowed, InvalidParameter, PathError
+from exoffc_core.model.anthropometry import Anthropometry
+from exoffc_core.model.gait_path import GaitPath, PathProjection
+from exoffc_core.model.leg_model import LegModel, LegParams
+from exoffc_core.model.path_geometry import Regularization, RegularizationReport
+from exoffc_core.plant import Plant, PlantState, check_plant
+from exoffc_core.runtime import commands
+from exoffc_core.runtime.loop import ControlLoop, FakeClock, MonotonicClock
+from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
+from exoffc_core.runtime.process import InThreadClient, LoopConfig, ProcessClient, build_loop
+from exoffc_core.runtime.recording import Recorder, load_recording
+from exoffc_core.runtime.telemetry import Telemetry, TelemetryRing
+from exoffc_core.sim.patient import PatientModel, SimulatedPatient
+from exoffc_core.sim.results import SimulationResult
+from exoffc_core.sim.simulated_leg import SimulatedLeg
+from exoffc_core.sim.simulation import simulate_continuous, simulate_sampled
 
 __all__ = [
     "AdaptationGains",

@@ -1,4 +1,4 @@
-"""The plant contract, the simulated leg that implements it, and the conformance check every plant must pass.
+"""The plant contract and the conformance check every plant must pass.
 
 Data flows one way: ``read()`` gives the sensors, the loop computes a torque, ``apply(tau)``
 sends it. For the simulated leg, ``apply`` also advances the simulation by one control period
@@ -12,12 +12,6 @@ import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-
-from .conventions import direction
-from .gait_path import GaitPath
-from .kinematics import jacobian
-from .patient import PatientModel, SimulatedPatient
-from .simulation import rk4_step
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -63,122 +57,6 @@ class Plant(Protocol):
 
     def close(self) -> None:
         """Command zero torque and free every resource (idempotent)."""
-
-
-class SimulatedLeg:
-    """The patient's true leg (Table 1 or de Leva anthropometry) under the simulated patient's own torque.
-
-    Args:
-        path: The reference path (built for the patient's l1, l2), for the patient's gait.
-        patient: Patient model (default: passive Table 1 leg).
-        rate_hz: Control rate [Hz]; each ``apply`` advances the simulation by 1 / rate_hz.
-        q0: Initial joint angles [rad].
-        default_cycle_time: The patient's gait cycle when the model gives none [s] (L / c).
-        substeps: RK4 substeps per control period.
-    """
-
-    is_simulated = True
-
-    def __init__(
-        self,
-        path: GaitPath,
-        patient: PatientModel | None = None,
-        rate_hz: float = 1000.0,
-        q0: np.ndarray | None = None,
-        default_cycle_time: float = 2.8,
-        substeps: int = 4,
-    ) -> None:
-        self.path = path
-        self.period = 1.0 / rate_hz
-        self.substeps = substeps
-        self._default_cycle = default_cycle_time
-        self._closed = False
-        self._push = (np.zeros(2), 0)
-        self._k = 0
-        self.set_patient(patient or PatientModel())
-        self.reset(np.radians([170.0, 25.0]) if q0 is None else np.asarray(q0, dtype=float))
-
-    def prepare_patient(self, patient: PatientModel) -> SimulatedPatient:
-        """Build (slowly: its desired gait) the simulated patient for ``set_patient``; touches no state."""
-        params = patient.leg_params()
-        if abs(params.thigh_length - self.path.l1) > 1e-9 or abs(params.shank_length - self.path.l2) > 1e-9:
-            raise ValueError(
-                f"the patient's leg ({params.thigh_length:.4f}, {params.shank_length:.4f}) m does not match the path "
-                f"({self.path.l1:.4f}, {self.path.l2:.4f}) m; build the path for this patient"
-            )
-        return SimulatedPatient(patient, self.path, self._default_cycle)
-
-    def set_patient(self, patient: PatientModel, prepared: SimulatedPatient | None = None) -> None:
-        """Replace the patient model (the leg lengths must match the path); the gait clock keeps its phase."""
-        if prepared is None or prepared.model != patient:
-            prepared = self.prepare_patient(patient)
-        start = self.patient.phase(self.t) if hasattr(self, "patient") else None
-        self.patient = prepared
-        if start is not None:
-            self.patient.start_phase = (start - self.t / self.patient.cycle_time) % 1.0
-
-    @property
-    def theta(self) -> np.ndarray:
-        """The true parameter vector a of this leg."""
-        return self.patient.leg.theta
-
-    def reset(self, q: np.ndarray) -> None:
-        """At rest at q [rad]; the patient's clock restarts at the gait phase of the nearest path point."""
-        q = np.asarray(q, dtype=float)
-        if q.shape != (2,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"q must be two finite joint angles [rad], got {q!r}")
-        self.t = 0.0
-        self._k = 0
-        self._q = np.asarray(q, dtype=float).copy()
-        self._qd = np.zeros(2)
-        self._tau = np.zeros(2)
-        self._tau_p = np.zeros(2)
-        self._push = (np.zeros(2), 0)
-        self.patient.start_phase = self.path.project(self.patient.leg.foot(self._q)).phase
-
-    def push(self, force: float, angle: float, duration: float) -> None:
-        """An external force [N] at the foot along ``angle`` [rad] (clockwise from +y) for ``duration`` [s]."""
-        # Counted in control samples: comparing floating-point times would add a tick now and then.
-        self._push = (force * direction(angle), self._k + round(duration / self.period))
-
-    @property
-    def pushing(self) -> bool:
-        return self._k < self._push[1]
-
-    def read(self) -> PlantState:
-        return PlantState(
-            t=self.t,
-            q=self.patient.measure(self._k, self._q),
-            tau_measured=self._tau.copy(),
-            q_true=self._q.copy(),
-            qd_true=self._qd.copy(),
-            tau_patient=self._tau_p.copy(),
-        )
-
-    def apply(self, tau: np.ndarray) -> None:
-        """Hold τ for one period and advance the simulation by it."""
-        if self._closed:
-            raise RuntimeError("the simulated leg is closed")
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != (2,) or not np.all(np.isfinite(tau)):
-            raise ValueError(f"tau must be 2 finite torques [N·m], got {tau!r}")
-        self._tau = tau.copy()
-        self._tau_p = self.patient.torque(self._k, self.t, self._q, self._qd)
-        total = tau + self._tau_p
-        if self.pushing:
-            leg = self.patient.leg
-            total = total + jacobian(leg.l1, leg.l2, self._q).T @ self._push[0]
-        h = self.period / self.substeps
-        q, qd = self._q, self._qd
-        for _ in range(self.substeps):
-            q, qd = rk4_step(self.patient.leg, q, qd, total, h)
-        self._q, self._qd = q, qd
-        self._k += 1
-        self.t = self._k * self.period
-
-    def close(self) -> None:
-        self._tau = np.zeros(2)
-        self._closed = True
 
 
 def _require(condition: object, rule: str) -> None:

@@ -6,8 +6,8 @@ import dataclasses
 
 import numpy as np
 
-from exoffc_core.clock import FakeClock
 from exoffc_core.plant import PlantState
+from exoffc_core.runtime.clock import FakeClock
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -75,7 +75,11 @@ class HardwareStandIn:
 
     def check_limits(self, q_min, q_max, torque_limit):
         lo, hi, tl = self.device_limits
-        ok = np.all(np.asarray(q_min) >= lo) and np.all(np.asarray(q_max) <= hi) and np.all(np.asarray(torque_limit) <= tl)
+        ok = (
+            np.all(np.asarray(q_min) >= lo)
+            and np.all(np.asarray(q_max) <= hi)
+            and np.all(np.asarray(torque_limit) <= tl)
+        )
         return "" if ok else "outside the stand-in's limits"
 
     def link_status(self):

@@ -18,9 +18,9 @@ import pytest
 from playwright.sync_api import Page, expect, sync_playwright
 
 from app.server import Dashboard
-from exoffc_core.loop_process import LoopConfig, ProcessClient
-from exoffc_core.preset_store import PresetStore
-from exoffc_core.telemetry import FLAG_STOP, column
+from exoffc_core.presets.store import PresetStore
+from exoffc_core.runtime.process import LoopConfig, ProcessClient
+from exoffc_core.runtime.telemetry import FLAG_STOP, column
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -34,6 +34,8 @@ LABELS = (
     "Adaptation gain scale [×]", "Freeze adaptation", "Patient effort [%]", "Knee flexion strength [%]",
     "Push size [N]",
 )  # fmt: skip
+
+pytestmark = pytest.mark.browser
 TAB_OF = {
     "Speed factor [× real time]": "Session", "Mode": "Session", "Adaptation gain scale [×]": "Adaptation",
     "Freeze adaptation": "Adaptation", "Patient effort [%]": "Patient", "Knee flexion strength [%]": "Patient",
@@ -138,7 +140,9 @@ def test_page_loads_scene_renders_and_controls_exist(session) -> None:
     click_tab(page, "Assistance")
     expect(page.get_by_text("Free speed c = K_ft / K_dt")).to_be_visible()
     click_tab(page, "Plots")
-    wait_until(lambda: page.evaluate("() => Object.keys(window.__viserTestpoints?.uplots ?? {}).length") >= 5, "5 plots")
+    wait_until(
+        lambda: page.evaluate("() => Object.keys(window.__viserTestpoints?.uplots ?? {}).length") >= 5, "5 plots"
+    )
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     click_tab(page, "Assistance")
     page.screenshot(path=str(SCREENSHOTS / "dashboard.png"))
@@ -164,7 +168,9 @@ def test_tunnel_half_width_typed_in_the_browser_reaches_the_loop_and_the_scene(s
         offset_in = np.linalg.norm(inner - drawing.points, axis=1)
         offset_out = np.linalg.norm(outer - drawing.points, axis=1)
         full_in, full_out = drawing.reach[:, 0] >= 0.025, drawing.reach[:, 1] >= 0.025
-        done = np.all(np.abs(offset_in[full_in] - 0.025) <= 0.001) and np.all(np.abs(offset_out[full_out] - 0.025) <= 0.001)
+        done = np.all(np.abs(offset_in[full_in] - 0.025) <= 0.001) and np.all(
+            np.abs(offset_out[full_out] - 0.025) <= 0.001
+        )
         return done and (inner, outer, full_in, full_out)
 
     drawing = session["dashboard"].scene.drawing
@@ -198,7 +204,9 @@ def test_an_invalid_value_is_refused_and_the_previous_value_restored(session) ->
     before = status(session)["gains"]["tangential_damping"]
     type_into(page, "Tangential damping K_dt [N·s/m]", "0")
     expect(page.get_by_text("Refused").first).to_be_visible(timeout=10_000)
-    expect(gui_input(page, "Tangential damping K_dt [N·s/m]")).to_have_value(re.compile(rf"^{before:g}(\.0*)?$"), timeout=10_000)
+    expect(gui_input(page, "Tangential damping K_dt [N·s/m]")).to_have_value(
+        re.compile(rf"^{before:g}(\.0*)?$"), timeout=10_000
+    )
     assert status(session)["gains"]["tangential_damping"] == before
 
 
@@ -246,8 +254,12 @@ def test_stop_from_the_viewer_zeroes_torque_and_latches_until_reset_and_arm(sess
     wait_until(lambda: status(session)["armed"], "armed")
     holder.get_by_role("button", name="Start", exact=True).click()
     st = status(session)
-    wait_until(lambda: np.any(client.latest().tau != 0.0), f"torque after Arm (status then: paused {st['paused']}, "
-               f"armed {st['armed']}, fault {st['fault']}, safety {st['safety']['latched']})", 10.0)
+    wait_until(
+        lambda: np.any(client.latest().tau != 0.0),
+        f"torque after Arm (status then: paused {st['paused']}, "
+        f"armed {st['armed']}, fault {st['fault']}, safety {st['safety']['latched']})",
+        10.0,
+    )
 
 
 def test_the_viewer_takes_control_explicitly(session) -> None:
@@ -287,7 +299,9 @@ def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> Non
         page.get_by_role("option", name="browser-test").click(no_wait_after=True)
     expect(combo).to_have_value("browser-test", timeout=10_000)
     page.get_by_role("button", name="Load preset").click(no_wait_after=True)
-    wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.03), "the preset's D_t in the loop")
+    wait_until(
+        lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.03), "the preset's D_t in the loop"
+    )
     click_tab(page, "Assistance")
     expect(gui_input(page, "Tunnel half-width D_t [cm]")).to_have_value(re.compile(r"^3(\.0*)?$"), timeout=10_000)
     assert [e["who"] for e in store.history("browser-test")][0].startswith("client-")

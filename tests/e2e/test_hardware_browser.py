@@ -29,9 +29,11 @@ from test_dashboard_browser import ARGS, CHROMIUM, SCREENSHOTS, SHIPPED, click_t
 
 from app.hardware_panel import ADDRESS_LABEL
 from app.server import Dashboard
-from exoffc_core.loop_process import LoopConfig, ProcessClient
-from exoffc_core.preset_store import PresetStore
-from exoffc_core.telemetry import column
+from exoffc_core.presets.store import PresetStore
+from exoffc_core.runtime.process import LoopConfig, ProcessClient
+from exoffc_core.runtime.telemetry import column
+
+pytestmark = [pytest.mark.browser, pytest.mark.realtime]
 
 ROOT = Path(__file__).resolve().parents[2]
 LISTENING = re.compile(r"exoffc emulator listening on udp://([0-9.]+):(\d+)")
@@ -70,14 +72,14 @@ def _device_priority() -> None:
 # Lockstep: Chromium's software rendering, the dashboard, the loop and the emulator share two
 # cores here, and a free-running device's 10 ms host watchdog trips on the scheduler's pauses. A
 # lockstep device moves only with commands, so the watchdog counts ticks; free-running is what
-# tests/test_loop_hardware.py drives, fault by fault, without a browser.
+# tests/runtime/test_loop_hardware.py drives, fault by fault, without a browser.
 EMULATOR_ARGS = ("--lockstep", "--command-timeout", "1.0")
 
 
 def start_emulator(port: int) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-m", "app.main", "emulate", "--port", str(port), *EMULATOR_ARGS], cwd=ROOT,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
-                            preexec_fn=_device_priority)  # noqa: PLW1509  # fmt: skip
+                            preexec_fn=_device_priority)  # fmt: skip
     m = read_line(proc, LISTENING)
     assert int(m.group(2)) == port
     return proc

@@ -6,7 +6,7 @@ own (``ProcessClient``, as ``exoffc serve`` runs it), on the default leg. The pa
 study, a gain set and a patient, reads the row's figures, presses Replay in 3D, and then: the
 page says so, the loop runs that patient (its leg lengths, its model, the gain set), the 3D
 leg is drawn at the patient's lengths and the scene keeps rendering. (Who may replay is
-tested in ``tests/test_app_study_replay.py``; a second page would double this test's time.)
+tested in ``tests/app/test_study_replay.py``; a second page would double this test's time.)
 """
 
 from __future__ import annotations
@@ -18,13 +18,15 @@ from playwright.sync_api import Page, expect, sync_playwright
 from test_dashboard_browser import ARGS, CHROMIUM, SCREENSHOTS, SHIPPED, click_tab, gui_input, open_page, wait_until
 
 from app.server import Dashboard
-from exoffc_core.gains import FieldGains
-from exoffc_core.loop_process import LoopConfig, ProcessClient
-from exoffc_core.population import PopulationSpec, sample_patient
-from exoffc_core.preset_store import PresetStore
-from exoffc_core.sweep import SweepSpec, gain_grid
-from exoffc_core.sweep_report import read_rows, summarize, write_study
-from exoffc_core.sweep_runner import run_sweep
+from exoffc_core.control.gains import FieldGains
+from exoffc_core.presets.store import PresetStore
+from exoffc_core.runtime.process import LoopConfig, ProcessClient
+from exoffc_core.studies.population import PopulationSpec, sample_patient
+from exoffc_core.studies.report import read_rows, summarize, write_study
+from exoffc_core.studies.runner import run_sweep
+from exoffc_core.studies.sweep import SweepSpec, gain_grid
+
+pytestmark = pytest.mark.browser
 
 STUDY, GAIN_SET, PATIENT = "alpha", "default: K_ft=30", 3
 

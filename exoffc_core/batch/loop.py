@@ -1,0 +1,274 @@
+"""The sampled-data closed loop for N simulated legs at once (issue 7, item 1), N a leading array axis.
+
+Per tick, for all legs together and in the single-leg loop's order (``control_loop.ControlLoop.step``):
+sensors (ideal encoders) → q̇ estimate (``BatchVelocity``) → control law (``batch_law``) → the
+one safety supervisor ``safety.supervise`` on arrays of shape (N, 2) → adaptation step where the
+supervisor allows it (explicit Euler, box by clipping, as ``AdaptiveFFC.step``) → plant
+(``batch_plant.plant_period``: the patient's torque, then RK4, ``substeps`` per period). There is no
+Python loop over legs in a tick (the hot parts run in ``batch_kernels``' compiled loops over legs when
+numba is there, else on numpy); what is per leg (building each path, the global projection of the start
+pose) is done once, when the ``LegBatch`` is built.
+
+Scope of this first version: what ``build_loop(LoopConfig(...))`` runs for a simulated leg with
+no command during the run: mode "adaptive", assistance and compensation 1, armed from the start
+with the arming ramp done. The simulated patient is modelled whole (effort, gait clock,
+impairments, passive damping) except its noise: torque and sensor noise and encoder
+quantization are refused. Legs may differ in every parameter of their ``PatientModel`` (body,
+lengths, effort) and in start pose; each gets the path built for its own (l1, l2), legs of
+equal lengths sharing one. Gains and safety limits are shared by the batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from exoffc_core.batch.law import LawConstants, control_law_batch
+from exoffc_core.batch.metrics import BatchCycles, CycleAccumulator
+from exoffc_core.batch.path import BatchPaths
+from exoffc_core.batch.plant import BatchPatient, BatchVelocity, plant_period
+from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.errors import InvalidParameter
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.leg_model import parameter_vector
+from exoffc_core.model.path_choice import PathChoice, build_path
+from exoffc_core.safety.supervise import ARM_RAMP_S, LATCHING, REPORTED, SafetyLimits, SupervisorState, supervise
+from exoffc_core.sim.patient import PatientModel
+
+DEFAULT_Q0 = (2.9670597283903604, 0.4363323129985824)
+"""(170°, 25°) [rad], the start pose of ``LoopConfig``."""
+_LIMIT_BITS = int(functools.reduce(lambda a, b: a | b, REPORTED | LATCHING))
+
+
+@functools.lru_cache(maxsize=1024)
+def _path_for(choice: PathChoice, l1: float, l2: float) -> GaitPath:
+    # Building a regularized path takes about 40 ms; legs of equal lengths share one (a sweep's
+    # worker keeps the paths of its chunks for the next gain set).
+    return build_path(choice, l1, l2)
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class LegBatch:
+    """A frozen description of N simulated legs under one gain set and one set of safety limits.
+
+    Args:
+        patients: One ``PatientModel`` per leg (its ``anthropometry`` gives the leg; None: Table 1).
+        q0: Start poses [rad], shape (N, 2) (default: (170°, 25°) for every leg).
+        gains: The gain set of every leg (sampled study).
+        safety: Safety limits of every leg (default: ``SafetyLimits()``, 100 N·m per joint).
+        path: Which desired path, built per leg for its (l1, l2).
+        rate_hz: Control rate [Hz].
+        substeps: RK4 substeps of the plant per control period.
+        velocity_cutoff_hz: Cutoff of the q̇ estimator [Hz].
+        max_phase_step: Bound on the phase step per sample [m] (``AdaptiveFFC``).
+    """
+
+    patients: tuple[PatientModel, ...]
+    q0: np.ndarray | None = None
+    gains: FieldGains = dataclasses.field(default_factory=FieldGains)
+    safety: SafetyLimits = dataclasses.field(default_factory=SafetyLimits)
+    path: PathChoice = dataclasses.field(default_factory=PathChoice)
+    rate_hz: float = 1000.0
+    substeps: int = 4
+    velocity_cutoff_hz: float = 200.0
+    max_phase_step: float = 0.01
+
+    def __post_init__(self) -> None:
+        patients = tuple(self.patients)
+        if not patients or not all(isinstance(p, PatientModel) for p in patients):
+            raise InvalidParameter(f"patients must be a non-empty sequence of PatientModel, got {self.patients!r}")
+        for i, p in enumerate(patients):
+            unsupported = [n for n in ("torque_noise", "sensor_noise") if getattr(p, n) > 0.0]
+            if p.encoder_counts is not None:
+                unsupported.append("encoder_counts")
+            if unsupported:
+                raise InvalidParameter(
+                    f"patient {i}: {', '.join(unsupported)} not supported by the batched loop yet "
+                    "(noise-free patients only); set them to 0/None or use the single-leg loop"
+                )
+        n = len(patients)
+        q0 = np.tile(DEFAULT_Q0, (n, 1)) if self.q0 is None else np.array(self.q0, dtype=float)
+        if q0.shape != (n, 2) or not np.all(np.isfinite(q0)):
+            raise InvalidParameter(f"q0 must be finite joint angles [rad] of shape ({n}, 2), got shape {q0.shape}")
+        if not (self.substeps >= 1 and isinstance(self.substeps, int)):
+            raise InvalidParameter(f"substeps must be an integer ≥ 1, got {self.substeps!r}")
+        check_sampled(self.gains, self.rate_hz)
+        params = [p.leg_params() for p in patients]
+        paths = [_path_for(self.path, lp.thigh_length, lp.shank_length) for lp in params]
+        l1 = np.array([lp.thigh_length for lp in params])
+        l2 = np.array([lp.shank_length for lp in params])
+        foot = np.stack(
+            [l1 * np.sin(q0[:, 0]) + l2 * np.sin(q0.sum(1)), l1 * np.cos(q0[:, 0]) + l2 * np.cos(q0.sum(1))], 1
+        )
+        start = [pa.project(f) for pa, f in zip(paths, foot)]  # the controller's and the patient's start
+        theta = np.array([parameter_vector(lp) for lp in params])
+        derived = {"patients": patients, "q0": q0, "theta": theta, "l1": l1, "l2": l2,
+                   "s0": np.array([pr.s for pr in start])}  # fmt: skip
+        for name, v in derived.items():
+            if isinstance(v, np.ndarray):
+                v.setflags(write=False)
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "paths", BatchPaths(paths))
+        # build_loop's patient clock: one cycle per L / c where the model gives no cycle time.
+        cycle = np.array([pa.length for pa in paths]) / self.gains.free_speed
+        object.__setattr__(
+            self, "patient", BatchPatient(patients, paths, theta, l1, np.array([pr.phase for pr in start]), cycle)
+        )
+
+    def __len__(self) -> int:
+        return len(self.patients)
+
+    def __repr__(self) -> str:
+        return (
+            f"LegBatch(N={len(self)}, paths={len({id(p) for p in self.paths.paths})}, gains={self.gains.name!r}, "
+            f"torque_limit={self.safety.torque_limit}, rate_hz={self.rate_hz:g}, substeps={self.substeps})"
+        )
+
+    @property
+    def period(self) -> float:
+        """T [s]."""
+        return 1.0 / self.rate_hz
+
+    def select(self, legs: Sequence[int]) -> LegBatch:
+        """The batch of a subset of these legs (same gains, limits and path choice)."""
+        idx = [int(i) for i in legs]
+        return dataclasses.replace(self, patients=tuple(self.patients[i] for i in idx), q0=self.q0[idx])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BatchResult:
+    """Per-tick samples (every ``record_every``-th tick) and per-leg summaries of a batched run."""
+
+    t: np.ndarray
+    """Loop time of each recorded tick [s], shape (K,)."""
+    q: np.ndarray
+    """Joint angles the controller saw [rad], shape (K, N, 2)."""
+    tau: np.ndarray
+    """Torque sent to the plant [N·m], shape (K, N, 2)."""
+    d: np.ndarray
+    """Signed distance to the path [m], shape (K, N) (NaN on ticks without controller output)."""
+    a_hat: np.ndarray
+    """Estimate â after the tick's update, shape (K, N, 8)."""
+    rms_abs_d: np.ndarray
+    """RMS of d over the summary window [m], shape (N,)."""
+    peak_tau: np.ndarray
+    """max |τ_j| sent over the run [N·m], shape (N, 2)."""
+    faults_seen: np.ndarray
+    """OR of the supervisor's Fault bits over the run, shape (N,) int."""
+    latched: np.ndarray
+    """Fault bits latched at the end (the leg got zero torque from then), shape (N,) int."""
+    saturated_ticks: np.ndarray
+    """Ticks where a limit changed the torque (adaptation held), shape (N,) int."""
+    cycles: BatchCycles
+    """Per completed gait cycle (``metrics.CycleTracker``'s cycles and figures), arrays (N, C), NaN-padded."""
+
+    @property
+    def limit_hit(self) -> np.ndarray:
+        """True for legs where a safety limit engaged (torque, rate, range band) or a fault latched, shape (N,)."""
+        return (self.faults_seen & _LIMIT_BITS) != 0
+
+
+def run_batch(
+    batch: LegBatch,
+    duration: float,
+    record_every: int = 1,
+    window: float | None = None,
+    progress: Callable[[int], None] | None = None,
+    progress_every: int = 1000,
+) -> BatchResult:
+    """Run every leg of ``batch`` for ``duration`` [s] of loop time, tick by tick.
+
+    Args:
+        batch: The legs.
+        duration: Loop time [s] (``round(duration · rate)`` ticks, as ``ControlLoop.run_for``).
+        record_every: Keep the samples of every this-many ticks (1: all; 13 floats, 104 bytes, per leg and tick).
+        window: ``rms_abs_d`` covers the last ``window`` [s] (None: the whole run).
+        progress: Called with the ticks done since its last call, every ``progress_every`` ticks and at the end.
+        progress_every: Ticks between ``progress`` calls.
+
+    Returns:
+        The recorded samples and the per-leg summaries.
+    """
+    if not (isinstance(record_every, int) and record_every >= 1):
+        raise InvalidParameter(f"record_every must be an integer ≥ 1, got {record_every!r}")
+    if window is not None and not (window > 0.0):
+        raise InvalidParameter(f"window must be a time > 0 s (or None: the whole run), got {window!r}")
+    T, n = batch.period, len(batch)
+    ticks = round(duration * batch.rate_hz)
+    k_law = LawConstants.of(batch.gains)
+    lower, upper = k_law.lower, k_law.upper
+    limits = batch.safety
+    L = batch.paths.length
+    q, qd_true = batch.q0.copy(), np.zeros((n, 2))
+    s, a_hat = batch.s0.copy(), np.zeros((n, 8))
+    velocity = BatchVelocity(n, T, batch.velocity_cutoff_hz)
+    state = SupervisorState(armed=np.ones(n, bool), arm_time=np.full(n, -ARM_RAMP_S), last_tau=np.zeros((n, 2)))
+
+    n_rec = (ticks + record_every - 1) // record_every
+    rec_q, rec_tau = np.empty((n_rec, n, 2)), np.empty((n_rec, n, 2))
+    rec_d, rec_a = np.empty((n_rec, n)), np.empty((n_rec, n, 8))
+    window_from = 0 if window is None else max(0, ticks - round(window * batch.rate_hz))
+    sum_d2, count = np.zeros(n), np.zeros(n)
+    peak_tau, faults_seen, saturated_ticks = np.zeros((n, 2)), np.zeros(n, np.int64), np.zeros(n, np.int64)
+    s_unwrapped, s_prev = np.full(n, np.nan), np.zeros(n)
+    cycles = CycleAccumulator(n, L, batch.gains.tunnel_half_width, batch.theta)
+    tau_p = np.zeros((n, 2))  # the patient's torque over the last period (what the plant reports)
+
+    for k in range(ticks):
+        if progress is not None and k and k % progress_every == 0:
+            progress(progress_every)
+        t = k * T
+        q_meas = q  # ideal encoders
+        qd = velocity.update(q_meas)
+        ok = np.asarray(state.armed) & (np.asarray(state.latched) == 0)
+        ok &= np.isfinite(q_meas).all(axis=1) & np.isfinite(qd).all(axis=1)
+        # Legs the controller does not serve this tick get a harmless pose, so no NaN is computed.
+        q_law = np.where(ok[:, None], q_meas, batch.q0)
+        qd_law = np.where(ok[:, None], qd, 0.0)
+        # Every leg is served at tick 0 (armed, finite start pose): it starts from its global projection.
+        out = control_law_batch(q_law, qd_law, s, a_hat, batch.l1, batch.l2, batch.paths, k_law, k == 0,
+                                batch.max_phase_step)  # fmt: skip
+        tau_cmd = np.where(ok[:, None], out.tau, 0.0)
+        verdict = supervise(q_meas, qd, tau_cmd, t, t, state, limits, T)
+        state = verdict.state
+        adapt = ok & np.asarray(verdict.adapt_allowed)
+        stepped = a_hat + T * out.a_hat_dot
+        if lower is not None and upper is not None:
+            stepped = np.clip(stepped, lower, upper)
+        a_hat = np.where(adapt[:, None], stepped, a_hat)
+        s_new = out.projection.s
+        s = np.where(ok, s_new, s)
+        tau = np.asarray(verdict.tau)
+        d = np.where(ok, out.projection.d, np.nan)
+
+        step = np.mod(s_new - s_prev + 0.5 * L, L) - 0.5 * L
+        s_unwrapped = np.where(ok, np.where(np.isnan(s_unwrapped), s_new, s_unwrapped + step), s_unwrapped)
+        s_prev = np.where(ok, s_new, s_prev)
+        cycles.update(ok, t, T, s_unwrapped, d, tau, qd, tau_p, a_hat)
+
+        faults = np.asarray(verdict.faults)
+        faults_seen |= faults
+        saturated_ticks += np.asarray(verdict.saturated)
+        peak_tau = np.maximum(peak_tau, np.abs(tau))
+        if k >= window_from:
+            sum_d2 += np.where(ok, d * d, 0.0)
+            count += ok
+        if k % record_every == 0:
+            j = k // record_every
+            rec_q[j], rec_tau[j], rec_d[j], rec_a[j] = q_meas, tau, d, a_hat
+
+        # The plant: patient torque at the period's start (held), then RK4 substeps.
+        q, qd_true, tau_p = plant_period(batch.patient, batch.theta, batch.l1, t, q, qd_true, tau, T, batch.substeps)
+
+    if progress is not None and ticks:
+        progress(ticks - (ticks - 1) // progress_every * progress_every)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(sum_d2 / count)
+    return BatchResult(
+        t=np.arange(0, ticks, record_every) * T, q=rec_q, tau=rec_tau, d=rec_d, a_hat=rec_a, rms_abs_d=rms,
+        peak_tau=peak_tau, faults_seen=faults_seen, latched=np.asarray(state.latched).copy(),
+        saturated_ticks=saturated_ticks, cycles=cycles.result(),
+    )  # fmt: skip

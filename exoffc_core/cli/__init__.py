@@ -1,0 +1,1 @@
+"""The ``exoffc`` command line: simulate, presets, emulate, sweep (``serve`` is added by the dashboard, ``app``)."""

@@ -1,0 +1,261 @@
+"""``AdaptiveFFC``: the sampled-data controller, a thin stateful wrapper around ``adaptive.control_law``.
+
+Each ``step(q, q̇, dt)`` evaluates the control law at the current phase and estimate, applies
+the torque limit (reported, never silent: ``saturated``), then advances σ and â by one sample
+(explicit Euler for â, box projection by clipping). Adaptation is held while the torque is
+limited, while frozen, and in the non-adaptive modes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.control.law import MODES, ControlOutput, ControlSettings, Mode, control_law
+from exoffc_core.control.ramp import GainRamp, LevelRamp
+from exoffc_core.errors import InvalidParameter
+from exoffc_core.model.gait_path import GaitPath
+
+
+class AdaptiveFFC:
+    """Adaptive assist-as-needed force-field controller for the sampled loop.
+
+    Args:
+        path: Desired path (built for the patient's l1, l2).
+        l1: Thigh length [m]; checked against the path (None: take the path's).
+        l2: Shank length [m]; checked against the path (None: take the path's).
+        gains: Gain set (``FieldGains()``: the practical default).
+        mode: "adaptive" (the paper), "known" (â held at ``true_theta``: Banala et al.'s
+            non-adaptive field), "field_only" (no compensation) or "none" (zero torque).
+        a_hat0: Initial estimate â(0), shape (8,) (default zeros).
+        true_theta: The true a, required for mode "known" (simulation only).
+        exact_frame: Exact rotating-frame H_p (True) or the paper's Ω = 0 (False).
+        torque_limit: Per-joint limit |τ| ≤ limit [N·m] (None: no limit).
+        max_phase_step: Bound on the phase step per sample [m].
+    """
+
+    def __init__(
+        self,
+        path: GaitPath,
+        l1: float | None = None,
+        l2: float | None = None,
+        gains: FieldGains | None = None,
+        mode: Mode = "adaptive",
+        a_hat0: np.ndarray | None = None,
+        true_theta: np.ndarray | None = None,
+        exact_frame: bool = True,
+        torque_limit: float | None = None,
+        max_phase_step: float = 0.01,
+    ) -> None:
+        for name, given, built in (("l1", l1, path.l1), ("l2", l2, path.l2)):
+            if given is not None and abs(given - built) > 1e-9:
+                raise InvalidParameter(f"{name} = {given} m does not match the path, built for {name} = {built} m")
+        if mode not in MODES:
+            raise InvalidParameter(f"mode must be one of {MODES}, got {mode!r}")
+        if mode == "known" and true_theta is None:
+            raise InvalidParameter("mode 'known' needs true_theta (the true parameter vector a)")
+        if torque_limit is not None and not (math.isfinite(torque_limit) and torque_limit > 0):
+            raise InvalidParameter(f"torque_limit must be a finite positive torque [N·m], got {torque_limit!r}")
+        self.path = path
+        self.gains = gains if gains is not None else FieldGains()
+        self.mode: Mode = mode
+        self.exact_frame = exact_frame
+        self.torque_limit = torque_limit
+        self.max_phase_step = max_phase_step
+        self._true_theta = None if true_theta is None else np.array(true_theta, dtype=float)
+        self._a_hat0 = np.zeros(8) if a_hat0 is None else _vector8(a_hat0, "a_hat0")
+        self._a_hat = self._a_hat0.copy()
+        self._s: float | None = None
+        self._checked_rate: float | None = None
+        self.frozen = False
+        self._assistance = LevelRamp(1.0, 1.0)
+        self._compensation = LevelRamp(1.0, 1.0)
+        self._ramp: GainRamp | None = None
+        self.saturated = False
+        """True when the last torque was limited (adaptation held for that sample)."""
+        self.last: ControlOutput | None = None
+        """The last control-law output (τ before the limit in ``last.tau``); None after a rejected sample."""
+        self.rejected_samples = 0
+        """Samples refused for a non-finite state (zero torque was returned for each)."""
+
+    @property
+    def a_hat(self) -> np.ndarray:
+        """Current estimate â, shape (8,) (a copy)."""
+        return (self._true_theta if self.mode == "known" else self._a_hat).copy()
+
+    @property
+    def assistance(self) -> float:
+        """Overall assistance level in [0, 1] in force now: the fraction of the field F_total applied."""
+        return self._assistance.value
+
+    @assistance.setter
+    def assistance(self, level: float) -> None:
+        self._assistance = LevelRamp(level, level)
+
+    @property
+    def compensation_level(self) -> float:
+        """Level in [0, 1] in force now of the model compensation Y â."""
+        return self._compensation.value
+
+    @compensation_level.setter
+    def compensation_level(self, level: float) -> None:
+        self._compensation = LevelRamp(level, level)
+
+    @property
+    def assistance_target(self) -> float:
+        """The assistance level last set (``assistance`` gets there by a ramp)."""
+        return self._assistance.target
+
+    @property
+    def compensation_target(self) -> float:
+        """The compensation level last set."""
+        return self._compensation.target
+
+    @property
+    def effective_gains(self) -> FieldGains:
+        """The gain set the field uses now (``gains`` is the target while a ramp runs)."""
+        return self.gains if self._ramp is None else self._ramp.effective()
+
+    @property
+    def ramping(self) -> bool:
+        """True while gains or levels are still on their way to the values last set."""
+        return self._ramp is not None or self._assistance.ramping or self._compensation.ramping
+
+    def ramp_gains(self, gains: FieldGains, duration: float) -> None:
+        """Move to ``gains`` over ``duration`` [s] (``ramp.GainRamp``); raises if an n change is still ramping."""
+        ramp = GainRamp(self.gains, gains, duration) if self._ramp is None else self._ramp.retarget(gains)
+        self.gains = gains
+        self._ramp = None if duration <= 0.0 else ramp
+
+    def ramp_assistance(self, level: float, min_time: float) -> None:
+        """Move the overall assistance level to ``level`` in [0, 1], taking at least ``min_time`` [s]."""
+        if min_time <= 0.0:
+            self.assistance = level
+        else:
+            self._assistance.time = min_time
+            self._assistance.set(level)
+
+    def ramp_compensation(self, level: float, min_time: float) -> None:
+        """Move the compensation level to ``level`` in [0, 1], taking at least ``min_time`` [s]."""
+        if min_time <= 0.0:
+            self.compensation_level = level
+        else:
+            self._compensation.time = min_time
+            self._compensation.set(level)
+
+    @property
+    def s(self) -> float | None:
+        """Current phase σ [m] along the path (None before the first step)."""
+        return self._s
+
+    def set_mode(self, mode: Mode, true_theta: np.ndarray | None = None) -> None:
+        """Switch mode at the next step; "known" needs the true a (given now or at construction)."""
+        if mode not in MODES:
+            raise InvalidParameter(f"mode must be one of {MODES}, got {mode!r}")
+        if true_theta is not None:
+            self._true_theta = np.array(true_theta, dtype=float)
+        if mode == "known" and self._true_theta is None:
+            raise InvalidParameter("mode 'known' needs the true parameter vector a (simulation only)")
+        self.mode = mode
+
+    def reset_phase(self) -> None:
+        """Forget the phase: the next step projects globally (after the leg was moved)."""
+        self._s = None
+
+    def freeze(self) -> None:
+        """Hold â where it is."""
+        self.frozen = True
+
+    def unfreeze(self) -> None:
+        """Resume adaptation."""
+        self.frozen = False
+
+    def reset_adaptation(self, a_hat0: np.ndarray | None = None) -> None:
+        """Restart adaptation from ``a_hat0`` (default: the initial estimate)."""
+        self._a_hat = self._a_hat0.copy() if a_hat0 is None else _vector8(a_hat0, "a_hat0")
+
+    def step(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        dt: float,
+        output_scale: float = 1.0,
+        gate: Callable[[np.ndarray], tuple[np.ndarray, bool]] | None = None,
+    ) -> np.ndarray:
+        """Torque for this sample [N·m], shape (2,); then σ, â and any ramps advance by ``dt`` [s].
+
+        ``output_scale`` in [0, 1] scales the torque sent (the arming ramp); below 1, adaptation
+        holds, as it does while the torque is limited. A non-finite state gives zero torque and
+        leaves σ and â untouched.
+
+        ``gate``, if given, stands between the control law and the actuators (the control loop
+        passes the safety supervisor): it gets the law's torque and returns the torque to send and
+        whether adaptation may advance this sample; it replaces ``torque_limit`` and
+        ``output_scale``. Adaptation then follows the gate's verdict on this same sample.
+        """
+        if self._checked_rate != dt:
+            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+                raise InvalidParameter(f"dt must be a finite positive sample period [s], got {dt!r}")
+            check_sampled(self.gains, 1.0 / dt)
+            self._checked_rate = dt
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            # Fail closed and say so: no output for this sample, the caller sees ``last is None``.
+            self.saturated = False
+            self.last = None
+            self.rejected_samples += 1
+            return np.zeros(2)
+        # Ramps move first, so this sample uses (and its telemetry shows) the values it acted with.
+        self._assistance.advance(dt)
+        self._compensation.advance(dt)
+        ramp = self._ramp
+        if ramp is not None:
+            ramp.advance(dt)
+            if ramp.done:
+                ramp = self._ramp = None
+        blending = ramp is not None and ramp.blends_forces
+        settings = ControlSettings(
+            self.path,
+            self.effective_gains,
+            self.mode,
+            self.exact_frame,
+            field_scale=self.assistance,
+            compensation_scale=self.compensation_level,
+            adapt=not self.frozen and output_scale >= 1.0,
+            max_phase_step=self.max_phase_step,
+            blend_from=ramp.start if blending else None,  # type: ignore[union-attr]
+            blend=ramp.alpha if blending else 1.0,  # type: ignore[union-attr]
+        )
+        a_used = self._true_theta if self.mode == "known" else self._a_hat
+        out = control_law(q, qd, self._s, a_used, settings)
+        self.last = out
+        if gate is not None:
+            tau, adapt = gate(out.tau)
+            self.saturated = not adapt  # held: a limit engaged, the arming ramp, a fault
+        else:
+            tau = out.tau * output_scale if output_scale < 1.0 else out.tau
+            self.saturated = False
+            if self.torque_limit is not None and np.any(np.abs(tau) > self.torque_limit):
+                tau = np.clip(tau, -self.torque_limit, self.torque_limit)
+                self.saturated = True
+        if not self.saturated:
+            self._a_hat = self._clip_to_bounds(self._a_hat + dt * out.a_hat_dot)
+        self._s = out.projection.s
+        return tau
+
+    def _clip_to_bounds(self, a: np.ndarray) -> np.ndarray:
+        ad = self.gains.adaptation
+        if ad.lower_bound is None or ad.upper_bound is None:
+            return a
+        return np.clip(a, ad.lower_bound, ad.upper_bound)
+
+
+def _vector8(v: np.ndarray, name: str) -> np.ndarray:
+    arr = np.array(v, dtype=float).reshape(-1)
+    if arr.shape != (8,) or not np.all(np.isfinite(arr)):
+        raise InvalidParameter(f"{name} must be 8 finite numbers, got {v!r}")
+    return arr

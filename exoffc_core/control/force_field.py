@@ -1,0 +1,35 @@
+"""The tunnel force field F_total in the path frame O_p (paper Eq. 10–17; FORMULATION.md §Force field).
+
+All quantities SI; vectors in O_p are (tangential, normal) components.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from exoffc_core.control.gains import FieldGains
+
+
+def force_field(d: float, v_m: np.ndarray, gains: FieldGains) -> np.ndarray:
+    r"""Total field force F_total in O_p (Eq. 16–17).
+
+    F_total = [φ(d) (K_ft − K_dt v_t),  −K_n dⁿ − K_dn ḋ],  φ(d) = 1 if |d| ≤ D_t else 0, ḋ = v_n.
+
+    Args:
+        d: Signed distance n̂·(P − P_d) [m].
+        v_m: Foot velocity in O_p, (v_t, v_n) [m/s], shape (2,).
+        gains: Field gains.
+
+    Returns:
+        F_total [N], shape (2,): (F_t, F_n).
+    """
+    inside = abs(d) <= gains.tunnel_half_width
+    f_t = (gains.tangential_push - gains.tangential_damping * v_m[0]) if inside else 0.0
+    f_n = -gains.normal_stiffness * d**gains.normal_exponent - gains.normal_damping * v_m[1]
+    return np.array([f_t, f_n])
+
+
+def field_energy(d: float, gains: FieldGains) -> float:
+    """Potential of the normal pull, K_n d^(n+1)/(n+1) [J] (the second term of V, Eq. 21)."""
+    n = gains.normal_exponent
+    return gains.normal_stiffness * d ** (n + 1) / (n + 1)

@@ -1,0 +1,205 @@
+"""Gain sets: the force field's gains (Eq. 10–17) and the adaptation law's (Eq. 33), and where they may run.
+
+A gain set records the study it was made for. The paper's sets are very stiff
+(K_n = 1.56e10 N/m³) and run only in the continuous-time study; the sampled loop refuses any set
+that fails the discrete-time check ``check_sampled`` at its rate.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from exoffc_core.errors import GainSetNotAllowed
+
+NOMINAL_SCALE = (1.0, 0.3, 0.2, 2.0, 10.0, 3.0, 5.0, 45.0)
+"""a_nom: the order of magnitude of each entry of a for an adult leg (units of Eq. 27)."""
+
+Study = Literal["sampled", "continuous"]
+
+
+class AdaptationGains(BaseModel):
+    """Adaptation law â̇ = −P Yᵀ p (Eq. 33) with its practical guards."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    gain: tuple[tuple[float, ...], ...] = Field(description="P: adaptation gain, symmetric positive definite, 8×8")
+    lower_bound: tuple[float, ...] | None = Field(None, description="box on â: lower bounds (None: no box)")
+    upper_bound: tuple[float, ...] | None = Field(None, description="box on â: upper bounds (None: no box)")
+    dead_zone: float = Field(0.0, ge=0.0, le=1.0, description="no adaptation while |p| ≤ this [m/s]")
+    error_gate: float | None = Field(
+        None, gt=0.0, le=10.0, description="adaptation holds while |p| exceeds this [m/s] (None: never)"
+    )
+    freeze_below_assistance: float = Field(
+        0.2, ge=0.0, le=1.0, description="adaptation freezes while the assistance level is below this fraction"
+    )
+
+    @field_validator("gain", mode="before")
+    @classmethod
+    def _diagonal_shorthand(cls, v: object) -> object:
+        arr = np.asarray(v, dtype=float)
+        if arr.ndim == 1:
+            arr = np.diag(arr)
+        return tuple(tuple(float(x) for x in row) for row in arr)
+
+    @model_validator(mode="after")
+    def _check(self) -> AdaptationGains:
+        P = np.asarray(self.gain)
+        if P.shape != (8, 8):
+            raise ValueError(f"gain: P must be 8×8 (or a diagonal of 8), got shape {P.shape}")
+        if not np.allclose(P, P.T, rtol=1e-12, atol=0.0):
+            raise ValueError("gain: P must be symmetric")
+        if np.min(np.linalg.eigvalsh(P)) <= 0.0:
+            raise ValueError("gain: P must be positive definite")
+        if (self.lower_bound is None) != (self.upper_bound is None):
+            raise ValueError("lower_bound and upper_bound: give both or neither")
+        if self.lower_bound is not None and self.upper_bound is not None:
+            if len(self.lower_bound) != 8 or len(self.upper_bound) != 8:
+                raise ValueError("lower_bound, upper_bound: need 8 entries each")
+            if any(lo >= hi for lo, hi in zip(self.lower_bound, self.upper_bound)):
+                raise ValueError("lower_bound must be < upper_bound for every parameter")
+        return self
+
+    @property
+    def P(self) -> np.ndarray:
+        """P as an array, shape (8, 8)."""
+        return np.asarray(self.gain)
+
+    @property
+    def is_diagonal(self) -> bool:
+        P = self.P
+        return bool(np.all(P == np.diag(np.diag(P))))
+
+    @classmethod
+    def scaled(cls, inertial: float, gravity: float, box: float | None = None, **kw: float) -> AdaptationGains:
+        """P = diag(inertial·a_nom² for a1–a4, gravity·a_nom² for a5–a8); optional box |â_i| ≤ box·a_nom,i."""
+        nom = np.asarray(NOMINAL_SCALE)
+        diag = np.concatenate([inertial * nom[:4] ** 2, gravity * nom[4:] ** 2])
+        bounds = {} if box is None else {"lower_bound": tuple(-box * nom), "upper_bound": tuple(box * nom)}
+        return cls(gain=tuple(diag), **bounds, **kw)  # type: ignore[arg-type]
+
+
+def _default_adaptation() -> AdaptationGains:
+    return AdaptationGains.scaled(0.03, 10.0, box=3.0, dead_zone=0.005)
+
+
+def _paper_adaptation() -> AdaptationGains:
+    # The paper gives no P: 5·diag(a_nom²), held while |p| > 0.02 m/s (README, "Gain sets").
+    return AdaptationGains.scaled(5.0, 5.0, error_gate=0.02, freeze_below_assistance=0.0)
+
+
+class FieldGains(BaseModel):
+    """A gain set: the tunnel force field (Eq. 10–17) and the adaptation law. ``FieldGains()`` is the default set.
+
+    The default is the practical set for a 1 kHz sampled loop (README, "Gain sets"); the paper's
+    stiff sets are ``FieldGains.paper()`` (Fig. 6–11) and ``FieldGains.paper_fig5()``.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    name: str = Field("default", max_length=64, description="label of the set")
+    tunnel_half_width: float = Field(0.05, gt=0.0, le=0.5, description="D_t [m]: tangential push acts while |d| ≤ D_t")
+    tangential_push: float = Field(50.0, ge=0.0, le=1e4, description="K_ft [N]")
+    tangential_damping: float = Field(100.0, gt=0.0, le=1e5, description="K_dt [N·s/m]")
+    normal_damping: float = Field(200.0, ge=0.0, le=1e5, description="K_dn [N·s/m]")
+    normal_scale: float = Field(0.00025, gt=0.0, le=0.5, description="D_n [m]: |d| where the normal pull is 1 N")
+    normal_exponent: int = Field(1, ge=1, le=9, description="n (odd): normal pull −K_n dⁿ, K_n = 1/D_nⁿ")
+    curvature_cap: float = Field(
+        50.0, gt=0.0, le=1e6, description="|κ| used in the frame rotation Ω is capped here [1/m]"
+    )
+    adaptation: AdaptationGains = Field(default_factory=_default_adaptation)
+    study: Study = Field("sampled", description="where the set may run: 'sampled' loop or 'continuous' study only")
+
+    @field_validator("normal_exponent")
+    @classmethod
+    def _odd(cls, n: int) -> int:
+        if n % 2 != 1:
+            raise ValueError(f"normal_exponent n must be odd, got {n}")
+        return n
+
+    @property
+    def free_speed(self) -> float:
+        """c = K_ft / K_dt [m/s]: the tangential speed the field settles to (Eq. 18)."""
+        return self.tangential_push / self.tangential_damping
+
+    @property
+    def normal_stiffness(self) -> float:
+        """K_n = 1 / D_nⁿ [N/mⁿ]."""
+        return 1.0 / self.normal_scale**self.normal_exponent
+
+    def replace(self, **change: object) -> FieldGains:
+        """A validated copy with some fields changed."""
+        return FieldGains.model_validate({**self.model_dump(), **change})
+
+    @classmethod
+    def paper(cls) -> FieldGains:
+        """The paper's gains for Fig. 6–11 (continuous study only).
+
+        The paper gives no adaptation gain: P = 5·diag(a_nom²), with adaptation held while
+        |p| > 0.02 m/s (the initial snap onto the path, which otherwise throws â far off).
+        """
+        return cls(
+            name="paper",
+            tunnel_half_width=0.01,
+            tangential_push=90.0,
+            tangential_damping=2000.0,
+            normal_damping=17000.0,
+            normal_scale=0.0004,
+            normal_exponent=3,
+            adaptation=_paper_adaptation(),
+            study="continuous",
+        )
+
+    @classmethod
+    def paper_fig5(cls) -> FieldGains:
+        """The paper's gains for Fig. 5 (continuous study only)."""
+        return cls(
+            name="paper-fig5",
+            tunnel_half_width=0.005,
+            tangential_push=100.0,
+            tangential_damping=25.0,
+            normal_damping=50.0,
+            normal_scale=0.0025,
+            normal_exponent=3,
+            adaptation=_paper_adaptation(),
+            study="continuous",
+        )
+
+    @classmethod
+    def named(cls, name: str) -> FieldGains:
+        """A named set: ``default``, ``paper`` (= ``paper-fig6``) or ``paper-fig5``."""
+        sets = {"default": cls, "paper": cls.paper, "paper-fig6": cls.paper, "paper-fig5": cls.paper_fig5}
+        if name not in sets:
+            raise KeyError(f"unknown gain set {name!r}; known: {sorted(sets)}")
+        return sets[name]()
+
+
+def check_sampled(gains: FieldGains, rate_hz: float, m_min: float = 1.0, d_max: float | None = None) -> None:
+    """Refuse a gain set that is not safe in a sampled loop at ``rate_hz`` (raises ``GainSetNotAllowed``).
+
+    With T = 1/rate and the smallest effective task-space mass m_min [kg] (≈ 1 kg for an
+    adult leg), an explicit sampled loop needs K_dt·T/m_min ≤ 1 and K_dn·T/m_min ≤ 1 (damping
+    that does not overshoot within one sample) and n·K_n·d_max^(n−1)·T²/m_min ≤ 0.1 (the normal
+    stiffness well below the sampling limit), checked out to d_max = 2·D_t unless given.
+    """
+    if gains.study != "sampled":
+        raise GainSetNotAllowed(
+            f"gain set {gains.name!r} is for the {gains.study} study only; the sampled loop needs a set made for it"
+        )
+    T = 1.0 / rate_hz
+    d_max = 2.0 * gains.tunnel_half_width if d_max is None else d_max
+    n = gains.normal_exponent
+    checks = {
+        "K_dt·T/m_min ≤ 1": gains.tangential_damping * T / m_min,
+        "K_dn·T/m_min ≤ 1": gains.normal_damping * T / m_min,
+        "n·K_n·d_max^(n−1)·T²/m_min ≤ 0.1": n * gains.normal_stiffness * d_max ** (n - 1) * T**2 / m_min / 0.1,
+    }
+    for bound, ratio in checks.items():
+        if not math.isfinite(ratio) or ratio > 1.0:
+            raise GainSetNotAllowed(
+                f"gain set {gains.name!r} fails the discrete-time check {bound} at {rate_hz:g} Hz "
+                f"(ratio to the bound {ratio:.3g}); lower the gain or raise the rate"
+            )

@@ -1,0 +1,124 @@
+"""Ramps: a change of gains or of an assistance level reaches the leg over a set time, never as a step.
+
+A clinician's edit made while the leg walks must not jerk it. ``LevelRamp`` moves a level in
+[0, 1] linearly to its target; ``GainRamp`` moves a gain set:
+
+- when the exponent n stays the same, every continuous gain (D_t, K_ft, K_dt, K_dn, D_n, the
+  curvature cap) is interpolated linearly, so the field is that of one real gain set at each tick
+  (``effective``); a new target during a ramp starts a new ramp from the set in force now, so
+  the gains stay continuous however often they are edited;
+- when n changes, no gain set lies between the two, so the field *force* is blended:
+  F = (1 − α) F(old) + α F(new) (``blend``). Another change during such a ramp is refused (the
+  caller says why) rather than jump.
+
+The adaptation gains of the target apply at once: they change a rate, not a force.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from exoffc_core.control.gains import FieldGains
+from exoffc_core.errors import InvalidParameter
+
+CONTINUOUS_GAINS = (
+    "tunnel_half_width",
+    "tangential_push",
+    "tangential_damping",
+    "normal_damping",
+    "normal_scale",
+    "curvature_cap",
+)
+"""Gains interpolated linearly during a ramp (``FieldGains`` field names)."""
+
+
+def interpolate_gains(start: FieldGains, target: FieldGains, alpha: float) -> FieldGains:
+    """The gain set a fraction ``alpha`` in [0, 1] of the way from ``start`` to ``target`` (same n).
+
+    Every value lies between its two ends, so each bound ``FieldGains`` checks still holds; the
+    result carries the target's name, adaptation gains and study.
+    """
+    if start.normal_exponent != target.normal_exponent:
+        raise InvalidParameter("gain sets with different n cannot be interpolated: blend their forces")
+    a = min(max(alpha, 0.0), 1.0)
+    change = {k: (1.0 - a) * getattr(start, k) + a * getattr(target, k) for k in CONTINUOUS_GAINS}
+    return target.model_copy(update=change)
+
+
+@dataclasses.dataclass
+class LevelRamp:
+    """A level in [0, 1] moving linearly to ``target``; every change takes ``time`` [s], whatever its size."""
+
+    value: float
+    target: float
+    time: float = 1.0
+    """[s] each change takes (the ramp issue's "at least 1 s": a level spans at most 1, so no faster than 1 per s)."""
+    _rate: float = 0.0
+
+    def set(self, target: float) -> None:
+        """Aim at ``target`` from the value in force now."""
+        span = abs(target - self.value)
+        self.target = target
+        self._rate = span / self.time if span > 0 else 0.0
+
+    def advance(self, dt: float) -> float:
+        """Step by ``dt`` [s]; returns the new value."""
+        if self.value != self.target:
+            step = self._rate * dt
+            if abs(self.target - self.value) <= step:
+                self.value = self.target
+            else:
+                self.value += step if self.target > self.value else -step
+        return self.value
+
+    @property
+    def ramping(self) -> bool:
+        return self.value != self.target
+
+
+@dataclasses.dataclass
+class GainRamp:
+    """The move from one gain set to another over ``duration`` [s]."""
+
+    start: FieldGains
+    target: FieldGains
+    duration: float
+    elapsed: float = 0.0
+    _effective: tuple[float, FieldGains] | None = dataclasses.field(default=None, compare=False, repr=False)
+
+    @property
+    def alpha(self) -> float:
+        """Fraction of the way done, in [0, 1]."""
+        return 1.0 if self.duration <= 0.0 else min(1.0, self.elapsed / self.duration)
+
+    @property
+    def done(self) -> bool:
+        return self.alpha >= 1.0
+
+    @property
+    def blends_forces(self) -> bool:
+        """True when n changes, so the forces of the two sets are blended (no set lies between)."""
+        return self.start.normal_exponent != self.target.normal_exponent
+
+    def effective(self) -> FieldGains:
+        """The set in force now (for an n change: the target, whose force weight is ``alpha``).
+
+        Built once per step (the control law and the telemetry both ask for it every tick).
+        """
+        if self.blends_forces:
+            return self.target
+        if self._effective is None or self._effective[0] != self.elapsed:
+            self._effective = (self.elapsed, interpolate_gains(self.start, self.target, self.alpha))
+        return self._effective[1]
+
+    def advance(self, dt: float) -> None:
+        self.elapsed += dt
+
+    def retarget(self, target: FieldGains) -> GainRamp:
+        """A new ramp to ``target`` from the gains in force now (refused mid-way through an n change)."""
+        if self.blends_forces and not self.done:
+            raise InvalidParameter(
+                f"n is still ramping from {self.start.normal_exponent} to {self.target.normal_exponent} "
+                f"({(1 - self.alpha) * self.duration:.1f} s left): change the gains again after it"
+            )
+        return GainRamp(self.effective(), target, self.duration)

@@ -1,0 +1,328 @@
+"""The desired foot path and the projection of the foot onto it (paper §3, Fig. 4; FORMULATION.md §Task space).
+
+The path is a closed periodic cubic spline C(σ) in the path coordinate σ ∈ [0, L) [m], which is
+arc length up to the spline's interpolation error (|C'| = 1 ± 3e-4 on the regularized
+reference; the raw path's cusp makes it far from arc length there). Gait phase (fraction
+of the gait cycle, 0 = initial contact) is carried along as a function of σ.
+
+**Projection.** ``project`` is the global closest point: the nearest knots of the 1024-point
+table (one per stretch of the path), then Newton on ½|P − C(σ)|² from each. ``track`` is what a controller uses every sample: Newton started at the
+last σ, with the step per call bounded in metres (``max_step``). Where two stretches of the path
+come close (the raw path's forward tip, where late swing runs 0–3 mm from early stance) or
+inside a turn (past its centre of curvature), the global closest point jumps between
+stretches; ``track`` instead follows the local minimum that continues the last phase, so
+t̂ and d never flip. ``is_ambiguous`` marks those places: a point whose distance to a second
+stretch (another local minimum of the distance to the path) exceeds its distance to the
+closest point by less than ``AMBIGUITY_MARGIN``, or for which 1 − κ d < ``MIN_FOCUS`` (near or
+past the centre of curvature). Outside them ``track`` equals
+``project``; inside them it is continuous.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from exoffc_core.errors import InvalidParameter, PathError
+from exoffc_core.model import gait_data
+from exoffc_core.model.kinematics import inverse_kinematics
+from exoffc_core.model.path_geometry import Regularization, RegularizationReport, reference_curve, segments_cross
+
+AMBIGUITY_SEPARATION = 0.005
+"""[m] along the path: a local minimum of the distance farther than this from the closest point
+is another stretch (a smooth stretch has one minimum; the knots near it are within a few mm)."""
+AMBIGUITY_MARGIN = 0.005
+"""[m]: a second stretch this much farther than the closest point still makes the point ambiguous."""
+MIN_FOCUS = 0.05
+"""Lower bound of 1 − κ d used in the phase rate σ̇ = v_t / (1 − κ d) and in Newton's curvature term."""
+NEWTON_ITERATIONS = 6
+DEFAULT_REGULARIZATION = Regularization()
+"""Knee floor 10°, |κ| ≤ 50 1/m (README, "Regularization")."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class PathProjection:
+    """Closest point of the path to a foot position, and the path frame O_p there."""
+
+    point: np.ndarray
+    """P_d in frame 0 [m], shape (2,)."""
+    s: float
+    """Path coordinate σ of P_d [m] (arc length from gait phase 0), in [0, L)."""
+    phase: float
+    """Gait phase of P_d, fraction of the cycle in [0, 1)."""
+    t: np.ndarray
+    """Unit tangent t̂ (increasing phase) in frame 0, shape (2,)."""
+    n: np.ndarray
+    """Unit normal n̂ = t̂ turned clockwise, in frame 0, shape (2,)."""
+    d: float
+    """Signed distance n̂·(P − P_d) [m]; > 0 inside the loop."""
+    kappa: float
+    """Signed curvature at P_d [1/m] (dt̂/dσ = κ n̂)."""
+    speed: float
+    """|dC/dσ| at P_d (1 up to interpolation error): converts σ̇ to metres per second."""
+
+
+class GaitPath:
+    """A closed desired foot path in the hip frame.
+
+    Build with ``GaitPath.normative(...)`` or ``GaitPath.from_csv(...)``; the constructor takes
+    points already uniform in arc length.
+
+    Args:
+        points: Closed curve samples [m], shape (N, 2), uniform in arc length, no repeated end.
+        gait_phase: Gait phase of each sample, increasing in [0, 1), shape (N,).
+        l1: Thigh length the path was built for [m].
+        l2: Shank length the path was built for [m].
+        source: Provenance text.
+        report: What regularization did (None for a raw path).
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        gait_phase: np.ndarray,
+        l1: float,
+        l2: float,
+        source: str,
+        report: RegularizationReport | None = None,
+    ) -> None:
+        pts = np.asarray(points, dtype=float)
+        closed = np.vstack([pts, pts[:1]])
+        knots = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+        self.length = float(knots[-1])
+        """L: length of the loop [m]."""
+        self.l1, self.l2, self.source, self.report = float(l1), float(l2), source, report
+        spline = CubicSpline(knots, closed, bc_type="periodic")
+        self._knots = knots
+        self._h = self.length / len(pts)
+        # Plain Python floats per segment: evaluating one point is then ~1 µs (no numpy overhead).
+        coef = np.transpose(spline.c, (1, 2, 0)).reshape(len(pts), 8)  # (segment, [x c0..c3, y c0..c3])
+        self._coef_list = [tuple(map(float, row)) for row in coef]
+        self._knots_list = [float(k) for k in knots]
+        self._n_seg = len(pts)
+        phase_offset = np.append(np.asarray(gait_phase) - knots[:-1] / self.length, gait_phase[0])
+        self._phase = CubicSpline(knots, phase_offset, bc_type="periodic")
+        self._phase_list = [tuple(map(float, row)) for row in self._phase.c.T]
+        self._table = pts
+        self._table_s = knots[:-1]
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def normative(
+        cls,
+        l1: float = 0.494,
+        l2: float = 0.405,
+        speed_group: str = "Free",
+        thigh_convention: gait_data.ThighConvention = "thigh_vs_vertical",
+        regularization: Regularization | None = DEFAULT_REGULARIZATION,
+    ) -> GaitPath:
+        """Reference path from the shipped normative angles (Schwartz 2008) for a leg l1, l2 [m].
+
+        ``regularization=None`` gives the raw path (knee down to ≈4°, cusp at heel strike):
+        kept for comparison, not for control.
+        """
+        _check_lengths(l1, l2)
+        angles = gait_data.normative_angles(speed_group, thigh_convention)
+        return cls.from_angles(angles, l1, l2, regularization)
+
+    @classmethod
+    def from_csv(
+        cls,
+        path: str | Path,
+        l1: float = 0.494,
+        l2: float = 0.405,
+        regularization: Regularization | None = DEFAULT_REGULARIZATION,
+    ) -> GaitPath:
+        """Path from a user CSV of (cycle_pct, hip_flexion_deg, knee_flexion_deg) or of foot (x_m, y_m).
+
+        Angle files: hip flexion is taken as the thigh angle from the vertical. Point files:
+        the points are taken in gait order, the first at initial contact, and the loop is
+        regularized in the same way, with gait phase ∝ arc length.
+        """
+        _check_lengths(l1, l2)
+        kind, a, b = gait_data.read_user_csv(path)
+        what = f"path file {str(path)!r}"
+        if kind == "angles":
+            angles = gait_data.angles_from_user_csv(a, b, what)
+            if max(abs(angles.closure_gap[0]), abs(angles.closure_gap[1])) > math.radians(5.0):
+                raise PathError(f"{what}: not a closed loop: the 100 % row differs from the 0 % row by more than 5°")
+            if a[-1] < 100.0 and 100.0 - a[-1] > 3 * float(np.median(np.diff(a))):
+                raise PathError(f"{what}: not a closed loop: the samples stop at {a[-1]} % of the cycle")
+            return cls.from_angles(angles, l1, l2, regularization)
+        xy = a
+        steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+        if np.any(steps == 0.0):
+            raise PathError(f"{what}: two consecutive points coincide")
+        gap = float(np.linalg.norm(xy[-1] - xy[0]))
+        if gap == 0.0:
+            xy = xy[:-1]
+        elif gap > 3 * float(np.median(steps)):
+            raise PathError(f"{what}: not a closed loop: last point is {gap * 1000:.1f} mm from the first")
+        if np.any(np.linalg.norm(xy, axis=1) > l1 + l2):
+            raise PathError(f"{what}: some points are out of reach of a leg with l1 + l2 = {l1 + l2:.3f} m")
+        seg = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1)
+        phase = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / np.sum(seg)
+        q = inverse_kinematics(l1, l2, xy)
+        angles = gait_data.GaitAngles(phase, np.pi - q[:, 0], q[:, 1], (0.0, 0.0), what)
+        return cls.from_angles(angles, l1, l2, regularization)
+
+    @classmethod
+    def from_angles(
+        cls, angles: gait_data.GaitAngles, l1: float, l2: float, regularization: Regularization | None
+    ) -> GaitPath:
+        """Path of the foot for joint angles over one gait cycle, for a leg l1, l2 [m], regularized."""
+        pts, phase, report = reference_curve(angles, l1, l2, regularization)
+        if regularization is not None and segments_cross(pts):
+            raise PathError(f"{angles.source}: the regularized path crosses itself; it cannot serve as a reference")
+        label = angles.source + ("" if regularization is None else ", regularized")
+        return cls(pts, phase, l1, l2, label, report)
+
+    @property
+    def segment_count(self) -> int:
+        """Number of cubic segments of the periodic spline C(σ) (one per sample point)."""
+        return self._n_seg
+
+    @property
+    def segment_length(self) -> float:
+        """Nominal arc length of one segment, L / segment_count [m] (the first guess of a segment lookup)."""
+        return self._h
+
+    @property
+    def segment_coefficients(self) -> list[tuple[float, ...]]:
+        """Per segment, the 8 cubic coefficients (x c0..c3, y c0..c3) in the offset u = σ − knot [m]."""
+        return self._coef_list
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def _segment(self, s: float) -> tuple[int, float]:
+        """Spline segment index and offset into it for σ (wrapped)."""
+        s = s % self.length
+        i = min(int(s / self._h), self._n_seg - 1)
+        knots = self._knots_list
+        while i > 0 and s < knots[i]:
+            i -= 1
+        while i < self._n_seg - 1 and s >= knots[i + 1]:
+            i += 1
+        return i, s - knots[i]
+
+    def _eval(self, s: float) -> tuple[float, float, float, float, float, float]:
+        """C, C', C'' at σ (wrapped), as six floats."""
+        i, u = self._segment(s)
+        c = self._coef_list[i]
+        a0, a1, a2, a3, b0, b1, b2, b3 = c
+        x = ((a0 * u + a1) * u + a2) * u + a3
+        y = ((b0 * u + b1) * u + b2) * u + b3
+        dx = (3 * a0 * u + 2 * a1) * u + a2
+        dy = (3 * b0 * u + 2 * b1) * u + b2
+        return x, y, dx, dy, 6 * a0 * u + 2 * a1, 6 * b0 * u + 2 * b1
+
+    def point(self, s: float) -> np.ndarray:
+        """C(σ) [m], shape (2,)."""
+        x, y, *_ = self._eval(s)
+        return np.array([x, y])
+
+    def gait_phase(self, s: float) -> float:
+        """Gait phase at σ, in [0, 1)."""
+        i, u = self._segment(s)
+        c0, c1, c2, c3 = self._phase_list[i]
+        return (((c0 * u + c1) * u + c2) * u + c3 + (self._knots_list[i] + u) / self.length) % 1.0
+
+    def s_at_phase(self, phase: float) -> float:
+        """σ [m] of the path point at gait phase ``phase`` (inverse of ``gait_phase``)."""
+        target = phase % 1.0
+        ph = np.mod(self._phase(self._table_s) + self._table_s / self.length, 1.0)
+        k = int(np.argmin(np.abs(np.mod(ph - target + 0.5, 1.0) - 0.5)))
+        return float(self._table_s[k])
+
+    def sample(self, n: int = 512) -> np.ndarray:
+        """n points along the loop [m], shape (n, 2), for drawing."""
+        return np.array([self.point(s) for s in np.linspace(0.0, self.length, n, endpoint=False)])
+
+    def curvature(self, s: float) -> float:
+        """Signed curvature κ(σ) [1/m]."""
+        _, _, dx, dy, ddx, ddy = self._eval(s)
+        return -(dx * ddy - dy * ddx) / math.hypot(dx, dy) ** 3
+
+    # -- projection ---------------------------------------------------------------------------
+    def _newton(self, xy: np.ndarray, s0: float, max_step: float) -> PathProjection:
+        px, py = float(xy[0]), float(xy[1])
+        s = s0
+        for _ in range(NEWTON_ITERATIONS):
+            x, y, dx, dy, ddx, ddy = self._eval(s)
+            ex, ey = px - x, py - y
+            grad = ex * dx + ey * dy
+            sp2 = dx * dx + dy * dy
+            hess = max(sp2 - (ex * ddx + ey * ddy), MIN_FOCUS * sp2)
+            s_new = min(max(s + grad / hess, s0 - max_step), s0 + max_step)
+            done = abs(s_new - s) < 1e-12
+            s = s_new
+            if done:
+                break
+        return self._frame(px, py, s)
+
+    def _frame(self, px: float, py: float, s: float) -> PathProjection:
+        x, y, dx, dy, ddx, ddy = self._eval(s)
+        sp = math.hypot(dx, dy)
+        tx, ty = dx / sp, dy / sp
+        kappa = -(dx * ddy - dy * ddx) / sp**3
+        s_wrapped = s % self.length
+        return PathProjection(
+            point=np.array([x, y]),
+            s=s_wrapped,
+            phase=self.gait_phase(s_wrapped),
+            t=np.array([tx, ty]),
+            n=np.array([ty, -tx]),
+            d=ty * (px - x) - tx * (py - y),
+            kappa=kappa,
+            speed=sp,
+        )
+
+    def _basins(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Knots that are local minima of the distance to ``xy`` (one per stretch), and their distances."""
+        dist = np.sqrt(np.sum((self._table - xy) ** 2, axis=1))
+        is_min = (dist <= np.roll(dist, 1)) & (dist <= np.roll(dist, -1))
+        idx = np.flatnonzero(is_min)
+        return idx, dist[idx]
+
+    def project(self, xy: np.ndarray) -> PathProjection:
+        """Global closest point of the path to ``xy`` [m] (any distance from the path).
+
+        Newton is run from the nearest knot of every stretch within one knot spacing of the
+        nearest, so a stretch passing between two knots of another cannot hide the true minimum.
+        """
+        xy = np.asarray(xy, dtype=float)
+        idx, dist = self._basins(xy)
+        candidates = idx[dist <= np.min(dist) + self._h]
+        best = None
+        for k in candidates:
+            pr = self._newton(xy, float(self._table_s[k]), 1.5 * self._h)
+            gap = math.hypot(xy[0] - pr.point[0], xy[1] - pr.point[1])
+            if best is None or gap < best[0]:
+                best = (gap, pr)
+        assert best is not None
+        return best[1]
+
+    def track(self, xy: np.ndarray, s_prev: float, max_step: float = 0.01) -> PathProjection:
+        """Closest point continuing the phase ``s_prev`` [m]: Newton from it, |Δσ| ≤ ``max_step`` [m]."""
+        return self._newton(np.asarray(xy, dtype=float), float(s_prev), max_step)
+
+    def is_ambiguous(self, xy: np.ndarray) -> bool:
+        """True where the closest point is ill-defined (see the module docstring)."""
+        xy = np.asarray(xy, dtype=float)
+        pr = self.project(xy)
+        if 1.0 - pr.kappa * pr.d < MIN_FOCUS:
+            return True
+        idx, dist = self._basins(xy)
+        along = np.abs(self._table_s[idx] - pr.s)
+        along = np.minimum(along, self.length - along)
+        others = along > AMBIGUITY_SEPARATION
+        return bool(np.any(dist[others] < abs(pr.d) + AMBIGUITY_MARGIN))
+
+
+def _check_lengths(l1: float, l2: float) -> None:
+    for name, v in (("l1", l1), ("l2", l2)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.05 < v < 2.0):
+            raise InvalidParameter(f"{name} must be a finite length in (0.05, 2) m, got {v!r}")

@@ -1,0 +1,172 @@
+"""What each command does to the loop, applied at a tick boundary (one reason to change: the command set).
+
+``ControlLoop`` calls ``execute`` on its own thread at the start of a tick; raising refuses the
+command with the exception's message as the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from exoffc_core.control.gains import check_sampled
+from exoffc_core.errors import InvalidParameter
+from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.recording import Recorder
+from exoffc_core.safety.supervise import SafetyLimits
+
+if TYPE_CHECKING:
+    from exoffc_core.runtime.loop import ControlLoop
+
+
+def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
+    """Apply one command to the loop's state at a tick boundary (raises to refuse it, with the reason)."""
+    ctrl = loop.controller
+    if isinstance(cmd, C.SetGains):
+        check_sampled(cmd.gains, loop.rate_hz)
+        ctrl.ramp_gains(cmd.gains, loop.ramp_seconds)
+    elif isinstance(cmd, C.SetTunnelWidth):
+        gains = ctrl.gains.replace(tunnel_half_width=cmd.half_width)
+        check_sampled(gains, loop.rate_hz)
+        ctrl.ramp_gains(gains, loop.ramp_seconds)
+    elif isinstance(cmd, C.SetAssistance):
+        ctrl.ramp_assistance(cmd.level, loop.ramp_seconds)
+    elif isinstance(cmd, C.SetCompensation):
+        ctrl.ramp_compensation(cmd.level, loop.ramp_seconds)
+    elif isinstance(cmd, C.Stop):
+        loop.stop_latched = True
+        if loop.fault is None:
+            loop.fault = f"STOP pressed by {cmd.sender}"
+        loop.supervisor.request_stop()
+        loop.supervisor.disarm()
+    elif isinstance(cmd, C.Arm):
+        _arm(loop)
+    elif isinstance(cmd, C.Disarm):
+        loop.supervisor.disarm()
+    elif isinstance(cmd, C.SetSafetyLimits):
+        _set_safety_limits(loop, cmd.limits)
+    elif isinstance(cmd, C.Pause):
+        loop.paused = True
+    elif isinstance(cmd, C.Resume):
+        loop.paused = False
+    elif isinstance(cmd, C.ResetPose):
+        loop.plant.reset(np.asarray(cmd.q))
+        loop.velocity.reset(loop.plant.read().q)
+        ctrl.reset_phase()
+        loop._s_unwrapped = None
+        loop.cycles.reset(keep_completed=True)
+    elif isinstance(cmd, C.ResetAdaptation):
+        ctrl.reset_adaptation(None if cmd.a_hat is None else np.asarray(cmd.a_hat))
+    elif isinstance(cmd, C.FreezeAdaptation):
+        ctrl.freeze()
+    elif isinstance(cmd, C.UnfreezeAdaptation):
+        ctrl.unfreeze()
+    elif isinstance(cmd, C.SetMode):
+        ctrl.set_mode(cmd.mode, loop._true_theta)  # type: ignore[arg-type]
+    elif isinstance(cmd, C.Push):
+        loop.plant.push(cmd.force, cmd.direction, cmd.duration)  # type: ignore[attr-defined]
+    elif isinstance(cmd, C.SetPatient):
+        loop.plant.set_patient(cmd.patient, prepared)  # type: ignore[attr-defined]
+        loop._true_theta = loop.plant.theta  # type: ignore[attr-defined]
+        if ctrl.mode == "known":
+            ctrl.set_mode("known", loop._true_theta)
+    elif isinstance(cmd, C.SetSpeedFactor):
+        loop.speed_factor = cmd.factor
+    elif isinstance(cmd, C.ResetFault):
+        _reset_fault(loop)
+    elif isinstance(cmd, C.StartRecording):
+        if loop.recorder is not None and loop.recorder.running:
+            if isinstance(prepared, Recorder):
+                threading.Thread(target=prepared.stop).start()
+            raise InvalidParameter("a recording is already running; stop it first")
+        if not isinstance(prepared, Recorder):
+            raise InvalidParameter(f"could not open the recording: {prepared}")
+        loop.recorder = prepared
+    elif isinstance(cmd, C.StopRecording):
+        if loop.recorder is None:
+            raise InvalidParameter("no recording is running")
+        loop._log_event("StopRecording", cmd.sender, {"accepted": True})
+        rec, loop.recorder = loop.recorder, None
+        # Flushing the rest of the rows takes a while: never on the loop's own time.
+        threading.Thread(target=rec.stop, name="exoffc-recording-stop", daemon=False).start()
+    else:
+        raise InvalidParameter(f"unknown command {type(cmd).__name__}")
+
+
+def arm_block(loop: ControlLoop) -> str:
+    """Why ``Arm`` would be refused now ("" when it would be taken)."""
+    if loop.fault is not None:
+        return f"cannot arm while a fault holds ({loop.fault}): reset it first"
+    plant = loop.plant
+    if plant.is_simulated:
+        return ""
+    state = plant.read()  # takes in what has arrived: the freshest state there is
+    if loop.stale():
+        return "cannot arm: no valid state from the device within the watchdog time (is it on, is the link up?)"
+    if getattr(state, "device_stop", False):
+        return "cannot arm: the device's stop is active (release it, then Reset fault)"
+    if getattr(state, "device_fault", False):
+        return f"cannot arm: the device reports faults ({', '.join(plant.link_status()['fault_bits'])})"  # type: ignore[attr-defined]
+    if not getattr(plant, "calibrated", True):
+        return "cannot arm: the device's encoders are not referenced (STATUS_CALIBRATED low)"
+    lim = loop.supervisor.limits
+    q = np.asarray(state.q, dtype=float)
+    outside = [
+        f"{name} {math.degrees(q[j]):.1f}° not in [{math.degrees(lim.q_min[j]):.1f}, {math.degrees(lim.q_max[j]):.1f}]°"
+        for j, name in enumerate(("hip", "knee"))
+        if not lim.q_min[j] <= q[j] <= lim.q_max[j]
+    ]
+    if outside:
+        return f"cannot arm outside the safety range ({'; '.join(outside)}): move the leg inside it first"
+    mismatch = plant.check_limits(lim.q_min, lim.q_max, lim.torque_limit)  # type: ignore[attr-defined]
+    if mismatch:
+        return f"cannot arm: the safety limits exceed the device's: {mismatch}"
+    return ""
+
+
+def _arm(loop: ControlLoop) -> None:
+    """Arm (the torque ramps in over ``safety.ARM_RAMP_S``); raises ``InvalidParameter`` with the reason if refused."""
+    block = arm_block(loop)
+    if block:
+        raise InvalidParameter(block)
+    if not loop.supervisor.armed:
+        tr = loop.supervisor.arm(loop.safety_time())
+        if not tr.accepted:
+            raise InvalidParameter(tr.reason)
+    if not loop.plant.is_simulated:
+        loop.plant.enable = True  # type: ignore[attr-defined]
+
+
+def _reset_fault(loop: ControlLoop) -> None:
+    """Clear latched faults and STOP; stays disarmed (no automatic restart)."""
+    loop.fault = None
+    loop.stop_latched = False
+    loop.supervisor.reset()
+    if not loop.plant.is_simulated:
+        loop.plant.stop = False  # type: ignore[attr-defined]
+        loop.plant.enable = False  # type: ignore[attr-defined]
+        loop.plant.rebaseline()  # type: ignore[attr-defined]
+
+
+def _set_safety_limits(loop: ControlLoop, limits: SafetyLimits) -> None:
+    """New limits (lowering at once; raising needs disarmed; on hardware, inside the device's)."""
+    if not loop.plant.is_simulated:
+        mismatch = loop.plant.check_limits(limits.q_min, limits.q_max, limits.torque_limit)  # type: ignore[attr-defined]
+        if mismatch:
+            raise InvalidParameter(f"these limits exceed the device's: {mismatch}")
+    change = loop.supervisor.set_limits(limits)
+    if not change.accepted:
+        raise InvalidParameter(change.reason)
+
+
+def describe(cmd: C.Command) -> dict:
+    """A command's fields for the event log (JSON-friendly)."""
+    out = {}
+    for f in dataclasses.fields(cmd):
+        v = getattr(cmd, f.name)
+        out[f.name] = v.model_dump(mode="json") if hasattr(v, "model_dump") else v
+    return out

@@ -1,0 +1,515 @@
+"""Safety supervisor (issue #6): the one explicit step sensors → controller → ``supervise`` → actuators.
+
+``supervise`` is pure and vectorized over legs: q, q̇ and τ_cmd have shape (..., 2) (hip, knee),
+so one call serves one leg, shape (2,), or a batch, shape (N, 2), with no Python loop over N
+(issue #7: one supervisor for both loops). It returns the torque to send and the faults it
+found; it never clips silently and never raises in the loop. It fails closed: zero torque.
+
+Checks, in order (signs from ``conventions``: τ_j > 0 drives q_j up):
+
+1. non-finite q, q̇ or τ_cmd; watchdog (t − t_valid > max(3 T, 10 ms)); STOP, device stop,
+   device fault → zero torque, latched (checked armed or not);
+2. disarmed or any fault latched → zero torque;
+3. q outside [q_min, q_max] (protective stop) or |q̇| > velocity limit → zero torque, latched;
+4. within ``rom_margin`` of a joint limit, that joint's torque pushing further out is removed;
+5. |τ_j| clipped to the torque limit;
+6. arming ramp: τ scaled by min(1, (t − t_arm) / 0.5 s);
+7. rate limit |τ_j − τ_j,prev| ≤ rate_j · T; then the torque limit and the ROM band once more.
+
+Steps 4, 5 and 7 are reported (``TORQUE_LIMIT``, ``RATE_LIMIT``, ``ROM_NEAR``) and freeze
+adaptation (``saturated``); they do not latch. The ramp sits before the rate limit so that the
+limit compares the torque actually sent with the one sent before (scaling after it would drag
+the ramp below its own slope). Step 7's second pass keeps two promises whatever ``last_tau``
+was: a lowered torque limit applies at once, and no torque in the band ever pushes outward
+(the rate limiter alone would let an outward torque decay over several ticks). Zero torque for
+a fault skips the rate limit: stopping is immediate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from typing import Annotated, Any, NamedTuple
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
+
+from exoffc_core.errors import InvalidParameter
+
+ARM_RAMP_S = 0.5
+"""[s] arming ramps the torque in from zero over this time; adaptation is held until it ends."""
+WATCHDOG_PERIODS = 3
+WATCHDOG_MIN_S = 0.010
+"""The watchdog fires after no valid state frame for max(WATCHDOG_PERIODS · T, WATCHDOG_MIN_S) [s]."""
+JOINTS = ("hip", "knee")
+
+
+class Fault(enum.IntFlag):
+    """What the supervisor found in one tick (bits; a batch carries them as an int array)."""
+
+    NONE = 0
+    NONFINITE_STATE = enum.auto()
+    NONFINITE_COMMAND = enum.auto()
+    TORQUE_LIMIT = enum.auto()
+    RATE_LIMIT = enum.auto()
+    ROM_NEAR = enum.auto()
+    ROM_PAST = enum.auto()
+    VELOCITY = enum.auto()
+    WATCHDOG = enum.auto()
+    STOP = enum.auto()
+    DEVICE_STOP = enum.auto()
+    DEVICE_FAULT = enum.auto()
+
+
+LATCHING: frozenset[Fault] = frozenset(
+    {Fault.NONFINITE_STATE, Fault.NONFINITE_COMMAND, Fault.ROM_PAST, Fault.VELOCITY, Fault.WATCHDOG,
+     Fault.STOP, Fault.DEVICE_STOP, Fault.DEVICE_FAULT}
+)  # fmt: skip
+"""Faults that hold (zero torque, disarmed) until ``reset``, then ``arm``."""
+REPORTED: frozenset[Fault] = frozenset({Fault.TORQUE_LIMIT, Fault.RATE_LIMIT, Fault.ROM_NEAR})
+"""Limits engaged: reported and adaptation frozen, not latched."""
+
+
+def fault_names(faults: int) -> str:
+    """``"STOP|WATCHDOG"`` for a Fault value (``"NONE"`` for none)."""
+    return "|".join(m.name for m in Fault(int(faults)) if m.name) or "NONE"
+
+
+Positive = Annotated[float, Field(gt=0.0)]
+
+
+class _Arrays(NamedTuple):
+    tau: np.ndarray
+    rate: np.ndarray
+    q_min: np.ndarray
+    q_max: np.ndarray
+    band_lo: np.ndarray
+    band_hi: np.ndarray
+    velocity: np.ndarray
+
+
+class SafetyLimits(BaseModel):
+    """Per-joint safety limits, (hip, knee) pairs.
+
+    Built directly or with ``replace``, bad values raise ``InvalidParameter`` naming the field; nested in a
+    preset, pydantic's ``ValidationError`` as for the other models.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    torque_limit: tuple[Positive, Positive] = Field((100.0, 100.0), description="|τ_j| ≤ this [N·m]")
+    torque_rate_limit: tuple[Positive, Positive] = Field(
+        (10000.0, 4000.0), description="|τ_j − τ_j,prev| ≤ this · T [N·m/s]"
+    )
+    q_min: tuple[float, float] = Field(
+        (math.radians(100.0), 0.0), description="lower joint limits (q1, q2) [rad] (knee: full extension)"
+    )
+    q_max: tuple[float, float] = Field(
+        (math.radians(260.0), math.radians(110.0)), description="upper joint limits (q1, q2) [rad]"
+    )
+    rom_margin: Positive = Field(
+        math.radians(5.0), description="band inside each joint limit where outward torque is removed [rad]"
+    )
+    velocity_limit: tuple[Positive, Positive] = Field((6.0, 10.0), description="|q̇_j| ≤ this [rad/s]")
+    _arrays: _Arrays = PrivateAttr()
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise InvalidParameter(f"SafetyLimits: {_explain(exc)}") from None
+
+    @model_validator(mode="after")
+    def _check(self) -> SafetyLimits:
+        for j, name in enumerate(JOINTS):
+            lo, hi = self.q_min[j], self.q_max[j]
+            if not lo < hi:
+                raise ValueError(f"q_min[{name}] = {lo!r} rad must be < q_max[{name}] = {hi!r} rad")
+            if 2.0 * self.rom_margin >= hi - lo:
+                raise ValueError(
+                    f"rom_margin = {self.rom_margin!r} rad must be < half the {name} range "
+                    f"({(hi - lo) / 2:.4g} rad): the bands at both ends would overlap"
+                )
+        if self.q_min[1] < 0.0:
+            raise ValueError(f"q_min[knee] = {self.q_min[1]!r} rad must be ≥ 0 (q2 is knee flexion, no hyperextension)")
+        return self
+
+    def model_post_init(self, context: Any) -> None:
+        q_min, q_max, m = np.array(self.q_min), np.array(self.q_max), self.rom_margin
+        self._arrays = _Arrays(*(_frozen(x, float) for x in (
+            self.torque_limit, self.torque_rate_limit, q_min, q_max, q_min + m, q_max - m, self.velocity_limit)))  # fmt: skip
+
+    def __eq__(self, other: object) -> bool:
+        # The fields decide; the private arrays derive from them (pydantic would compare those too, and
+        # numpy arrays have no truth value).
+        if not isinstance(other, SafetyLimits):
+            return NotImplemented
+        return self.model_dump() == other.model_dump()
+
+    def __hash__(self) -> int:
+        return hash(tuple(self.model_dump().items()))
+
+    def replace(self, **change: Any) -> SafetyLimits:
+        """A validated copy with some fields changed."""
+        return SafetyLimits(**{**self.model_dump(), **change})
+
+    def watchdog_timeout(self, period: float) -> float:
+        """[s] max(3 T, 10 ms) for a loop period T [s]: longer without a valid state frame is a fault."""
+        return max(WATCHDOG_PERIODS * period, WATCHDOG_MIN_S)
+
+    def raised_fields(self, other: SafetyLimits) -> tuple[str, ...]:
+        """The fields where ``other`` is less strict than ``self`` (a larger limit, a wider range, a thinner band)."""
+
+        def up(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+            return any(y > x for x, y in zip(a, b))
+
+        raised = {
+            "torque_limit": up(self.torque_limit, other.torque_limit),
+            "torque_rate_limit": up(self.torque_rate_limit, other.torque_rate_limit),
+            "q_min": up(other.q_min, self.q_min),
+            "q_max": up(self.q_max, other.q_max),
+            "rom_margin": other.rom_margin < self.rom_margin,
+            "velocity_limit": up(self.velocity_limit, other.velocity_limit),
+        }
+        return tuple(k for k, v in raised.items() if v)
+
+    def raises_any(self, other: SafetyLimits) -> bool:
+        """True if any limit of ``other`` is less strict than ``self``'s (the change needs the system disarmed)."""
+        return bool(self.raised_fields(other))
+
+
+def _explain(exc: ValidationError) -> str:
+    parts = []
+    for e in exc.errors():
+        where = ".".join(str(x) for x in e["loc"])
+        parts.append(f"{where}: {e['msg']} (got {e['input']!r})" if where else e["msg"].removeprefix("Value error, "))
+    return "; ".join(parts)
+
+
+def _frozen(x: Any, dtype: type) -> np.ndarray:
+    a = np.array(x, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class SupervisorState:
+    """The supervisor's state between ticks. One leg: Python scalars and last_tau (2,); a batch: arrays (...)."""
+
+    armed: bool | np.ndarray = False
+    arm_time: float | np.ndarray = 0.0
+    """[s] time of the last ``arm`` (the ramp starts there)."""
+    latched: Fault | np.ndarray = Fault.NONE
+    """Latched faults (int array of Fault bits for a batch)."""
+    last_tau: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
+    """[N·m] torque sent last tick, shape (..., 2)."""
+    last_faults: Fault | np.ndarray = Fault.NONE
+    """Faults of the last tick (an event is logged when a fault rises)."""
+
+    def __post_init__(self) -> None:
+        last_tau = _frozen(self.last_tau, float)
+        if last_tau.ndim < 1 or last_tau.shape[-1] != 2 or not np.all(np.isfinite(last_tau)):
+            raise InvalidParameter(f"last_tau must be finite torques [N·m] of shape (..., 2), got {self.last_tau!r}")
+        try:
+            fields = [
+                np.broadcast_to(np.asarray(v, dtype=d), last_tau.shape[:-1])
+                for v, d in (
+                    (self.armed, bool),
+                    (self.arm_time, float),
+                    (self.latched, np.int64),
+                    (self.last_faults, np.int64),
+                )
+            ]
+        except (TypeError, ValueError) as exc:
+            raise InvalidParameter(f"SupervisorState fields must match last_tau's batch shape: {exc}") from None
+        if not np.all(np.isfinite(fields[1])):
+            raise InvalidParameter(f"arm_time must be a finite time [s], got {self.arm_time!r}")
+        _fill(self, *fields[:3], last_tau, fields[3])
+
+    @classmethod
+    def initial(cls, batch_shape: tuple[int, ...] = ()) -> SupervisorState:
+        """Disarmed, nothing latched, zero torque, for one leg (``()``) or a batch of that shape."""
+        return cls(last_tau=np.zeros((*batch_shape, 2)))
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class FaultEvent:
+    """The log record of a fault raised this tick."""
+
+    time: float
+    """[s] monotonic time of the tick."""
+    cause: Fault
+    joint: int | None
+    """0 hip, 1 knee, None for the whole leg."""
+    value: float
+    """The offending value (q [rad], q̇ [rad/s], τ [N·m], τ̇ [N·m/s], age [s]; 1.0 for a stop bit)."""
+    limit: float | None
+    quantity: str = ""
+    leg: tuple[int, ...] = ()
+    """Index into the batch (``()`` for one leg)."""
+
+    def __str__(self) -> str:
+        where = f"leg {self.leg} " if self.leg else ""
+        joint = "" if self.joint is None else f"{JOINTS[self.joint]} "
+        limit = "" if self.limit is None else f" (limit {self.limit:.6g})"
+        return f"t={self.time:.6f} s {where}{joint}{self.cause.name}: {self.quantity} = {self.value:.6g}{limit}"
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Verdict:
+    """What ``supervise`` decided for one tick (one leg: Python scalars; a batch: arrays of shape (...))."""
+
+    tau: np.ndarray
+    """[N·m] torque to send, shape (..., 2), read-only."""
+    faults: Fault | np.ndarray
+    """This tick's faults (int array of Fault bits for a batch)."""
+    latched: Fault | np.ndarray
+    saturated: bool | np.ndarray
+    """A limit changed the torque (TORQUE_LIMIT, RATE_LIMIT or ROM_NEAR): adaptation holds."""
+    adapt_allowed: bool | np.ndarray
+    """Armed, nothing latched, not saturated and the arming ramp complete."""
+    ramp: float | np.ndarray
+    """Arming ramp factor in [0, 1] applied this tick (0 when the torque is zero for a fault or disarm)."""
+    state: SupervisorState
+    events: tuple[FaultEvent, ...]
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Transition:
+    """The result of ``arm``: the new state, or the old one with the reason it was refused."""
+
+    state: SupervisorState
+    accepted: bool
+    reason: str = ""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class LimitsChange:
+    """The result of ``set_limits``: the limits in force and whether the change was taken."""
+
+    limits: SafetyLimits
+    accepted: bool
+    reason: str = ""
+
+
+def _fill(s: SupervisorState, armed: Any, arm_time: Any, latched: Any, last_tau: np.ndarray, faults: Any) -> None:
+    # One leg keeps Python scalars (and Fault), a batch read-only arrays of its shape.
+    if last_tau.ndim == 1:
+        values = (bool(armed), float(arm_time), _fault(latched), last_tau, _fault(faults))
+    else:
+        batch = last_tau.shape[:-1]
+        values = tuple(_frozen(np.broadcast_to(v, batch), d) for v, d in (
+            (armed, bool), (arm_time, float), (latched, np.int64))) + (last_tau, _frozen(faults, np.int64))  # fmt: skip
+    for name, v in zip(("armed", "arm_time", "latched", "last_tau", "last_faults"), values):
+        object.__setattr__(s, name, v)
+
+
+def _new_state(armed: Any, arm_time: Any, latched: Any, tau: np.ndarray, faults: Any) -> SupervisorState:
+    # supervise's parts are valid by construction: skip __post_init__'s checks on every tick.
+    s = object.__new__(SupervisorState)
+    _fill(s, armed, arm_time, latched, tau, faults)
+    return s
+
+
+_F = {f: int(f) for f in Fault}
+_FAULTS: dict[int, Fault] = {}
+
+
+def _fault(bits: Any) -> Fault:
+    # Fault(int) costs microseconds per call; a tick makes four.
+    bits = int(bits)
+    f = _FAULTS.get(bits)
+    if f is None:
+        f = _FAULTS[bits] = Fault(bits)
+    return f
+
+
+def _either(mask: np.ndarray) -> np.ndarray:
+    # mask.any(axis=-1) for the two joints, at a third of its cost on small arrays.
+    return mask[..., 0] | mask[..., 1]
+
+
+def supervise(
+    q: np.ndarray,
+    qd: np.ndarray,
+    tau_cmd: np.ndarray,
+    t: float | np.ndarray,
+    last_valid_state_t: float | np.ndarray,
+    state: SupervisorState,
+    limits: SafetyLimits,
+    period: float,
+    stop_requested: bool | np.ndarray = False,
+    device_stop: bool | np.ndarray = False,
+    device_fault: bool | np.ndarray = False,
+) -> Verdict:
+    """The torque to send this tick and the faults found (module docstring for the order of checks).
+
+    Args:
+        q: Joint angles (q1, q2) [rad], shape (..., 2).
+        qd: Joint rates [rad/s], shape (..., 2).
+        tau_cmd: Controller torque (τ1 hip, τ2 knee) [N·m], shape (..., 2).
+        t: Monotonic time of this tick [s], scalar or shape (...).
+        last_valid_state_t: Time of the last valid state frame [s], scalar or shape (...).
+        state: Supervisor state from the last tick (``SupervisorState.initial()`` at start).
+        limits: Safety limits in force.
+        period: Loop period T [s] (> 0; not checked here).
+        stop_requested: STOP from a dashboard client or the CLI.
+        device_stop: The device's own stop bit.
+        device_fault: The device reports a fault.
+
+    Returns:
+        The verdict, with the new state to pass to the next tick.
+    """
+    L = limits._arrays
+    q, qd, tau_cmd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float), np.asarray(tau_cmd, dtype=float)
+    t = np.asarray(t, dtype=float)
+    t_valid = np.asarray(last_valid_state_t, dtype=float)
+    last_tau = state.last_tau
+    latched_in = np.asarray(state.latched, dtype=np.int64)
+    last_faults = np.asarray(state.last_faults, dtype=np.int64)
+    timeout = limits.watchdog_timeout(period)
+
+    # 1. Faults that latch whatever the arming; NaN compares False, so every "ok" test fails closed.
+    bad_q = ~np.isfinite(q)
+    bad_qd = ~np.isfinite(qd)
+    bad_cmd = ~np.isfinite(tau_cmd)
+    clock_ok = np.isfinite(t) & np.isfinite(t_valid)
+    age = np.where(clock_ok, t, np.nan) - np.where(clock_ok, t_valid, 0.0)  # no inf − inf
+    first = (
+        _either(bad_q | bad_qd) * _F[Fault.NONFINITE_STATE]
+        | _either(bad_cmd) * _F[Fault.NONFINITE_COMMAND]
+        | ~(age <= timeout) * _F[Fault.WATCHDOG]
+        | np.asarray(stop_requested, dtype=bool) * _F[Fault.STOP]
+        | np.asarray(device_stop, dtype=bool) * _F[Fault.DEVICE_STOP]
+        | np.asarray(device_fault, dtype=bool) * _F[Fault.DEVICE_FAULT]
+    )
+    # 2. Disarmed or latched: zero.
+    armed = np.asarray(state.armed, dtype=bool) & ((latched_in | first) == 0)
+    # 3. Protective stops.
+    past_lo, past_hi = q < L.q_min, q > L.q_max
+    past_j = (past_lo | past_hi) & armed[..., None]
+    fast_j = (np.abs(qd) > L.velocity) & armed[..., None]
+    second = _either(past_j) * _F[Fault.ROM_PAST] | _either(fast_j) * _F[Fault.VELOCITY]
+    latched = latched_in | first | second
+    armed = armed & (second == 0)
+    active = armed[..., None]
+
+    # 4–7. Limits on the torque of active legs (other legs' values are discarded below).
+    in_lo, in_hi = q < L.band_lo, q > L.band_hi
+    out_cmd = (in_lo & (tau_cmd < 0.0)) | (in_hi & (tau_cmd > 0.0))
+    tau = np.where(out_cmd, 0.0, tau_cmd)
+    over = np.abs(tau) > L.tau
+    tau = np.minimum(np.maximum(tau, -L.tau), L.tau)
+    ramp = np.minimum(np.maximum((t - state.arm_time) / ARM_RAMP_S, 0.0), 1.0)
+    target = tau * ramp[..., None]
+    step = L.rate * period
+    tau = np.minimum(np.maximum(target, last_tau - step), last_tau + step)
+    over_after = np.abs(tau) > L.tau
+    rate_j = tau != target
+    tau = np.minimum(np.maximum(tau, -L.tau), L.tau)
+    out_after = (in_lo & (tau < 0.0)) | (in_hi & (tau > 0.0))
+    rate_j &= ~(over_after | out_after) & active  # reported only where the rate limit set the torque sent
+    tau = np.where(out_after | ~active, 0.0, tau)
+    tau.setflags(write=False)
+
+    near_j = (out_cmd | out_after) & active
+    torque_j = (over | over_after) & active
+    reported = (
+        _either(torque_j) * _F[Fault.TORQUE_LIMIT]
+        | _either(rate_j) * _F[Fault.RATE_LIMIT]
+        | _either(near_j) * _F[Fault.ROM_NEAR]
+    )
+    faults = first | second | reported
+    saturated = reported != 0
+    ramp = np.where(armed, ramp, 0.0)
+    adapt = armed & ~saturated & (ramp >= 1.0)
+
+    new = faults & ~(last_faults | latched_in)
+    events: tuple[FaultEvent, ...] = ()
+    if new.any():
+        per_joint = {
+            Fault.NONFINITE_STATE: (bad_q | bad_qd, np.where(bad_q, q, qd), None, "q or qd"),
+            Fault.NONFINITE_COMMAND: (bad_cmd, tau_cmd, None, "tau_cmd"),
+            Fault.ROM_PAST: (past_j, q, np.where(past_lo, L.q_min, L.q_max), "q [rad]"),
+            Fault.VELOCITY: (fast_j, qd, L.velocity, "qd [rad/s]"),
+            Fault.ROM_NEAR: (near_j, q, np.where(in_lo, L.q_min, L.q_max), "q [rad]"),
+            Fault.TORQUE_LIMIT: (torque_j, tau_cmd, L.tau, "tau_cmd [N·m]"),
+            Fault.RATE_LIMIT: (rate_j, (target - last_tau) / period, L.rate, "requested dtau/dt [N·m/s]"),
+        }
+        per_leg = {
+            Fault.WATCHDOG: (age, timeout, "t - last_valid_state_t [s]"),
+            Fault.STOP: (1.0, None, "stop_requested"),
+            Fault.DEVICE_STOP: (1.0, None, "device_stop"),
+            Fault.DEVICE_FAULT: (1.0, None, "device_fault"),
+        }
+        events = _events(new, t, per_joint, per_leg)
+
+    if tau.ndim == 1:
+        return Verdict(tau, _fault(faults), _fault(latched), bool(saturated), bool(adapt), float(ramp),
+                       _new_state(armed, state.arm_time, latched, tau, faults), events)  # fmt: skip
+    return Verdict(
+        tau, _frozen(faults, np.int64), _frozen(latched, np.int64), _frozen(saturated, bool), _frozen(adapt, bool),
+        _frozen(ramp, float), _new_state(armed, state.arm_time, latched, tau, faults), events,
+    )  # fmt: skip
+
+
+def _events(new: np.ndarray, t: np.ndarray, per_joint: dict, per_leg: dict) -> tuple[FaultEvent, ...]:
+    # Runs only on a tick where a fault rises: loops over the events, not over the legs.
+    out = []
+    batch = new.shape
+    for fault in Fault:
+        rising = (new & int(fault)) != 0
+        if fault == Fault.NONE or not np.any(rising):
+            continue
+        if fault in per_joint:
+            mask, value, limit, quantity = per_joint[fault]
+            hits = np.broadcast_to(mask & rising[..., None], (*batch, 2))
+            value = np.broadcast_to(value, hits.shape)
+            limit = None if limit is None else np.broadcast_to(limit, hits.shape)
+            for idx in zip(*np.nonzero(hits)):
+                lim = None if limit is None else float(limit[idx])
+                out.append(FaultEvent(float(np.broadcast_to(t, batch)[idx[:-1]]), fault, int(idx[-1]),
+                                      float(value[idx]), lim, quantity, tuple(int(i) for i in idx[:-1])))  # fmt: skip
+        else:
+            value, limit, quantity = per_leg[fault]
+            value = np.broadcast_to(value, batch)
+            for idx in zip(*np.nonzero(rising)) if batch else [()]:
+                out.append(FaultEvent(float(np.broadcast_to(t, batch)[idx]), fault, None, float(value[idx]), limit,
+                                      quantity, tuple(int(i) for i in idx)))  # fmt: skip
+    return tuple(out)
+
+
+def arm(state: SupervisorState, t: float) -> Transition:
+    """Arm at time ``t`` [s]: torque ramps in over ARM_RAMP_S. Refused while any fault is latched (all legs or none).
+
+    Legs already armed keep their ramp (arming again must not drop the torque to zero).
+    """
+    latched = np.asarray(state.latched)
+    if np.any(latched != 0):
+        names = sorted({fault_names(v) for v in np.ravel(latched) if v})
+        return Transition(state, False, f"cannot arm while a fault holds ({', '.join(names)}): reset it first")
+    if not math.isfinite(t):
+        return Transition(state, False, f"cannot arm at a non-finite time t = {t!r} s")
+    armed = np.asarray(state.armed)
+    arm_time = np.where(armed, state.arm_time, t)
+    return Transition(dataclasses.replace(state, armed=np.ones_like(armed), arm_time=arm_time), True)
+
+
+def disarm(state: SupervisorState) -> SupervisorState:
+    """Disarm: zero torque from the next tick (no fault; ``arm`` brings it back with the ramp)."""
+    return dataclasses.replace(state, armed=np.zeros_like(np.asarray(state.armed)))
+
+
+def reset(state: SupervisorState) -> SupervisorState:
+    """Clear every latched fault (an operator's act). Stays disarmed: torque comes back only with ``arm``."""
+    none = np.zeros_like(np.asarray(state.latched))
+    return dataclasses.replace(state, armed=np.zeros_like(np.asarray(state.armed)), latched=none, last_faults=none)
+
+
+def set_limits(state: SupervisorState, old: SafetyLimits, new: SafetyLimits) -> LimitsChange:
+    """Change the limits: a change that raises any of them needs every leg disarmed; lowering applies at once."""
+    raised = old.raised_fields(new)
+    if raised and np.any(state.armed):
+        return LimitsChange(old, False, f"raising {', '.join(raised)} needs the system disarmed: disarm, change, arm")
+    return LimitsChange(new, True)

@@ -1,0 +1,137 @@
+"""``LoopSupervisor``: the safety supervisor of one running leg, the state around the pure ``safety.supervise``.
+
+The control loop holds one and calls ``check`` exactly once per tick, between the controller
+and the actuators, whatever the loop is doing (running, paused, disarmed, faulted): the
+watchdog, non-finite readings and the device's stop and fault bits are watched all the time.
+Operators' acts (STOP, arm, disarm, reset, new limits) change the state here, at a tick
+boundary; ``safety.supervise`` decides what each tick may send. Every fault it raises goes
+to the non-blocking ``FaultLog``; the first latching one since the last reset is the ``cause``
+the dashboard shows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from exoffc_core.safety.fault_log import FaultLog
+from exoffc_core.safety.supervise import (
+    ARM_RAMP_S,
+    LATCHING,
+    Fault,
+    LimitsChange,
+    SafetyLimits,
+    SupervisorState,
+    Transition,
+    Verdict,
+    arm,
+    disarm,
+    fault_names,
+    reset,
+    set_limits,
+    supervise,
+)
+
+
+class LoopSupervisor:
+    """The supervisor state of one leg between ticks.
+
+    Args:
+        limits: Safety limits in force at the start.
+        period: Loop period T [s].
+        armed_at: Start armed, as if armed at this time [s] (None: start disarmed). The
+            simulated leg starts armed with the ramp already done; hardware starts disarmed.
+    """
+
+    def __init__(self, limits: SafetyLimits, period: float, armed_at: float | None = None) -> None:
+        self.limits = limits
+        self.period = period
+        self.state = (
+            SupervisorState.initial()
+            if armed_at is None
+            else SupervisorState(armed=True, arm_time=armed_at, last_tau=np.zeros(2))
+        )
+        self.log = FaultLog()
+        self.cause: str | None = None
+        """The first latching fault since the last reset, as text (None: none)."""
+        self.last: Verdict | None = None
+        self._stop_request = False
+
+    # -- each tick --------------------------------------------------------------------------------
+    def check(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        tau_cmd: np.ndarray,
+        t: float,
+        last_valid_state_t: float,
+        device_stop: bool = False,
+        device_fault: bool = False,
+    ) -> Verdict:
+        """This tick's verdict (``safety.supervise``): the torque to send, the faults, the new state."""
+        v = supervise(
+            q, qd, tau_cmd, t, last_valid_state_t, self.state, self.limits, self.period,
+            stop_requested=self._stop_request, device_stop=device_stop, device_fault=device_fault,
+        )  # fmt: skip
+        self._stop_request = False
+        self.state, self.last = v.state, v
+        if v.events:
+            self.log.record(v.events)
+            if self.cause is None:
+                first = next((e for e in v.events if e.cause in LATCHING), None)
+                if first is not None:
+                    self.cause = str(first)
+        return v
+
+    # -- operators' acts (at a tick boundary) ------------------------------------------------------
+    def request_stop(self) -> None:
+        """STOP: the next ``check`` latches it (zero torque in that very tick)."""
+        self._stop_request = True
+
+    def arm(self, t: float) -> Transition:
+        tr = arm(self.state, t)
+        if tr.accepted:
+            self.state = tr.state
+        return tr
+
+    def disarm(self) -> None:
+        self.state = disarm(self.state)
+
+    def reset(self) -> None:
+        """Clear every latched fault; stays disarmed."""
+        self.state = reset(self.state)
+        self.cause = None
+
+    def set_limits(self, new: SafetyLimits) -> LimitsChange:
+        change = set_limits(self.state, self.limits, new)
+        self.limits = change.limits
+        return change
+
+    # -- reading -------------------------------------------------------------------------------
+    @property
+    def armed(self) -> bool:
+        """Armed and nothing latched: torque may reach the actuators."""
+        return bool(self.state.armed) and int(self.state.latched) == 0
+
+    @property
+    def latched(self) -> Fault:
+        return Fault(int(self.state.latched))
+
+    @property
+    def ramp(self) -> float:
+        """The arming ramp factor of the last tick, in [0, 1] (0 when no torque was allowed)."""
+        return 0.0 if self.last is None else float(self.last.ramp)
+
+    def status(self) -> dict:
+        """JSON-friendly: latched and current faults, the limits in force."""
+        faults_now = 0 if self.last is None else int(self.last.faults)
+        return {
+            "latched": fault_names(int(self.state.latched)),
+            "faults_now": fault_names(faults_now),
+            "cause": self.cause,
+            "arm_ramp_s": ARM_RAMP_S,
+            "limits": self.limits.model_dump(mode="json"),
+            "watchdog_s": self.limits.watchdog_timeout(self.period),
+            "events_recorded": self.log.recorded,
+            "event_counts": dict(self.log.counts),
+            "log_write_errors": self.log.write_errors,
+        }

@@ -1,0 +1,209 @@
+"""Closed-loop simulation of the leg under the controller, two kinds (README §Simulation).
+
+- ``simulate_continuous``: plant, control law and adaptation as one ODE in the state
+  (q, q̇, σ, â), integrated by a stiff-capable scipy solver (LSODA by default): the study the
+  paper's very stiff gains need. The phase σ is a state: σ̇ = (the law's σ̇) + k_σ·(σ_proj − σ),
+  where σ_proj is the projection continued from σ, so the right-hand side depends on the state only.
+- ``simulate_sampled``: the controller runs at ``rate_hz`` with zero-order-hold torque; the plant
+  is integrated between samples by classical RK4 with ``substeps`` steps per sample: what
+  hardware sees.
+
+Both accept ``patient_torque(t, q, q̇) -> τ_patient`` [N·m], added to the controller's torque.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.gains import FieldGains
+from exoffc_core.control.law import ControlSettings, Mode, control_law, project_rate_to_bounds
+from exoffc_core.errors import InvalidParameter, SimulationFailed
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.leg_model import LegModel, forward_dynamics
+from exoffc_core.sim.results import SimulationResult
+
+PatientTorque = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+PHASE_PULL = 200.0
+"""k_σ [1/s]: how fast the phase state σ follows the projection in the continuous study."""
+
+
+def _check_lengths(leg: LegModel, path: GaitPath) -> None:
+    for name, a, b in (("l1", leg.l1, path.l1), ("l2", leg.l2, path.l2)):
+        if abs(a - b) > 1e-9:
+            raise InvalidParameter(f"the leg's {name} = {a} m does not match the path's {name} = {b} m")
+
+
+def _wrap(x: float, period: float) -> float:
+    return (x + 0.5 * period) % period - 0.5 * period
+
+
+def simulate_continuous(
+    leg: LegModel,
+    path: GaitPath,
+    gains: FieldGains,
+    q0: np.ndarray,
+    duration: float,
+    qd0: np.ndarray | None = None,
+    mode: Mode = "adaptive",
+    a_hat0: np.ndarray | None = None,
+    exact_frame: bool = True,
+    patient_torque: PatientTorque | None = None,
+    method: str = "LSODA",
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    output_rate_hz: float = 500.0,
+) -> SimulationResult:
+    """Continuous-time closed loop (any gain set). Returns samples at ``output_rate_hz``."""
+    _check_lengths(leg, path)
+    theta = leg.theta
+    a0 = np.zeros(8) if a_hat0 is None else np.asarray(a_hat0, dtype=float)
+    if mode == "known":
+        a0 = theta.copy()
+    settings = ControlSettings(path, gains, mode, exact_frame, max_phase_step=0.05)
+    q0 = np.asarray(q0, dtype=float)
+    qd0 = np.zeros(2) if qd0 is None else np.asarray(qd0, dtype=float)
+    s0 = path.project(leg.foot(q0)).s
+
+    def evaluate(t: float, y: np.ndarray):
+        q, qd, s, a_hat = y[0:2], y[2:4], y[4], y[5:13]
+        out = control_law(q, qd, s % path.length, a_hat, settings)
+        tau_p = np.zeros(2) if patient_torque is None else np.asarray(patient_torque(t, q, qd))
+        return out, tau_p
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        out, tau_p = evaluate(t, y)
+        qdd = forward_dynamics(theta, leg.l1, y[0:2], y[2:4], out.tau + tau_p)
+        s_dot = out.s_dot + PHASE_PULL * _wrap(out.projection.s - y[4] % path.length, path.length)
+        a_dot = project_rate_to_bounds(y[5:13], out.a_hat_dot, gains)
+        return np.concatenate([y[2:4], qdd, [s_dot], a_dot])
+
+    y0 = np.concatenate([q0, qd0, [s0], a0])
+    t_eval = np.arange(0.0, duration + 1e-12, 1.0 / output_rate_hz)
+    sol = solve_ivp(rhs, (0.0, duration), y0, method=method, t_eval=t_eval, rtol=rtol, atol=atol)
+    if not sol.success:
+        raise SimulationFailed(f"continuous simulation failed at t = {sol.t[-1]:.4f} s: {sol.message}")
+    rows = [evaluate(t, y) for t, y in zip(sol.t, sol.y.T)]
+    outs = [r[0] for r in rows]
+    tau = np.array([o.tau for o in outs])
+    return SimulationResult(
+        t=sol.t,
+        q=sol.y[0:2].T.copy(),
+        qd=sol.y[2:4].T.copy(),
+        foot=np.array([o.foot for o in outs]),
+        d=np.array([o.projection.d for o in outs]),
+        s=sol.y[4].copy(),
+        v_t=np.array([o.v_m[0] for o in outs]),
+        F_total=np.array([o.F_total for o in outs]),
+        tau=tau,
+        tau_cmd=tau,
+        a_hat=sol.y[5:13].T.copy(),
+        path_length=path.length,
+    )
+
+
+def joint_acceleration(a, l1, q1, q2, w1, w2, t1, t2, xp=math):
+    """q̈ of the plant (``leg_model.forward_dynamics`` in closed form: the sampled loop's hot path).
+
+    Scalars with ``xp=math`` (the single leg: math's sin and cos are the fast ones on floats);
+    arrays of N legs with ``xp=numpy`` (``batch_plant``): one formula for both loops.
+    """
+    c2, s2 = xp.cos(q2), xp.sin(q2)
+    k = l1 * (a[0] * c2 + a[1] * s2)
+    h = l1 * (a[1] * c2 - a[0] * s2)
+    s12, c12 = xp.sin(q1 + q2), xp.cos(q1 + q2)
+    g2 = -(a[4] * s12 - a[5] * c12)
+    g1 = g2 - (a[7] * xp.sin(q1) - a[6] * xp.cos(q1))
+    r1 = t1 - h * w2 * w1 - h * (w1 + w2) * w2 - g1
+    r2 = t2 + h * w1 * w1 - g2
+    m11, m12, m22 = a[3] + 2.0 * k, a[2] + k, a[2]
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+def rk4_step(
+    leg: LegModel,
+    q: np.ndarray,
+    qd: np.ndarray,
+    tau: np.ndarray,
+    h: float,
+    extra: PatientTorque | None = None,
+    t: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One classical Runge–Kutta step of the plant over h [s] from time t [s].
+
+    τ [N·m] is held constant (zero-order hold); ``extra(t, q, q̇)`` [N·m], if given, is a
+    state-dependent torque (the patient's) evaluated at every stage.
+    """
+    a, l1 = tuple(float(x) for x in leg.theta), leg.l1
+    t1, t2 = float(tau[0]), float(tau[1])
+    x = (float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
+
+    def f(y: tuple[float, ...], ty: float) -> tuple[float, float, float, float]:
+        if extra is None:
+            return (y[2], y[3], *joint_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2))
+        e = extra(ty, np.array(y[:2]), np.array(y[2:]))
+        return (y[2], y[3], *joint_acceleration(a, l1, y[0], y[1], y[2], y[3], t1 + float(e[0]), t2 + float(e[1])))
+
+    k1 = f(x, t)
+    k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)), t + 0.5 * h)
+    k3 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2)), t + 0.5 * h)
+    k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3)), t + h)
+    y = [xi + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4) for xi, a1, a2, a3, a4 in zip(x, k1, k2, k3, k4)]
+    return np.array(y[:2]), np.array(y[2:])
+
+
+def simulate_sampled(
+    leg: LegModel,
+    path: GaitPath,
+    gains: FieldGains,
+    q0: np.ndarray,
+    duration: float,
+    qd0: np.ndarray | None = None,
+    mode: Mode = "adaptive",
+    a_hat0: np.ndarray | None = None,
+    exact_frame: bool = True,
+    patient_torque: PatientTorque | None = None,
+    rate_hz: float = 1000.0,
+    substeps: int = 4,
+    torque_limit: float | None = 100.0,
+) -> SimulationResult:
+    """Sampled-data closed loop at ``rate_hz`` with zero-order-hold torque (sampled gain sets only)."""
+    if not (np.isfinite(rate_hz) and rate_hz > 0) or substeps < 1:
+        raise InvalidParameter(f"rate_hz must be > 0 and substeps ≥ 1, got {rate_hz!r}, {substeps!r}")
+    ctrl = AdaptiveFFC(
+        path, l1=leg.l1, l2=leg.l2, gains=gains, mode=mode, a_hat0=a_hat0, true_theta=leg.theta,
+        exact_frame=exact_frame, torque_limit=torque_limit,
+    )  # fmt: skip
+    T = 1.0 / rate_hz
+    n = round(duration * rate_hz) + 1
+    q = np.asarray(q0, dtype=float).copy()
+    qd = np.zeros(2) if qd0 is None else np.asarray(qd0, dtype=float).copy()
+    rec = {
+        k: np.zeros((n, w)) for k, w in (("q", 2), ("qd", 2), ("foot", 2), ("F", 2), ("tau", 2), ("cmd", 2), ("a", 8))
+    }
+    d, s_unwrapped, v_t = np.zeros(n), np.zeros(n), np.zeros(n)
+    s_acc = s_prev = 0.0
+    for k in range(n):
+        t = k * T
+        a_before = ctrl.a_hat
+        tau = ctrl.step(q, qd, T)
+        out = ctrl.last
+        assert out is not None
+        s_now = out.projection.s
+        s_acc = s_now if k == 0 else s_acc + _wrap(s_now - s_prev, path.length)
+        s_prev = s_now
+        rec["q"][k], rec["qd"][k], rec["foot"][k] = q, qd, out.foot
+        rec["F"][k], rec["tau"][k], rec["cmd"][k], rec["a"][k] = out.F_total, tau, out.tau, a_before
+        d[k], s_unwrapped[k], v_t[k] = out.projection.d, s_acc, out.v_m[0]
+        h = T / substeps
+        for j in range(substeps):
+            q, qd = rk4_step(leg, q, qd, tau, h, patient_torque, t + j * h)
+    return SimulationResult(
+        t=np.arange(n) * T, q=rec["q"], qd=rec["qd"], foot=rec["foot"], d=d, s=s_unwrapped, v_t=v_t,
+        F_total=rec["F"], tau=rec["tau"], tau_cmd=rec["cmd"], a_hat=rec["a"], path_length=path.length,
+    )  # fmt: skip

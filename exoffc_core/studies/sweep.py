@@ -1,0 +1,199 @@
+"""A population study: every patient of a ``PopulationSpec`` under every gain set of a grid (issue 7, item 3).
+
+``SweepSpec`` is the whole study (population, gain sets, duration, limits); it is plain data, so
+the same study runs on the local cores or on a Dask cluster (``sweep_runner``) and gives the
+same rows. The work is cut into ``Chunk`` s of up to ``chunk_size`` patients under one gain set;
+``run_chunk`` runs one through the batched loop (``batch_loop.run_batch``) and returns its rows.
+
+Per (patient, gain set) a row: the patient's columns (``VirtualPatient.row``), the gain set, and
+
+* ``rms_abs_d_mm``: RMS |d| over the last ``window`` seconds (after convergence) [mm];
+* ``settle_time_s``: start time of the first gait cycle from which every completed cycle has RMS
+  |d| ≤ the settle threshold: (1 + ``settle_tolerance``) × this run's converged RMS |d| (default
+  20 % above it), or ``settle_threshold`` [m] if given; NaN if the last cycle is above it or a
+  fault latched;
+* ``in_tunnel_pct``: share of the window's cycles' ticks with |d| ≤ D_t [%];
+* ``peak_tau_hip_Nm``, ``peak_tau_knee_Nm``: max |τ| sent over the run;
+* ``assistance_ratio``: the robot's share of the positive joint work over the window's cycles;
+* ``limit_hit``: a safety limit engaged (torque, rate, range band) or a fault latched, with the
+  fault names in ``faults`` and ``latched``, and ``limited_pct``, the share of ticks where a limit
+  changed the torque (a rate limit at the first tick, from zero torque, is typical); and
+  ``cycles``, ``a_hat_error`` (‖â − a‖ at the end).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from exoffc_core.batch.loop import LegBatch, run_batch
+from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.errors import InvalidParameter
+from exoffc_core.model.path_choice import PathChoice
+from exoffc_core.safety.supervise import SafetyLimits, fault_names
+from exoffc_core.studies.population import PopulationSpec, sample_population
+
+VARIABLE_GAINS = {
+    "K_ft": "tangential_push",
+    "K_dt": "tangential_damping",
+    "K_dn": "normal_damping",
+    "D_t": "tunnel_half_width",
+    "D_n": "normal_scale",
+    "n": "normal_exponent",
+}
+"""The gains a grid may vary, by their paper names (SI units: N, N·s/m, m)."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class GainSet(_Strict):
+    """One gain set of the study, with the label its rows and summary carry."""
+
+    label: str = Field(min_length=1, max_length=120)
+    gains: FieldGains
+
+
+def gain_grid(base: FieldGains, vary: Mapping[str, Sequence[float]], label: str = "") -> tuple[GainSet, ...]:
+    """The Cartesian product of ``vary`` (paper gain names → values) over ``base``, each checked for 1 kHz.
+
+    Raises:
+        InvalidParameter: an unknown gain name, an empty list, or a combination the discrete-time check refuses.
+    """
+    unknown = sorted(set(vary) - set(VARIABLE_GAINS))
+    if unknown:
+        raise InvalidParameter(f"cannot vary {unknown}: the grid takes {sorted(VARIABLE_GAINS)}")
+    if any(len(v) == 0 for v in vary.values()):
+        raise InvalidParameter("every varied gain needs at least one value")
+    names = list(vary)
+    out = []
+    for values in itertools.product(*(vary[k] for k in names)):
+        change = {VARIABLE_GAINS[k]: (int(v) if k == "n" else float(v)) for k, v in zip(names, values)}
+        try:
+            gains = base.replace(**change)
+        except ValidationError as exc:  # pydantic's message names the field
+            raise InvalidParameter(f"gain set {dict(zip(names, values))}: {exc}") from None
+        varied = ", ".join(f"{k}={v:g}" for k, v in zip(names, values))
+        prefix = label or base.name
+        out.append(GainSet(label=f"{prefix}: {varied}" if varied else prefix, gains=gains))
+    return tuple(out)
+
+
+class SweepSpec(_Strict):
+    """A whole study: who, under which gains, for how long, within which limits."""
+
+    population: PopulationSpec = Field(default_factory=PopulationSpec)
+    gain_sets: tuple[GainSet, ...] = Field(min_length=1)
+    duration: float = Field(30.0, gt=0.0, le=3600.0, description="loop time per run [s]")
+    window: float = Field(10.0, gt=0.0, description="the last this-many seconds count as converged [s]")
+    settle_tolerance: float = Field(0.2, gt=0.0, le=10.0, description="settled: within this fraction above converged")
+    settle_threshold: float | None = Field(None, gt=0.0, le=0.5, description="[m] absolute (None: use the tolerance)")
+    safety: SafetyLimits = Field(default_factory=SafetyLimits)
+    path: PathChoice = Field(default_factory=PathChoice)
+    rate_hz: float = Field(1000.0, ge=100.0, le=10000.0, description="control rate [Hz]")
+    chunk_size: int = Field(250, ge=1, le=100_000, description="patients per chunk of work")
+
+    @model_validator(mode="after")
+    def _check(self) -> SweepSpec:
+        if self.window > self.duration:
+            raise ValueError(f"window ({self.window} s) must not exceed the duration ({self.duration} s)")
+        labels = [g.label for g in self.gain_sets]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"gain set labels must be unique, got {labels}")
+        for g in self.gain_sets:
+            check_sampled(g.gains, self.rate_hz)
+        return self
+
+    def chunks(self) -> list[Chunk]:
+        """The work: per block of ``chunk_size`` patients, one chunk per gain set (a block's paths are reused)."""
+        n = self.population.size
+        return [Chunk(g, start, min(n, start + self.chunk_size))
+                for start in range(0, n, self.chunk_size) for g in range(len(self.gain_sets))]  # fmt: skip
+
+    @property
+    def leg_steps(self) -> int:
+        """Control ticks of the whole study, all legs and gain sets."""
+        return self.population.size * len(self.gain_sets) * round(self.duration * self.rate_hz)
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """Patients [start, stop) of the population under gain set ``gain_index``."""
+
+    gain_index: int
+    start: int
+    stop: int
+
+    @property
+    def size(self) -> int:
+        return self.stop - self.start
+
+
+def settle_time(t_start: np.ndarray, rms: np.ndarray, threshold: float) -> float:
+    """Start [s] of the first cycle from which every completed cycle's RMS |d| ≤ ``threshold`` (NaN: never)."""
+    done = ~np.isnan(rms)
+    t_start, rms = t_start[done], rms[done]
+    if rms.size == 0 or rms[-1] > threshold:
+        return math.nan
+    above = np.flatnonzero(rms > threshold)
+    return float(t_start[0] if above.size == 0 else t_start[above[-1] + 1])
+
+
+PROGRESS_EVERY_S = 1.0
+"""Loop time [s] between a chunk's progress reports."""
+
+
+def run_chunk(spec: SweepSpec, chunk: Chunk, progress: Callable[[int], None] | None = None) -> list[dict[str, object]]:
+    """Rows of one chunk (plain, picklable: the local pool and Dask workers call this).
+
+    ``progress`` is called with the leg-steps done since its last call, every ``PROGRESS_EVERY_S`` of loop time.
+    """
+    gain_set = spec.gain_sets[chunk.gain_index]
+    patients = sample_population(spec.population, range(chunk.start, chunk.stop))
+    batch = LegBatch(
+        patients=tuple(p.model for p in patients), q0=np.array([p.q0 for p in patients]), gains=gain_set.gains,
+        safety=spec.safety, path=spec.path, rate_hz=spec.rate_hz,
+    )  # fmt: skip
+    ticks = round(spec.duration * spec.rate_hz)
+    every = max(1, round(PROGRESS_EVERY_S * spec.rate_hz))
+    report = None if progress is None else (lambda k: progress(k * chunk.size))
+    result = run_batch(batch, spec.duration, record_every=ticks, window=spec.window, progress=report,
+                       progress_every=every)  # fmt: skip
+    cyc = result.cycles
+    in_window = cyc.t_start >= spec.duration - spec.window - 1e-9
+    converged = result.rms_abs_d
+    threshold = (np.full(len(patients), spec.settle_threshold) if spec.settle_threshold is not None
+                 else (1.0 + spec.settle_tolerance) * converged)  # fmt: skip
+    rows = []
+    for i, p in enumerate(patients):
+        w = in_window[i] & ~np.isnan(cyc.rms_abs_d[i])
+        weights = cyc.duration[i][w]
+        robot = float(np.sum(cyc.robot_positive_work[i][w]))
+        total = robot + float(np.sum(cyc.patient_positive_work[i][w]))
+        done = ~np.isnan(cyc.rms_abs_d[i])
+        latched = int(result.latched[i])
+        rows.append({
+            **p.row(),
+            "gain_set": gain_set.label,
+            **{k: getattr(gain_set.gains, v) for k, v in VARIABLE_GAINS.items()},
+            "rms_abs_d_mm": float(result.rms_abs_d[i]) * 1e3,
+            "settle_time_s": math.nan if latched else settle_time(cyc.t_start[i], cyc.rms_abs_d[i], threshold[i]),
+            "in_tunnel_pct": (float(np.sum(cyc.fraction_in_tunnel[i][w] * weights) / np.sum(weights)) * 100.0
+                              if weights.size else math.nan),
+            "peak_tau_hip_Nm": float(result.peak_tau[i, 0]),
+            "peak_tau_knee_Nm": float(result.peak_tau[i, 1]),
+            "assistance_ratio": robot / total if total > 0.0 else math.nan,
+            "limit_hit": bool(result.limit_hit[i]),
+            "limited_pct": 100.0 * float(result.saturated_ticks[i]) / ticks,
+            "faults": fault_names(int(result.faults_seen[i])),
+            "latched": fault_names(latched),
+            "cycles": int(np.sum(done)),
+            "a_hat_error": float(cyc.a_hat_error[i][done][-1]) if done.any() else math.nan,
+        })  # fmt: skip
+    return rows

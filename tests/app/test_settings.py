@@ -1,0 +1,346 @@
+"""The dashboard's settings (``app.settings``): labels with units, GUI units ↔ SI, validation, accepted commands.
+
+Commands are applied to a real (fresh) control loop on a fake clock, one tick at a time.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import re
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from app.settings import BY_KEY, MODE_LABELS, SETTINGS, adaptation_with, explain, gains_of
+from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.errors import ExoffcError, GainSetNotAllowed, InvalidParameter
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.clock import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.sim.patient import PatientModel
+
+RATE = 1000.0
+_normative = GaitPath.normative
+
+
+@functools.cache
+def _cached_normative(*args, **kw) -> GaitPath:
+    return _normative(*args, **kw)
+
+
+@pytest.fixture
+def loop(monkeypatch):
+    """A fresh loop (FakeClock); the reference path, immutable and slow to build, is shared between tests."""
+    monkeypatch.setattr(GaitPath, "normative", staticmethod(_cached_normative))
+    lp = build_loop(LoopConfig(history_seconds=2.0), clock=FakeClock())
+    yield lp
+    lp.close()
+
+
+def local_of(status: dict) -> dict:
+    """The session-local values a fresh ``Session`` starts with."""
+    return {"base_P": gains_of(status).adaptation.P.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8}
+
+
+def apply(loop, cmd: C.Command) -> C.CommandResult:
+    pending = loop.submit(cmd)
+    loop.step()
+    return pending.result(0.0)
+
+
+def assert_same(a, b, where: str = "status") -> None:
+    """Equal nested values (floats to 1e-12 relative)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert isinstance(b, (list, tuple)) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and not isinstance(b, bool):
+        assert b == pytest.approx(a, rel=1e-12, abs=1e-300), where
+    else:
+        assert a == b, where
+
+
+NUMERIC = [s.key for s in SETTINGS if s.kind in ("number", "slider")]
+
+
+# -- labels -------------------------------------------------------------------------------------
+def test_every_label_has_a_unit_except_mode_and_freeze() -> None:
+    """A unit in brackets on every label; only the mode dropdown and the freeze checkbox have none."""
+    without = {s.key for s in SETTINGS if not re.search(r"\[[^\]]+\]", s.label)}
+    assert without == {"mode", "freeze"}
+    assert {s.key for s in SETTINGS if s.kind in ("dropdown", "checkbox")} == {"mode", "freeze"}
+
+
+def test_keys_unique_and_sliders_have_bounds() -> None:
+    assert len(BY_KEY) == len(SETTINGS)
+    for s in SETTINGS:
+        assert s.kind in ("number", "slider", "dropdown", "checkbox")
+        if s.kind == "slider":
+            lo, hi, step = s.bounds
+            assert lo < hi and step > 0
+            assert "[%]" in s.label and (lo, hi) == (0.0, 100.0)
+    assert BY_KEY["mode"].options == tuple(MODE_LABELS.values())
+    assert {s.key for s in SETTINGS if s.folder == "Patient"} <= {s.key for s in SETTINGS if s.simulated_only}
+
+
+# -- read → command round trip ------------------------------------------------------------------
+@pytest.mark.parametrize("key", NUMERIC)
+def test_read_then_command_is_accepted_and_changes_nothing(loop, key: str) -> None:
+    """Submitting the displayed value gives a command the loop accepts, and the status stays as it was."""
+    status = loop.status()
+    local = local_of(status)
+    setting = BY_KEY[key]
+    value = setting.read(status, local)
+    assert isinstance(value, (int, float)) and math.isfinite(value)
+    cmd = setting.command(value, status, local, RATE)
+    assert isinstance(cmd, C.Command)
+    result = apply(loop, cmd)
+    assert result.accepted, result.reason
+    assert_same(settled(status), settled(loop.status()))
+
+
+def settled(status: dict) -> dict:
+    """The status without what changes tick by tick (the supervisor's findings, the link)."""
+    return {k: v for k, v in status.items() if k not in ("safety", "link", "fault_log")}
+
+
+def test_displayed_values_are_in_gui_units(loop) -> None:
+    """Defaults: D_t 5 cm, D_n 0.25 mm, levels 100 %, n = 1, patient strengths 100 %, effort 0 %."""
+    status = loop.status()
+    local = local_of(status)
+    shown = {s.key: s.read(status, local) for s in SETTINGS}
+    g = FieldGains()
+    assert shown["D_t"] == pytest.approx(g.tunnel_half_width * 100)
+    assert shown["D_n"] == pytest.approx(g.normal_scale * 1000)
+    assert shown["K_ft"] == g.tangential_push and shown["K_dt"] == g.tangential_damping
+    assert shown["n"] == 1
+    assert shown["assistance"] == 100.0 and shown["compensation"] == 100.0
+    assert shown["effort"] == 0.0 and shown["knee_strength"] == pytest.approx(100.0)
+    assert shown["mode"] == "adaptive" and shown["freeze"] is False
+    assert shown["P_scale"] == 1.0 and all(shown[f"P_factor_{i}"] == 1.0 for i in range(1, 9))
+
+
+# -- GUI units → SI -----------------------------------------------------------------------------
+def test_tunnel_half_width_in_centimetres(loop) -> None:
+    status = loop.status()
+    cmd = BY_KEY["D_t"].command(2.5, status, local_of(status), RATE)
+    assert isinstance(cmd, C.SetGains)
+    assert cmd.gains.tunnel_half_width == pytest.approx(0.025, rel=1e-12)
+    # Nothing else of the gain set changes.
+    assert cmd.gains.replace(tunnel_half_width=0.05) == gains_of(status)
+    assert apply(loop, cmd).accepted
+    assert loop.status()["gains"]["tunnel_half_width"] == pytest.approx(0.025, rel=1e-12)
+    assert BY_KEY["D_t"].read(loop.status(), {}) == pytest.approx(2.5, rel=1e-12)
+
+
+def test_normal_scale_in_millimetres(loop) -> None:
+    status = loop.status()
+    cmd = BY_KEY["D_n"].command(0.5, status, local_of(status), RATE)
+    assert cmd.gains.normal_scale == pytest.approx(0.0005, rel=1e-12)
+    assert cmd.gains.normal_stiffness == pytest.approx(2000.0)  # K_n = 1 / D_n [N/m] for n = 1
+    assert apply(loop, cmd).accepted
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "cls", "attr", "expected"),
+    [
+        ("assistance", 40, C.SetAssistance, "level", 0.4),
+        ("compensation", 12.5, C.SetCompensation, "level", 0.125),
+        ("assistance", 0, C.SetAssistance, "level", 0.0),
+        ("compensation", 100, C.SetCompensation, "level", 1.0),
+    ],
+)
+def test_percent_levels_become_fractions(loop, key, value, cls, attr, expected) -> None:
+    status = loop.status()
+    cmd = BY_KEY[key].command(value, status, local_of(status), RATE)
+    assert isinstance(cmd, cls) and getattr(cmd, attr) == pytest.approx(expected, rel=1e-12)
+    assert apply(loop, cmd).accepted
+    assert loop.status()[key] == pytest.approx(expected, rel=1e-12)
+    assert BY_KEY[key].read(loop.status(), {}) == pytest.approx(value)
+
+
+def test_other_gains_in_si(loop) -> None:
+    status = loop.status()
+    local = local_of(status)
+    assert BY_KEY["K_ft"].command(60, status, local, RATE).gains.tangential_push == 60.0
+    assert BY_KEY["K_dt"].command(150, status, local, RATE).gains.tangential_damping == 150.0
+    assert BY_KEY["K_dn"].command(300, status, local, RATE).gains.normal_damping == 300.0
+    # n = 3 with the default D_n = 0.25 mm is K_n = 6.4e10 N/m³: far too stiff for 1 kHz, refused;
+    # with D_n = 10 mm first (K_n = 1e6 N/m³) it passes, and n reaches the loop as a whole number.
+    with pytest.raises(GainSetNotAllowed, match="K_n"):
+        BY_KEY["n"].command(3.0, status, local, RATE)
+    assert apply(loop, BY_KEY["D_n"].command(10.0, status, local, RATE)).accepted
+    status = loop.status()
+    cmd = BY_KEY["n"].command(3.0, status, local, RATE)
+    assert cmd.gains.normal_exponent == 3 and isinstance(cmd.gains.normal_exponent, int)
+    assert cmd.gains.normal_scale == pytest.approx(0.01)
+    assert apply(loop, cmd).accepted
+    assert BY_KEY["n"].read(loop.status(), local) == 3
+
+
+def test_mode_speed_and_freeze_commands(loop) -> None:
+    status = loop.status()
+    local = local_of(status)
+    assert BY_KEY["mode"].command("field only", status, local, RATE) == C.SetMode("field_only")
+    assert BY_KEY["mode"].command("no assistance", status, local, RATE) == C.SetMode("none")
+    assert BY_KEY["speed"].command("2.5", status, local, RATE) == C.SetSpeedFactor(2.5)
+    assert isinstance(BY_KEY["freeze"].command(True, status, local, RATE), C.FreezeAdaptation)
+    assert isinstance(BY_KEY["freeze"].command(False, status, local, RATE), C.UnfreezeAdaptation)
+    assert apply(loop, BY_KEY["freeze"].command(True, status, local, RATE)).accepted
+    assert BY_KEY["freeze"].read(loop.status(), local) is True
+    assert apply(loop, BY_KEY["mode"].command("known model", status, local, RATE)).accepted
+    assert BY_KEY["mode"].read(loop.status(), local) == "known model"
+
+
+# -- invalid values -----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("key", "value", "names"),
+    [
+        ("D_t", -1, "tunnel_half_width"),
+        ("D_t", 0, "tunnel_half_width"),
+        ("D_t", 80, "tunnel_half_width"),  # 0.8 m > 0.5 m
+        ("K_dt", 0, "tangential_damping"),
+        ("K_ft", -5, "tangential_push"),
+        ("D_n", -0.1, "normal_scale"),
+        ("n", 2, "normal_exponent"),  # even
+        ("n", 2.5, "n must be an odd whole number"),
+        ("n", 11, "normal_exponent"),  # odd but above 9
+        ("D_t", float("nan"), "D_t must be finite"),
+        ("K_dn", float("inf"), "K_dn must be finite"),
+        ("D_t", "abc", "D_t must be a number"),
+        ("K_ft", None, "K_ft must be a number"),
+        ("assistance", 150, "Field assistance level"),
+        ("compensation", -1, "Model compensation level"),
+        ("assistance", float("nan"), "Field assistance level must be finite"),
+        ("speed", 20, "factor"),
+        ("mode", "turbo", "mode"),
+        ("P_scale", 0, "Adaptation gain scale"),
+        ("P_factor_3", -1, "factor a3"),
+        ("P_factor_8", 1e4, "factor a8"),
+        ("effort", 150, "effort"),
+        ("knee_strength", -10, "knee_flexion_strength"),
+        ("spasticity", 150, "spasticity"),
+        ("tremor", -1, "tremor_amplitude"),
+    ],
+)
+def test_invalid_values_raise_naming_the_field(loop, key, value, names) -> None:
+    status = loop.status()
+    with pytest.raises((ValidationError, ExoffcError)) as info:
+        BY_KEY[key].command(value, status, local_of(status), RATE)
+    assert names in explain(info.value)
+
+
+def test_a_gain_failing_the_discrete_time_check_is_refused_at_the_loop_rate(loop) -> None:
+    """K_dn = 2000 N·s/m: K_dn·T/m = 2 at 1 kHz (refused), 0.2 at 10 kHz (allowed); D_n = 1 µm likewise."""
+    status = loop.status()
+    local = local_of(status)
+    g = gains_of(status)
+    with pytest.raises(GainSetNotAllowed):
+        check_sampled(g.replace(normal_damping=2000.0), RATE)
+    with pytest.raises(GainSetNotAllowed, match="K_dn"):
+        BY_KEY["K_dn"].command(2000.0, status, local, RATE)
+    assert BY_KEY["K_dn"].command(2000.0, status, local, 10 * RATE).gains.normal_damping == 2000.0
+    with pytest.raises(GainSetNotAllowed):
+        check_sampled(g.replace(normal_scale=1e-6), RATE)
+    with pytest.raises(GainSetNotAllowed, match="K_n"):
+        BY_KEY["D_n"].command(0.001, status, local, RATE)
+    # The loop would have refused it too: the settings check is the loop's own.
+    result = apply(loop, C.SetGains(g.replace(normal_damping=2000.0)))
+    assert not result.accepted and "K_dn" in result.reason
+
+
+# -- the adaptation gain ------------------------------------------------------------------------
+def _spd(rng, scale: np.ndarray) -> np.ndarray:
+    A = rng.normal(size=(8, 8))
+    M = A @ A.T + 8 * np.eye(8)
+    return M * np.sqrt(scale)[:, None] * np.sqrt(scale)[None, :]
+
+
+def test_adaptation_with_is_scale_d_half_p0_d_half(loop) -> None:
+    """P = scale · D^½ P₀ D^½ for a full (non-diagonal) P₀: symmetric positive definite; the guards kept."""
+    status = loop.status()
+    rng = np.random.default_rng(7)
+    P0 = _spd(rng, np.diag(gains_of(status).adaptation.P))
+    local = {"base_P": P0.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8}
+    cases = ((1.0, (1.0,) * 8), (2.5, tuple(rng.uniform(0.1, 10, 8))), (1e-3, tuple(rng.uniform(1e-3, 1e3, 8))))
+    for scale, factors in cases:
+        ad = adaptation_with(status, local, scale, factors)
+        D_half = np.diag(np.sqrt(factors))
+        expected = scale * D_half @ P0 @ D_half
+        np.testing.assert_allclose(ad.P, expected, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(ad.P, ad.P.T, rtol=1e-12, atol=0)
+        assert np.min(np.linalg.eigvalsh(ad.P)) > 0
+        before = gains_of(status).adaptation
+        assert (ad.lower_bound, ad.upper_bound, ad.dead_zone, ad.error_gate, ad.freeze_below_assistance) == (
+            before.lower_bound, before.upper_bound, before.dead_zone, before.error_gate, before.freeze_below_assistance
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("scale", "factors"),
+    [(0.0, (1.0,) * 8), (-1.0, (1.0,) * 8), (math.nan, (1.0,) * 8), (1.0, (1.0,) * 7), (1.0, (1.0,) * 7 + (0.0,)),
+     (1.0, (1.0,) * 7 + (math.inf,))],
+)  # fmt: skip
+def test_adaptation_with_refuses_bad_scales_and_factors(loop, scale, factors) -> None:
+    status = loop.status()
+    with pytest.raises(InvalidParameter):
+        adaptation_with(status, local_of(status), scale, factors)
+
+
+def test_p_scale_and_factor_edits_compose(loop) -> None:
+    """A factor edit keeps the current scale; a scale edit keeps the current factors; both accepted by the loop."""
+    status = loop.status()
+    local = local_of(status)
+    P0 = np.asarray(local["base_P"])
+    local = {**local, "P_scale": 2.0}
+    cmd = BY_KEY["P_factor_3"].command(4.0, status, local, RATE)
+    d = np.ones(8)
+    d[2] = 4.0
+    np.testing.assert_allclose(cmd.gains.adaptation.P, 2.0 * np.sqrt(np.outer(d, d)) * P0, rtol=1e-12)
+    assert apply(loop, cmd).accepted
+    local = {**local, "P_factors": tuple(d)}
+    cmd = BY_KEY["P_scale"].command(0.5, loop.status(), local, RATE)
+    np.testing.assert_allclose(cmd.gains.adaptation.P, 0.5 * np.sqrt(np.outer(d, d)) * P0, rtol=1e-12)
+    # The field gains are untouched by an adaptation edit.
+    assert cmd.gains.model_dump(exclude={"adaptation"}) == gains_of(status).model_dump(exclude={"adaptation"})
+    assert apply(loop, cmd).accepted
+    np.testing.assert_allclose(gains_of(loop.status()).adaptation.P, 0.5 * np.sqrt(np.outer(d, d)) * P0, rtol=1e-12)
+
+
+# -- the simulated patient ----------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("key", "value", "field", "expected"),
+    [
+        ("effort", 40, "effort", 0.4),
+        ("knee_strength", 30, "knee_flexion_strength", 0.3),
+        ("hip_strength", 75, "hip_flexion_strength", 0.75),
+        ("spasticity", 2.0, "spasticity", (2.0, 2.0)),
+        ("tremor", 1.5, "tremor_amplitude", 1.5),
+    ],
+)
+def test_patient_settings_change_one_field(loop, key, value, field, expected) -> None:
+    status = loop.status()
+    cmd = BY_KEY[key].command(value, status, local_of(status), RATE)
+    assert isinstance(cmd, C.SetPatient)
+    before = PatientModel.model_validate(status["patient"])
+    got = getattr(cmd.patient, field)
+    assert got == (pytest.approx(expected, rel=1e-12) if not isinstance(expected, tuple) else expected)
+    assert cmd.patient.model_dump(exclude={field}) == before.model_dump(exclude={field})
+    result = apply(loop, cmd)
+    assert result.accepted, result.reason
+    assert BY_KEY[key].read(loop.status(), {}) == pytest.approx(value, rel=1e-12)
+
+
+def test_patient_settings_refused_without_a_simulated_patient(loop) -> None:
+    status = {**loop.status(), "patient": None}
+    for key in ("effort", "knee_strength", "hip_strength", "spasticity", "tremor"):
+        with pytest.raises(InvalidParameter, match="simulated leg only"):
+            BY_KEY[key].command(10, status, {}, RATE)
+        assert BY_KEY[key].read(status, {}) == 0.0

@@ -1,0 +1,230 @@
+"""The compiled kernels of the batched loop (``batch_kernels``) against their numpy references, on random states.
+
+The numpy formulas stay the reference: ``simulation.joint_acceleration`` (the one closed-form q̈ of both
+loops) and ``batch_plant.rk4_steps_numpy``, ``batch_law.control_law_batch_numpy`` (with
+``batch_path``'s projection) and ``batch_plant.BatchPatient.torque_numpy``. The kernels must agree
+to rounding (1e-13; they run with fastmath off, so only sin/cos may differ in the last bit), the
+serial and the parallel kernels bit for bit, and a whole run on either backend likewise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from exoffc_core.batch import kernels as batch_kernels
+from exoffc_core.batch.law import LawConstants, control_law_batch, control_law_batch_numpy
+from exoffc_core.batch.loop import LegBatch, run_batch
+from exoffc_core.batch.plant import plant_period, rk4_steps, rk4_steps_numpy
+from exoffc_core.control.gains import AdaptationGains, FieldGains
+from exoffc_core.model.anthropometry import Anthropometry
+from exoffc_core.model.leg_model import parameter_vector
+from exoffc_core.sim.patient import PatientModel
+from exoffc_core.sim.simulation import joint_acceleration
+
+N = 301
+"""Random legs per check (not a multiple of anything: the parallel chunks end mid-way)."""
+
+
+@pytest.fixture(autouse=True)
+def numba_backend():
+    old = batch_kernels.set_backend("numba")
+    yield
+    batch_kernels.set_backend(old)
+
+
+@pytest.fixture(params=["serial", "parallel"])
+def mode(request, monkeypatch):
+    monkeypatch.setattr(batch_kernels, "PARALLEL_MIN_LEGS", 1)
+    monkeypatch.setattr(batch_kernels, "PARALLEL", "never" if request.param == "serial" else "always")
+    return request.param
+
+
+def random_plant(rng: np.random.Generator, n: int = N):
+    legs = []
+    for _ in range(n):  # de Leva bodies with exoskeleton links: physical θ (mass matrix positive definite)
+        body = Anthropometry(body_mass=float(rng.uniform(45.0, 120.0)), height=float(rng.uniform(1.5, 2.0)),
+                             sex=str(rng.choice(["female", "male"])), exo_thigh_mass=float(rng.uniform(0.0, 3.0)),
+                             exo_shank_mass=float(rng.uniform(0.0, 2.0)))  # fmt: skip
+        legs.append(PatientModel(anthropometry=body).leg_params())
+    theta = np.array([parameter_vector(lp) for lp in legs])
+    l1 = np.array([lp.thigh_length for lp in legs])
+    q = np.column_stack([rng.uniform(1.5, 4.5, n), rng.uniform(-0.2, 2.0, n)])
+    qd = rng.uniform(-6.0, 6.0, (n, 2))
+    tau = rng.uniform(-100.0, 100.0, (n, 2))
+    return theta, l1, q, qd, tau
+
+
+def test_compiled_acceleration_is_simulations_formula():
+    rng = np.random.default_rng(1)
+    theta, l1, q, qd, tau = random_plant(rng)
+    a_cols = tuple(theta[:, j] for j in range(8))
+    want = joint_acceleration(a_cols, l1, q[:, 0], q[:, 1], qd[:, 0], qd[:, 1], tau[:, 0], tau[:, 1], xp=np)
+    for i in range(N):
+        args = (tuple(theta[i]), l1[i], q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], tau[i, 0], tau[i, 1])
+        got = batch_kernels._accel(*args)
+        scalar = joint_acceleration(*args)  # xp=math: the single-leg plant
+        for j in range(2):
+            assert got[j] == scalar[j]
+            assert abs(got[j] - want[j][i]) <= 1e-13 * max(1.0, abs(want[j][i]))
+
+
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_rk4_kernel_equals_numpy_rk4(mode, substeps):
+    rng = np.random.default_rng(2)
+    theta, l1, q, qd, tau = random_plant(rng)
+    for _ in range(3):
+        got = rk4_steps(theta, l1, q, qd, tau, 1e-3, substeps)
+        want = rk4_steps_numpy(theta, l1, q, qd, tau, 1e-3, substeps)
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-13)
+        q, qd = want
+
+
+@pytest.fixture(scope="module")
+def two_paths():
+    """Two legs of different lengths: two paths, legs interleaved."""
+    tall = PatientModel(anthropometry=Anthropometry(body_mass=80.0, height=1.90, sex="male"))
+    return LegBatch((PatientModel(), tall)).paths
+
+
+def gain_variants():
+    full_p = np.diag(np.linspace(0.5, 2.0, 8))
+    full_p[0, 1] = full_p[1, 0] = 0.1
+    full_p[4, 6] = full_p[6, 4] = -0.2
+    other = AdaptationGains(gain=tuple(map(tuple, full_p)), error_gate=1.5)  # no box, no dead zone, full P
+    return {"default": FieldGains(), "gate_full_P_cubic": FieldGains().replace(adaptation=other, normal_exponent=3)}
+
+
+@pytest.mark.parametrize("gains", list(gain_variants()), ids=str)
+@pytest.mark.parametrize("first", [True, False])
+def test_law_kernel_equals_numpy_law(mode, two_paths, gains, first):
+    rng = np.random.default_rng(3)
+    paths = two_paths.select(np.arange(N) % 2)
+    k = LawConstants.of(gain_variants()[gains])
+    l1 = np.array([p.l1 for p in paths.paths])
+    l2 = np.array([p.l2 for p in paths.paths])
+    q = np.column_stack([rng.uniform(math.radians(150), math.radians(200), N), rng.uniform(0.0, 1.2, N)])
+    q[:10, 1] = np.radians(np.linspace(0.0, 8.0, 10))  # β between 0 and 1, β = 0, the knee guard
+    qd = rng.uniform(-3.0, 3.0, (N, 2))
+    s_prev = rng.uniform(-0.1, 1.1, N) * paths.length  # wrapping both ways
+    a_hat = rng.uniform(-1.0, 1.0, (N, 8)) * 3.0
+    if k.lower is not None:
+        a_hat[:20] = np.where(rng.random((20, 8)) < 0.5, k.lower, k.upper)  # on the box
+    got = control_law_batch(q, qd, s_prev, a_hat, l1, l2, paths, k, first)
+    want = control_law_batch_numpy(q, qd, s_prev, a_hat, l1, l2, paths, k, first)
+    np.testing.assert_allclose(got.tau, want.tau, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(got.a_hat_dot, want.a_hat_dot, rtol=1e-13, atol=1e-15)
+    for name in want.projection._fields:
+        np.testing.assert_allclose(getattr(got.projection, name), getattr(want.projection, name), rtol=1e-13,
+                                   atol=1e-15, err_msg=name)  # fmt: skip
+    np.testing.assert_allclose(got.v_t, want.v_t, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(got.v_n, want.v_n, rtol=1e-13, atol=1e-15)
+    assert np.any(want.a_hat_dot != 0.0) and np.any(want.a_hat_dot == 0.0)
+
+
+def test_patient_kernel_equals_numpy_patient(mode):
+    rng = np.random.default_rng(4)
+    bodies = [Anthropometry(body_mass=float(m), height=1.75, sex="male") for m in rng.uniform(50, 110, 4)]
+    patients = []
+    for i in range(12):
+        walks = i % 3 != 0
+        patients.append(PatientModel(
+            anthropometry=bodies[i % 4], effort=float(rng.uniform(0.2, 1.0)) if walks else 0.0,
+            knee_flexion_strength=float(rng.choice([1.0, 0.4])), hip_flexion_strength=float(rng.choice([1.0, 0.6])),
+            spasticity=(float(rng.choice([0.0, 2.0])), float(rng.choice([0.0, 3.0]))),
+            tremor_amplitude=float(rng.choice([0.0, 1.0])), passive_damping=float(rng.choice([0.0, 1.0])),
+        ))  # fmt: skip
+    batch = LegBatch(tuple(patients))
+    patient = batch.select(np.arange(N) % len(patients)).patient
+    for t in (0.0, 0.4567, 3.21):
+        q = np.column_stack([rng.uniform(2.5, 3.8, N), rng.uniform(0.0, 1.5, N)])
+        q[:5, 0] += 2 * math.pi  # the hip error wraps
+        qd = rng.uniform(-3.0, 3.0, (N, 2))
+        np.testing.assert_allclose(patient.torque(t, q, qd), patient.torque_numpy(t, q, qd), rtol=1e-13, atol=1e-12)
+
+
+def test_fused_plant_kernel_equals_patient_then_rk4(mode):
+    """``plant_period`` in one pass (patient torque, then RK4 under τ + τ_p) against the numpy steps."""
+    rng = np.random.default_rng(6)
+    patients = tuple(
+        PatientModel(effort=float(e), spasticity=(0.0, 3.0), tremor_amplitude=float(a), passive_damping=1.0)
+        for e, a in zip(rng.choice([0.0, 0.5, 1.0], 9), rng.choice([0.0, 1.0], 9))
+    )
+    batch = LegBatch(patients)
+    sub = batch.select(np.arange(N) % len(patients))
+    q = sub.q0 + rng.normal(0.0, 0.05, (N, 2))
+    qd, tau = rng.uniform(-3.0, 3.0, (N, 2)), rng.uniform(-60.0, 60.0, (N, 2))
+    for t in (0.0, 0.123):
+        got = plant_period(sub.patient, sub.theta, sub.l1, t, q, qd, tau, sub.period, sub.substeps)
+        tau_p = sub.patient.torque_numpy(t, q, qd)
+        want = (*rk4_steps_numpy(sub.theta, sub.l1, q, qd, tau + tau_p, sub.period, sub.substeps), tau_p)
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-13)
+
+
+def test_serial_and_parallel_kernels_agree_bit_for_bit(monkeypatch):
+    rng = np.random.default_rng(5)
+    theta, l1, q, qd, tau = random_plant(rng)
+    monkeypatch.setattr(batch_kernels, "PARALLEL_MIN_LEGS", 1)
+    out = {}
+    for mode in ("never", "always"):
+        monkeypatch.setattr(batch_kernels, "PARALLEL", mode)
+        out[mode] = rk4_steps(theta, l1, q, qd, tau, 1e-3, 4)
+        out[mode + " plant"] = run_batch(
+            LegBatch((PatientModel(), PatientModel(effort=0.6))).select([0, 1] * 40), 0.05
+        ).q
+    for a, b in zip(out["never"], out["always"]):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(out["never plant"], out["always plant"])
+
+
+def test_auto_mode_measures_both_and_stays_equal(monkeypatch):
+    """``auto`` alternates serial and parallel probes: the same numbers either way (run as on numpy)."""
+    monkeypatch.setattr(batch_kernels, "PARALLEL_MIN_LEGS", 1)
+    monkeypatch.setattr(batch_kernels, "PARALLEL", "auto")
+    monkeypatch.setattr(batch_kernels, "PROBE_EVERY", 4)
+    batch = LegBatch((PatientModel(), PatientModel(effort=0.6))).select([0, 1] * 40)
+    got = run_batch(batch, 0.05)
+    assert {"serial", "parallel"} <= set(batch_kernels.timing["plant"])
+    monkeypatch.setattr(batch_kernels, "PARALLEL", "never")
+    np.testing.assert_array_equal(run_batch(batch, 0.05).q, got.q)
+
+
+def test_a_run_on_either_backend_is_the_same():
+    patients = (PatientModel(), PatientModel(effort=0.7, spasticity=(0.0, 3.0), tremor_amplitude=1.0),
+                PatientModel(anthropometry=Anthropometry(body_mass=90.0, height=1.90, sex="male"), effort=0.4))  # fmt: skip
+    batch = LegBatch(patients, q0=np.radians([[175.0, 3.0], [170.0, 25.0], [185.0, 40.0]]))
+    got = run_batch(batch, 0.3)
+    batch_kernels.set_backend("numpy")
+    want = run_batch(batch, 0.3)
+    for name in ("q", "tau", "d", "a_hat"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-11, err_msg=name)
+    np.testing.assert_array_equal(got.faults_seen, want.faults_seen)
+
+
+def test_cache_check_finds_the_kernels_current():
+    assert batch_kernels.check_cache() <= 1e-12
+
+
+def test_a_stale_cached_plant_is_recompiled(monkeypatch):
+    """numba's cache does not see an edit of simulation.joint_acceleration: the first-use check catches a mismatch."""
+    from exoffc_core.batch import plant as batch_plant
+
+    reference = batch_plant.rk4_steps_numpy
+
+    def edited(*args):  # stands for a changed formula: the cached kernels now disagree with it
+        q, qd = reference(*args)
+        return q + 1e-6, qd
+
+    monkeypatch.setattr(batch_plant, "rk4_steps_numpy", edited)
+    monkeypatch.setattr(batch_kernels, "_kernels", dict(batch_kernels._kernels))  # restored afterwards
+    before = batch_kernels._kernels["plant", False]
+    with pytest.warns(UserWarning, match="stale cache"):
+        assert batch_kernels.check_cache() > 1e-7
+    assert batch_kernels._kernels["plant", False] is not before
+    assert batch_kernels._kernels["plant", False]._cache.__class__.__name__ == "NullCache"

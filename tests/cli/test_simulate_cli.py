@@ -1,0 +1,92 @@
+"""``exoffc simulate``: the headless CLI, run as a user would (a real subprocess, real files)."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from exoffc_core.sim.results import CSV_COLUMNS
+
+
+def run_cli(*args: str, cwd) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "exoffc_core.cli.main", "simulate", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_simulate_writes_csv_summary_and_figures(tmp_path):
+    out, fig = tmp_path / "run.csv", tmp_path / "fig.png"
+    proc = run_cli("--q0-deg", "180", "35", "--duration", "6", "--out", str(out), "--plot", str(fig), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    for label in ("d(0)", "final |d|", "RMS d over last cycle", "cycle time", "peak |tau|"):
+        assert label in proc.stdout
+    d0_mm = float(proc.stdout.split("d(0)")[1].split("mm")[0])
+    assert 30.0 < d0_mm < 45.0  # (180°, 35°) starts ~37 mm inside the loop
+    with open(out) as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    data = np.array(rows[1:], dtype=float)
+    assert data.shape == (6001, len(CSV_COLUMNS))
+    np.testing.assert_allclose(np.diff(data[:, 0]), 0.001, atol=1e-9)
+    assert np.all(np.isfinite(data))
+    assert fig.stat().st_size > 10_000 and fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulate_continuous_paper_gains(tmp_path):
+    out = tmp_path / "paper.csv"
+    proc = run_cli("--gains", "paper", "--duration", "2", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert abs(data[-1, CSV_COLUMNS.index("d_m")]) < abs(data[0, CSV_COLUMNS.index("d_m")]) / 3
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--gains", "paper", "--kind", "sampled"), "continuous study only"),
+        (("--gains", "nonsense"), "unknown gain set"),
+        (("--n", "2"), "normal_exponent"),
+        (("--D-t", "-0.01"), "tunnel_half_width"),
+        (("--thigh-length", "0"), "thigh_length"),
+        (("--duration", "-1"), "--duration"),
+    ],
+)
+def test_simulate_rejects_bad_input_with_a_clear_error(tmp_path, args, message):
+    duration = () if "--duration" in args else ("--duration", "0.1")
+    proc = run_cli(*args, *duration, "--out", str(tmp_path / "x.csv"), cwd=tmp_path)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_simulate_with_a_patient_runs_through_the_loop_and_prints_cycles(tmp_path):
+    out = tmp_path / "patient.csv"
+    proc = run_cli(
+        "--duration", "6.5", "--effort-pct", "60", "--body-mass", "62", "--height", "1.65", "--sex", "female",
+        "--knee-flexion-strength-pct", "40", "--encoder-counts", "65536", "--out", str(out), cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    header = next(line for line in proc.stdout.splitlines() if line.startswith("cycle"))
+    assert "robot+" in header and "patient+" in header and "assist" in header
+    rows = [line.split() for line in proc.stdout.splitlines() if line.strip()[:1].isdigit() and len(line.split()) >= 9]
+    assert len(rows) >= 2, proc.stdout
+    assert all(float(r[7]) > 0 for r in rows), "the patient does positive work at 60 % effort"
+    q1 = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1]
+    # encoder quantization shows in the recorded angles: multiples of 2π/65536
+    steps = np.round(q1 / (2 * np.pi / 65536))
+    np.testing.assert_allclose(q1, steps * 2 * np.pi / 65536, atol=1e-12)
+
+
+def test_patient_options_are_refused_where_they_would_be_ignored(tmp_path):
+    proc = run_cli(
+        "--gains", "paper", "--effort-pct", "50", "--duration", "0.1", "--out", str(tmp_path / "x.csv"), cwd=tmp_path
+    )
+    assert proc.returncode == 2 and "patient options need the sampled kind" in proc.stderr

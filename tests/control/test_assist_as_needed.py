@@ -1,0 +1,54 @@
+"""Assist as needed, measured in the control loop with the simulated patient (fast clock).
+
+The robot's positive work per cycle must fall as the patient's effort rises, and a healthy patient
+walks the path by themself when the robot does nothing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from exoffc_core.runtime.loop import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.sim.patient import PatientModel
+
+EFFORTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def steady(mode: str, effort: float, seconds: float = 20.0, **patient):
+    loop = build_loop(
+        LoopConfig(patient=PatientModel(effort=effort, **patient), mode=mode, history_seconds=2.0), clock=FakeClock()
+    )
+    loop.run_for(seconds)
+    return loop.completed_cycles[3:]
+
+
+@pytest.fixture(scope="module")
+def field_on_runs():
+    return {e: steady("field_only", e) for e in EFFORTS}
+
+
+def test_robot_work_falls_monotonically_with_effort(field_on_runs, record_property):
+    robot = [np.mean([c.robot_positive_work_total for c in field_on_runs[e]]) for e in EFFORTS]
+    patient = [np.mean([c.patient_positive_work_total for c in field_on_runs[e]]) for e in EFFORTS]
+    record_property("robot_positive_work_J", [round(x, 2) for x in robot])
+    record_property("patient_positive_work_J", [round(x, 2) for x in patient])
+    assert all(b < a for a, b in zip(robot, robot[1:])), robot
+    assert robot[-1] <= 0.25 * robot[0]
+    assert all(b > a for a, b in zip(patient, patient[1:])), patient
+    ratio = [np.mean([c.assistance_ratio for c in field_on_runs[e]]) for e in EFFORTS]
+    assert ratio[0] == pytest.approx(1.0) and ratio[-1] < 0.3
+
+
+def test_healthy_patient_walks_the_path_without_the_robot():
+    """100 % effort, no assistance at all (mode none): the patient's own gait follows the path."""
+    cycles = steady("none", 1.0, seconds=20.0)
+    assert all(c.robot_positive_work_total == 0.0 for c in cycles)
+    assert cycles[-1].rms_abs_d < 0.005
+    assert cycles[-1].fraction_in_tunnel == 1.0
+
+
+def test_passive_patient_without_the_robot_does_not_walk():
+    cycles = steady("none", 0.0, seconds=6.0)
+    assert cycles == [], "a passive leg with zero torque never completes a gait cycle"
