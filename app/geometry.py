@@ -35,7 +35,8 @@ def leg_points(l1: float, l2: float, q: np.ndarray) -> np.ndarray:
 
 
 def segment_pose(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-    """Centre (world, (3,)), length [m] and the wxyz quaternion turning a cylinder's +z axis onto a→b (planar points)."""
+    """Centre (world, (3,)), length [m] and the wxyz quaternion turning a cylinder's +z axis onto a→b
+    (planar points)."""
     a3, b3 = to_world(a), to_world(b)
     v = b3 - a3
     length = float(np.linalg.norm(v))

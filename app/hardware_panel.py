@@ -184,7 +184,10 @@ def link_markdown(status: dict) -> str:
 
 
 def source_markdown(status: dict, switch: SourceSwitch | None) -> str:
-    now = f"**Source now**: {switch.describe() if switch else ('hardware' if on_hardware(status) else 'the simulated leg')}"
+    now = (
+        "**Source now**: "
+        f"{switch.describe() if switch else ('hardware' if on_hardware(status) else 'the simulated leg')}"
+    )
     if switch is not None and switch.busy:
         now += " · switching…"
     last = switch.last if switch is not None else None

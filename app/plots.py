@@ -117,10 +117,12 @@ class PlotsPanel:
             )  # fmt: skip
 
         self.plots = {
-            "d": plot("Distance d [mm] in the tunnel ±D_t", ("d [mm]", "+D_t [mm]", "−D_t [mm]"), ("#000000", "#2ca02c", "#2ca02c")),
+            "d": plot("Distance d [mm] in the tunnel ±D_t", ("d [mm]", "+D_t [mm]", "−D_t [mm]"),
+                      ("#000000", "#2ca02c", "#2ca02c")),
             "force": plot("Field force [N]", ("F_t [N]", "F_n [N]"), ("#1e78ff", "#ff8c00")),
             "torque": plot("Joint torque [N·m]", ("τ1 hip [N·m]", "τ2 knee [N·m]"), PALETTE[2:4]),
-            "estimates": plot("Estimates â (a1–a4 [kg·m²], a5–a8 [N·m])", tuple(f"â{i + 1}" for i in range(8)), PALETTE),
+            "estimates": plot("Estimates â (a1–a4 [kg·m²], a5–a8 [N·m])", tuple(f"â{i + 1}" for i in range(8)),
+                              PALETTE),
         }  # fmt: skip
         table = normative_table(speed_group)
         self.grid = table["cycle_pct"]
@@ -142,8 +144,10 @@ class PlotsPanel:
         self.gait = gui.add_uplot(
             data=(self.grid, *self.normative, hip, knee), series=series,
             title="Hip and knee flexion [deg] vs % gait cycle (normative mean ± 1 SD)",
-            bands=(uplot.Band(series=(2, 1), fill="rgba(158,202,225,0.3)"), uplot.Band(series=(4, 3), fill="rgba(253,174,107,0.3)")),
-            scales={"x": uplot.Scale(time=False, range=(0.0, 100.0))}, axes=(uplot.Axis(label="% gait cycle"), uplot.Axis()),
+            bands=(uplot.Band(series=(2, 1), fill="rgba(158,202,225,0.3)"),
+                   uplot.Band(series=(4, 3), fill="rgba(253,174,107,0.3)")),
+            scales={"x": uplot.Scale(time=False, range=(0.0, 100.0))},
+            axes=(uplot.Axis(label="% gait cycle"), uplot.Axis()),
             aspect=1.6,
         )  # fmt: skip
         self.gait_caption = gui.add_markdown("No whole cycle yet.")
@@ -175,10 +179,14 @@ def metrics_markdown(cycles: list, max_rows: int = 8) -> str:
     def row(c):
         return (
             f"| {c.cycle} | {c.duration:.2f} | {c.rms_abs_d * 1e3:.2f} | {100 * c.fraction_in_tunnel:.0f} | "
-            f"{c.robot_positive_work_total:.1f} | {c.patient_positive_work_total:.1f} | {100 * c.assistance_ratio:.0f} |"
+            f"{c.robot_positive_work_total:.1f} | {c.patient_positive_work_total:.1f} | "
+            f"{100 * c.assistance_ratio:.0f} |"
         )
 
-    head = "| cycle | time [s] | RMS \\|d\\| [mm] | in tunnel [%] | robot work [J] | patient work [J] | assistance ratio [%] |\n|---|---|---|---|---|---|---|"
+    head = (
+        "| cycle | time [s] | RMS \\|d\\| [mm] | in tunnel [%] | robot work [J] | patient work [J] | "
+        "assistance ratio [%] |\n|---|---|---|---|---|---|---|"
+    )
     first = cycles[0]
     trend = (
         f"**Trend** over {len(cycles)} cycles: RMS |d| {first.rms_abs_d * 1e3:.2f} → {last.rms_abs_d * 1e3:.2f} mm, "

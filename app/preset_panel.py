@@ -32,7 +32,8 @@ class PresetPanel:
         )
         self.load = gui.add_button("Load preset", icon=viser.Icon.UPLOAD)
         self.anyway = gui.add_checkbox("Use its learned â even if learned on another leg or path", False,
-                                       hint="offered with a warning; it must still lie inside the adaptation box")  # fmt: skip
+                                       hint="offered with a warning; "
+                                            "it must still lie inside the adaptation box")  # fmt: skip
         self.load.on_click(
             lambda e: self._report(presets.load(self.id, str(self.choice.value), bool(self.anyway.value)), "Load")
         )

@@ -1,4 +1,4 @@
-"""Replaying one patient of a population study in the dashboard (issue 7, item 5). No viser here.
+"""Replaying one patient of a population study in the dashboard. No viser here.
 
 A study directory (``exoffc sweep --out DIR``) holds ``sweep.json`` (the ``SweepSpec``) and
 ``rows.csv`` (one row per patient and gain set). Replaying patient i under gain set g rebuilds

@@ -35,18 +35,21 @@ def main() -> None:
         for effort in (0.0, 0.25, 0.5, 0.75, 1.0):
             r = steady(mode, effort=effort)
             print(
-                f"  {effort * 100:5.0f}%  {r['robot_J']:10.2f}  {r['patient_J']:12.2f}  {r['ratio']:16.2f}  {r['rms_mm']:12.1f}"
+                f"  {effort * 100:5.0f}%  {r['robot_J']:10.2f}  {r['patient_J']:12.2f}  "
+                f"{r['ratio']:16.2f}  {r['rms_mm']:12.1f}"
             )
     cycle = GaitPath.normative().length / FieldGains().free_speed
     print(
-        f"\npatient 20 % faster than the field's free speed (own cycle {cycle / 1.2:.2f} s against {cycle:.2f} s), 100 % effort"
+        f"\npatient 20 % faster than the field's free speed "
+        f"(own cycle {cycle / 1.2:.2f} s against {cycle:.2f} s), 100 % effort"
     )
     print("  mode        patient   cycle [s]  RMS |d| [mm]  robot+ [J]  in tunnel")
     for mode in ("field_only", "adaptive"):
         for label, own in (("matched", None), ("20% fast", cycle / 1.2)):
             r = steady(mode, seconds=25.0, effort=1.0, cycle_time=own)
             print(
-                f"  {mode:10s}  {label:8s}  {r['cycle_s']:9.2f}  {r['rms_mm']:12.1f}  {r['robot_J']:10.2f}  {r['in_tunnel'] * 100:8.0f}%"
+                f"  {mode:10s}  {label:8s}  {r['cycle_s']:9.2f}  {r['rms_mm']:12.1f}  {r['robot_J']:10.2f}  "
+                f"{r['in_tunnel'] * 100:8.0f}%"
             )
 
 

@@ -1,4 +1,4 @@
-"""Batched closed loop (issue 7, item 1): leg-steps per second against N, beside the single-leg loop.
+"""Batched closed loop: leg-steps per second against N, beside the single-leg loop.
 
 Run: ``python benchmarks/bench_batch.py [--seconds 0.2] [--sizes 1 100 1000 10000] [--backend numba|numpy]
 [--threads K] [--repeat 3] [--cold-compile]`` (about 30 s with the defaults; building the three reference

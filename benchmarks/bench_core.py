@@ -89,9 +89,11 @@ def study_figures() -> None:
     leg, path = LegModel(), GaitPath.normative()
     rep = path.report
     print("\nReference path (Free speed, thigh from vertical, Table 1 lengths)")
-    print(f"  length {path.length:.3f} m; min knee {np.degrees(rep.min_knee):.2f}° (raw {np.degrees(rep.min_knee_raw):.2f}°); "
+    print(f"  length {path.length:.3f} m; min knee {np.degrees(rep.min_knee):.2f}° "
+          f"(raw {np.degrees(rep.min_knee_raw):.2f}°); "
           f"max |κ| raw {rep.max_curvature_raw:.0f} 1/m; smoothing width {rep.smoothing_width * 1000:.1f} mm; "
-          f"max deviation from raw {rep.max_deviation_from_raw * 1000:.1f} mm; reach margin {rep.min_reach_margin * 1000:.1f} mm; "
+          f"max deviation from raw {rep.max_deviation_from_raw * 1000:.1f} mm; "
+          f"reach margin {rep.min_reach_margin * 1000:.1f} mm; "
           f"closest branches {rep.min_branch_gap * 1000:.1f} mm")  # fmt: skip
     print("\nPaper gains, continuous (BDF), â(0) = 0, 40 s")
     for pose in START_POSES_DEG:
@@ -99,7 +101,8 @@ def study_figures() -> None:
         m1, m2, last = (r.t >= 10), (r.t >= 30), r.t >= 30
         print(f"  {pose}: d(0) {r.d[0] * 1e3:5.1f} mm; max|d| 10–40 s {np.max(np.abs(r.d[m1])) * 1e3:.2f} mm; "
               f"30–40 s {np.max(np.abs(r.d[m2])) * 1e3:.2f} mm; final |d| {abs(r.d[-1]) * 1e3:.3f} mm; "
-              f"mean v_t 30–40 s {np.mean(r.v_t[last]):.4f} m/s (c = 0.045); peak |τ| {np.max(np.abs(r.tau), axis=0).round(0)} N·m")  # fmt: skip
+              f"mean v_t 30–40 s {np.mean(r.v_t[last]):.4f} m/s (c = 0.045); "
+              f"peak |τ| {np.max(np.abs(r.tau), axis=0).round(0)} N·m")  # fmt: skip
     print("\nDefault gains, sampled 1 kHz, â(0) = 0, 27 s (per-cycle RMS |d| in mm)")
     for pose in START_POSES_DEG:
         q0 = np.radians(pose)
@@ -112,11 +115,15 @@ def study_figures() -> None:
         s = r.summary()
         print(f"  {pose}: d(0) {s['d0_m'] * 1e3:.1f} mm; final |d| {s['final_abs_d_m'] * 1e3:.2f} mm; RMS per cycle "
               f"{np.round(rms, 2).tolist()}; cycle {cyc[-1]['duration_s']:.2f} s")  # fmt: skip
-        print(f"      peak |τ_cmd| cycles 0–2 {[round(max(c['peak_tau1_cmd_Nm'], c['peak_tau2_cmd_Nm']), 1) for c in cyc[:3]]} N·m, "
-              f"after cycle 3: hip {max(c['peak_tau1_cmd_Nm'] for c in cyc[3:]):.1f}, knee {max(c['peak_tau2_cmd_Nm'] for c in cyc[3:]):.1f} N·m; "
+        print(f"      peak |τ_cmd| cycles 0–2 "
+              f"{[round(max(c['peak_tau1_cmd_Nm'], c['peak_tau2_cmd_Nm']), 1) for c in cyc[:3]]} N·m, "
+              f"after cycle 3: hip {max(c['peak_tau1_cmd_Nm'] for c in cyc[3:]):.1f}, "
+              f"knee {max(c['peak_tau2_cmd_Nm'] for c in cyc[3:]):.1f} N·m; "
               f"torque limited per cycle {[round(c['limited_s'] * 1e3) for c in cyc[:4]]} ms")  # fmt: skip
-        print(f"      steady RMS: adaptive {np.mean(rms[5:9]):.2f} mm, known exact {np.mean([c['rms_d_m'] for c in kn[2:4]]) * 1e3:.2f}, "
-              f"known Ω=0 {np.mean([c['rms_d_m'] for c in ko[2:4]]) * 1e3:.2f}, field only {np.mean([c['rms_d_m'] for c in fo[2:4]]) * 1e3:.2f} mm")  # fmt: skip
+        print(f"      steady RMS: adaptive {np.mean(rms[5:9]):.2f} mm, "
+              f"known exact {np.mean([c['rms_d_m'] for c in kn[2:4]]) * 1e3:.2f}, "
+              f"known Ω=0 {np.mean([c['rms_d_m'] for c in ko[2:4]]) * 1e3:.2f}, "
+              f"field only {np.mean([c['rms_d_m'] for c in fo[2:4]]) * 1e3:.2f} mm")  # fmt: skip
 
 
 def main() -> None:

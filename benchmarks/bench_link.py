@@ -91,7 +91,8 @@ def main() -> None:
             print(f"  {i + 1}/{a.trials} trials ({time.monotonic() - t0:.0f} s)", flush=True)
     print(f"trials: {len(results)} measured, {len(errors)} not armed {[e['error'] for e in errors][:3]}")
     for key, label in (("zero_ms", "kill -> zero torque [ms]"), ("latched_ms", "kill -> WATCHDOG latched [ms]"),
-                       ("latency_ms", "round trip before the kill [ms]"), ("rate_hz", "state rate before [Hz]")):  # fmt: skip
+                       ("latency_ms", "round trip before the kill [ms]"),
+                       ("rate_hz", "state rate before [Hz]")):  # fmt: skip
         x = np.array([r[key] for r in results], dtype=float)
         x = x[np.isfinite(x)]
         if x.size:

@@ -7,7 +7,7 @@ and ``history(5.0)`` at 30 Hz, as the dashboard does. The rows the reader gets a
 tick number, so the figures cover every tick of the run (a gap would be reported as dropped
 rows). From the telemetry columns ``period`` and ``period_error`` it prints p50 / p99 / p99.9 /
 max period error, the ticks whose period exceeded the nominal one by more than 5 ms, the loop's
-overrun count and the CPU it used. Figures are reported, never asserted (issue 3 targets for the
+overrun count and the CPU it used. Figures are reported, never asserted (the targets for the
 separate process: p99 period error ≤ 0.5 ms and no tick later than 5 ms).
 """
 
@@ -148,7 +148,8 @@ def report(
     for name, value in cpu.items():
         print(f"  CPU, % of one core        {value:8.1f}   {name}")
     print(
-        f"  reader latest()+history(5.0)   p50 {np.median(reads):.2f} ms   max {reads.max():.2f} ms  ({len(reads)} polls)"
+        f"  reader latest()+history(5.0)   p50 {np.median(reads):.2f} ms   max {reads.max():.2f} ms  "
+        f"({len(reads)} polls)"
     )
 
 
@@ -222,8 +223,10 @@ def bench_baseline(seconds: float) -> None:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         ms = np.array(late) * 1e3
         print(
-            f"  {'SCHED_FIFO 50' if realtime else 'normal priority':15s}  period error p99 {np.percentile(ms, 99):.3f} ms   "
-            f"p99.9 {np.percentile(ms, 99.9):.3f} ms   max {ms.max():.2f} ms   ticks later than 5 ms {int((ms > 5).sum())}"
+            f"  {'SCHED_FIFO 50' if realtime else 'normal priority':15s}  "
+            f"period error p99 {np.percentile(ms, 99):.3f} ms   "
+            f"p99.9 {np.percentile(ms, 99.9):.3f} ms   max {ms.max():.2f} ms   "
+            f"ticks later than 5 ms {int((ms > 5).sum())}"
         )
 
 

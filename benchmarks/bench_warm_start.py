@@ -153,7 +153,8 @@ def main() -> None:
           f"torque {NOISE['torque_noise']:g} N·m")  # fmt: skip
     print("\nLearning runs (â(0) = 0, q0 = (170°, 25°)):")
     print(
-        "  patient             effort  seed  l1 [m]  l2 [m]  cycles  RMS cycle 0 / last [mm]  ‖â−a‖/‖a‖ end  sat. ticks  max|τ| [N·m]"
+        "  patient             effort  seed  l1 [m]  l2 [m]  cycles  RMS cycle 0 / last [mm]  "
+        "‖â−a‖/‖a‖ end  sat. ticks  max|τ| [N·m]"
     )
     for name, model, run in (("patient 1 (Table 1)", PATIENT_1, p1), ("other (88 kg 1.84 m)", OTHER, other)):
         print(f"  {name:20s} {model.effort:5.1f}  {model.seed:4d}  {run.l1:6.3f}  {run.l2:6.3f}  {len(run.rms):6d}  "
@@ -190,8 +191,10 @@ def main() -> None:
             pose_s = f"({pose[0]:.0f}°, {pose[1]:.0f}°)"
             k_s = "—" if k is None else f"{k:d}"
             t_s = "—" if t is None else f"{t:.1f}"
-            print(f"  {pose_s:13s}  {LABELS[est]:21s}  {k_s:>6s}  {t_s:>10s}  {r.rms[0] * 1e3:11.2f}  {r.rms[1] * 1e3:11.2f}  "
-                  f"{steady * 1e3:11.2f}  {r.rms[-1] * 1e3:13.2f}  {len(r.rms):8d}  {r.saturated_ticks:10d}")  # fmt: skip
+            print(f"  {pose_s:13s}  {LABELS[est]:21s}  {k_s:>6s}  {t_s:>10s}  "
+                  f"{r.rms[0] * 1e3:11.2f}  {r.rms[1] * 1e3:11.2f}  "
+                  f"{steady * 1e3:11.2f}  {r.rms[-1] * 1e3:13.2f}  "
+                  f"{len(r.rms):8d}  {r.saturated_ticks:10d}")  # fmt: skip
         print(f"  {'':13s}  (medians of the last {STEADY_CYCLES} cycles: stored {med['stored'] * 1e3:.2f} mm, "
               f"zero {med['zero'] * 1e3:.2f} mm)")  # fmt: skip
 

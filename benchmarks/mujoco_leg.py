@@ -3,13 +3,13 @@
 An optional benchmark dependency (``pip install mujoco``): the engine a researcher would
 otherwise pick, run side by side with our own plant (``exoffc_core.plant.SimulatedLeg``).
 
-Joint mapping to FORMULATION.md (the one place it is stated):
+Joint mapping to docs/formulation.md (the one place it is stated):
 
 - MuJoCo's world x is our x (forward), its world z is our y (up); the sagittal plane is the
   world x–z plane and both hinges turn about the world +y axis (into the page seen with x right
   and z up). A positive rotation about +y carries +z toward +x, i.e. it is **clockwise** seen
   with x to the right and z up, and a direction at angle θ from +z is ``(sin θ, cos θ)`` in (x, z):
-  FORMULATION.md's sign and zero exactly.
+  docs/formulation.md's sign and zero exactly.
 - Each link lies along the +z axis of its own body frame: the hip hinge angle is the thigh's
   angle from the upward vertical (``q1``; q1 = π hangs down) and the knee hinge angle is the
   shank's angle relative to the thigh (``q2``; 0 straight, > 0 flexion).
@@ -17,7 +17,7 @@ Joint mapping to FORMULATION.md (the one place it is stated):
   (motors with gear 1 on the two hinges), with no offset and no sign change.
 - Link i's COM, ``p_i`` along the link and ``c_i`` perpendicular, sits at ``(−c_i, 0, p_i)`` in
   the body frame: its direction is at angle ``−z_i`` from the link, ``z_i = atan2(c_i, p_i)``, as
-  FORMULATION.md's "COM direction at angle q1 − z1 (thigh) and q1 + q2 − z2 (shank)".
+  docs/formulation.md's "COM direction at angle q1 − z1 (thigh) and q1 + q2 − z2 (shank)".
 
 The model has no contacts, no joint damping, armature, friction or limits, and integrates with
 MuJoCo's classical RK4 at ``timestep = period / substeps`` (0.25 ms at 1 kHz with 4 substeps,
@@ -26,13 +26,14 @@ the same steps ``SimulatedLeg`` takes).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import mujoco
 import numpy as np
 
 from exoffc_core.model.leg_model import LegParams, parameter_vector
-from exoffc_core.plant import PlantState
+from exoffc_core.plant import NoDevice, PlantCapabilities, PlantState
 from exoffc_core.runtime.loop import ControlLoop
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.sim.patient import PatientModel
@@ -101,7 +102,7 @@ def mjcf_leg(params: LegParams, period: float = 1e-3, substeps: int = 4) -> str:
 """
 
 
-class MujocoLeg:
+class MujocoLeg(NoDevice):
     """The leg of ``params`` stepped by MuJoCo: a ``Plant`` with ``SimulatedLeg``'s semantics for a passive patient.
 
     ``read`` reports the true state (ideal encoders: ``q`` = ``q_true``), the torque held since
@@ -116,7 +117,8 @@ class MujocoLeg:
         substeps: MuJoCo RK4 steps per control period.
     """
 
-    is_simulated = True
+    capabilities = PlantCapabilities(simulated_patient=True, ticks_are_time=True, device=False)
+    pushing = False
 
     def __init__(
         self,
@@ -140,6 +142,12 @@ class MujocoLeg:
     def theta(self) -> np.ndarray:
         """The true parameter vector a of this leg (Eq. 27), shape (8,)."""
         return self._theta
+
+    def true_parameters(self) -> np.ndarray:
+        return np.array(self._theta)
+
+    def describe_patient(self) -> dict:
+        return {"model": "passive ideal leg", "params": dataclasses.asdict(self.params)}
 
     @property
     def integrator(self) -> str:

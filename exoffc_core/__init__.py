@@ -1,7 +1,7 @@
 """exoffc_core: adaptive assist-as-needed force-field control of a hip-knee exoskeleton.
 
 A library a researcher can script without the GUI. Conventions (frames, signs, angles) are
-stated once in ``exoffc_core.conventions``; equations follow FORMULATION.md (the paper's
+stated once in ``exoffc_core.conventions``; equations follow docs/formulation.md (the paper's
 equation numbers in each docstring).
 
     from exoffc_core import LegParams, LegModel, GaitPath, FieldGains, AdaptiveFFC

@@ -1,4 +1,4 @@
-"""Frames, signs and angle conventions, stated once (FORMULATION.md §Conventions).
+"""Frames, signs and angle conventions, stated once (docs/formulation.md §Conventions).
 
 - Sagittal plane, hip fixed at the origin of frame 0, **x forward, y up**, SI units.
 - Angles are **clockwise positive** seen with x to the right and y up; a direction at

@@ -1,30 +1,21 @@
-"""Test stand-ins shared by the loop tests: a hardware plant (``DevicePlant``) without a device."""
+"""Test stand-ins shared by the loop tests: a hardware plant (``capabilities.device``) without a device."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from exoffc_core.plant import PlantState
+from exoffc_core.plant import PlantCapabilities, PlantState
 from exoffc_core.runtime.clock import FakeClock
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class DeviceState(PlantState):
-    """A state with the device's stop and fault bits, as ``hardware_link.LinkState`` has them."""
-
-    device_stop: bool = False
-    device_fault: bool = False
-
-
 class HardwareStandIn:
-    """A non-simulated plant (what a hardware link looks like to the loop, ``DevicePlant``), recording what it is sent.
+    """A hardware plant (what a free-running hardware link looks like to the loop), recording what it is sent.
 
     Every state it gives is valid at the loop clock's time (set ``clock``; ``silent`` stops that).
     """
 
-    is_simulated = False
+    capabilities = PlantCapabilities(simulated_patient=False, ticks_are_time=False, device=True)
+    pushing = False
 
     def __init__(self, period: float = 0.001, clock: FakeClock | None = None) -> None:
         self.period = period
@@ -44,7 +35,7 @@ class HardwareStandIn:
         """The angles the next state reports [rad] (a test may set NaN)."""
         self.device_stop = False
         self.device_fault = False
-        self.state = DeviceState(0.0, np.array(self.q), np.zeros(2))
+        self.state = PlantState(0.0, np.array(self.q), np.zeros(2))
 
     def reset(self, q):
         raise RuntimeError("hardware cannot be reset")
@@ -54,7 +45,7 @@ class HardwareStandIn:
             raise OSError("sensor bus error (injected)")
         if not self.silent:
             self.last_valid_time = self.clock.now()
-            self.state = DeviceState(self.t, np.array(self.q, dtype=float), np.zeros(2),
+            self.state = PlantState(self.t, np.array(self.q, dtype=float), np.zeros(2),
                                      device_stop=self.device_stop, device_fault=self.device_fault)  # fmt: skip
         return self.state
 
@@ -81,6 +72,15 @@ class HardwareStandIn:
             and np.all(np.asarray(torque_limit) <= tl)
         )
         return "" if ok else "outside the stand-in's limits"
+
+    def heartbeat(self):
+        return True
+
+    def true_parameters(self):
+        return None
+
+    def describe_patient(self):
+        return None
 
     def link_status(self):
         return {"address": "stand-in", "fault_bits": []}

@@ -1,4 +1,4 @@
-"""Compiled per-leg kernels of the batched loop (issue 7): numba, one loop over legs, the numpy modules' formulas.
+"""Compiled per-leg kernels of the batched loop: numba, one loop over legs, the numpy modules' formulas.
 
 The numpy code of ``batch_plant``, ``batch_path`` and ``batch_law`` is the reference; these kernels
 evaluate the same formulas, in the same order of operations, one leg at a time inside a loop over
@@ -124,7 +124,8 @@ def describe() -> str:
         measured = ""
     return (f"numba {numba.__version__} kernels (plant RK4, projection + law + regressor, patient), parallel "
             f"over legs on {numba.get_num_threads()} threads (threading layer: {layer}) from N ≥ {PARALLEL_MIN_LEGS} "
-            f"({PARALLEL}: when measured faster than serial, probed every {PROBE_EVERY} calls), serial below; fastmath off; "
+            f"({PARALLEL}: when measured faster than serial, probed every {PROBE_EVERY} calls), serial below; "
+            f"fastmath off; "
             f"cache: {_kernels['rk4', False].stats.cache_path}{measured}")  # fmt: skip
 
 
@@ -597,9 +598,10 @@ def law(q, qd, s_prev, a_hat, l1, l2, tables, first, max_step, iterations, min_f
     lo, hi = (lower, upper) if box else (_ZEROS8, _ZEROS8)
     tau, a_dot, proj, v = np.empty((n, 2)), np.empty((n, 8)), np.empty((8, n)), np.empty((2, n))
     work = np.empty((n, 3, 8))
-    _call("law", n, as_float64(q), as_float64(qd), as_float64(s_prev), as_float64(a_hat), as_float64(l1), as_float64(l2), coef, knots, seg_base, knot_base,
-          int(n_seg), seg_h, length, bool(first), float(max_step), int(iterations), float(min_focus),
-          bool(exact_frame), gains, P, bool(p_diag), lo, hi, box, guard, work, tau, a_dot, proj, v)  # fmt: skip
+    _call("law", n, as_float64(q), as_float64(qd), as_float64(s_prev), as_float64(a_hat), as_float64(l1),
+          as_float64(l2), coef, knots, seg_base, knot_base, int(n_seg), seg_h, length, bool(first), float(max_step),
+          int(iterations), float(min_focus), bool(exact_frame), gains, P, bool(p_diag), lo, hi, box, guard, work, tau,
+          a_dot, proj, v)  # fmt: skip
     return tau, a_dot, proj, v
 
 
@@ -609,9 +611,9 @@ def patient(t, q, qd, active, start_phase, cycle_time, breaks, table, which, the
     """``batch_plant.BatchPatient.torque`` compiled: the patients' torques [N·m], shape (N, 2)."""
     n = q.shape[0]
     out = np.empty((n, 2))
-    _call("patient", n, float(t), as_float64(q), as_float64(qd), bool(active), start_phase, cycle_time, breaks, table, which, theta,
-          l1, effort, pd_k, pd_d, knee_strength, hip_strength, spasticity, spasticity_threshold, tremor_amplitude,
-          tremor_frequency, passive_damping, out)  # fmt: skip
+    _call("patient", n, float(t), as_float64(q), as_float64(qd), bool(active), start_phase, cycle_time, breaks, table,
+          which, theta, l1, effort, pd_k, pd_d, knee_strength, hip_strength, spasticity, spasticity_threshold,
+          tremor_amplitude, tremor_frequency, passive_damping, out)  # fmt: skip
     return out
 
 
@@ -620,6 +622,6 @@ def plant(t, q, qd, tau, period, substeps, patient_args):
     ``patient_args``: ``BatchPatient``'s kernel arguments (θ and l1 among them)."""
     n = q.shape[0]
     tau_p, q_out, qd_out = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
-    _call("plant", n, float(t), as_float64(q), as_float64(qd), as_float64(tau), float(period), int(substeps), *patient_args, tau_p, q_out,
-          qd_out)  # fmt: skip
+    _call("plant", n, float(t), as_float64(q), as_float64(qd), as_float64(tau), float(period), int(substeps),
+          *patient_args, tau_p, q_out, qd_out)  # fmt: skip
     return q_out, qd_out, tau_p

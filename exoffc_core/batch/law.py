@@ -1,4 +1,5 @@
-"""The control law of ``adaptive.control_law`` for N legs at once (Eq. 19–36; FORMULATION.md §Control and adaptation).
+"""The control law of ``adaptive.control_law`` for N legs at once
+(Eq. 19–36; docs/formulation.md §Control and adaptation).
 
 Same equations, same order of operations, arrays of shape (N,) per component instead of
 Python floats: the field F_total (Eq. 17), τ = W â + Jᵀ R F_total with the Slotine–Li
@@ -70,7 +71,8 @@ class LawConstants(NamedTuple):
         box = ad.lower_bound is not None and ad.upper_bound is not None
         return cls(
             g.free_speed, g.tunnel_half_width, g.tangential_push, g.tangential_damping, g.normal_stiffness,
-            g.normal_exponent, g.normal_damping, g.curvature_cap, ad.P, np.diag(ad.P).copy() if ad.is_diagonal else None,
+            g.normal_exponent, g.normal_damping, g.curvature_cap, ad.P,
+            np.diag(ad.P).copy() if ad.is_diagonal else None,
             np.asarray(ad.lower_bound) if box else None, np.asarray(ad.upper_bound) if box else None,
             ad.dead_zone, ad.error_gate,
         )  # fmt: skip

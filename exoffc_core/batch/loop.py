@@ -1,4 +1,4 @@
-"""The sampled-data closed loop for N simulated legs at once (issue 7, item 1), N a leading array axis.
+"""The sampled-data closed loop for N simulated legs at once, N a leading array axis.
 
 Per tick, for all legs together and in the single-leg loop's order (``control_loop.ControlLoop.step``):
 sensors (ideal encoders) → q̇ estimate (``BatchVelocity``) → control law (``batch_law``) → the

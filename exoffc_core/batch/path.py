@@ -2,7 +2,8 @@
 
 Each leg has its own reference path (paths are built per (l1, l2)); their periodic cubic
 splines all have ``ARC_SAMPLES`` segments, so the spline tables of the distinct paths stack
-into flat arrays indexed by (the leg's path, segment): legs of equal lengths share a table. ``frame`` and ``track`` are ``GaitPath._frame`` and
+into flat arrays indexed by (the leg's path, segment): legs of equal lengths share a table.
+``frame`` and ``track`` are ``GaitPath._frame`` and
 ``GaitPath.track`` (Newton on ½|P − C(σ)|² from the last σ, ``NEWTON_ITERATIONS`` steps at most,
 each leg stopping at its own convergence, |Δσ| bounded per call) with the same formulas in the
 same order, so a leg gets the single-leg projection to rounding. The global ``project`` (only at

@@ -2,7 +2,8 @@
 
 ``rk4_steps`` is ``simulation.rk4_step`` (classical RK4, zero-order-hold torque) repeated
 ``substeps`` times per control period, with ``simulation.joint_acceleration`` itself (τ = M q̈ + C q̇ + G,
-FORMULATION.md §Dynamics) evaluated on arrays of shape (N,). ``BatchVelocity`` is ``velocity.VelocityEstimator`` per leg: backward difference (hip
+docs/formulation.md §Dynamics) evaluated on arrays of shape (N,). ``BatchVelocity`` is
+``velocity.VelocityEstimator`` per leg: backward difference (hip
 angle difference wrapped to (−π, π]) through a first-order low-pass. ``BatchPatient`` is
 ``patient.SimulatedPatient.torque`` per leg, evaluated once per control period and held, as
 ``SimulatedLeg.apply`` does. ``plant_period`` is one control period of both (what ``run_batch`` calls).

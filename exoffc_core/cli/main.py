@@ -101,7 +101,8 @@ def _parser(extra=None) -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, default=Path("simulation.csv"), help="CSV to write (default simulation.csv)")
     s.add_argument("--plot", type=Path, default=None, help="PNG of the paper's Fig. 6–8 (needs matplotlib)")
     em = sub.add_parser("emulate", add_help=False,
-                        help="run the simulated leg behind the hardware UDP protocol (exoffc emulate --help)")  # fmt: skip
+                        help="run the simulated leg behind the hardware UDP protocol "
+                             "(exoffc emulate --help)")  # fmt: skip
     em.add_argument("emulator_args", nargs=argparse.REMAINDER)
     pr = sub.add_parser("presets", help="list, show or validate patient presets")
     pr.add_argument("action", choices=("list", "show", "validate"))
@@ -157,7 +158,10 @@ def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientM
     loop.run_for(args.duration)
     loop.step()
     h = loop.history()
-    col = lambda name: column(h, name)
+
+    def col(name):
+        return column(h, name)
+
     result = SimulationResult(
         t=col("t"), q=col("q"), qd=col("qd"), foot=col("foot"), d=col("d"), s=col("s"), v_t=col("v_m")[:, 0],
         F_total=col("F_total"), tau=col("tau"), tau_cmd=col("tau_cmd"), a_hat=col("a_hat"),
@@ -174,7 +178,8 @@ def format_cycles(cycles: list[CycleMetrics]) -> str:
     for c in cycles:
         lines.append(
             f"{c.cycle:5d}  {c.t_start:8.2f}  {c.duration:7.2f}  {c.rms_abs_d * 1e3:10.2f}  {c.peak_abs_d * 1e3:11.2f}"
-            f"  {c.fraction_in_tunnel * 100:8.1f}%  {c.robot_positive_work_total:10.2f}  {c.patient_positive_work_total:12.2f}"
+            f"  {c.fraction_in_tunnel * 100:8.1f}%  {c.robot_positive_work_total:10.2f}"
+            f"  {c.patient_positive_work_total:12.2f}"
             f"  {c.assistance_ratio:6.2f}  {c.a_hat_error_relative:9.2f}"
         )
     return "\n".join(lines)
@@ -288,7 +293,8 @@ def presets_command(args: argparse.Namespace) -> int:
                     p = store.load(name)
                     learned = "learned â" if p.learned is not None else "no learned â"
                     print(
-                        f"{name:24s} {p.display_name}  [{p.gains.study}, {learned}, modified {p.modified:%Y-%m-%d %H:%M}]"
+                        f"{name:24s} {p.display_name}  [{p.gains.study}, {learned}, "
+                        f"modified {p.modified:%Y-%m-%d %H:%M}]"
                     )
                 except PresetError as exc:
                     print(f"{name:24s} INVALID: {exc}")

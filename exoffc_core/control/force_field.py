@@ -1,4 +1,4 @@
-"""The tunnel force field F_total in the path frame O_p (paper Eq. 10–17; FORMULATION.md §Force field).
+"""The tunnel force field F_total in the path frame O_p (paper Eq. 10–17; docs/formulation.md §Force field).
 
 All quantities SI; vectors in O_p are (tangential, normal) components.
 """

@@ -87,14 +87,14 @@ def _default_adaptation() -> AdaptationGains:
 
 
 def _paper_adaptation() -> AdaptationGains:
-    # The paper gives no P: 5·diag(a_nom²), held while |p| > 0.02 m/s (README, "Gain sets").
+    # The paper gives no P: 5·diag(a_nom²), held while |p| > 0.02 m/s (docs/gains.md).
     return AdaptationGains.scaled(5.0, 5.0, error_gate=0.02, freeze_below_assistance=0.0)
 
 
 class FieldGains(BaseModel):
     """A gain set: the tunnel force field (Eq. 10–17) and the adaptation law. ``FieldGains()`` is the default set.
 
-    The default is the practical set for a 1 kHz sampled loop (README, "Gain sets"); the paper's
+    The default is the practical set for a 1 kHz sampled loop (docs/gains.md); the paper's
     stiff sets are ``FieldGains.paper()`` (Fig. 6–11) and ``FieldGains.paper_fig5()``.
     """
 

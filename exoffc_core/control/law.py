@@ -1,4 +1,4 @@
-"""The adaptive assist-as-needed force-field controller (paper Eq. 19–36; FORMULATION.md §Control and adaptation).
+"""The adaptive assist-as-needed force-field controller (paper Eq. 19–36; docs/formulation.md §Control and adaptation).
 
 One pure control law, ``control_law``: (state, phase guess, â, settings) → output. The
 sampled loop (``AdaptiveFFC.step``) and the continuous-time ODE both call it; in the ODE the
@@ -194,7 +194,7 @@ def project_rate_to_bounds(a_hat: np.ndarray, a_hat_dot: np.ndarray, gains: Fiel
 def control_law(
     q: np.ndarray, qd: np.ndarray, s_guess: float | None, a_hat: np.ndarray, settings: ControlSettings
 ) -> ControlOutput:
-    """The controller, Eq. 19–36 (FORMULATION.md): F = Y â + F_total, τ = Jᵀ R F, â̇ = −P Yᵀ p.
+    """The controller, Eq. 19–36 (docs/formulation.md): F = Y â + F_total, τ = Jᵀ R F, â̇ = −P Yᵀ p.
 
     Args:
         q: Joint angles [rad], shape (2,).

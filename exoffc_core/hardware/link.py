@@ -33,7 +33,7 @@ from exoffc_core.errors import ExoffcError
 from exoffc_core.hardware import device_config as dc
 from exoffc_core.hardware import protocol as hp
 from exoffc_core.hardware.link_quality import QUALITY_WINDOW, LinkQuality, QualityMeter
-from exoffc_core.plant import PlantState
+from exoffc_core.plant import PlantCapabilities, PlantState
 
 __all__ = ["QUALITY_WINDOW", "HardwareLink", "LinkError", "LinkQuality", "LinkState"]
 
@@ -47,10 +47,12 @@ class LinkError(ExoffcError, ConnectionError):
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class LinkState(PlantState):
-    """A ``PlantState`` from the device, mapped to the FORMULATION convention, with the link's fields."""
+    """A ``PlantState`` from the device, mapped to the FORMULATION convention, with the link's fields.
 
-    qd: np.ndarray | None = None
-    """The device's joint rates, FORMULATION, hip first [rad/s]."""
+    ``qd`` is the device's joint rates; ``device_stop`` (stop button or emergency stop) and
+    ``device_fault`` (any fault bit, FAULT_COMMAND_TIMEOUT included) come from its status and fault bits.
+    """
+
     seq: int = 0
     device_time_us: int = 0
     echo_seq: int = 0
@@ -60,20 +62,10 @@ class LinkState(PlantState):
     received_at: float = 0.0
     """Host monotonic time the frame was accepted [s]."""
 
-    def __post_init__(self) -> None:
-        PlantState.__post_init__(self)
-        if self.qd is not None:
-            self.qd.setflags(write=False)
 
-    @property
-    def device_stop(self) -> bool:
-        """The device's stop button is pressed or its emergency stop has cut power."""
-        return bool(self.status & hp.STATUS_STOP_BUTTON or self.faults & hp.FAULT_ESTOP)
-
-    @property
-    def device_fault(self) -> bool:
-        """Any fault bit is set (FAULT_COMMAND_TIMEOUT included)."""
-        return self.faults != 0
+def device_stop(status: int, faults: int) -> bool:
+    """The device's stop button is pressed or its emergency stop has cut power."""
+    return bool(status & hp.STATUS_STOP_BUTTON or faults & hp.FAULT_ESTOP)
 
 
 class HardwareLink:
@@ -89,8 +81,6 @@ class HardwareLink:
     Attributes ``enable`` (torque wanted; the owner clears it to disarm) and ``stop`` (stop
     request, sent with every frame while set) shape the frames ``apply`` sends.
     """
-
-    is_simulated = False
 
     def __init__(
         self,
@@ -194,6 +184,20 @@ class HardwareLink:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    @property
+    def capabilities(self) -> PlantCapabilities:
+        return PlantCapabilities(simulated_patient=False, ticks_are_time=self.lockstep, device=True)
+
+    @property
+    def pushing(self) -> bool:
+        return False
+
+    def true_parameters(self) -> None:
+        return None  # a patient's leg: only the adaptation's estimate â is known
+
+    def describe_patient(self) -> None:
+        return None
+
     # -- link ---------------------------------------------------------------------------------
 
     @property
@@ -206,11 +210,14 @@ class HardwareLink:
         return self._last is not None and bool(self._last.status & hp.STATUS_CALIBRATED)
 
     def check_limits(self, q_min, q_max, torque_limit) -> str:
-        """Empty when the host's limits (FORMULATION, hip first, [rad], [N·m]) lie inside the device's; else why not (``DeviceConfig.check_limits``)."""
+        """Empty when the host's limits (FORMULATION, hip first, [rad], [N·m]) lie inside the device's; else why not.
+
+        (``DeviceConfig.check_limits``.)
+        """
         return self.device_config.check_limits(q_min, q_max, torque_limit)
 
     def stale(self, now: float | None = None, idle: bool = False) -> bool:
-        """No valid state for longer than ``host_state_timeout`` (of the period, or of the heartbeat interval when idle)."""
+        """No valid state for longer than ``host_state_timeout`` (of the period; idle: of the heartbeat interval)."""
         if self.last_valid_time is None:
             return True
         now = time.monotonic() if now is None else now
@@ -373,6 +380,7 @@ class HardwareLink:
             tau_measured=np.array(cfg.to_formulation(f.tau_measured, offset=False)),
             qd=np.array(cfg.to_formulation(f.qd, offset=False)), seq=f.seq, device_time_us=f.device_time_us,
             echo_seq=f.echo_seq, status=f.status, faults=f.faults, received_at=now,
+            device_stop=device_stop(f.status, f.faults), device_fault=f.faults != 0,
         )  # fmt: skip
         self._meter.trim(now)
 

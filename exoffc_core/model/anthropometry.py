@@ -70,7 +70,8 @@ class Anthropometry(BaseModel):
         )  # fmt: skip
         m2, p2, i2 = link(
             l2, t["shank"]["mass"] * self.body_mass, t["shank"]["com"], t["shank"]["gyration"],
-            [(t["foot"]["mass"] * self.body_mass, l2)] + ([(self.exo_shank_mass, f * l2)] if self.exo_shank_mass > 0 else []),
+            [(t["foot"]["mass"] * self.body_mass, l2)]
+            + ([(self.exo_shank_mass, f * l2)] if self.exo_shank_mass > 0 else []),
         )  # fmt: skip
         return LegParams(
             thigh_length=l1, shank_length=l2, thigh_mass=m1, shank_mass=m2,

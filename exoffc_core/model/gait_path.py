@@ -1,4 +1,4 @@
-"""The desired foot path and the projection of the foot onto it (paper §3, Fig. 4; FORMULATION.md §Task space).
+"""The desired foot path and the projection of the foot onto it (paper §3, Fig. 4; docs/formulation.md §Task space).
 
 The path is a closed periodic cubic spline C(σ) in the path coordinate σ ∈ [0, L) [m], which is
 arc length up to the spline's interpolation error (|C'| = 1 ± 3e-4 on the regularized
@@ -6,8 +6,9 @@ reference; the raw path's cusp makes it far from arc length there). Gait phase (
 of the gait cycle, 0 = initial contact) is carried along as a function of σ.
 
 **Projection.** ``project`` is the global closest point: the nearest knots of the 1024-point
-table (one per stretch of the path), then Newton on ½|P − C(σ)|² from each. ``track`` is what a controller uses every sample: Newton started at the
-last σ, with the step per call bounded in metres (``max_step``). Where two stretches of the path
+table (one per stretch of the path), then Newton on ½|P − C(σ)|² from each. ``track`` is what
+a controller uses every sample: Newton started at the last σ, with the step per call bounded
+in metres (``max_step``). Where two stretches of the path
 come close (the raw path's forward tip, where late swing runs 0–3 mm from early stance) or
 inside a turn (past its centre of curvature), the global closest point jumps between
 stretches; ``track`` instead follows the local minimum that continues the last phase, so
@@ -41,7 +42,7 @@ MIN_FOCUS = 0.05
 """Lower bound of 1 − κ d used in the phase rate σ̇ = v_t / (1 − κ d) and in Newton's curvature term."""
 NEWTON_ITERATIONS = 6
 DEFAULT_REGULARIZATION = Regularization()
-"""Knee floor 10°, |κ| ≤ 50 1/m (README, "Regularization")."""
+"""Knee floor 10°, |κ| ≤ 50 1/m (docs/path.md §Regularization)."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

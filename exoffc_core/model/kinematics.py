@@ -1,4 +1,4 @@
-"""Planar two-link kinematics of the leg: foot position, J and J̇ (FORMULATION.md §Conventions, Eq. 4).
+"""Planar two-link kinematics of the leg: foot position, J and J̇ (docs/formulation.md §Conventions, Eq. 4).
 
 Only the thigh and shank lengths l1, l2 [m] enter: these are the measured quantities.
 Angles follow ``conventions``: clockwise positive from the upward vertical.

@@ -1,6 +1,6 @@
 """Two-link leg dynamics τ = M q̈ + C q̇ + G, linear in the 8 parameters a (paper Eq. 2–3, 27).
 
-The equations are FORMULATION.md §Dynamics (paper typos fixed). Every function below takes
+The equations are docs/formulation.md §Dynamics (paper typos fixed). Every function below takes
 the parameter vector ``theta`` (the paper's ``a``) and the thigh length ``l1``, so the same
 code evaluates the true plant (theta = a) and the controller's model (theta = â).
 """
@@ -37,7 +37,7 @@ class LegParams(BaseModel):
 
 
 def parameter_vector(p: LegParams) -> np.ndarray:
-    """The 8-vector a of Eq. 27 (FORMULATION.md), shape (8,).
+    """The 8-vector a of Eq. 27 (docs/formulation.md), shape (8,).
 
     a1 = m2 p2, a2 = m2 c2, a3 = I2 + m2 lc2², a4 = I1 + I2 + m1 lc1² + m2 lc2² + m2 l1²,
     a5 = m2 g p2, a6 = m2 g c2, a7 = m1 g c1, a8 = m2 g l1 + m1 g p1.

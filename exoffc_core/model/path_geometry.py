@@ -1,6 +1,6 @@
-"""Building the reference foot path: from gait angles to a regular closed curve (README §The desired path).
+"""Building the reference foot path: from gait angles to a regular closed curve (docs/path.md).
 
-The raw normative path cannot serve as is (FORMULATION.md, findings): its knee nearly
+The raw normative path cannot serve as is (docs/formulation.md, findings): its knee nearly
 straightens at heel strike (q2 ≈ 4°, J singular), it has a cusp there (κ ≈ 10⁶ 1/m) and its
 swing and stance stretches cross near the forward tip. The regularized reference fixes
 this in three documented steps:

@@ -57,7 +57,8 @@ def loop_config(preset: Preset, use_learned: bool = True, **overrides) -> tuple[
     leg = patient.leg_params()
     if abs(leg.thigh_length - preset.thigh_length) > 1e-6 or abs(leg.shank_length - preset.shank_length) > 1e-6:
         raise PresetError(
-            f"preset {preset.patient_id}: its lengths ({preset.thigh_length}, {preset.shank_length}) m are not those of "
+            f"preset {preset.patient_id}: its lengths ({preset.thigh_length}, {preset.shank_length}) m "
+            "are not those of "
             f"the simulated leg ({leg.thigh_length}, {leg.shank_length}) m: give it a simulated_patient whose body "
             "has these lengths to simulate it"
         )

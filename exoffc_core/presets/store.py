@@ -131,7 +131,8 @@ class PresetStore:
             self._atomic_write(path, text)
             changes = differences(old, new) if old is not None else [("(created)", None, name)]
             entry = {"when": now.isoformat(), "who": who,
-                     "changes": [{"field": f, "old": a, "new": b} for f, a, b in changes if f != "modified"]}  # fmt: skip
+                     "changes": [{"field": f, "old": a, "new": b}
+                                 for f, a, b in changes if f != "modified"]}  # fmt: skip
             with open(history, "a") as log:
                 log.write(json.dumps(entry) + "\n")
                 log.flush()

@@ -1,11 +1,12 @@
 """``ControlLoop``: the one stateful, threaded object. It owns the plant, the controller and the per-tick state.
 
-Each tick, in order: apply queued commands whole (tick boundary) → read the sensors →
-q̇ (the device's, or estimated) → control law → safety supervisor (``loop_supervisor``, the one step no setting
-bypasses) → actuators → publish telemetry (ring), metrics and recording. It runs on a background thread with deadline scheduling on a monotonic clock
-(``start``/``stop`` or a ``with`` block), or synchronously as fast as possible (``run_for``)
-with any clock. On stop, on an exception inside the loop and at interpreter exit the last
-torque sent is zero.
+Each tick, in order: apply queued commands whole (tick boundary) → read the sensors → q̇ (the
+device's, or estimated) → control law → safety supervisor (``safety.supervisor``, the one step
+no setting bypasses) → actuators → publish telemetry (ring), metrics and recording. It runs on a
+background thread with deadline scheduling on a monotonic clock (``start``/``stop`` or a
+``with`` block), or synchronously as fast as possible (``run_for``) with any clock. On stop, on
+an exception inside the loop and at interpreter exit the last torque sent is zero. The loop asks
+the plant's ``capabilities``, never which plant it has.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from exoffc_core.runtime.telemetry import (
 )
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, fault_names
 from exoffc_core.safety.supervisor import LoopSupervisor
+from exoffc_core.sim.simulated_leg import patient_plant
 
 log = logging.getLogger(__name__)
 STATUS_EVERY = 200
@@ -138,7 +140,8 @@ class ControlLoop:
         self.plant, self.controller = plant, controller
         self.rate_hz = rate_hz
         self.clock: Clock = clock or MonotonicClock()
-        if not (0.1 <= speed_factor <= 10.0) or (speed_factor != 1.0 and not plant.is_simulated):
+        caps = plant.capabilities
+        if not (0.1 <= speed_factor <= 10.0) or (speed_factor != 1.0 and not caps.simulated_patient):
             raise InvalidParameter(f"speed_factor must be in [0.1, 10] (1 on hardware), got {speed_factor!r}")
         self.speed_factor = speed_factor
         self.velocity = VelocityEstimator(self.period, velocity_cutoff_hz)
@@ -157,10 +160,10 @@ class ControlLoop:
         self.ramp_seconds = ramp_seconds
         limits = safety_limits if safety_limits is not None else SafetyLimits(torque_limit=(torque_limit, torque_limit))
         # The simulated leg starts armed (ramp done); hardware starts disarmed: an operator arms it.
-        self.supervisor = LoopSupervisor(limits, self.period, -ARM_RAMP_S if plant.is_simulated else None)
+        self.supervisor = LoopSupervisor(limits, self.period, -ARM_RAMP_S if caps.simulated_patient else None)
         """Torque reaches the plant only while armed; any fault disarms, and only ``Arm`` re-arms."""
         self._q_bad = False
-        self._seen_valid = getattr(plant, "last_valid_time", None)
+        self._seen_valid = plant.last_valid_time
         self._valid_tick_time = 0.0  # a link is connected once its first state came
         self.dead = False
         """True once an exception ended the loop: it will not tick again."""
@@ -176,7 +179,8 @@ class ControlLoop:
         self._row = np.zeros(ROW_WIDTH)
         self._verdict = None
         self._device_view: dict = {"link": None, "arm_block": ""}
-        self._true_theta = plant.theta if plant.is_simulated else None  # type: ignore[attr-defined]
+        self.true_theta = plant.true_parameters()
+        """The plant's true parameters a (what the known-model mode applies), None on hardware."""
         self._refresh_device_view()
         _LIVE_LOOPS.add(self)
 
@@ -193,8 +197,8 @@ class ControlLoop:
             return pending
         pending = PendingCommand(command)
         try:
-            if isinstance(command, C.SetPatient) and self.plant.is_simulated:
-                pending.prepared = self.plant.prepare_patient(command.patient)  # type: ignore[attr-defined]
+            if isinstance(command, C.SetPatient) and self.plant.capabilities.simulated_patient:
+                pending.prepared = patient_plant(self.plant).prepare_patient(command.patient)
             elif isinstance(command, C.StartRecording):
                 pending.prepared = Recorder(Path(command.directory), command.name, self.settings()).start()
         except Exception as exc:
@@ -233,10 +237,10 @@ class ControlLoop:
             "compensation": ctrl.compensation_target,
             "speed_factor": self.speed_factor,
             "recording": self.recorder is not None and self.recorder.running,
-            "simulated": self.plant.is_simulated,
-            "patient": self.plant.patient.model.model_dump(mode="json") if self.plant.is_simulated else None,  # type: ignore[attr-defined]
+            "simulated": self.plant.capabilities.simulated_patient,
+            "patient": self.plant.describe_patient(),
             "cycles_completed": len(self.cycles.completed),
-            "source": "simulated" if self.plant.is_simulated else "hardware",
+            "source": self.plant.capabilities.source,
             "link": self._device_view["link"],
             "safety": {**self.supervisor.status(), "arm_block": self._device_view["arm_block"]},
             "fault_log": self.supervisor.log.recent(),
@@ -275,7 +279,7 @@ class ControlLoop:
         self._thread = None
         self._zero_torque()
         if self.recorder is not None:
-            self._log_event("loop_stopped", "loop", "")
+            self.log_event("loop_stopped", "loop", "")
             rec, self.recorder = self.recorder, None
             rec.stop()
 
@@ -344,7 +348,7 @@ class ControlLoop:
             row[OFFSETS["tau_cmd"]] = 0.0
             row[OFFSETS["flags"]] = int(row[OFFSETS["flags"]][0]) | FLAG_FAULT
             self.ring.write(row)
-            self._log_event("fault", "loop", self.fault)
+            self.log_event("fault", "loop", self.fault)
         except Exception:
             log.exception("could not publish the fault")
         if self.recorder is not None:
@@ -353,8 +357,7 @@ class ControlLoop:
 
     def _zero_torque(self) -> None:
         try:
-            if not self.plant.is_simulated:
-                self.plant.enable = False  # type: ignore[attr-defined]  (the device disables, too)
+            self.plant.enable = False  # the device disables, too
             self.plant.apply(np.zeros(2))
         except Exception:
             log.exception("could not command zero torque")
@@ -363,7 +366,7 @@ class ControlLoop:
     def step(self) -> None:
         """One tick: commands, sensors, controller, limits, actuators, telemetry."""
         wall0 = self.clock.now()
-        if self.tick_count == 0 and hasattr(self.plant, "heartbeat"):
+        if self.tick_count == 0:
             self.plant.heartbeat()  # a fresh state for the first tick, however long ago the link opened
         while True:
             try:
@@ -372,12 +375,12 @@ class ControlLoop:
                 break
             pending._resolve(self._apply(pending))
         if self.fault != self._logged_fault:
-            self._log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
+            self.log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
             self._logged_fault = self.fault
         state = self.plant.read()
         q = state.q
         finite = bool(np.all(np.isfinite(q)))
-        device_qd = getattr(state, "qd", None)
+        device_qd = state.qd
         if device_qd is not None:
             # A device measures q̇ on its own clock; differencing the host's irregular samples of a
             # free-running device would not (a tick that saw no new frame would read as a jolt).
@@ -399,8 +402,8 @@ class ControlLoop:
         armed = sup.armed
         # Device stop and fault bits latch while armed; disarmed they block Arm (``arm_block``), so a
         # device that clears its latch on the host's enable-low frame is not re-latched by the reply.
-        device_stop = armed and bool(getattr(state, "device_stop", False))
-        device_fault = armed and bool(getattr(state, "device_fault", False))
+        device_stop = armed and state.device_stop
+        device_fault = armed and state.device_fault
         verdict = None
         out = None
         if armed and not self.paused and finite and bool(np.all(np.isfinite(qd))):
@@ -419,12 +422,11 @@ class ControlLoop:
         if int(verdict.latched) and self.fault is None:
             self.fault = sup.cause or f"safety fault: {fault_names(int(verdict.latched))}"
         faulted = self.fault is not None
-        if not plant.is_simulated:
-            plant.enable = sup.armed  # type: ignore[attr-defined]
-            plant.stop = self.stop_latched  # type: ignore[attr-defined]
+        plant.enable = sup.armed
+        plant.stop = self.stop_latched
         # Paused, the simulated leg stands still (its time stops, armed or not: an operator can
         # hold it, reset its pose and arm); hardware gets the supervisor's torque every tick.
-        if not (self.paused and plant.is_simulated):
+        if not (self.paused and plant.capabilities.simulated_patient):
             plant.apply(tau)
         self._verdict = verdict
         self._publish(state, qd, tau, out, wall0, faulted)
@@ -435,10 +437,9 @@ class ControlLoop:
     def _refresh_device_view(self) -> None:
         """What ``status`` reports of the device and of Arm, computed here on the loop's thread:
         the link's meters and socket belong to this thread, and ``status`` is asked from others."""
-        hardware = not self.plant.is_simulated
         self._view_key = (self.armed, self.fault)
         self._device_view = {
-            "link": self.plant.link_status() if hardware else None,  # type: ignore[attr-defined]
+            "link": self.plant.link_status(),
             "arm_block": "" if self.armed else self.arm_block(),
         }
 
@@ -469,7 +470,7 @@ class ControlLoop:
         row[o["tau"]] = tau
         row[o["tau_patient"]] = state.tau_patient if state.tau_patient is not None else 0.0
         row[o["a_hat"]] = ctrl.a_hat
-        row[o["a_true"]] = self._true_theta if self._true_theta is not None else np.nan
+        row[o["a_true"]] = self.true_theta if self.true_theta is not None else np.nan
         row[o["mode"]] = MODES.index(ctrl.mode)
         row[o["assistance"]] = ctrl.assistance
         row[o["tunnel_half_width"]] = ctrl.effective_gains.tunnel_half_width
@@ -480,7 +481,7 @@ class ControlLoop:
         row[o["latched"]] = int(self.supervisor.state.latched)
         flags = (FLAG_PAUSED if self.paused else 0) | (FLAG_FROZEN if ctrl.frozen else 0)
         flags |= (FLAG_SATURATED if v is not None and v.saturated else 0) | (FLAG_FAULT if faulted else 0)
-        flags |= FLAG_PUSHING if getattr(self.plant, "pushing", False) else 0
+        flags |= FLAG_PUSHING if self.plant.pushing else 0
         flags |= (FLAG_STOP if self.stop_latched else 0) | (0 if self.supervisor.armed else FLAG_DISARMED)
         flags |= FLAG_RAMPING if ctrl.ramping else 0
         row[o["flags"]] = flags
@@ -519,10 +520,11 @@ class ControlLoop:
                 "l2_m": ctrl.path.l2,
                 "length_m": ctrl.path.length,
             },
-            "plant": "simulated" if self.plant.is_simulated else "hardware",
+            "plant": self.plant.capabilities.source,
         }
-        if self.plant.is_simulated:
-            out["patient"] = self.plant.patient.model.model_dump(mode="json")  # type: ignore[attr-defined]
+        patient = self.plant.describe_patient()
+        if patient is not None:
+            out["patient"] = patient
         return out
 
     @property
@@ -538,7 +540,7 @@ class ControlLoop:
     @property
     def _ticks_are_time(self) -> bool:
         # The simulated leg and a lockstep device advance one period per tick, whatever the wall clock.
-        return self.plant.is_simulated or bool(getattr(self.plant, "lockstep", False))
+        return self.plant.capabilities.ticks_are_time
 
     def safety_time(self) -> float:
         """The supervisor's clock [s]: loop time (ticks × T) where the plant advances one period per
@@ -549,9 +551,9 @@ class ControlLoop:
     def _last_valid_state_time(self, now: float) -> float:
         """When the last valid state came, on the supervisor's clock (NaN: none yet)."""
         plant = self.plant
-        if plant.is_simulated:
-            return now
-        last = getattr(plant, "last_valid_time", None)
+        if not plant.capabilities.device:
+            return now  # no link to go stale: every reading is fresh
+        last = plant.last_valid_time
         if not self._ticks_are_time:
             return math.nan if last is None else last
         if last != self._seen_valid:  # a lockstep reply arrived since the last tick: fresh now
@@ -572,14 +574,19 @@ class ControlLoop:
         now = self.safety_time()
         return not (now - self._last_valid_state_time(now) <= self.supervisor.limits.watchdog_timeout(self.period))
 
-    def _log_event(self, kind: str, sender: str, detail: dict | str) -> None:
+    def log_event(self, kind: str, sender: str, detail: dict | str) -> None:
+        """Add an event to the recording's log (if one runs), at loop time."""
         if self.recorder is not None:
             self.recorder.event(self.loop_time, kind, sender, detail)
 
     # -- commands -----------------------------------------------------------------------------
+    def restart_phase_unwrap(self) -> None:
+        """The next tick's σ starts the unwrapped arc length afresh (after a pose reset)."""
+        self._s_unwrapped = None
+
     def _apply(self, pending: PendingCommand) -> C.CommandResult:
         cmd = pending.command
-        ok, reason = (True, "") if self.plant.is_simulated else C.applies_to_hardware(cmd)
+        ok, reason = (True, "") if self.plant.capabilities.simulated_patient else C.applies_to_hardware(cmd)
         if ok:
             try:
                 self._execute(cmd, pending.prepared)
@@ -589,9 +596,7 @@ class ControlLoop:
                 log.exception("command %s failed", type(cmd).__name__)
                 ok, reason = False, f"{type(cmd).__name__} failed: {type(exc).__name__}: {exc}"
         try:
-            self._log_event(
-                type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": describe(cmd)}
-            )
+            self.log_event(type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": describe(cmd)})
         except Exception:
             log.exception("could not log a command")
         return C.CommandResult(ok, reason, self.tick_count if ok else -1)

@@ -9,18 +9,47 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
+from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
+from exoffc_core.control.velocity import VelocityEstimator
 from exoffc_core.errors import InvalidParameter
+from exoffc_core.plant import Plant
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.metrics import CycleTracker
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.safety.supervise import SafetyLimits
+from exoffc_core.safety.supervisor import LoopSupervisor
+from exoffc_core.sim.simulated_leg import patient_plant
 
-if TYPE_CHECKING:
-    from exoffc_core.runtime.loop import ControlLoop
+
+class ControlLoop(Protocol):
+    """What a command may read and change of the loop (``runtime.loop.ControlLoop`` is the one implementation)."""
+
+    plant: Plant
+    controller: AdaptiveFFC
+    supervisor: LoopSupervisor
+    velocity: VelocityEstimator
+    cycles: CycleTracker
+    recorder: Recorder | None
+    rate_hz: float
+    ramp_seconds: float
+    speed_factor: float
+    paused: bool
+    fault: str | None
+    stop_latched: bool
+    true_theta: np.ndarray | None
+
+    def safety_time(self) -> float: ...
+
+    def stale(self) -> bool: ...
+
+    def restart_phase_unwrap(self) -> None: ...
+
+    def log_event(self, kind: str, sender: str, detail: dict | str) -> None: ...
 
 
 def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
@@ -57,7 +86,7 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         loop.plant.reset(np.asarray(cmd.q))
         loop.velocity.reset(loop.plant.read().q)
         ctrl.reset_phase()
-        loop._s_unwrapped = None
+        loop.restart_phase_unwrap()
         loop.cycles.reset(keep_completed=True)
     elif isinstance(cmd, C.ResetAdaptation):
         ctrl.reset_adaptation(None if cmd.a_hat is None else np.asarray(cmd.a_hat))
@@ -66,14 +95,14 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     elif isinstance(cmd, C.UnfreezeAdaptation):
         ctrl.unfreeze()
     elif isinstance(cmd, C.SetMode):
-        ctrl.set_mode(cmd.mode, loop._true_theta)  # type: ignore[arg-type]
+        ctrl.set_mode(cmd.mode, loop.true_theta)
     elif isinstance(cmd, C.Push):
-        loop.plant.push(cmd.force, cmd.direction, cmd.duration)  # type: ignore[attr-defined]
+        patient_plant(loop.plant).push(cmd.force, cmd.direction, cmd.duration)
     elif isinstance(cmd, C.SetPatient):
-        loop.plant.set_patient(cmd.patient, prepared)  # type: ignore[attr-defined]
-        loop._true_theta = loop.plant.theta  # type: ignore[attr-defined]
+        patient_plant(loop.plant).set_patient(cmd.patient, prepared)
+        loop.true_theta = loop.plant.true_parameters()
         if ctrl.mode == "known":
-            ctrl.set_mode("known", loop._true_theta)
+            ctrl.set_mode("known", loop.true_theta)
     elif isinstance(cmd, C.SetSpeedFactor):
         loop.speed_factor = cmd.factor
     elif isinstance(cmd, C.ResetFault):
@@ -89,7 +118,7 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     elif isinstance(cmd, C.StopRecording):
         if loop.recorder is None:
             raise InvalidParameter("no recording is running")
-        loop._log_event("StopRecording", cmd.sender, {"accepted": True})
+        loop.log_event("StopRecording", cmd.sender, {"accepted": True})
         rec, loop.recorder = loop.recorder, None
         # Flushing the rest of the rows takes a while: never on the loop's own time.
         threading.Thread(target=rec.stop, name="exoffc-recording-stop", daemon=False).start()
@@ -102,16 +131,17 @@ def arm_block(loop: ControlLoop) -> str:
     if loop.fault is not None:
         return f"cannot arm while a fault holds ({loop.fault}): reset it first"
     plant = loop.plant
-    if plant.is_simulated:
+    if not plant.capabilities.device:
         return ""
     state = plant.read()  # takes in what has arrived: the freshest state there is
     if loop.stale():
         return "cannot arm: no valid state from the device within the watchdog time (is it on, is the link up?)"
-    if getattr(state, "device_stop", False):
+    if state.device_stop:
         return "cannot arm: the device's stop is active (release it, then Reset fault)"
-    if getattr(state, "device_fault", False):
-        return f"cannot arm: the device reports faults ({', '.join(plant.link_status()['fault_bits'])})"  # type: ignore[attr-defined]
-    if not getattr(plant, "calibrated", True):
+    if state.device_fault:
+        bits = (plant.link_status() or {}).get("fault_bits", [])
+        return f"cannot arm: the device reports faults ({', '.join(bits)})"
+    if not plant.calibrated:
         return "cannot arm: the device's encoders are not referenced (STATUS_CALIBRATED low)"
     lim = loop.supervisor.limits
     q = np.asarray(state.q, dtype=float)
@@ -122,7 +152,7 @@ def arm_block(loop: ControlLoop) -> str:
     ]
     if outside:
         return f"cannot arm outside the safety range ({'; '.join(outside)}): move the leg inside it first"
-    mismatch = plant.check_limits(lim.q_min, lim.q_max, lim.torque_limit)  # type: ignore[attr-defined]
+    mismatch = plant.check_limits(lim.q_min, lim.q_max, lim.torque_limit)
     if mismatch:
         return f"cannot arm: the safety limits exceed the device's: {mismatch}"
     return ""
@@ -137,8 +167,7 @@ def _arm(loop: ControlLoop) -> None:
         tr = loop.supervisor.arm(loop.safety_time())
         if not tr.accepted:
             raise InvalidParameter(tr.reason)
-    if not loop.plant.is_simulated:
-        loop.plant.enable = True  # type: ignore[attr-defined]
+    loop.plant.enable = True
 
 
 def _reset_fault(loop: ControlLoop) -> None:
@@ -146,18 +175,16 @@ def _reset_fault(loop: ControlLoop) -> None:
     loop.fault = None
     loop.stop_latched = False
     loop.supervisor.reset()
-    if not loop.plant.is_simulated:
-        loop.plant.stop = False  # type: ignore[attr-defined]
-        loop.plant.enable = False  # type: ignore[attr-defined]
-        loop.plant.rebaseline()  # type: ignore[attr-defined]
+    loop.plant.stop = False
+    loop.plant.enable = False
+    loop.plant.rebaseline()
 
 
 def _set_safety_limits(loop: ControlLoop, limits: SafetyLimits) -> None:
     """New limits (lowering at once; raising needs disarmed; on hardware, inside the device's)."""
-    if not loop.plant.is_simulated:
-        mismatch = loop.plant.check_limits(limits.q_min, limits.q_max, limits.torque_limit)  # type: ignore[attr-defined]
-        if mismatch:
-            raise InvalidParameter(f"these limits exceed the device's: {mismatch}")
+    mismatch = loop.plant.check_limits(limits.q_min, limits.q_max, limits.torque_limit)
+    if mismatch:
+        raise InvalidParameter(f"these limits exceed the device's: {mismatch}")
     change = loop.supervisor.set_limits(limits)
     if not change.accepted:
         raise InvalidParameter(change.reason)

@@ -1,4 +1,4 @@
-"""Per-gait-cycle metrics, computed incrementally from telemetry rows (issue 3, item 6).
+"""Per-gait-cycle metrics, computed incrementally from telemetry rows.
 
 A gait cycle is one lap of the unwrapped phase σ (telemetry field ``s``) around the path, as in
 ``results``: cycle k spans the rows where σ lies in [σ₀ + k L, σ₀ + (k+1) L), σ₀ being the first

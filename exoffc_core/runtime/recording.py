@@ -1,4 +1,4 @@
-"""Session recording: telemetry rows to CSV plus a JSON sidecar, without blocking the loop (issue 3, item 7).
+"""Session recording: telemetry rows to CSV plus a JSON sidecar, without blocking the loop.
 
 ``<name>.csv`` holds one telemetry row per line (header from ``telemetry.FIELDS``, vector fields
 expanded as ``q_0, q_1``; floats as ``repr``, so values, NaN and ±inf come back bit-exact).
@@ -200,7 +200,8 @@ class Recorder:
     def stop(self) -> None:
         """Stop accepting rows, write what is queued, close the CSV and write the final sidecar.
 
-        Idempotent; a no-op before ``start()``. Raises ``RecordingError`` (after closing everything) if a file could not be written.
+        Idempotent; a no-op before ``start()``. Raises ``RecordingError`` (after closing everything) if a file
+        could not be written.
         """
         with self._lock:
             if self._state != "running":

@@ -1,9 +1,10 @@
-"""Safety supervisor (issue #6): the one explicit step sensors → controller → ``supervise`` → actuators.
+"""Safety supervisor: the one explicit step sensors → controller → ``supervise`` → actuators.
 
 ``supervise`` is pure and vectorized over legs: q, q̇ and τ_cmd have shape (..., 2) (hip, knee),
 so one call serves one leg, shape (2,), or a batch, shape (N, 2), with no Python loop over N
-(issue #7: one supervisor for both loops). It returns the torque to send and the faults it
-found; it never clips silently and never raises in the loop. It fails closed: zero torque.
+(one supervisor for both loops, the single-leg and the batched). It returns the torque to send
+and the faults it found; it never clips silently and never raises in the loop. It fails closed:
+zero torque.
 
 Checks, in order (signs from ``conventions``: τ_j > 0 drives q_j up):
 
@@ -138,7 +139,8 @@ class SafetyLimits(BaseModel):
     def model_post_init(self, context: Any) -> None:
         q_min, q_max, m = np.array(self.q_min), np.array(self.q_max), self.rom_margin
         self._arrays = _Arrays(*(_frozen(x, float) for x in (
-            self.torque_limit, self.torque_rate_limit, q_min, q_max, q_min + m, q_max - m, self.velocity_limit)))  # fmt: skip
+            self.torque_limit, self.torque_rate_limit, q_min, q_max, q_min + m, q_max - m,
+            self.velocity_limit)))  # fmt: skip
 
     def __eq__(self, other: object) -> bool:
         # The fields decide; the private arrays derive from them (pydantic would compare those too, and

@@ -7,8 +7,9 @@ cycle the field's free speed c gives on the path, L / c). Their joint torque is
 
 where q_d(φ) is the desired gait (inverse kinematics of the reference path) and τ_ID its
 inverse-dynamics torque with the patient's true parameters; the PD is weak (the patient's
-own postural tracking) and scales with effort too, so 0 % effort is a passive leg. Impairments then modify it: reduced knee or hip flexion strength
-scales the flexing part of that joint's torque, spasticity resists velocity above a threshold,
+own postural tracking) and scales with effort too, so 0 % effort is a passive leg. Impairments
+then modify it: reduced knee or hip flexion strength scales the flexing part of that joint's
+torque, spasticity resists velocity above a threshold,
 tremor adds a sinusoid, and passive joint damping is always on. Noise (torque noise and sensor
 noise) is pre-sampled per control sample from the seed, so runs are reproducible.
 

@@ -5,17 +5,19 @@
 
 from __future__ import annotations
 
+from typing import Protocol, cast
+
 import numpy as np
 
 from exoffc_core.conventions import direction
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import jacobian
-from exoffc_core.plant import PlantState
+from exoffc_core.plant import NoDevice, Plant, PlantCapabilities, PlantState
 from exoffc_core.sim.patient import PatientModel, SimulatedPatient
 from exoffc_core.sim.simulation import rk4_step
 
 
-class SimulatedLeg:
+class SimulatedLeg(NoDevice):
     """The patient's true leg (Table 1 or de Leva anthropometry) under the simulated patient's own torque.
 
     Args:
@@ -27,7 +29,7 @@ class SimulatedLeg:
         substeps: RK4 substeps per control period.
     """
 
-    is_simulated = True
+    capabilities = PlantCapabilities(simulated_patient=True, ticks_are_time=True, device=False)
 
     def __init__(
         self,
@@ -71,6 +73,12 @@ class SimulatedLeg:
     def theta(self) -> np.ndarray:
         """The true parameter vector a of this leg."""
         return self.patient.leg.theta
+
+    def true_parameters(self) -> np.ndarray:
+        return np.array(self.patient.leg.theta, dtype=float)
+
+    def describe_patient(self) -> dict:
+        return self.patient.model.model_dump(mode="json")
 
     def reset(self, q: np.ndarray) -> None:
         """At rest at q [rad]; the patient's clock restarts at the gait phase of the nearest path point."""
@@ -129,3 +137,23 @@ class SimulatedLeg:
     def close(self) -> None:
         self._tau = np.zeros(2)
         self._closed = True
+
+
+class PatientPlant(Plant, Protocol):
+    """A plant with a simulated patient in it (``capabilities.simulated_patient``): what only a simulation can do."""
+
+    def prepare_patient(self, patient: PatientModel) -> SimulatedPatient:
+        """Build (slowly) the simulated patient for ``set_patient``; touches no state."""
+
+    def set_patient(self, patient: PatientModel, prepared: SimulatedPatient | None = None) -> None:
+        """Replace the patient model; the gait clock keeps its phase."""
+
+    def push(self, force: float, angle: float, duration: float) -> None:
+        """An external force [N] at the foot along ``angle`` [rad] for ``duration`` [s]."""
+
+
+def patient_plant(plant: Plant) -> PatientPlant:
+    """``plant`` as a ``PatientPlant``; raises ``ValueError`` when no simulated patient is in it (hardware)."""
+    if not plant.capabilities.simulated_patient:
+        raise ValueError("this needs a simulated patient; the plant is hardware")
+    return cast(PatientPlant, plant)

@@ -1,4 +1,4 @@
-"""Closed-loop simulation of the leg under the controller, two kinds (README §Simulation).
+"""Closed-loop simulation of the leg under the controller, two kinds (docs/simulate.md).
 
 - ``simulate_continuous``: plant, control law and adaptation as one ODE in the state
   (q, q̇, σ, â), integrated by a stiff-capable scipy solver (LSODA by default): the study the

@@ -1,4 +1,4 @@
-"""A virtual patient population: a validated description, sampled reproducibly from a seed (issue 7, item 2).
+"""A virtual patient population: a validated description, sampled reproducibly from a seed.
 
 ``PopulationSpec`` describes who the patients are: the share of women, stature and body mass per
 sex (stature and ln(mass) bivariate normal, from a published survey: ``BODY_SOURCE``), the de Leva (1996) segment

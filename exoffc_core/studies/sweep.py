@@ -1,4 +1,4 @@
-"""A population study: every patient of a ``PopulationSpec`` under every gain set of a grid (issue 7, item 3).
+"""A population study: every patient of a ``PopulationSpec`` under every gain set of a grid.
 
 ``SweepSpec`` is the whole study (population, gain sets, duration, limits); it is plain data, so
 the same study runs on the local cores or on a Dask cluster (``sweep_runner``) and gives the

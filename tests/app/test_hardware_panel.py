@@ -31,7 +31,8 @@ from exoffc_core.hardware.link import LinkError
 from exoffc_core.runtime import commands as C
 
 SIM_STATUS = {"source": "simulated", "simulated": True, "armed": True, "fault": None, "stop_latched": False,
-              "link": None, "safety": {"latched": "NONE", "faults_now": "NONE", "arm_block": ""}, "fault_log": []}  # fmt: skip
+              "link": None, "safety": {"latched": "NONE", "faults_now": "NONE", "arm_block": ""},
+              "fault_log": []}  # fmt: skip
 LINK = {
     "address": "127.0.0.1:9000", "mode": "lockstep", "session_id": 4242, "stale": False, "age_ms": 0.84,
     "quality": {"rate_hz": 998.6, "loss_pct": 0.25, "latency_ms": 0.31, "latency_p99_ms": 1.27, "jitter_ms": 0.08,
@@ -164,7 +165,8 @@ def test_a_failed_connect_is_reported_and_keeps_the_previous_source(rig) -> None
     restart.error = LinkError("no state frame from udp://127.0.0.1:9 within 1.0 s")
     out = switch.switch(1, HARDWARE, "127.0.0.1:9")
     assert not out.ok
-    assert out.message == ("could not connect to udp://127.0.0.1:9: no state frame from udp://127.0.0.1:9 within 1.0 s. "
+    assert out.message == ("could not connect to udp://127.0.0.1:9: "
+                           "no state frame from udp://127.0.0.1:9 within 1.0 s. "
                            "Still on the simulated leg.")  # fmt: skip
     assert restart.config == FakeConfig() and switch.last == out
     shown = source_markdown(session.status, switch)
@@ -205,7 +207,8 @@ def test_the_banner_names_the_first_latching_event_and_says_reset_then_arm() -> 
            event(2.0, "DEVICE_FAULT", None, 1.0, None, "device_fault"),
            event(2.5, "WATCHDOG", None, 0.031, 0.02, "t - last_valid_state_t [s]")]  # fmt: skip
     status = {**HW_STATUS, "fault": log[1]["text"], "fault_log": log,
-              "safety": {"latched": "NONFINITE_STATE|DEVICE_FAULT|WATCHDOG", "faults_now": "NONE", "arm_block": "a fault is latched"}}  # fmt: skip
+              "safety": {"latched": "NONFINITE_STATE|DEVICE_FAULT|WATCHDOG", "faults_now": "NONE",
+                         "arm_block": "a fault is latched"}}  # fmt: skip
     assert first_latching_event(status) is log[1]
     banner = fault_banner_html(status)
     assert "NONFINITE_STATE · hip: q or qd = nan" in banner

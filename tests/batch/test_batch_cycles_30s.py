@@ -1,16 +1,17 @@
-"""The batched loop against the single-leg loop over 30 s: per-gait-cycle metrics (issue 7, item 1).
+"""The batched loop against the single-leg loop over 30 s: per-gait-cycle metrics.
 
-The issue asks: "batched against single-leg ≤ 1e-9 per sample over the first second, and per-cycle
-metrics within 1 % over 30 s, on 20 random legs including some that hit limits". The first second is
-``test_batch_loop``; this is the 30 s part. Twenty random legs (seeded): de Leva bodies of random
-mass, stature, sex and exoskeleton links, three of them heavy (a big body plus heavy links: the
-knee's 30 N·m saturates on thousands of ticks); patients passive or walking with random effort,
-knee/hip flexion weakness, spasticity, tremor, their own gait clock, passive damping; random start
-poses, two with the knee inside the ROM band. All in one ``LegBatch`` under low limits, so that
-TORQUE_LIMIT and RATE_LIMIT engage on most legs, ROM_NEAR on many, and some knees go past full
-extension mid-run (ROM_PAST latches after one to four completed cycles, at 5–13 s). Each leg is also run alone in what ``build_loop(LoopConfig(...))``
-builds (its own path, ``ControlLoop`` + ``SimulatedLeg`` + ``AdaptiveFFC``), on a fake clock, in a
-pool of two worker processes while the batch runs in this one.
+The batched loop's acceptance criterion: "batched against single-leg ≤ 1e-9 per sample over the
+first second, and per-cycle metrics within 1 % over 30 s, on 20 random legs including some that hit
+limits". The first second is ``test_batch_loop``; this is the 30 s part. Twenty random legs
+(seeded): de Leva bodies of random mass, stature, sex and exoskeleton links, three of them heavy (a
+big body plus heavy links: the knee's 30 N·m saturates on thousands of ticks); patients passive or
+walking with random effort, knee/hip flexion weakness, spasticity, tremor, their own gait clock,
+passive damping; random start poses, two with the knee inside the ROM band. All in one ``LegBatch``
+under low limits, so that TORQUE_LIMIT and RATE_LIMIT engage on most legs, ROM_NEAR on many, and
+some knees go past full extension mid-run (ROM_PAST latches after one to four completed cycles, at
+5–13 s). Each leg is also run alone in what ``build_loop(LoopConfig(...))`` builds (its own path,
+``ControlLoop`` + ``SimulatedLeg`` + ``AdaptiveFFC``), on a fake clock, in a pool of two worker
+processes while the batch runs in this one.
 
 Compared per leg: the number of completed cycles, every figure of every cycle (``metrics.CycleTracker``
 in the single-leg loop, ``batch_metrics.CycleAccumulator`` in the batch) within 1 % (with an absolute
@@ -51,7 +52,7 @@ HEAVY = (5, 12, 17)
 NEAR_BAND = (3, 14)
 """Legs started with the knee at 3° and 1.5°, inside the 5° ROM band above full extension."""
 RTOL = 0.01
-"""The issue's 1 % per cycle."""
+"""The acceptance criterion's 1 % per cycle."""
 FLOORS = {
     # Absolute floors: |batch − single| ≤ max(RTOL · |single|, floor). They matter only where a
     # figure is (near) zero and a relative error means nothing; elsewhere 1 % is the bound.

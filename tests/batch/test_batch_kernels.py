@@ -197,7 +197,8 @@ def test_auto_mode_measures_both_and_stays_equal(monkeypatch):
 
 def test_a_run_on_either_backend_is_the_same():
     patients = (PatientModel(), PatientModel(effort=0.7, spasticity=(0.0, 3.0), tremor_amplitude=1.0),
-                PatientModel(anthropometry=Anthropometry(body_mass=90.0, height=1.90, sex="male"), effort=0.4))  # fmt: skip
+                PatientModel(anthropometry=Anthropometry(body_mass=90.0, height=1.90, sex="male"),
+                             effort=0.4))  # fmt: skip
     batch = LegBatch(patients, q0=np.radians([[175.0, 3.0], [170.0, 25.0], [185.0, 40.0]]))
     got = run_batch(batch, 0.3)
     batch_kernels.set_backend("numpy")

@@ -1,4 +1,4 @@
-"""The batched closed loop (issue 7, item 1) against the single-leg loop, leg by leg.
+"""The batched closed loop against the single-leg loop, leg by leg.
 
 The reference is what ``build_loop(LoopConfig(...))`` builds for a simulated leg: ``ControlLoop``
 driving ``SimulatedLeg`` with ``AdaptiveFFC``, run with ``run_for`` on a fake clock. Twenty random

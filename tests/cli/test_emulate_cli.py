@@ -143,8 +143,8 @@ def test_die_on_stdin_stops_the_emulator() -> None:
 
 def test_bad_options_are_refused() -> None:
     for args in (["--signs", "2,1"], ["--joint-order", "hip,hip"], ["--offsets-deg", "1"], ["--drop-pct", "101"]):
-        r = subprocess.run([sys.executable, "-m", "app.main", "emulate", *args], capture_output=True, text=True, check=False,
-                           timeout=60, stdin=subprocess.DEVNULL)  # fmt: skip
+        r = subprocess.run([sys.executable, "-m", "app.main", "emulate", *args], capture_output=True, text=True,
+                           check=False, timeout=60, stdin=subprocess.DEVNULL)  # fmt: skip
         assert r.returncode == 2 and "error" in r.stderr, (args, r.stderr)
 
 

@@ -1,4 +1,5 @@
-"""``exoffc presets list | show | validate`` and ``--preset`` for ``simulate`` and ``serve``: real files, real exit codes."""
+"""``exoffc presets list | show | validate`` and ``--preset`` for ``simulate`` and ``serve``: real files, real exit
+codes."""
 
 from __future__ import annotations
 

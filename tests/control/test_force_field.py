@@ -1,4 +1,4 @@
-"""Tests of ``exoffc_core.control.force_field`` and ``exoffc_core.control.gains`` (FORMULATION.md §Force field).
+"""Tests of ``exoffc_core.control.force_field`` and ``exoffc_core.control.gains`` (docs/formulation.md §Force field).
 
 The field is checked against Eq. 16–17 written out independently here:
 

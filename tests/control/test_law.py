@@ -1,7 +1,8 @@
-"""Tests of ``exoffc_core.control.law`` and ``exoffc_core.control.controller`` (FORMULATION.md §Task space, §Control).
+"""Tests of ``exoffc_core.control.law`` and ``exoffc_core.control.controller``
+(docs/formulation.md §Task space, §Control).
 
 Every expected value is built here, independently of the code under test, from the equations
-of FORMULATION.md with M, C, G of the leg model (tested on their own in tests/model/test_leg_model.py):
+of docs/formulation.md with M, C, G of the leg model (tested on their own in tests/model/test_leg_model.py):
 
     A_x = J⁻ᵀ M J⁻¹,  H_x = J⁻ᵀ C J⁻¹ − A_x J̇ J⁻¹,  G_x = J⁻ᵀ G,  R = [t̂ n̂],
     A = Rᵀ A_x R,  H_p = Rᵀ H_x R + A Ω,  Ω = ω [[0, −1], [1, 0]],  ω = κ v_t / (1 − κ d),
@@ -74,7 +75,7 @@ def theta(leg) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# Independent helpers (FORMULATION.md, written out)
+# Independent helpers (docs/formulation.md, written out)
 # ---------------------------------------------------------------------------------------------
 
 
@@ -388,7 +389,7 @@ def test_mode_known_uses_true_theta(path, theta):
     gains = _gains()
     ctrl = AdaptiveFFC(path, l1=L1, l2=L2, gains=gains, mode="known", a_hat0=np.ones(8), true_theta=theta)
     np.testing.assert_array_equal(ctrl.a_hat, theta)
-    for q, qd, pr in _near_path_states(path, rng, 10):
+    for q, qd, _pr in _near_path_states(path, rng, 10):
         tau = ctrl.step(q, qd, 1e-3)
         out = ctrl.last
         np.testing.assert_array_equal(out.a_hat_dot, np.zeros(8))
@@ -453,7 +454,7 @@ def test_adaptation_rate_is_minus_p_yt_p(path, theta):
     for P in (_random_spd(rng), np.diag(rng.uniform(0.1, 10.0, 8))):
         gains = _gains(gain=P)
         settings = ControlSettings(path, gains, mode="adaptive")
-        for q, qd, pr in _near_path_states(path, rng, 10):
+        for q, qd, _pr in _near_path_states(path, rng, 10):
             a_hat = theta * rng.uniform(-2.0, 2.0, 8)
             out = control_law(q, qd, None, a_hat, settings)
             p = out.v_m - np.array([gains.free_speed, 0.0])
@@ -515,7 +516,7 @@ def test_controller_clips_estimate_to_box(path, theta):
     lo, hi = -box * nom, box * nom
     ctrl = AdaptiveFFC(path, gains=gains)
     overshoot = 0
-    for q, qd, pr in _near_path_states(path, rng, 10, qd_max=4.0):
+    for q, qd, _pr in _near_path_states(path, rng, 10, qd_max=4.0):
         before = ctrl.a_hat
         ctrl.step(q, qd, 1e-3)
         out = ctrl.last

@@ -21,7 +21,8 @@ COMPONENTS = [  # (joint, amplitude [rad], frequency [Hz], phase [rad]): sinusoi
 OFFSET = np.array([math.pi - 0.1234, 0.6543])
 """Offsets off the encoder grid, so the quantization error is not artificially zero at t = 0."""
 TRANSIENT = 0.05
-"""[s] skipped at the start: the estimate starts from rest; the start error decays as p^k, p = 1 − α (≤ 0.9 even at 20 Hz)."""
+"""[s] skipped at the start: the estimate starts from rest; the start error decays as p^k, p = 1 − α
+(≤ 0.9 even at 20 Hz)."""
 
 
 def trajectory(duration: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

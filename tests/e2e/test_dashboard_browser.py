@@ -160,7 +160,8 @@ def test_tunnel_half_width_typed_in_the_browser_reaches_the_loop_and_the_scene(s
     def band_at_new_width():
         v = page.evaluate(
             """() => { let out = null; window.__viserMutable.nodeRefFromName['/tunnel/band'].traverse(c => {
-                 if (!out && c.geometry?.attributes?.position) out = Array.from(c.geometry.attributes.position.array); });
+                 if (!out && c.geometry?.attributes?.position) out = Array.from(c.geometry.attributes.position.array);
+               });
                return out; }"""
         )
         planar = np.asarray(v, dtype=float).reshape(-1, 3)[:, [0, 2]]  # the sagittal plane is world x–z

@@ -77,8 +77,8 @@ EMULATOR_ARGS = ("--lockstep", "--command-timeout", "1.0")
 
 
 def start_emulator(port: int) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "app.main", "emulate", "--port", str(port), *EMULATOR_ARGS], cwd=ROOT,
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
+    proc = subprocess.Popen([sys.executable, "-m", "app.main", "emulate", "--port", str(port), *EMULATOR_ARGS],
+                            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
                             preexec_fn=_device_priority)  # fmt: skip
     m = read_line(proc, LISTENING)
     assert int(m.group(2)) == port

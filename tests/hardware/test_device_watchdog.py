@@ -98,7 +98,7 @@ def test_killed_host_process_trips_the_device_watchdog_within_t_dev_plus_one_per
         assert until(lambda: emu.ticks > t + 5)
         assert emu.applied_tau == (0.0, 0.0) and len(emu.watchdog_trips) == trips + 1  # stays off, tripped once
 
-        for attempt in range(5):  # an attempt in which this test paused > 20 ms itself does not count
+        for _attempt in range(5):  # an attempt in which this test paused > 20 ms itself does not count
             host = RawHost(emu.port)
             try:
                 assert until(lambda h=host: emu.session_id == h.session)

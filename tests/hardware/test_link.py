@@ -85,7 +85,12 @@ def test_check_plant_passes_against_the_lockstep_emulator(emu):
     # timeout: each apply waits for its own reply, so a slow first tick (a thread switch) cannot
     # make check_plant see the same timestamp twice.
     link = link_to(emu, timeout=0.05)
-    assert not link.is_simulated and link.lockstep and link.device_config.mode == "lockstep"
+    assert (
+        link.capabilities.device
+        and link.capabilities.ticks_are_time
+        and link.lockstep
+        and link.device_config.mode == "lockstep"
+    )
     state = link.read()
     assert isinstance(state, PlantState) and isinstance(state, LinkState)
     with pytest.raises(LinkError):
@@ -138,7 +143,7 @@ def test_free_running_states_come_without_commands_and_apply_does_not_wait(free)
 def test_free_running_link_keeps_the_plant_contract_but_lockstep_timing(free):
     """check_plant's rules but "one new state per command" (free-running states come at the device's pace)."""
     link = link_to(free)
-    assert isinstance(link, Plant) and not link.is_simulated and link.period == pytest.approx(1e-3)
+    assert isinstance(link, Plant) and not link.capabilities.simulated_patient and link.period == pytest.approx(1e-3)
     states = [link.read()]
     for k in range(100):
         drive(link, 1, (2.0 * math.sin(0.1 * k), -1.0))
@@ -551,7 +556,7 @@ def test_killed_emulator_process_is_stale_within_the_timeout():
         p.start()
         procs.append((p, parent))
     try:
-        for p, parent in procs:
+        for _p, parent in procs:
             assert parent.poll(60.0), "an emulator process did not start"
             ports.append(parent.recv())
         kill_to_stale, valid_to_stale, steps = [], [], []

@@ -167,7 +167,8 @@ def configs(draw) -> dc.DeviceConfig:
     lo = (draw(angles), draw(angles))
     hi = tuple(a + draw(st.floats(1e-3, 10.0)) for a in lo)
     return dc.DeviceConfig(
-        draw(sessions), draw(st.sampled_from(dc.MODES)), draw(rates), draw(st.sampled_from([("hip", "knee"), ("knee", "hip")])),
+        draw(sessions), draw(st.sampled_from(dc.MODES)), draw(rates),
+        draw(st.sampled_from([("hip", "knee"), ("knee", "hip")])),
         (draw(st.sampled_from([1, -1])), draw(st.sampled_from([1, -1]))), (draw(angles), draw(angles)), lo, hi,
         (draw(st.floats(1e-3, 1e4)), draw(st.floats(1e-3, 1e4))), draw(u64),
     )  # fmt: skip
@@ -458,8 +459,8 @@ def test_bad_state_field_raises(kwargs) -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"seq": M32}, {"session_id": 0}, {"session_id": -1}, {"host_time_us": -1}, {"tau": (math.nan, 0.0)}, {"tau": (0.0, math.inf)}, {"tau": 1.0},
-     {"enable": 1}, {"stop": None}, {"heartbeat": "yes"},
+    [{"seq": M32}, {"session_id": 0}, {"session_id": -1}, {"host_time_us": -1}, {"tau": (math.nan, 0.0)},
+     {"tau": (0.0, math.inf)}, {"tau": 1.0}, {"enable": 1}, {"stop": None}, {"heartbeat": "yes"},
      {"heartbeat": True, "tau": (1.0, 0.0)}, {"heartbeat": True, "enable": True}],
 )  # fmt: skip
 def test_bad_command_field_raises(kwargs) -> None:
@@ -516,7 +517,8 @@ def _random_hello(rng: random.Random) -> dc.HelloFrame:
 def _random_config(rng: random.Random) -> dc.DeviceConfig:
     lo = (rng.uniform(-4, 4), rng.uniform(-4, 4))
     return dc.DeviceConfig(
-        rng.randrange(1, M32), rng.choice(dc.MODES), rng.uniform(1, 1e4), rng.choice([("hip", "knee"), ("knee", "hip")]),
+        rng.randrange(1, M32), rng.choice(dc.MODES), rng.uniform(1, 1e4),
+        rng.choice([("hip", "knee"), ("knee", "hip")]),
         (rng.choice([1, -1]), rng.choice([1, -1])), (rng.uniform(-4, 4), rng.uniform(-4, 4)), lo,
         (lo[0] + rng.uniform(0.1, 3), lo[1] + rng.uniform(0.1, 3)), (rng.uniform(1, 200), rng.uniform(1, 200)),
         rng.getrandbits(64),
@@ -622,7 +624,8 @@ def test_fuzzed_bytes_and_mutated_frames_never_crash_the_decoders(record_propert
             assert sum(counts[r] for r in hp.REASONS) - before == len(CODECS) - sum(decoded)
     total = len(CODECS) * (FUZZ_RANDOM + FUZZ_MUTATED)
     print(f"\nfuzzed {FUZZ_RANDOM} random and {FUZZ_MUTATED} mutated inputs through all {len(CODECS)} decoders "
-          f"({total} decodes); random: {random_counts}; mutated: {dict(counts)}; single-bit flips: {dict(flips)}")  # fmt: skip
+          f"({total} decodes); random: {random_counts}; mutated: {dict(counts)}; "
+          f"single-bit flips: {dict(flips)}")  # fmt: skip
     record_property("fuzzed_frames", FUZZ_RANDOM + FUZZ_MUTATED)
     assert sum(counts.values()) == len(CODECS) * FUZZ_MUTATED
     assert sum(random_counts.values()) == len(CODECS) * FUZZ_RANDOM

@@ -3,7 +3,7 @@
 Expected values come from independent computations, never from the function under test:
 brute-force nearest points on a dense sampling of the path (refined by a bounded scalar
 minimisation of |P − C(σ)|² that uses only ``path.point``), finite-difference turning rates of
-the tangent, geometric facts of FORMULATION.md §Conventions / §Task space (n̂ = (t_y, −t_x),
+the tangent, geometric facts of docs/formulation.md §Conventions / §Task space (n̂ = (t_y, −t_x),
 d = n̂·(P − P_d), ḋ = v_n, clockwise loop) and the figures of its "first numerical study".
 """
 

@@ -1,6 +1,6 @@
 """Tests of ``exoffc_core.model.kinematics`` and ``exoffc_core.conventions`` against independent formulas.
 
-Expected values are written out here from FORMULATION.md §Conventions (foot position, clockwise
+Expected values are written out here from docs/formulation.md §Conventions (foot position, clockwise
 angles from +y, n̂ = t̂ turned clockwise) or obtained by finite differences; the functions under
 test are never used to build their own expected values.
 """
@@ -22,7 +22,7 @@ LENGTHS = ((L1, L2), (0.3, 0.55), (0.6, 0.2))
 
 
 def _foot(l1: float, l2: float, q1: float, q2: float) -> np.ndarray:
-    """FORMULATION.md: x = l1 sin q1 + l2 sin(q1+q2), y = l1 cos q1 + l2 cos(q1+q2)."""
+    """docs/formulation.md: x = l1 sin q1 + l2 sin(q1+q2), y = l1 cos q1 + l2 cos(q1+q2)."""
     return np.array([l1 * math.sin(q1) + l2 * math.sin(q1 + q2), l1 * math.cos(q1) + l2 * math.cos(q1 + q2)])
 
 
@@ -222,7 +222,7 @@ def test_rotation_0p_orthogonal_with_tangent_and_normal_columns():
 
 
 def test_rotation_0p_derivative_is_r_omega():
-    """FORMULATION.md: Ṙ = R Ω with Ω = ω [[0, −1], [1, 0]], ω = dθ_t/dt (here ω = 1)."""
+    """docs/formulation.md: Ṙ = R Ω with Ω = ω [[0, −1], [1, 0]], ω = dθ_t/dt (here ω = 1)."""
     omega = np.array([[0.0, -1.0], [1.0, 0.0]])
     eps = 1e-6
     for theta in np.random.default_rng(10).uniform(-np.pi, np.pi, 20):

@@ -2,7 +2,7 @@
 
 The reference dynamics are derived here from first principles with sympy (COM positions from
 ``LegParams``, T and U, then M = ∂²T/∂q̇², C in Christoffel form and G = ∂U/∂q), following only
-FORMULATION.md §Conventions. Nothing below calls the functions under test to build an expected
+docs/formulation.md §Conventions. Nothing below calls the functions under test to build an expected
 value; they are only ever compared with the sympy model, finite differences or an integrator.
 """
 
@@ -39,7 +39,7 @@ PARAM_FIELDS = (
 POSITIVE_FIELDS = ("thigh_length", "shank_length", "thigh_mass", "shank_mass", "thigh_inertia", "shank_inertia")
 
 TABLE1_THETA = ("0.86071", "-0.25315", "0.210978", "2.02558", "8.443565", "-2.483402", "-4.882437", "44.261052")
-"""FORMULATION.md §Dynamics: the true vector a with Table 1, as printed (the digits matter)."""
+"""docs/formulation.md §Dynamics: the true vector a with Table 1, as printed (the digits matter)."""
 
 
 def _random_params(seed: int) -> LegParams:
@@ -272,7 +272,7 @@ def test_theta_table1_matches_formulation():
 
 @pytest.mark.parametrize("p", PARAM_SETS, ids=PARAM_IDS)
 def test_theta_definition_from_physical_parameters(p):
-    """a of FORMULATION.md written out here from lc_i, z_i (not from p_i, c_i directly)."""
+    """a of docs/formulation.md written out here from lc_i, z_i (not from p_i, c_i directly)."""
     m1, m2, g, l1 = p.thigh_mass, p.shank_mass, p.gravity, p.thigh_length
     lc1, z1 = math.hypot(p.thigh_com_along, p.thigh_com_perp), math.atan2(p.thigh_com_perp, p.thigh_com_along)
     lc2, z2 = math.hypot(p.shank_com_along, p.shank_com_perp), math.atan2(p.shank_com_perp, p.shank_com_along)

@@ -90,7 +90,8 @@ def test_plain_names_are_allowed(store, name):
 
 
 def test_symlink_out_of_the_store_is_refused(tmp_path, store):
-    """A symlink inside the store to a file outside: load, save, delete and revert refuse it; the outside file is untouched."""
+    """A symlink inside the store to a file outside: load, save, delete and revert refuse it; the outside file is
+    untouched."""
     outside = tmp_path / "outside.json"
     outside.write_text(dump_preset(preset(display_name="Outside")))
     before = outside.read_bytes()
@@ -98,7 +99,8 @@ def test_symlink_out_of_the_store_is_refused(tmp_path, store):
     with pytest.raises(PresetError, match="outside"):
         store.load("evil")
     for call in (lambda: store.save("evil", preset()), lambda: store.save("evil", preset(), must_exist=True),
-                 lambda: store.delete("evil"), lambda: store.revert("evil"), lambda: store.duplicate("evil", "copy")):  # fmt: skip
+                 lambda: store.delete("evil"), lambda: store.revert("evil"),
+                 lambda: store.duplicate("evil", "copy")):  # fmt: skip
         with pytest.raises(PresetError):
             call()
     assert outside.read_bytes() == before

@@ -147,7 +147,8 @@ def hardware_loop(plant: HardwareStandIn, arm: bool = True) -> ControlLoop:
 def test_simulation_only_commands_are_rejected_on_hardware():
     loop = hardware_loop(HardwareStandIn())
     pendings = [loop.submit(c) for c in (C.ResetPose((3.0, 0.4)), C.Push(10.0, 0.0, 0.1), C.SetSpeedFactor(2.0),
-                                         C.SetMode("known"), C.SetPatient(PatientModel()), C.SetAssistance(0.5))]  # fmt: skip
+                                         C.SetMode("known"), C.SetPatient(PatientModel()),
+                                         C.SetAssistance(0.5))]  # fmt: skip
     loop.step()
     results = [p.result(0) for p in pendings]
     assert [r.accepted for r in results] == [False, False, False, False, False, True]

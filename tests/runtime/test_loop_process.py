@@ -193,14 +193,14 @@ def test_client_lost_on_fake_clock_zero_torque_within_3_ticks_and_latched(lose) 
         lose(client_end)
         assert relay(loop, server_end, 0.0) == "lost"
 
-        for n in range(1, 4):
+        for _n in range(1, 4):
             loop.step()
             t = loop.latest()
             if t.flag(FLAG_FAULT) and np.all(t.tau == 0.0):
                 break
         else:
             raise AssertionError("no zero-torque fault snapshot within 3 ticks of losing the client")
-        assert n <= 3
+        assert _n <= 3
         for _ in range(20):
             loop.step()
             t = loop.latest()

@@ -1,4 +1,5 @@
-"""Safety supervisor (``exoffc_core.safety.supervise``): each rule with its fault injected, a fuzz test, batch = rows."""
+"""Safety supervisor (``exoffc_core.safety.supervise``): each rule with its fault injected, a fuzz test,
+batch = rows."""
 
 from __future__ import annotations
 
@@ -458,7 +459,10 @@ def _event_key(e):
 @given(legs=st.lists(leg_inputs, min_size=1, max_size=6), limits=limit_sets, period=periods)
 def test_a_batch_equals_its_rows_one_by_one_exactly(legs, limits, period):
     rows = [_run(leg, limits, period) for leg in legs]
-    col = lambda k: np.array([leg[k] for leg in legs])
+
+    def col(k):
+        return np.array([leg[k] for leg in legs])
+
     state = SupervisorState(
         armed=col("armed"),
         arm_time=col("arm_time"),

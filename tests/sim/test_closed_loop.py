@@ -52,7 +52,7 @@ def test_paper_reproduction_continuous(paper_runs, pose, record_property):
 def test_paper_gains_without_the_error_gate_meet_the_papers_own_claim(leg, path, record_property):
     """The plain Eq. 33 law (no gate): |d| of the order of 1 mm after the transient, as the paper reports.
 
-    The tighter ≤ 0.5 mm over 30–40 s of the acceptance needs the gate (README, "Gain sets").
+    The tighter ≤ 0.5 mm over 30–40 s of the acceptance needs the gate (docs/gains.md).
     """
     ungated = FieldGains.paper().adaptation.model_copy(update={"error_gate": None})
     gains = FieldGains.paper().replace(adaptation=ungated.model_dump())

@@ -12,7 +12,7 @@ from exoffc_core import GaitPath, LegModel, LegParams
 from exoffc_core.conventions import direction
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.kinematics import foot_position, jacobian
-from exoffc_core.plant import Plant, PlantState, check_plant
+from exoffc_core.plant import NoDevice, Plant, PlantCapabilities, PlantState, check_plant
 from exoffc_core.sim.patient import PatientModel
 from exoffc_core.sim.simulated_leg import SimulatedLeg
 from exoffc_core.sim.simulation import rk4_step
@@ -49,11 +49,18 @@ def test_noisy_simulated_leg_passes_the_check(path):
     check_plant(SimulatedLeg(path, patient, rate_hz=500.0))
 
 
-class FakePlant:
+class FakePlant(NoDevice):
     """A minimal plant that honours the contract; each subclass below breaks one rule."""
 
-    is_simulated = True
+    capabilities = PlantCapabilities(simulated_patient=True, ticks_are_time=True, device=False)
     period = T
+    pushing = False
+
+    def true_parameters(self) -> np.ndarray | None:
+        return np.ones(8)
+
+    def describe_patient(self) -> dict | None:
+        return {}
 
     def __init__(self) -> None:
         self.t, self.q, self.tau, self.closed = 0.0, np.zeros(2), np.zeros(2), False
@@ -76,7 +83,28 @@ class FakePlant:
 
 
 class HardwareLikeFake(FakePlant):
-    is_simulated = False
+    capabilities = PlantCapabilities(simulated_patient=False, ticks_are_time=False, device=True)
+
+    def link_status(self) -> dict | None:
+        return {"address": "fake"}
+
+    def true_parameters(self) -> np.ndarray | None:
+        return None
+
+
+class DeviceWithoutLinkStatus(HardwareLikeFake):
+    def link_status(self) -> dict | None:
+        return None
+
+
+class SimulationWithoutTruth(FakePlant):
+    def true_parameters(self) -> np.ndarray | None:
+        return None
+
+
+class LimitsCheckAnswersBool(FakePlant):
+    def check_limits(self, q_min, q_max, torque_limit):
+        return True
 
 
 class WrongQShape(FakePlant):
@@ -138,7 +166,7 @@ class ApplyAfterCloseIsIgnored(FakePlant):
 
 
 class NoClose:
-    is_simulated = True
+    capabilities = PlantCapabilities(simulated_patient=True, ticks_are_time=True, device=False)
     period = T
 
     def reset(self, q: np.ndarray) -> None: ...
@@ -168,6 +196,9 @@ def test_conforming_fakes_pass(fake):
         (ResetKeepsTime, "reproduce"),
         (ApplyAfterCloseIsIgnored, "after close"),
         (NoClose, "Plant protocol"),
+        (DeviceWithoutLinkStatus, "reports its link"),
+        (SimulationWithoutTruth, "true parameters"),
+        (LimitsCheckAnswersBool, "check_limits returns a str"),
     ],
 )
 def test_check_fails_on_broken_plants(fake, rule):

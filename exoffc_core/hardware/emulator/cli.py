@@ -165,7 +165,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="the simulated patient's voluntary effort, 0-1 (default 0.5)")  # fmt: skip
     p.add_argument("--passive-damping", type=float, default=None, help="joint damping [N·m·s/rad] (default 1)")
     p.add_argument("--command-timeout", type=float, default=hp.DEVICE_COMMAND_TIMEOUT,
-                   help="device watchdog T_dev [s] (default 0.02; a lockstep run on a busy machine may raise it)")  # fmt: skip
+                   help="device watchdog T_dev [s] "
+                        "(default 0.02; a lockstep run on a busy machine may raise it)")  # fmt: skip
     return p
 
 
