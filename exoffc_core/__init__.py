@@ -21,7 +21,7 @@ from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import GaitPath, PathProjection
 from exoffc_core.model.leg_model import LegModel, LegParams
 from exoffc_core.model.path_geometry import Regularization, RegularizationReport
-from exoffc_core.plant import Plant, PlantState, check_plant
+from exoffc_core.plant import NoDevice, Plant, PlantCapabilities, PlantState, check_plant
 from exoffc_core.runtime import commands
 from exoffc_core.runtime.loop import ControlLoop, FakeClock, MonotonicClock
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
@@ -53,10 +53,12 @@ __all__ = [
     "LegParams",
     "LoopConfig",
     "MonotonicClock",
+    "NoDevice",
     "PathError",
     "PathProjection",
     "PatientModel",
     "Plant",
+    "PlantCapabilities",
     "PlantState",
     "ProcessClient",
     "Recorder",

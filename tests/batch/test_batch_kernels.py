@@ -214,15 +214,13 @@ def test_cache_check_finds_the_kernels_current():
 
 def test_a_stale_cached_plant_is_recompiled(monkeypatch):
     """numba's cache does not see an edit of simulation.joint_acceleration: the first-use check catches a mismatch."""
-    from exoffc_core.batch import plant as batch_plant
-
-    reference = batch_plant.rk4_steps_numpy
+    from exoffc_core.batch.rk4_reference import rk4_steps_numpy as reference
 
     def edited(*args):  # stands for a changed formula: the cached kernels now disagree with it
         q, qd = reference(*args)
         return q + 1e-6, qd
 
-    monkeypatch.setattr(batch_plant, "rk4_steps_numpy", edited)
+    monkeypatch.setattr(batch_kernels, "rk4_steps_numpy", edited)  # the reference check_cache compares with
     monkeypatch.setattr(batch_kernels, "_kernels", dict(batch_kernels._kernels))  # restored afterwards
     before = batch_kernels._kernels["plant", False]
     with pytest.warns(UserWarning, match="stale cache"):
