@@ -21,6 +21,7 @@ from app.session import Outcome, Session
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.runtime.process import LoopConfig
 from exoffc_core.runtime.process import parse_address as core_parse_address
+from exoffc_core.runtime.status import LoopStatus
 
 log = logging.getLogger(__name__)
 
@@ -39,9 +40,8 @@ def parse_address(text: str) -> str:
     return f"{host}:{port}"
 
 
-def on_hardware(status: dict) -> bool:
-    """Either key saying hardware is enough (the stricter reading wins)."""
-    return status.get("source") == "hardware" or not status.get("simulated", True)
+def on_hardware(status: LoopStatus) -> bool:
+    return status.on_hardware
 
 
 class SourceSwitch:
@@ -143,9 +143,9 @@ MISSING = ("seq_gap", "reply_timeout")
 """Device frames that never arrived (gaps in its sequence) and replies that came too late."""
 
 
-def link_markdown(status: dict) -> str:
+def link_markdown(status: LoopStatus) -> str:
     """The link status of a hardware session (1 Hz); a one-liner for the simulated leg."""
-    link = status.get("link")
+    link = status.link
     if not on_hardware(status) or link is None:
         return "Simulated leg: no link." if not on_hardware(status) else "**Hardware**: no link status yet."
     q = link.get("quality") or {}
@@ -183,7 +183,7 @@ def link_markdown(status: dict) -> str:
     ])  # fmt: skip
 
 
-def source_markdown(status: dict, switch: SourceSwitch | None) -> str:
+def source_markdown(status: LoopStatus, switch: SourceSwitch | None) -> str:
     now = (
         "**Source now**: "
         f"{switch.describe() if switch else ('hardware' if on_hardware(status) else 'the simulated leg')}"
@@ -196,12 +196,12 @@ def source_markdown(status: dict, switch: SourceSwitch | None) -> str:
     return f"{now}\n\n{'✓' if last.ok else '❌ **Connect failed**:'} {last.message}"
 
 
-def latched_names(status: dict) -> list[str]:
-    latched = (status.get("safety") or {}).get("latched", "NONE")
+def latched_names(status: LoopStatus) -> list[str]:
+    latched = status.safety.latched
     return [n for n in str(latched).split("|") if n and n != "NONE"]
 
 
-def first_latching_event(status: dict) -> dict | None:
+def first_latching_event(status: LoopStatus) -> dict | None:
     """The fault log event that latched the fault holding now (the earliest of the latched causes).
 
     A latched cause raises no new event until reset, so each cause's newest event is the one that
@@ -209,7 +209,7 @@ def first_latching_event(status: dict) -> dict | None:
     """
     names = set(latched_names(status))
     newest: dict[str, tuple[int, dict]] = {}
-    for i, e in enumerate(status.get("fault_log") or ()):
+    for i, e in enumerate(status.fault_log):
         if e.get("cause") in names:
             newest[e["cause"]] = (i, e)
     if not newest:
@@ -234,11 +234,11 @@ def _value(e: dict) -> str:
     return f"{name} = {f(v)}{unit}" + ("" if lim is None else f" (limit {f(lim)}{unit})")
 
 
-def fault_is_latched(status: dict) -> bool:
-    return bool(latched_names(status) or status.get("stop_latched") or status.get("fault"))
+def fault_is_latched(status: LoopStatus) -> bool:
+    return bool(latched_names(status) or status.stop_latched or status.fault)
 
 
-def fault_banner_html(status: dict) -> str:
+def fault_banner_html(status: LoopStatus) -> str:
     """Red banner of the latched fault (empty when none): its cause, then what to do."""
     if not fault_is_latched(status):
         return ""
@@ -246,13 +246,13 @@ def fault_banner_html(status: dict) -> str:
     if e is not None:
         joint = f" · {e['joint']}" if e.get("joint") else ""
         cause = f"{e.get('cause')}{joint}: {_value(e)}"
-        device_bits = (status.get("link") or {}).get("fault_bits") or []
+        device_bits = (status.link or {}).get("fault_bits") or []
         if str(e.get("cause", "")).startswith("DEVICE_") and device_bits:
             cause += f" (device reports {', '.join(map(str, device_bits))})"
     else:
-        cause = str(status.get("fault") or "|".join(latched_names(status)) or "fault")
+        cause = str(status.fault or "|".join(latched_names(status)) or "fault")
     lines = [f"⛔ FAULT LATCHED — {html.escape(cause)}"]
-    text = status.get("fault")
+    text = status.fault
     if text and e is not None and text != e.get("text"):  # the loop's own words, when they say more
         lines.append(f"<span style='font-weight:400'>{html.escape(str(text))}</span>")
     if len(latched_names(status)) > 1:
@@ -264,19 +264,19 @@ def fault_banner_html(status: dict) -> str:
     )
 
 
-def arm_note(status: dict) -> str:
+def arm_note(status: LoopStatus) -> str:
     """Armed or not, and why Arm would be refused now (a latched fault is the banner's to say)."""
-    block = (status.get("safety") or {}).get("arm_block", "")
-    if status.get("armed"):
+    block = status.safety.arm_block
+    if status.armed:
         return "**Armed** on " + ("hardware" if on_hardware(status) else "the simulated leg")
     if fault_is_latched(status):
         return "Disarmed: torque is zero."
     return f"Disarmed. **Arm is refused now**: {block}" if block else "Disarmed: torque is zero until Arm."
 
 
-def fault_log_markdown(status: dict, rows: int = LOG_ROWS, now: float | None = None) -> str:
+def fault_log_markdown(status: LoopStatus, rows: int = LOG_ROWS, now: float | None = None) -> str:
     """The last ``rows`` fault events, newest first; with ``now`` (the loop's clock [s]), how long ago."""
-    events = list(status.get("fault_log") or ())[-rows:]
+    events = list(status.fault_log)[-rows:]
     if not events:
         return "**Fault log**: no faults."
     lines = ["**Fault log** (newest first)", "", "| time [s] | ago [s] | cause | joint | value (limit) |",

@@ -16,6 +16,7 @@ from app.geometry import ARROW_LEGEND
 from app.hardware_panel import arm_note, fault_banner_html, fault_is_latched, on_hardware
 from app.session import Outcome, Session
 from app.settings import BY_KEY, SETTINGS
+from exoffc_core.runtime.status import LoopStatus
 
 log = logging.getLogger(__name__)
 
@@ -189,14 +190,11 @@ class ClientPanel:
             if holds
             else f"**Read-only**: control is held by {holder}. STOP works for everyone."
         )
-        g = s.status["gains"]
-        self.free_speed.content = (
-            f"Free speed c = K_ft / K_dt = **{g['tangential_push'] / g['tangential_damping']:.3f} m/s**"
-        )
+        self.free_speed.content = f"Free speed c = K_ft / K_dt = **{s.status.gains.free_speed:.3f} m/s**"
 
-    def _sync_safety(self, status: dict) -> None:
+    def _sync_safety(self, status: LoopStatus) -> None:
         """The fault banner, Reset fault while a fault holds, Arm or Disarm (whichever applies)."""
-        latched, armed = fault_is_latched(status), bool(status.get("armed"))
+        latched, armed = fault_is_latched(status), status.armed
         fault = fault_banner_html(status)
         if self.fault.content != fault:
             self.fault.content = fault

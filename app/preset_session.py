@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from app.session import Outcome, Session
-from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import ExoffcError
 from exoffc_core.presets.apply import learned_now, loop_config, warm_start
 from exoffc_core.presets.schema import (
@@ -28,7 +28,6 @@ from exoffc_core.presets.schema import (
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.process import LoopConfig
-from exoffc_core.sim.patient import PatientModel
 
 log = logging.getLogger(__name__)
 
@@ -59,12 +58,12 @@ class PresetSession:
         """The loaded preset with the session's current gains, levels and learned â."""
         status = self.session.status
         update: dict = {
-            "gains": FieldGains.model_validate(status["gains"]),
-            "assistance": float(status["assistance"]),
-            "compensation": float(status["compensation"]),
+            "gains": status.gains,
+            "assistance": status.assistance,
+            "compensation": status.compensation,
         }
-        if status.get("patient") is not None and self.saved.simulated_patient is not None:
-            update["simulated_patient"] = PatientModel.model_validate(status["patient"])
+        if status.patient is not None and self.saved.simulated_patient is not None:
+            update["simulated_patient"] = status.patient
         return self.saved.model_copy(update=update)
 
     def differences(self) -> list[tuple[str, object, object]]:
@@ -130,7 +129,7 @@ class PresetSession:
             return Outcome(False, str(exc))
         status = self.session.status
         same_leg = self._same_leg_and_path(preset)
-        paused = bool(status.get("paused"))
+        paused = status.paused
         ws = warm_start(preset)
         a_hat = ws.a_hat
         notes = [f"learned â not used: {p}" for p in ws.problems]
@@ -193,9 +192,9 @@ class PresetSession:
             self.revision += 1
 
     def _same_leg_and_path(self, preset: Preset) -> bool:
-        p = self.session.status["path"]
+        p = self.session.status.path
         return (
-            abs(p["l1"] - preset.thigh_length) < 1e-9
-            and abs(p["l2"] - preset.shank_length) < 1e-9
+            abs(p.l1_m - preset.thigh_length) < 1e-9
+            and abs(p.l2_m - preset.shank_length) < 1e-9
             and preset.path == self.saved.path
         )

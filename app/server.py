@@ -34,6 +34,7 @@ from exoffc_core.presets.schema import (
 )
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.process import LoopConfig, ProcessClient
+from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.runtime.telemetry import (
     FLAG_DISARMED,
     FLAG_FAULT,
@@ -87,7 +88,7 @@ class Dashboard:
         self.session = Session(client, rate_hz)
         self.config: LoopConfig | None = getattr(client, "config", None)
         """The configuration of the running loop (None: a client that does not say; no source switch)."""
-        self.path = _loop_path(self.session.status["path"], (preset.path, PathChoice(speed_group=speed_group)))
+        self.path = _loop_path(self.session.status.path, (preset.path, PathChoice(speed_group=speed_group)))
         self.scene = SceneView(self.server, self.path)
         self.presets = PresetSession(self.session, self.store, preset_name, preset, self._restart_on_same_source)
         self.source = SourceSwitch(self.session, lambda: self.config, self.restart)
@@ -172,7 +173,7 @@ class Dashboard:
             self.config = config
             self.session.client = new
             self.session.refresh()
-            p = self.session.status["path"]
+            p = self.session.status.path
             self.path = _loop_path(p, (config.path_choice(),))
             self.scene = SceneView(self.server, self.path)
             self._cycles = []
@@ -181,7 +182,7 @@ class Dashboard:
             self._owned.remove(old)
         old.close()  # type: ignore[attr-defined]
         source = getattr(config, "hardware", None) or "simulated leg"
-        log.info("session rebuilt (l1 %.3f m, l2 %.3f m, %s)", p["l1"], p["l2"], source)
+        log.info("session rebuilt (l1 %.3f m, l2 %.3f m, %s)", p.l1_m, p.l2_m, source)
 
     def _restart_on_same_source(self, config: LoopConfig) -> None:
         """A rebuild for a preset (another leg or path) stays on the device the session drives."""
@@ -201,8 +202,7 @@ class Dashboard:
         self.frames += 1
         trace = None
         if k % 3 == 0:
-            cycle_time = self.path.length / max(self.session.status["gains"]["tangential_push"]
-                                                / self.session.status["gains"]["tangential_damping"], 0.05)  # fmt: skip
+            cycle_time = self.path.length / max(self.session.status.gains.free_speed, 0.05)
             h = self.client.history(min(cycle_time, 10.0), stride=10)
             trace = column(h, "foot") if len(h) else None
         self.scene.update(t, trace)
@@ -259,22 +259,22 @@ class Dashboard:
             c.close()
 
 
-def _loop_path(loop_path: dict, choices: tuple[PathChoice, ...]) -> GaitPath:
+def _loop_path(loop_path: PathStatus, choices: tuple[PathChoice, ...]) -> GaitPath:
     """The loop's path rebuilt here for drawing: the first choice whose path is the loop's (by length)."""
     for choice in choices:
-        path = build_path(choice, loop_path["l1"], loop_path["l2"])
-        if abs(path.length - loop_path["length"]) < 1e-9:
+        path = build_path(choice, loop_path.l1_m, loop_path.l2_m)
+        if abs(path.length - loop_path.length_m) < 1e-9:
             return path
-    raise ExoffcError(f"cannot draw the loop's path ({loop_path['source']}): none of {choices} gives it")
+    raise ExoffcError(f"cannot draw the loop's path ({loop_path.source}): none of {choices} gives it")
 
 
-def banner_text(t: Telemetry, status: dict) -> str:
+def banner_text(t: Telemetry, status: LoopStatus) -> str:
     """The status line every browser shows above its tabs."""
     flags = int(t.flags)
     if flags & FLAG_STOP:
-        state = f"⛔ **STOPPED (latched)**: {status.get('fault') or 'STOP'}. Reset fault, then Arm."
+        state = f"⛔ **STOPPED (latched)**: {status.fault or 'STOP'}. Reset fault, then Arm."
     elif flags & FLAG_FAULT:
-        state = f"⚠️ **FAULT**: {status.get('fault')}. Reset fault, then Arm."
+        state = f"⚠️ **FAULT**: {status.fault}. Reset fault, then Arm."
     elif flags & FLAG_PAUSED:
         state = "⏸ **PAUSED**"
     elif flags & FLAG_DISARMED:

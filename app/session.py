@@ -18,9 +18,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from app.settings import BY_KEY, explain
-from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.runtime.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
@@ -68,8 +68,8 @@ class Session:
         self.holder: int | None = None
         self.clients: list[int] = []
         self.transfers: list[Transfer] = []
-        self.status: dict = client.query("status")  # type: ignore[assignment]
-        base = FieldGains.model_validate(self.status["gains"]).adaptation.P
+        self.status: LoopStatus = client.query("status")  # type: ignore[assignment]
+        base = self.status.gains.adaptation.P
         self.local: dict[str, Any] = {"base_P": base.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8}
         """Values only the session knows (the adaptation gain as a scale and factors of the start P)."""
         self.revision = 0
@@ -108,8 +108,7 @@ class Session:
     @property
     def armed_on_hardware(self) -> bool:
         # Either key saying hardware is enough: the stricter reading wins.
-        hardware = self.status.get("source") == "hardware" or not self.status.get("simulated", True)
-        return bool(self.status.get("armed")) and hardware
+        return self.status.armed and self.status.on_hardware
 
     def _transfer(self, holder: int | None, how: str) -> None:
         t = Transfer(time.time(), self.holder, holder, how)
@@ -134,7 +133,7 @@ class Session:
         with self._lock:
             if not self.can_edit(client_id):
                 return Outcome(False, "read-only: take control to change settings")
-            if setting.simulated_only and not self.status.get("simulated", True):
+            if setting.simulated_only and self.status.on_hardware:
                 return Outcome(False, f"{setting.label} applies to the simulated leg only")
             try:
                 command = setting.command(value, self.status, self.local, self.rate_hz)

@@ -17,6 +17,7 @@ from pydantic import ValidationError
 from exoffc_core.control.gains import AdaptationGains, FieldGains, check_sampled
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.sim.patient import PatientModel
 
 MODE_LABELS = {"adaptive": "adaptive", "known": "known model", "field_only": "field only", "none": "no assistance"}
@@ -34,9 +35,9 @@ class Setting:
     folder: str
     kind: str
     """"number", "slider", "dropdown" or "checkbox"."""
-    read: Callable[[dict, dict], Any]
+    read: Callable[[LoopStatus, dict], Any]
     """(loop status, session-local values) → displayed value (GUI units)."""
-    command: Callable[[Any, dict, dict, float], C.Command]
+    command: Callable[[Any, LoopStatus, dict, float], C.Command]
     """(value, loop status, session-local values, loop rate [Hz]) → command; raises on an invalid value."""
     bounds: tuple[float, float, float] | None = None
     """(min, max, step) of a slider."""
@@ -66,8 +67,8 @@ def _number(value: Any, name: str) -> float:
     return v
 
 
-def gains_of(status: dict) -> FieldGains:
-    return FieldGains.model_validate(status["gains"])
+def gains_of(status: LoopStatus) -> FieldGains:
+    return status.gains
 
 
 def _gain(field: str, factor: float, name: str):
@@ -90,7 +91,7 @@ def _read_gain(field: str, factor: float):
     return lambda status, local: getattr(gains_of(status), field) / factor
 
 
-def adaptation_with(status: dict, local: dict, scale: float, factors: tuple[float, ...]) -> AdaptationGains:
+def adaptation_with(status: LoopStatus, local: dict, scale: float, factors: tuple[float, ...]) -> AdaptationGains:
     """P = scale · D^½ P₀ D^½, D = diag(factors), from the session's base P₀ (stays symmetric positive definite)."""
     if not (np.isfinite(scale) and scale > 0):
         raise InvalidParameter(f"adaptation gain scale must be a positive number, got {scale!r}")
@@ -129,10 +130,10 @@ def _p_factor(i: int):
 
 def _patient(field: str, factor: float, name: str):
     def command(value, status, local, rate_hz):
-        if status.get("patient") is None:
+        if status.patient is None:
             raise InvalidParameter("the patient settings apply to the simulated leg only")
         v = _number(value, name) * factor
-        current = dict(status["patient"])
+        current = status.patient.model_dump()
         if field == "spasticity":
             current["spasticity"] = (v, v)
         else:
@@ -144,10 +145,10 @@ def _patient(field: str, factor: float, name: str):
 
 def _read_patient(field: str, factor: float):
     def read(status, local):
-        p = status.get("patient")
+        p = status.patient
         if p is None:
             return 0.0
-        v = p[field][1] if field == "spasticity" else p[field]
+        v = p.spasticity[1] if field == "spasticity" else getattr(p, field)
         return v / factor
 
     return read
@@ -179,14 +180,14 @@ def _freeze_command(value, status, local, rate_hz):
 
 SETTINGS: tuple[Setting, ...] = (
     Setting("speed", "Speed factor [× real time]", "Session", "number",
-            lambda s, l: s["speed_factor"], _speed_command, simulated_only=True),
+            lambda s, l: s.speed_factor, _speed_command, simulated_only=True),
     Setting("mode", "Mode", "Session", "dropdown",
-            lambda s, l: MODE_LABELS[s["mode"]], _mode_command, options=tuple(MODE_LABELS.values())),
+            lambda s, l: MODE_LABELS[s.mode], _mode_command, options=tuple(MODE_LABELS.values())),
     Setting("assistance", "Field assistance level [%]", "Assistance", "slider",
-            lambda s, l: round(100.0 * s["assistance"], 6), _level(C.SetAssistance, "Field assistance level"),
+            lambda s, l: round(100.0 * s.assistance, 6), _level(C.SetAssistance, "Field assistance level"),
             bounds=(0.0, 100.0, 1.0), hint="scales the force field F_total"),
     Setting("compensation", "Model compensation level [%]", "Assistance", "slider",
-            lambda s, l: round(100.0 * s["compensation"], 6), _level(C.SetCompensation, "Model compensation level"),
+            lambda s, l: round(100.0 * s.compensation, 6), _level(C.SetCompensation, "Model compensation level"),
             bounds=(0.0, 100.0, 1.0), hint="scales the learned compensation Y â"),
     Setting("D_t", "Tunnel half-width D_t [cm]", "Assistance", "number",
             _read_gain("tunnel_half_width", 0.01), _gain("tunnel_half_width", 0.01, "Tunnel half-width D_t")),
@@ -206,7 +207,7 @@ SETTINGS: tuple[Setting, ...] = (
         Setting(f"P_factor_{i + 1}", f"P factor a{i + 1} [×]", "Adaptation", "number", _read_factor(i), _p_factor(i))
         for i in range(8)
     ),
-    Setting("freeze", "Freeze adaptation", "Adaptation", "checkbox", lambda s, l: bool(s["frozen"]), _freeze_command),
+    Setting("freeze", "Freeze adaptation", "Adaptation", "checkbox", lambda s, l: s.frozen, _freeze_command),
     Setting("effort", "Patient effort [%]", "Patient", "slider",
             _read_patient("effort", 0.01), _patient("effort", 0.01, "Patient effort"),
             bounds=(0.0, 100.0, 1.0), simulated_only=True),

@@ -60,7 +60,7 @@ def trial(run_s: float) -> dict:
         t_kill = time.monotonic()
         os.kill(proc.pid, signal.SIGKILL)
         time.sleep(0.15)
-        events = [e for e in loop.status()["fault_log"] if e["cause"] == "WATCHDOG"]
+        events = [e for e in loop.status().fault_log if e["cause"] == "WATCHDOG"]
     finally:
         loop.close()
         if proc.is_alive():  # a trial that never armed: its emulator must not outlive it

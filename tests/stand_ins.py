@@ -1,11 +1,16 @@
-"""Test stand-ins shared by the loop tests: a hardware plant (``capabilities.device``) without a device."""
+"""Test stand-ins: a hardware plant (``capabilities.device``) without a device, and a loop status to edit."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from exoffc_core.control.gains import FieldGains
 from exoffc_core.plant import PlantCapabilities, PlantState
 from exoffc_core.runtime.clock import FakeClock
+from exoffc_core.runtime.status import LoopStatus, PathStatus
+from exoffc_core.safety.supervise import SafetyLimits
+from exoffc_core.safety.supervisor import SafetyStatus
+from exoffc_core.sim.patient import PatientModel
 
 
 class HardwareStandIn:
@@ -84,3 +89,36 @@ class HardwareStandIn:
 
     def link_status(self):
         return {"address": "stand-in", "fault_bits": []}
+
+
+def fake_status(*, safety: dict | None = None, **changes) -> LoopStatus:
+    """A ``LoopStatus`` of an armed simulated session with the default gains, with fields changed.
+
+    ``safety`` changes fields of its ``SafetyStatus``; with ``source="hardware"`` there is no patient.
+    """
+    base = {
+        "fault": None, "stop_latched": False, "armed": True, "paused": False, "dead": False, "mode": "adaptive",
+        "frozen": False, "gains": FieldGains(), "assistance": 1.0, "compensation": 1.0, "speed_factor": 1.0,
+        "recording": False, "source": "simulated", "patient": PatientModel(), "cycles_completed": 0, "link": None,
+        "fault_log": (), "path": PathStatus(l1_m=0.494, l2_m=0.405, length_m=1.4232, source="stand-in"),
+        "safety": SafetyStatus(
+            latched="NONE", faults_now="NONE", cause=None, arm_ramp_s=0.5, limits=SafetyLimits(), watchdog_s=0.01,
+            events_recorded=0, event_counts={}, log_write_errors=0, arm_block="",
+        ),
+    }  # fmt: skip
+    if changes.get("source") == "hardware":
+        base["patient"] = None
+    status = LoopStatus(**{**base, **changes})
+    if safety:
+        status = status.model_copy(update={"safety": status.safety.model_copy(update=safety)})
+    return status
+
+
+def edit(status: LoopStatus, *, safety: dict | None = None, **changes) -> LoopStatus:
+    """``status`` with fields changed (``safety``: fields of its ``SafetyStatus``)."""
+    if changes.get("source") == "hardware":
+        changes.setdefault("patient", None)
+    out = status.model_copy(update=changes)
+    if safety:
+        out = out.model_copy(update={"safety": out.safety.model_copy(update=safety)})
+    return out

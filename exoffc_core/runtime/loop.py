@@ -35,6 +35,7 @@ from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: 
 from exoffc_core.runtime.loop_commands import arm_block, describe, execute
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.recording import Recorder
+from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.runtime.telemetry import (
     FLAG_DISARMED,
     FLAG_FAULT,
@@ -221,31 +222,30 @@ class ControlLoop:
     def completed_cycles(self) -> list[CycleMetrics]:
         return self.cycles.completed
 
-    def status(self) -> dict:
-        """The loop's non-numeric state, JSON-friendly (what a dashboard shows beside the telemetry)."""
+    def status(self) -> LoopStatus:
+        """The loop's non-numeric state (what a dashboard shows beside the telemetry), one field per fact."""
         ctrl = self.controller
-        return {
-            "fault": self.fault,
-            "stop_latched": self.stop_latched,
-            "armed": self.armed,
-            "paused": self.paused,
-            "dead": self.dead,
-            "mode": ctrl.mode,
-            "frozen": ctrl.frozen,
-            "gains": ctrl.gains.model_dump(mode="json"),
-            "assistance": ctrl.assistance_target,
-            "compensation": ctrl.compensation_target,
-            "speed_factor": self.speed_factor,
-            "recording": self.recorder is not None and self.recorder.running,
-            "simulated": self.plant.capabilities.simulated_patient,
-            "patient": self.plant.describe_patient(),
-            "cycles_completed": len(self.cycles.completed),
-            "source": self.plant.capabilities.source,
-            "link": self._device_view["link"],
-            "safety": {**self.supervisor.status(), "arm_block": self._device_view["arm_block"]},
-            "fault_log": self.supervisor.log.recent(),
-            "path": {"l1": ctrl.path.l1, "l2": ctrl.path.l2, "length": ctrl.path.length, "source": ctrl.path.source},
-        }
+        return LoopStatus(
+            fault=self.fault,
+            stop_latched=self.stop_latched,
+            armed=self.armed,
+            paused=self.paused,
+            dead=self.dead,
+            mode=ctrl.mode,
+            frozen=ctrl.frozen,
+            gains=ctrl.gains,
+            assistance=ctrl.assistance_target,
+            compensation=ctrl.compensation_target,
+            speed_factor=self.speed_factor,
+            recording=self.recorder is not None and self.recorder.running,
+            source=self.plant.capabilities.source,
+            patient=self.plant.describe_patient(),
+            cycles_completed=len(self.cycles.completed),
+            link=self._device_view["link"],
+            safety=self.supervisor.status(self._device_view["arm_block"]),
+            fault_log=tuple(self.supervisor.log.recent()),
+            path=PathStatus(l1_m=ctrl.path.l1, l2_m=ctrl.path.l2, length_m=ctrl.path.length, source=ctrl.path.source),
+        )
 
     def query(self, name: str, *args) -> object:
         """Read-only questions a client may ask across a process boundary: "status", "cycles" (since index)."""

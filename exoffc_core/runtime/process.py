@@ -185,7 +185,7 @@ class InThreadClient:
         return cycles_from_history(self.history(seconds), self.loop.controller.path.length, self.loop.period)
 
     def query(self, name: str, *args, timeout: float = 5.0) -> object:
-        """``ControlLoop.query``: "status" (dict) or "cycles" (completed cycles since an index)."""
+        """``ControlLoop.query``: "status" (a ``LoopStatus``) or "cycles" (completed cycles since an index)."""
         return self.loop.query(name, *args)
 
     def close(self) -> None:
@@ -330,7 +330,7 @@ class ProcessClient:
         return answer  # type: ignore[return-value]
 
     def query(self, name: str, *args, timeout: float = 5.0) -> object:
-        """``ControlLoop.query`` in the loop process: "status" (dict) or "cycles" (since an index)."""
+        """``ControlLoop.query`` in the loop process: "status" (a ``LoopStatus``) or "cycles" (since an index)."""
         answer = self._ask("query", lambda rid: (rid, name, args), timeout)
         if answer is _GONE:
             raise ExoffcError("the loop process is gone")

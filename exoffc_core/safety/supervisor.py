@@ -12,6 +12,7 @@ the dashboard shows.
 from __future__ import annotations
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 
 from exoffc_core.safety.fault_log import FaultLog
 from exoffc_core.safety.supervise import (
@@ -30,6 +31,31 @@ from exoffc_core.safety.supervise import (
     set_limits,
     supervise,
 )
+
+
+class SafetyStatus(BaseModel):
+    """The supervisor's side of the loop's status (``runtime.status.LoopStatus.safety``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    latched: str
+    """Names of the latched faults, "|"-joined ("NONE" when nothing latched)."""
+    faults_now: str
+    """Names of the faults of the last tick ("NONE" when none)."""
+    cause: str | None
+    """What latched the first fault, in words (None: nothing latched)."""
+    arm_ramp_s: float
+    """[s] how long the torque takes to ramp in after Arm."""
+    limits: SafetyLimits
+    """The limits in force."""
+    watchdog_s: float
+    """[s] the longest gap between valid states before WATCHDOG latches."""
+    events_recorded: int
+    event_counts: dict[str, int]
+    log_write_errors: int
+    """Writes of the fault log that failed (counted, never blocking the loop)."""
+    arm_block: str
+    """Why Arm would be refused now ("" when it would be taken)."""
 
 
 class LoopSupervisor:
@@ -121,17 +147,18 @@ class LoopSupervisor:
         """The arming ramp factor of the last tick, in [0, 1] (0 when no torque was allowed)."""
         return 0.0 if self.last is None else float(self.last.ramp)
 
-    def status(self) -> dict:
-        """JSON-friendly: latched and current faults, the limits in force."""
+    def status(self, arm_block: str = "") -> SafetyStatus:
+        """Latched and current faults, the limits in force, the log's counts; ``arm_block`` is the loop's."""
         faults_now = 0 if self.last is None else int(self.last.faults)
-        return {
-            "latched": fault_names(int(self.state.latched)),
-            "faults_now": fault_names(faults_now),
-            "cause": self.cause,
-            "arm_ramp_s": ARM_RAMP_S,
-            "limits": self.limits.model_dump(mode="json"),
-            "watchdog_s": self.limits.watchdog_timeout(self.period),
-            "events_recorded": self.log.recorded,
-            "event_counts": dict(self.log.counts),
-            "log_write_errors": self.log.write_errors,
-        }
+        return SafetyStatus(
+            latched=fault_names(int(self.state.latched)),
+            faults_now=fault_names(faults_now),
+            cause=self.cause,
+            arm_ramp_s=ARM_RAMP_S,
+            limits=self.limits,
+            watchdog_s=self.limits.watchdog_timeout(self.period),
+            events_recorded=self.log.recorded,
+            event_counts=dict(self.log.counts),
+            log_write_errors=self.log.write_errors,
+            arm_block=arm_block,
+        )

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
+from stand_ins import edit, fake_status
 
 from app.hardware_panel import (
     HARDWARE,
@@ -25,14 +26,12 @@ from app.hardware_panel import (
     source_markdown,
 )
 from app.session import Session
-from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.hardware.link import LinkError
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.status import LoopStatus
 
-SIM_STATUS = {"source": "simulated", "simulated": True, "armed": True, "fault": None, "stop_latched": False,
-              "link": None, "safety": {"latched": "NONE", "faults_now": "NONE", "arm_block": ""},
-              "fault_log": []}  # fmt: skip
+SIM_STATUS = fake_status()
 LINK = {
     "address": "127.0.0.1:9000", "mode": "lockstep", "session_id": 4242, "stale": False, "age_ms": 0.84,
     "quality": {"rate_hz": 998.6, "loss_pct": 0.25, "latency_ms": 0.31, "latency_p99_ms": 1.27, "jitter_ms": 0.08,
@@ -42,7 +41,7 @@ LINK = {
                "q_min_deg": [120.0, 0.0], "q_max_deg": [200.0, 95.0], "torque_limit_Nm": [40.0, 30.0]},
     "status_bits": ["ENABLED", "CALIBRATED"], "fault_bits": [],
 }  # fmt: skip
-HW_STATUS = {**SIM_STATUS, "source": "hardware", "simulated": False, "armed": False, "link": LINK}
+HW_STATUS = fake_status(source="hardware", armed=False, link=LINK)
 
 
 def event(time: float, cause: str, joint: str | None, value: float, limit: float | None, quantity: str) -> dict:
@@ -85,11 +84,11 @@ class FakeConfig:
 
 
 class FakeClient:
-    def __init__(self, status: dict) -> None:
-        self.status = {**status, "gains": FieldGains().model_dump(mode="json")}
+    def __init__(self, status: LoopStatus) -> None:
+        self.status = status
 
     def query(self, name: str, *args, timeout: float = 5.0) -> object:
-        return dict(self.status)
+        return self.status
 
     def submit(self, command, timeout: float = 5.0) -> C.CommandResult:
         return C.CommandResult(True)
@@ -148,15 +147,15 @@ def test_an_invalid_address_is_refused_before_any_rebuild(rig) -> None:
 
 def test_armed_on_hardware_the_source_cannot_change_until_disarmed(rig) -> None:
     session, restart, switch = rig
-    session.status = {**session.status, **HW_STATUS, "armed": True}
+    session.status = edit(HW_STATUS, armed=True)
     assert session.armed_on_hardware
     out = switch.switch(1, SIMULATED)
     assert not out.ok and "Disarm first" in out.message
     assert restart.calls == []
-    session.status = {**session.status, "armed": False}
+    session.status = edit(session.status, armed=False)
     assert switch.switch(1, SIMULATED).ok
     # Armed on the simulated leg a switch is allowed (the new session starts disarmed).
-    session.status = {**session.status, **SIM_STATUS, "armed": True}
+    session.status = edit(SIM_STATUS, armed=True)
     assert switch.check(1).ok
 
 
@@ -195,7 +194,7 @@ def test_link_status_shows_quality_counters_and_the_device() -> None:
 
 def test_link_status_when_stale_or_without_figures_or_simulated() -> None:
     stale = {**LINK, "stale": True, "age_ms": None, "quality": {k: None for k in LINK["quality"]}, "counters": {}}
-    text = link_markdown({**HW_STATUS, "link": stale})
+    text = link_markdown(edit(HW_STATUS, link=stale))
     assert "STALE" in text and "— ms" in text and "| — | — | — / — | — | — / — |" in text
     assert "Rejected frames by reason: none" in text
     assert link_markdown(SIM_STATUS) == "Simulated leg: no link."
@@ -206,9 +205,9 @@ def test_the_banner_names_the_first_latching_event_and_says_reset_then_arm() -> 
            event(2.0, "NONFINITE_STATE", "hip", float("nan"), None, "q or qd"),
            event(2.0, "DEVICE_FAULT", None, 1.0, None, "device_fault"),
            event(2.5, "WATCHDOG", None, 0.031, 0.02, "t - last_valid_state_t [s]")]  # fmt: skip
-    status = {**HW_STATUS, "fault": log[1]["text"], "fault_log": log,
-              "safety": {"latched": "NONFINITE_STATE|DEVICE_FAULT|WATCHDOG", "faults_now": "NONE",
-                         "arm_block": "a fault is latched"}}  # fmt: skip
+    status = edit(HW_STATUS, fault=log[1]["text"], fault_log=log,
+              safety={"latched": "NONFINITE_STATE|DEVICE_FAULT|WATCHDOG", "faults_now": "NONE",
+                         "arm_block": "a fault is latched"})  # fmt: skip
     assert first_latching_event(status) is log[1]
     banner = fault_banner_html(status)
     assert "NONFINITE_STATE · hip: q or qd = nan" in banner
@@ -220,7 +219,7 @@ def test_the_banner_names_the_first_latching_event_and_says_reset_then_arm() -> 
 def test_a_device_fault_in_the_banner_names_the_device_fault_bits() -> None:
     log = [event(3.0, "DEVICE_FAULT", None, 1.0, None, "device_fault")]
     link = {**LINK, "fault_bits": ["ENCODER"]}
-    status = {**HW_STATUS, "link": link, "fault_log": log, "safety": {"latched": "DEVICE_FAULT", "arm_block": ""}}
+    status = edit(HW_STATUS, link=link, fault_log=log, safety={"latched": "DEVICE_FAULT", "arm_block": ""})
     assert "DEVICE_FAULT: device_fault = 1 (device reports ENCODER)" in fault_banner_html(status)
 
 
@@ -228,42 +227,42 @@ def test_the_banner_after_a_reset_shows_the_new_latch_not_an_old_one() -> None:
     log = [event(1.0, "WATCHDOG", None, 0.05, 0.02, "t - last_valid_state_t [s]"),
            event(9.0, "ROM_PAST", "knee", 1.7453, 1.6581, "q [rad]"),
            event(9.5, "WATCHDOG", None, 0.021, 0.02, "t - last_valid_state_t [s]")]  # fmt: skip
-    status = {**HW_STATUS, "fault_log": log, "safety": {"latched": "WATCHDOG|ROM_PAST", "arm_block": ""}}
+    status = edit(HW_STATUS, fault_log=log, safety={"latched": "WATCHDOG|ROM_PAST", "arm_block": ""})
     assert first_latching_event(status) is log[1], "each cause's newest event latched it; the earliest of those first"
     assert "ROM_PAST · knee: q = 100 deg (limit 95 deg)" in fault_banner_html(status)
-    watchdog = {**HW_STATUS, "fault_log": log[:1], "safety": {"latched": "WATCHDOG", "arm_block": ""}}
+    watchdog = edit(HW_STATUS, fault_log=log[:1], safety={"latched": "WATCHDOG", "arm_block": ""})
     assert "WATCHDOG: t - last_valid_state_t = 50 ms (limit 20 ms)" in fault_banner_html(watchdog)
 
 
 def test_no_fault_no_banner_and_a_stop_without_a_log_still_shows() -> None:
     assert fault_banner_html(HW_STATUS) == "" and not fault_is_latched(HW_STATUS)
-    stop = {**SIM_STATUS, "fault": "STOP pressed by client-2", "stop_latched": True, "armed": False}
+    stop = edit(SIM_STATUS, fault="STOP pressed by client-2", stop_latched=True, armed=False)
     assert "STOP pressed by client-2" in fault_banner_html(stop)
-    assert "<script>" not in fault_banner_html({**stop, "fault": "<script>x</script>"}), "escaped"
+    assert "<script>" not in fault_banner_html(edit(stop, fault="<script>x</script>")), "escaped"
 
 
 def test_the_fault_log_shows_the_last_ten_newest_first_in_dashboard_units() -> None:
     log = [event(float(i), "TORQUE_LIMIT", "knee", 31.0 + i, 30.0, "tau_cmd [N·m]") for i in range(12)]
     log.append(event(12.0, "VELOCITY", "hip", 10.0, 8.7266, "qd [rad/s]"))
-    text = fault_log_markdown({**HW_STATUS, "fault_log": log}, now=14.5)
+    text = fault_log_markdown(edit(HW_STATUS, fault_log=log), now=14.5)
     rows = [line for line in text.splitlines() if line.startswith("| ") and "time [s]" not in line]
     assert len(rows) == 10
     assert rows[0] == "| 12.000 | 2.5 | VELOCITY | hip | qd = 573 deg/s (limit 500 deg/s) |"
     assert rows[1] == "| 11.000 | 3.5 | TORQUE_LIMIT | knee | tau_cmd [N·m] = 42 (limit 30) |"
-    assert "| 12.000 | — | VELOCITY" in fault_log_markdown({**HW_STATUS, "fault_log": log}), "no clock, no age"
+    assert "| 12.000 | — | VELOCITY" in fault_log_markdown(edit(HW_STATUS, fault_log=log)), "no clock, no age"
     assert "| 2.000 |" not in text and "| 3.000 |" in text
     assert fault_log_markdown(SIM_STATUS) == "**Fault log**: no faults."
 
 
 def test_the_arm_note_says_why_arm_is_refused_when_no_fault_says_it() -> None:
-    blocked = {**HW_STATUS, "safety": {"latched": "NONE", "arm_block": "device limits narrower than the preset's"}}
+    blocked = edit(HW_STATUS, safety={"latched": "NONE", "arm_block": "device limits narrower than the preset's"})
     assert arm_note(blocked) == "Disarmed. **Arm is refused now**: device limits narrower than the preset's"
     assert arm_note(HW_STATUS) == "Disarmed: torque is zero until Arm."
-    assert arm_note({**HW_STATUS, "armed": True}) == "**Armed** on hardware"
+    assert arm_note(edit(HW_STATUS, armed=True)) == "**Armed** on hardware"
 
 
 def test_session_armed_on_hardware_reads_the_source() -> None:
     session = Session(FakeClient(SIM_STATUS))  # type: ignore[arg-type]
     assert not session.armed_on_hardware
-    session.status = {**session.status, "source": "hardware"}
+    session.status = edit(session.status, source="hardware")
     assert session.armed_on_hardware

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from stand_ins import fake_status
 
 from app.plots import POINTS, hold_nan, last_cycle_angles, metrics_markdown, resample, sparkline, time_series
 from app.server import banner_text, estimates_text
@@ -281,30 +282,30 @@ def test_sparkline_length_and_monotone_mapping() -> None:
 # -- the banner and the estimates table ----------------------------------------------------------
 def test_banner_states() -> None:
     stopped = banner_text(snapshot(flags=FLAG_STOP | FLAG_FAULT | FLAG_DISARMED, t=12.34),
-                          {"fault": "STOP pressed by client-2"})  # fmt: skip
+                          fake_status(fault="STOP pressed by client-2"))  # fmt: skip
     assert "STOPPED (latched)" in stopped and "STOP pressed by client-2" in stopped
     assert "RUNNING" not in stopped and "PAUSED" not in stopped
     assert "Session time **12.3 s**" in stopped
-    fault = banner_text(snapshot(flags=FLAG_FAULT | FLAG_DISARMED), {"fault": "client lost"})
+    fault = banner_text(snapshot(flags=FLAG_FAULT | FLAG_DISARMED), fake_status(fault="client lost"))
     assert "FAULT" in fault and "client lost" in fault and "STOPPED" not in fault
-    paused = banner_text(snapshot(flags=FLAG_PAUSED, t=3.0), {})
+    paused = banner_text(snapshot(flags=FLAG_PAUSED, t=3.0), fake_status())
     assert "PAUSED" in paused and "RUNNING" not in paused and "STOPPED" not in paused
     assert "Session time **3.0 s**" in paused
-    disarmed = banner_text(snapshot(flags=FLAG_DISARMED), {})
+    disarmed = banner_text(snapshot(flags=FLAG_DISARMED), fake_status())
     assert "DISARMED" in disarmed and "RUNNING" not in disarmed
-    running = banner_text(snapshot(flags=0, t=61.0), {})
+    running = banner_text(snapshot(flags=0, t=61.0), fake_status())
     assert "RUNNING" in running and "PAUSED" not in running and "STOPPED" not in running
     assert "Session time **61.0 s**" in running
 
 
 def test_banner_figures() -> None:
     text = banner_text(snapshot(d=-0.0123, tunnel_half_width=0.025, assistance=0.8, compensation=0.35,
-                                flags=FLAG_SATURATED | FLAG_RAMPING), {})  # fmt: skip
+                                flags=FLAG_SATURATED | FLAG_RAMPING), fake_status())  # fmt: skip
     assert "d -12.3 mm" in text and "tunnel ±2.5 cm" in text
     assert "field 80 %" in text and "compensation 35 %" in text
     assert "torque limited" in text and "ramping" in text
-    assert "d —" in banner_text(snapshot(d=np.nan, flags=FLAG_PAUSED), {})
-    assert "torque limited" not in banner_text(snapshot(), {})
+    assert "d —" in banner_text(snapshot(d=np.nan, flags=FLAG_PAUSED), fake_status())
+    assert "torque limited" not in banner_text(snapshot(), fake_status())
 
 
 def test_estimates_text_with_and_without_the_truth() -> None:

@@ -107,7 +107,7 @@ def status(rig: Rig) -> dict:
 
 
 def tunnel(rig: Rig) -> float:
-    return status(rig)["gains"]["tunnel_half_width"]
+    return status(rig).gains.tunnel_half_width
 
 
 def set_d_t(rig: Rig, cm: float) -> None:
@@ -117,7 +117,7 @@ def set_d_t(rig: Rig, cm: float) -> None:
 
     def shown() -> bool:
         rig.session.refresh()
-        return abs(rig.session.status["gains"]["tunnel_half_width"] - cm / 100.0) < 1e-12
+        return abs(rig.session.status.gains.tunnel_half_width - cm / 100.0) < 1e-12
 
     wait_for(shown, f"the status to show D_t = {cm} cm")
 
@@ -167,18 +167,18 @@ def test_save_by_the_holder_writes_the_live_settings_and_the_learned_estimate(ri
     assert raw["gains"]["tunnel_half_width"] == pytest.approx(0.03, rel=1e-12)
     # The live gains and levels.
     st = status(rig)
-    assert written.gains == FieldGains.model_validate(st["gains"])
+    assert written.gains == FieldGains.model_validate(st.gains)
     assert written.gains.tunnel_half_width == pytest.approx(0.03, rel=1e-12)
-    assert written.assistance == st["assistance"] == 1.0
-    assert written.compensation == st["compensation"] == 1.0
+    assert written.assistance == st.assistance == 1.0
+    assert written.compensation == st.compensation == 1.0
     # The learned block: the loop's current (frozen) â, the session's lengths and path.
     learned = written.learned
     assert learned is not None
     assert len(learned.a_hat) == 8
     np.testing.assert_allclose(learned.a_hat, a_frozen, rtol=1e-12, atol=0.0)
     np.testing.assert_allclose(learned.a_hat, latest.a_hat, rtol=1e-12, atol=0.0)
-    assert learned.thigh_length == pytest.approx(st["path"]["l1"], abs=1e-12)
-    assert learned.shank_length == pytest.approx(st["path"]["l2"], abs=1e-12)
+    assert learned.thigh_length == pytest.approx(st.path.l1_m, abs=1e-12)
+    assert learned.shank_length == pytest.approx(st.path.l2_m, abs=1e-12)
     assert learned.path_hash == path_hash(rig.client.loop.controller.path)
     assert learned.path_id == written.path.path_id
     assert learned.gains == written.gains
@@ -275,14 +275,14 @@ def test_load_while_running_ramps_the_gains_in_and_leaves_the_learned_estimate_f
     assert rig.session.act(1, "reset_adaptation").ok
     wait_for(lambda: np.all(rig.client.latest().a_hat == 0.0), "â = 0")
     # Load the copy while the leg walks.
-    assert status(rig)["paused"] is False
+    assert status(rig).paused is False
     out = rig.presets.load(1, "copy")
     assert out.ok, out.message
     assert "load on a pause" in out.message
     assert rig.restarts == []
     assert rig.presets.name == "copy" and rig.presets.saved == copy
     assert tunnel(rig) == pytest.approx(0.03, rel=1e-12)
-    assert rig.session.status["gains"] == status(rig)["gains"]  # the session re-read the status
+    assert rig.session.status.gains == status(rig).gains  # the session re-read the status
     wait_for(lambda: abs(rig.client.latest().tunnel_half_width - 0.03) < 1e-12, "D_t to ramp to 3 cm")
     np.testing.assert_array_equal(rig.client.loop.controller.a_hat, np.zeros(8))  # â unchanged
     assert rig.presets.differences() == []
@@ -302,11 +302,11 @@ def test_load_by_a_viewer_is_refused(rig: Rig) -> None:
 
 
 def test_a_preset_failing_the_sampled_check_is_refused_with_a_reason(rig: Rig) -> None:
-    before = status(rig)["gains"]
+    before = status(rig).gains
     out = rig.presets.load(1, "paper-fig6")
     assert not out.ok
     assert "paper" in out.message and "continuous" in out.message and "sampled" in out.message
-    assert status(rig)["gains"] == before
+    assert status(rig).gains == before
     assert rig.presets.name == "default" and rig.presets.revision == 0 and rig.restarts == []
     pause(rig)  # paused too: the check comes first
     out = rig.presets.load(1, "paper-fig6")
@@ -325,11 +325,11 @@ def test_load_of_a_missing_preset_is_refused(rig: Rig) -> None:
 # -- load: another leg --------------------------------------------------------------------------
 def test_load_of_another_leg_needs_a_pause_then_restarts_the_session(rig: Rig) -> None:
     b = rig.store.load("example-patient-b")
-    before = status(rig)["gains"]
+    before = status(rig).gains
     out = rig.presets.load(1, "example-patient-b")
     assert not out.ok and "pause first" in out.message
     assert rig.restarts == [] and rig.presets.name == "default"
-    assert status(rig)["gains"] == before
+    assert status(rig).gains == before
     pause(rig)
     out = rig.presets.load(1, "example-patient-b")
     assert out.ok, out.message
@@ -355,9 +355,9 @@ def test_restart_really_rebuilds_the_session_for_the_other_leg(rig: Rig) -> None
     assert out.ok, out.message
     assert rig.client is not old and not old.loop.running
     st = wait_for(lambda: rig.client.latest() is not None and status(rig), "the rebuilt loop's first tick")
-    assert st["paused"] is True
-    assert st["path"]["l1"] == pytest.approx(b.thigh_length, abs=1e-9)
-    assert st["path"]["l2"] == pytest.approx(b.shank_length, abs=1e-9)
+    assert st.paused is True
+    assert st.path.l1_m == pytest.approx(b.thigh_length, abs=1e-9)
+    assert st.path.l2_m == pytest.approx(b.shank_length, abs=1e-9)
     assert rig.session.status == st
     assert rig.presets.differences() == []
     # Same leg now: gains load without another restart.
@@ -382,7 +382,7 @@ def test_restart_applies_the_presets_assistance_level(rig: Rig) -> None:
     wait_for(lambda: rig.client.latest() is not None, "the rebuilt loop's first tick")
     rig.session.refresh()
     assert rig.presets.differences() == []
-    assert status(rig)["assistance"] == pytest.approx(0.8)
+    assert status(rig).assistance == pytest.approx(0.8)
 
 
 def test_a_failing_restart_is_reported_not_raised(rig: Rig) -> None:
@@ -396,7 +396,7 @@ def test_a_failing_restart_is_reported_not_raised(rig: Rig) -> None:
     assert not out.ok and "did not start" in out.message
     assert len(rig.restarts) == 1
     assert rig.presets.name == "default" and rig.presets.revision == 0
-    assert status(rig)["paused"] is True  # the old session is still there
+    assert status(rig).paused is True  # the old session is still there
 
 
 # -- a learned â from another context ------------------------------------------------------------
@@ -497,7 +497,7 @@ def test_revert_reloads_the_saved_values(rig: Rig) -> None:
 def test_revert_resets_the_adaptation_gain_scale_shown(rig: Rig) -> None:
     P0 = np.asarray(rig.presets.saved.gains.adaptation.gain)
     assert rig.session.edit(1, "P_scale", 2.0).ok
-    np.testing.assert_allclose(status(rig)["gains"]["adaptation"]["gain"], 2.0 * P0, rtol=1e-12)
+    np.testing.assert_allclose(status(rig).gains.adaptation.gain, 2.0 * P0, rtol=1e-12)
     assert rig.presets.revert(1).ok
-    np.testing.assert_allclose(status(rig)["gains"]["adaptation"]["gain"], P0, rtol=1e-12)
+    np.testing.assert_allclose(status(rig).gains.adaptation.gain, P0, rtol=1e-12)
     assert rig.session.display("P_scale") == 1.0

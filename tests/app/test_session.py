@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
+from stand_ins import edit
 
 from app.session import Session
 from app.settings import BY_KEY
@@ -77,14 +78,14 @@ def test_first_to_connect_holds_control_the_second_is_read_only(session: Session
 
 
 def test_a_viewers_edit_is_refused_and_the_loop_keeps_its_value(client, session: Session) -> None:
-    before = loop_status(client)["gains"]
+    before = loop_status(client).gains
     out = session.edit(2, "D_t", 2.5)
     assert not out.ok and "read-only" in out.message
-    assert loop_status(client)["gains"] == before
+    assert loop_status(client).gains == before
     assert session.display("D_t") == pytest.approx(5.0)
     out = session.act(2, "pause")
     assert not out.ok and "read-only" in out.message
-    assert loop_status(client)["paused"] is False
+    assert loop_status(client).paused is False
 
 
 def test_take_control_transfers_and_is_logged(client, session: Session) -> None:
@@ -95,9 +96,9 @@ def test_take_control_transfers_and_is_logged(client, session: Session) -> None:
     assert (t.previous, t.holder, t.how) == (1, 2, "taken")
     assert session.take_control(2).ok and len(session.transfers) == 2  # already held: no new transfer
     # The former holder is now the viewer.
-    before = loop_status(client)["gains"]
+    before = loop_status(client).gains
     assert not session.edit(1, "D_t", 2.0).ok
-    assert loop_status(client)["gains"] == before
+    assert loop_status(client).gains == before
 
 
 def test_release_and_disconnect(session: Session) -> None:
@@ -118,7 +119,7 @@ def test_release_and_disconnect(session: Session) -> None:
 def test_armed_on_hardware_control_passes_only_on_release(session: Session) -> None:
     """While armed on hardware a viewer cannot take control; after the holder releases, they can."""
     n = len(session.transfers)
-    session.status = {**session.status, "simulated": False, "armed": True}
+    session.status = edit(session.status, source="hardware", armed=True)
     assert session.armed_on_hardware
     out = session.take_control(2)
     assert not out.ok and "armed on hardware" in out.message
@@ -129,7 +130,7 @@ def test_armed_on_hardware_control_passes_only_on_release(session: Session) -> N
     assert session.release(1).ok
     assert session.take_control(2).ok and session.holder == 2
     # Disarmed hardware: control passes freely again.
-    session.status = {**session.status, "simulated": False, "armed": False}
+    session.status = edit(session.status, source="hardware", armed=False)
     assert not session.armed_on_hardware
     assert session.take_control(1).ok and session.holder == 1
 
@@ -139,8 +140,8 @@ def test_stop_from_a_viewer_latches_and_zeroes_the_torque(client, session: Sessi
     out = session.stop(2)
     assert out.ok, out.message
     st = loop_status(client)
-    assert st["stop_latched"] is True and st["fault"] == "STOP pressed by client-2" and st["armed"] is False
-    assert session.status["stop_latched"] is True  # the session re-read the status
+    assert st.stop_latched is True and st.fault == "STOP pressed by client-2" and st.armed is False
+    assert session.status.stop_latched is True  # the session re-read the status
     first = wait_for(lambda: (t := client.latest()) is not None and t.flag(FLAG_STOP) and t, "a STOP tick")
     wait_for(lambda: client.latest().tick >= first.tick + 20, "20 more ticks")
     rows = client.history()
@@ -155,7 +156,7 @@ def test_stop_from_a_viewer_latches_and_zeroes_the_torque(client, session: Sessi
 
 def test_stop_from_the_server_names_the_server(client, session: Session) -> None:
     assert session.stop(None).ok
-    assert loop_status(client)["fault"] == "STOP pressed by server"
+    assert loop_status(client).fault == "STOP pressed by server"
 
 
 def test_reset_fault_then_arm_restores_the_torque(client, session: Session) -> None:
@@ -164,9 +165,9 @@ def test_reset_fault_then_arm_restores_the_torque(client, session: Session) -> N
     assert not out.ok and "fault" in out.message  # Arm is refused while STOP holds
     assert session.act(1, "reset_fault").ok
     st = loop_status(client)
-    assert st["fault"] is None and st["stop_latched"] is False and st["armed"] is False  # no automatic restart
+    assert st.fault is None and st.stop_latched is False and st.armed is False  # no automatic restart
     assert session.act(1, "arm").ok
-    assert loop_status(client)["armed"] is True and session.status["armed"] is True
+    assert loop_status(client).armed is True and session.status.armed is True
     t = wait_for(lambda: (t := client.latest()) and not t.flag(FLAG_DISARMED) and not t.flag(FLAG_FAULT) and t,
                  "an armed tick")  # fmt: skip
     assert not t.flag(FLAG_STOP)
@@ -177,7 +178,7 @@ def test_holders_edit_reaches_the_loop(client, session: Session) -> None:
     rev = session.revision
     out = session.edit(1, "D_t", 2.5)
     assert out.ok, out.message
-    assert loop_status(client)["gains"]["tunnel_half_width"] == pytest.approx(0.025, rel=1e-12)
+    assert loop_status(client).gains.tunnel_half_width == pytest.approx(0.025, rel=1e-12)
     assert session.display("D_t") == pytest.approx(2.5, rel=1e-12)
     assert session.revision > rev
     # The field in use ramps to it (telemetry D_t is the effective one).
@@ -195,7 +196,7 @@ def test_invalid_edit_is_refused_and_changes_nothing(client, session: Session) -
         assert names in out.message
     after = loop_status(client)
     for k in ("gains", "assistance", "compensation", "mode", "paused", "armed", "patient"):
-        assert after[k] == before[k], k
+        assert getattr(after, k) == getattr(before, k), k
     assert session.revision == rev
     assert not session.edit(1, "no_such_setting", 1).ok
 
@@ -207,7 +208,7 @@ def test_adaptation_scale_edit_updates_the_session_values(client, session: Sessi
     assert session.display("P_scale") == 2.0 and session.display("P_factor_2") == 3.0
     d = np.ones(8)
     d[1] = 3.0
-    P = np.asarray(loop_status(client)["gains"]["adaptation"]["gain"])
+    P = np.asarray(loop_status(client).gains.adaptation.gain)
     np.testing.assert_allclose(P, 2.0 * np.sqrt(np.outer(d, d)) * P0, rtol=1e-12)
     # A refused factor leaves the session's factors as they were.
     assert not session.edit(1, "P_factor_2", -1.0).ok
@@ -217,10 +218,10 @@ def test_adaptation_scale_edit_updates_the_session_values(client, session: Sessi
 # -- actions ------------------------------------------------------------------------------------
 def test_pause_and_start_toggle_paused(client, session: Session) -> None:
     assert session.act(1, "pause").ok
-    assert session.status["paused"] is True and loop_status(client)["paused"] is True
+    assert session.status.paused is True and loop_status(client).paused is True
     wait_for(lambda: client.latest().flag(FLAG_PAUSED), "a paused tick")
     assert session.act(1, "start").ok
-    assert session.status["paused"] is False and loop_status(client)["paused"] is False
+    assert session.status.paused is False and loop_status(client).paused is False
     wait_for(lambda: not client.latest().flag(FLAG_PAUSED), "a running tick")
 
 
@@ -232,5 +233,5 @@ def test_other_actions(client, session: Session) -> None:
     assert not out.ok and "force" in out.message
     out = session.act(1, "warp")
     assert not out.ok and "unknown action" in out.message
-    assert session.act(1, "disarm").ok and loop_status(client)["armed"] is False
-    assert session.act(1, "arm").ok and loop_status(client)["armed"] is True
+    assert session.act(1, "disarm").ok and loop_status(client).armed is False
+    assert session.act(1, "arm").ok and loop_status(client).armed is True

@@ -20,6 +20,7 @@ from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.sim.patient import PatientModel
 
 RATE = 1000.0
@@ -40,7 +41,7 @@ def loop(monkeypatch):
     lp.close()
 
 
-def local_of(status: dict) -> dict:
+def local_of(status: LoopStatus) -> dict:
     """The session-local values a fresh ``Session`` starts with."""
     return {"base_P": gains_of(status).adaptation.P.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8}
 
@@ -106,9 +107,9 @@ def test_read_then_command_is_accepted_and_changes_nothing(loop, key: str) -> No
     assert_same(settled(status), settled(loop.status()))
 
 
-def settled(status: dict) -> dict:
-    """The status without what changes tick by tick (the supervisor's findings, the link)."""
-    return {k: v for k, v in status.items() if k not in ("safety", "link", "fault_log")}
+def settled(status: LoopStatus) -> dict:
+    """The status without what changes tick by tick (the supervisor's findings, the link), as plain values."""
+    return status.model_dump(mode="json", exclude={"safety", "link", "fault_log"})
 
 
 def test_displayed_values_are_in_gui_units(loop) -> None:
@@ -136,7 +137,7 @@ def test_tunnel_half_width_in_centimetres(loop) -> None:
     # Nothing else of the gain set changes.
     assert cmd.gains.replace(tunnel_half_width=0.05) == gains_of(status)
     assert apply(loop, cmd).accepted
-    assert loop.status()["gains"]["tunnel_half_width"] == pytest.approx(0.025, rel=1e-12)
+    assert loop.status().gains.tunnel_half_width == pytest.approx(0.025, rel=1e-12)
     assert BY_KEY["D_t"].read(loop.status(), {}) == pytest.approx(2.5, rel=1e-12)
 
 
@@ -162,7 +163,7 @@ def test_percent_levels_become_fractions(loop, key, value, cls, attr, expected) 
     cmd = BY_KEY[key].command(value, status, local_of(status), RATE)
     assert isinstance(cmd, cls) and getattr(cmd, attr) == pytest.approx(expected, rel=1e-12)
     assert apply(loop, cmd).accepted
-    assert loop.status()[key] == pytest.approx(expected, rel=1e-12)
+    assert getattr(loop.status(), key) == pytest.approx(expected, rel=1e-12)
     assert BY_KEY[key].read(loop.status(), {}) == pytest.approx(value)
 
 
@@ -329,7 +330,7 @@ def test_patient_settings_change_one_field(loop, key, value, field, expected) ->
     status = loop.status()
     cmd = BY_KEY[key].command(value, status, local_of(status), RATE)
     assert isinstance(cmd, C.SetPatient)
-    before = PatientModel.model_validate(status["patient"])
+    before = PatientModel.model_validate(status.patient)
     got = getattr(cmd.patient, field)
     assert got == (pytest.approx(expected, rel=1e-12) if not isinstance(expected, tuple) else expected)
     assert cmd.patient.model_dump(exclude={field}) == before.model_dump(exclude={field})
@@ -339,7 +340,7 @@ def test_patient_settings_change_one_field(loop, key, value, field, expected) ->
 
 
 def test_patient_settings_refused_without_a_simulated_patient(loop) -> None:
-    status = {**loop.status(), "patient": None}
+    status = loop.status().model_copy(update={"patient": None})
     for key in ("effort", "knee_strength", "hip_strength", "spasticity", "tremor"):
         with pytest.raises(InvalidParameter, match="simulated leg only"):
             BY_KEY[key].command(10, status, {}, RATE)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from stand_ins import edit, fake_status
 
 from app.session import Session
 from app.study_replay import StudyReplay, figures_text
@@ -34,7 +35,6 @@ from exoffc_core.studies.runner import run_sweep
 from exoffc_core.studies.sweep import SweepSpec, gain_grid
 
 HOLDER, VIEWER = 1, 2
-SIM = {"source": "simulated", "simulated": True, "armed": True, "fault": None}
 
 
 @pytest.fixture(scope="module")
@@ -54,11 +54,11 @@ class FakeLoop:
     """A loop client that only answers "status" (with a status the test may change)."""
 
     def __init__(self) -> None:
-        self.status = {**SIM, "gains": FieldGains().model_dump(mode="json")}
+        self.status = fake_status()
 
     def query(self, name: str, *args, timeout: float = 5.0) -> object:
         assert name == "status"
-        return dict(self.status)
+        return self.status
 
 
 @dataclasses.dataclass
@@ -244,7 +244,7 @@ def test_a_viewer_cannot_replay(rig: Rig) -> None:
 
 @pytest.mark.parametrize("armed, says", [(True, "armed on hardware"), (False, "the session drives hardware")])
 def test_no_replay_on_hardware_armed_or_not(rig: Rig, armed: bool, says: str) -> None:
-    rig.loop.status.update(source="hardware", simulated=False, armed=armed)
+    rig.loop.status = edit(rig.loop.status, source="hardware", armed=armed)
     outcome = rig.replay.replay(HOLDER, "alpha", "default: K_ft=20", 0)
     assert not outcome.ok and outcome.message.startswith(says) and rig.restarts == []
 

@@ -100,7 +100,7 @@ def test_stop_latches_until_reset_and_arm_then_torque_ramps_in() -> None:
     assert stop.result(0).accepted
     t = loop.latest()
     assert np.all(t.tau == 0.0) and t.flag(FLAG_STOP) and t.flag(FLAG_FAULT) and t.flag(FLAG_DISARMED)
-    assert loop.status()["fault"] == "STOP pressed by viewer-2"
+    assert loop.status().fault == "STOP pressed by viewer-2"
     # Arm is refused while STOP holds; nothing restarts by itself.
     arm = loop.submit(C.Arm())
     loop.run_for(0.5)

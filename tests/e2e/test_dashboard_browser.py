@@ -152,7 +152,7 @@ def test_tunnel_half_width_typed_in_the_browser_reaches_the_loop_and_the_scene(s
     page = session["pages"]["holder"]
     click_tab(page, "Assistance")
     type_into(page, "Tunnel half-width D_t [cm]", "2.5")
-    wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.025), "D_t in the loop")
+    wait_until(lambda: status(session).gains.tunnel_half_width == pytest.approx(0.025), "D_t in the loop")
     # The field reaches the new width over its 1 s ramp; the drawn tunnel follows what the field uses.
     wait_until(lambda: session["client"].latest().tunnel_half_width == pytest.approx(0.025), "D_t in force", 10.0)
     path = session["dashboard"].path
@@ -190,7 +190,7 @@ def test_pause_stops_and_start_resumes_the_displayed_session_time(session) -> No
     page = session["pages"]["holder"]
     click_tab(page, "Session")
     page.get_by_role("button", name="Pause").click()
-    wait_until(lambda: status(session)["paused"], "paused in the loop")
+    wait_until(lambda: status(session).paused, "paused in the loop")
     expect(page.get_by_text("PAUSED", exact=False).first).to_be_visible(timeout=10_000)
     t1 = session_time(page)
     time.sleep(1.5)
@@ -202,13 +202,13 @@ def test_pause_stops_and_start_resumes_the_displayed_session_time(session) -> No
 def test_an_invalid_value_is_refused_and_the_previous_value_restored(session) -> None:
     page = session["pages"]["holder"]
     click_tab(page, "Assistance")
-    before = status(session)["gains"]["tangential_damping"]
+    before = status(session).gains.tangential_damping
     type_into(page, "Tangential damping K_dt [N·s/m]", "0")
     expect(page.get_by_text("Refused").first).to_be_visible(timeout=10_000)
     expect(gui_input(page, "Tangential damping K_dt [N·s/m]")).to_have_value(
         re.compile(rf"^{before:g}(\.0*)?$"), timeout=10_000
     )
-    assert status(session)["gains"]["tangential_damping"] == before
+    assert status(session).gains.tangential_damping == before
 
 
 def test_a_second_browser_sees_the_same_state_and_cannot_change_gains(session) -> None:
@@ -224,7 +224,7 @@ def test_a_second_browser_sees_the_same_state_and_cannot_change_gains(session) -
     box.fill("4")
     box.press("Enter")
     time.sleep(1.0)
-    assert status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.025), "the loop's value is unchanged"
+    assert status(session).gains.tunnel_half_width == pytest.approx(0.025), "the loop's value is unchanged"
     click_tab(holder, "Assistance")
     expect(gui_input(holder, "Tunnel half-width D_t [cm]")).to_have_value(re.compile(r"^2\.5"))
 
@@ -239,26 +239,26 @@ def test_stop_from_the_viewer_zeroes_torque_and_latches_until_reset_and_arm(sess
         expect(page.get_by_text("STOPPED (latched)").first).to_be_visible(timeout=10_000)
     time.sleep(1.0)
     assert np.all(column(client.history(0.8), "tau") == 0.0), "still zero over the last 0.8 s: latched"
-    assert status(session)["fault"].startswith("STOP pressed by client-")
+    assert status(session).fault.startswith("STOP pressed by client-")
     # Only the holder can reset and arm; then torque comes back.
     click_tab(holder, "Session")
     holder.get_by_role("button", name="Reset fault").click()
-    wait_until(lambda: not status(session)["stop_latched"], "STOP cleared")
+    wait_until(lambda: not status(session).stop_latched, "STOP cleared")
     assert np.all(client.latest().tau == 0.0), "cleared but not armed: still no torque"
     # The unpowered simulated leg has swung since STOP (it may hang past the knee's range, where
     # Arm is refused): hold it (Pause), put it back at the start pose, arm, then start again.
     holder.get_by_role("button", name="Pause").click()
-    wait_until(lambda: status(session)["paused"], "paused")
+    wait_until(lambda: status(session).paused, "paused")
     holder.get_by_role("button", name="Reset pose").click()
-    wait_until(lambda: status(session)["safety"]["arm_block"] == "", "the leg back inside its range", 5.0)
+    wait_until(lambda: status(session).safety.arm_block == "", "the leg back inside its range", 5.0)
     holder.get_by_role("button", name="Arm").click()
-    wait_until(lambda: status(session)["armed"], "armed")
+    wait_until(lambda: status(session).armed, "armed")
     holder.get_by_role("button", name="Start", exact=True).click()
     st = status(session)
     wait_until(
         lambda: np.any(client.latest().tau != 0.0),
-        f"torque after Arm (status then: paused {st['paused']}, "
-        f"armed {st['armed']}, fault {st['fault']}, safety {st['safety']['latched']})",
+        f"torque after Arm (status then: paused {st.paused}, "
+        f"armed {st.armed}, fault {st.fault}, safety {st.safety.latched})",
         10.0,
     )
 
@@ -270,7 +270,7 @@ def test_the_viewer_takes_control_explicitly(session) -> None:
     expect(holder.get_by_text("Read-only").first).to_be_visible(timeout=10_000)
     click_tab(viewer, "Assistance")
     type_into(viewer, "Tunnel half-width D_t [cm]", "3")
-    wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.03), "D_t from the new holder")
+    wait_until(lambda: status(session).gains.tunnel_half_width == pytest.approx(0.03), "D_t from the new holder")
     transfers = session["dashboard"].session.transfers
     assert [t.how for t in transfers][-1] == "taken"
 
@@ -287,7 +287,7 @@ def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> Non
     assert saved.learned is not None and len(saved.learned.a_hat) == 8, "the learned â is stored with it"
     click_tab(page, "Assistance")
     type_into(page, "Tunnel half-width D_t [cm]", "4")
-    wait_until(lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.04), "D_t 4 cm")
+    wait_until(lambda: status(session).gains.tunnel_half_width == pytest.approx(0.04), "D_t 4 cm")
     click_tab(page, "Presets")
     expect(page.get_by_text("Live settings differ").first).to_be_visible(timeout=10_000)
     page.reload()
@@ -300,9 +300,7 @@ def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> Non
         page.get_by_role("option", name="browser-test").click(no_wait_after=True)
     expect(combo).to_have_value("browser-test", timeout=10_000)
     page.get_by_role("button", name="Load preset").click(no_wait_after=True)
-    wait_until(
-        lambda: status(session)["gains"]["tunnel_half_width"] == pytest.approx(0.03), "the preset's D_t in the loop"
-    )
+    wait_until(lambda: status(session).gains.tunnel_half_width == pytest.approx(0.03), "the preset's D_t in the loop")
     click_tab(page, "Assistance")
     expect(gui_input(page, "Tunnel half-width D_t [cm]")).to_have_value(re.compile(r"^3(\.0*)?$"), timeout=10_000)
     assert [e["who"] for e in store.history("browser-test")][0].startswith("client-")

@@ -187,15 +187,15 @@ def arm_and_see_torque(rig, page: Page, after: str) -> None:
         if np.any(torque_now(rig) != 0.0):
             return True
         st = status(rig)
-        if st["fault"]:
-            raise AssertionError(f"no torque {after}: {st['fault']} (load average {os.getloadavg()})")
+        if st.fault:
+            raise AssertionError(f"no torque {after}: {st.fault} (load average {os.getloadavg()})")
         return False
 
     try:
         wait_until(torque_or_fault, f"torque {after}", 10.0)
     except AssertionError as exc:
         st = status(rig)
-        raise AssertionError(f"{exc}; armed {st['armed']}, arm_block {st['safety'].get('arm_block')!r}, "
+        raise AssertionError(f"{exc}; armed {st.armed}, arm_block {st.safety.arm_block!r}, "
                              f"page: {page.locator('body').inner_text()[:1200]!r}") from None  # fmt: skip
 
 
@@ -211,7 +211,7 @@ def test_a_bad_address_and_an_absent_device_are_refused_and_the_simulation_runs_
     expect(page.get_by_text(f"could not connect to udp://127.0.0.1:{closed}").first).to_be_visible()
     expect(page.get_by_text("Still on the simulated leg").first).to_be_visible()
     st = status(rig)
-    assert st["source"] == "simulated" and rig["dashboard"].config.hardware is None
+    assert st.source == "simulated" and rig["dashboard"].config.hardware is None
     t0 = rig["dashboard"].client.latest().t
     wait_until(lambda: rig["dashboard"].client.latest().t > t0 + 0.3, "the simulation still running", 10.0)
 
@@ -220,7 +220,7 @@ def test_connect_to_the_emulator_shows_the_link_then_arm_gives_torque(rig) -> No
     page = rig["pages"]["holder"]
     connect(page, "Hardware (UDP)", f"127.0.0.1:{rig['udp']}")
     expect(page.get_by_text(f"connected to udp://127.0.0.1:{rig['udp']}").first).to_be_visible(timeout=60_000)
-    assert status(rig)["source"] == "hardware"
+    assert status(rig).source == "hardware"
     expect(page.get_by_text("connected", exact=True).first).to_be_visible(timeout=10_000)
     wait_until(lambda: link_rate_hz(page) > 0.0, "a link rate > 0 in the page", 10.0)
     body = page.locator("body").inner_text()
@@ -236,10 +236,10 @@ def test_connect_to_the_emulator_shows_the_link_then_arm_gives_torque(rig) -> No
     expect(page.get_by_role("button", name="Disarm", exact=True)).to_be_visible(timeout=10_000)
     # Armed on hardware the source cannot change: disarm first.
     st = status(rig)
-    assert st["armed"], f"disarmed since Arm by {st['fault']} (load average {os.getloadavg()})"
+    assert st.armed, f"disarmed since Arm by {st.fault} (load average {os.getloadavg()})"
     connect(page, "Simulated leg")
     expect(page.get_by_text("Disarm first").first).to_be_visible(timeout=10_000)
-    assert status(rig)["source"] == "hardware"
+    assert status(rig).source == "hardware"
 
 
 def test_a_nan_from_the_device_latches_a_fault_shown_in_red_and_zero_torque(rig) -> None:
@@ -267,14 +267,14 @@ def test_stop_from_a_second_page_holds_on_hardware_until_reset(rig) -> None:
     viewer = open_page(rig, "viewer")
     expect(viewer.get_by_text("Read-only").first).to_be_visible(timeout=10_000)
     viewer.get_by_role("button", name="STOP").click()
-    wait_until(lambda: status(rig)["stop_latched"], "STOP in the loop", 5.0)
+    wait_until(lambda: status(rig).stop_latched, "STOP in the loop", 5.0)
     for page in (holder, viewer):
         expect(banner(page)).to_be_visible(timeout=10_000)
         expect(page.get_by_text("STOPPED (latched)").first).to_be_visible(timeout=10_000)
     zero_torque_for(rig, 1.0)
-    assert status(rig)["source"] == "hardware"
+    assert status(rig).source == "hardware"
     holder.get_by_role("button", name="Reset fault").click()
-    wait_until(lambda: not status(rig)["stop_latched"], "STOP cleared")
+    wait_until(lambda: not status(rig).stop_latched, "STOP cleared")
     arm_and_see_torque(rig, holder, "after STOP, Reset fault and Arm")
     expect(banner(viewer)).to_be_hidden(timeout=10_000)
     viewer.context.close()  # one page renders from here on (two cores)

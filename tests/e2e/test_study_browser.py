@@ -88,8 +88,8 @@ def test_a_patient_picked_in_the_studies_tab_is_replayed_in_the_3d_view(session)
     row = next(r for r in read_rows(session["studies"] / STUDY / "rows.csv")
                if r["gain_set"] == GAIN_SET and r["patient"] == str(PATIENT))  # fmt: skip
     patient = sample_patient(spec.population, PATIENT)
-    before = dashboard.client.query("status")["path"]
-    assert abs(before["l1"] - float(row["thigh_length_m"])) > 0.01, "the study's patient has another leg"
+    before = dashboard.client.query("status").path
+    assert abs(before.l1_m - float(row["thigh_length_m"])) > 0.01, "the study's patient has another leg"
 
     page = open_page(session, "holder")
     wait_until(lambda: frames_rendered(page) > 0, "WebGL frames")
@@ -112,18 +112,18 @@ def test_a_patient_picked_in_the_studies_tab_is_replayed_in_the_3d_view(session)
 
     # The loop runs that patient, under that gain set, walking.
     status = dashboard.client.query("status")
-    assert status["path"]["l1"] == pytest.approx(float(row["thigh_length_m"]), abs=5e-5)
-    assert status["path"]["l2"] == pytest.approx(float(row["shank_length_m"]), abs=5e-5)
-    assert status["patient"] == patient.model.model_dump(mode="json")
-    assert status["gains"] == spec.gain_sets[1].gains.model_dump(mode="json")
-    assert status["armed"] and not status["paused"] and status["simulated"]
+    assert status.path.l1_m == pytest.approx(float(row["thigh_length_m"]), abs=5e-5)
+    assert status.path.l2_m == pytest.approx(float(row["shank_length_m"]), abs=5e-5)
+    assert status.patient == patient.model.model_dump(mode="json")
+    assert status.gains == spec.gain_sets[1].gains.model_dump(mode="json")
+    assert status.armed and not status.paused and status.source == "simulated"
     t0 = dashboard.client.latest().t
     wait_until(lambda: dashboard.client.latest().t > t0 + 0.5, "the replayed leg walking", 10.0)
 
     # The 3D view draws the patient's leg and keeps rendering.
-    wait_until(lambda: abs((drawn_height(page, "/leg/thigh") or 0.0) - status["path"]["l1"]) < 1e-6,
+    wait_until(lambda: abs((drawn_height(page, "/leg/thigh") or 0.0) - status.path.l1_m) < 1e-6,
                "the thigh drawn at the patient's length", 15.0)  # fmt: skip
-    assert drawn_height(page, "/leg/shank") == pytest.approx(status["path"]["l2"], abs=1e-6)
+    assert drawn_height(page, "/leg/shank") == pytest.approx(status.path.l2_m, abs=1e-6)
     frames = frames_rendered(page)
     wait_until(lambda: frames_rendered(page) > frames + 5, "WebGL frames after the replay", 15.0)
     assert page.evaluate("() => window.__viserTestpoints.rendererInfo.render.calls") > 0

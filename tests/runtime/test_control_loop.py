@@ -268,7 +268,7 @@ def test_a_violent_push_trips_the_supervisors_protective_stop():
     assert np.max(np.abs(qd[first])) > 6.0 and np.all(np.abs(qd[:first, 0]) <= 6.0)
     np.testing.assert_array_equal(column(h, "tau")[first:], 0.0)
     assert "VELOCITY" in loop.fault and not loop.armed
-    assert loop.status()["fault_log"][-1]["cause"] == "VELOCITY"
+    assert loop.status().fault_log[-1]["cause"] == "VELOCITY"
 
 
 def test_reset_pose_and_mode_change_are_applied():

@@ -92,7 +92,7 @@ def test_the_closed_loop_through_the_link_converges_as_in_simulation(lockstep):
     hw = build_loop(LoopConfig(hardware=lockstep.address, history_seconds=25.0))
     sim = build_loop(LoopConfig(history_seconds=25.0), clock=FakeClock())
     try:
-        assert hw.status()["source"] == "hardware" and hw.status()["link"]["mode"] == "lockstep"
+        assert hw.status().source == "hardware" and hw.status().link["mode"] == "lockstep"
         arm = hw.submit(C.Arm())
         hw.run_for(20.0)  # 20 000 exchanges; the device advances one period per command
         assert arm.result(0).accepted and hw.fault is None, hw.fault
@@ -108,7 +108,7 @@ def test_the_closed_loop_through_the_link_converges_as_in_simulation(lockstep):
         a_hw, a_sim = hw.controller.a_hat, sim.controller.a_hat
         cos = a_hw @ a_sim / (np.linalg.norm(a_hw) * np.linalg.norm(a_sim))
         assert np.linalg.norm(a_hw) > 10.0 and cos > 0.9, "it learned a compensation, of the same shape"
-        status = hw.status()["link"]
+        status = hw.status().link
         assert status["counters"].get("accepted", 0) >= 19_000
         assert status["counters"].get("crc", 0) == 0 and status["counters"].get("session", 0) == 0
     finally:
@@ -141,8 +141,8 @@ def test_killing_the_emulator_zeroes_the_torque_and_shows_the_watchdog_fault(fre
         assert wait_for(lambda: not loop.armed), "the loop saw the device go"
         time.sleep(0.1)
         st = loop.status()
-        assert "WATCHDOG" in st["safety"]["latched"] and "WATCHDOG" in st["fault"] and st["link"]["stale"]
-        assert st["fault_log"][-1]["cause"] == "WATCHDOG"
+        assert "WATCHDOG" in st.safety.latched and "WATCHDOG" in st.fault and st.link["stale"]
+        assert st.fault_log[-1]["cause"] == "WATCHDOG"
         assert np.all(column(loop.history(0.05), "tau") == 0.0) and loop.running and not loop.dead
         assert not loop.plant.enable
     finally:
@@ -173,13 +173,13 @@ def test_each_injected_fault_is_detected_counted_shown_and_survived(free_running
             free_running.say(command)
             time.sleep(0.6)
             st = loop.status()
-            link = st["link"]
+            link = st.link
             diff = {k: v - before.get(k, 0) for k, v in link["counters"].items()}
             assert seen({**link, "counters": diff}), (command, diff, link["quality"])
             if latches is None:
                 assert loop.armed, (command, loop.fault)
             else:
-                assert latches in st["safety"]["latched"], (command, st["safety"])
+                assert latches in st.safety.latched, (command, st.safety)
                 assert np.all(column(loop.history(0.2), "tau") == 0.0)
             assert loop.running and not loop.dead
             free_running.say("clear")
@@ -207,21 +207,19 @@ def test_stop_from_a_second_client_holds_on_the_device_until_reset(free_running)
         assert loop.submit(C.Stop(sender="viewer-2")).result(2.0).accepted
         time.sleep(0.1)
         st = loop.status()
-        assert st["stop_latched"] and int(loop.latest().latched) & Fault.STOP
+        assert st.stop_latched and int(loop.latest().latched) & Fault.STOP
         # (status() refreshes the link's part every 200 ticks: wait for the device's next report.)
-        assert wait_for(lambda: "STOP_LATCHED" in loop.status()["link"]["status_bits"]), (
-            "the device latched the stop too"
-        )
+        assert wait_for(lambda: "STOP_LATCHED" in loop.status().link["status_bits"]), "the device latched the stop too"
         assert np.all(column(loop.history(0.05), "tau") == 0.0)
         assert not loop.submit(C.Arm(sender="clinician")).result(2.0).accepted
         time.sleep(0.3)
         assert np.all(column(loop.history(0.3), "tau") == 0.0), "nothing restarts by itself"
         assert loop.submit(C.ResetFault(sender="operator")).result(2.0).accepted
-        assert wait_for(lambda: "STOP_LATCHED" not in loop.status()["link"]["status_bits"])
+        assert wait_for(lambda: "STOP_LATCHED" not in loop.status().link["status_bits"])
         assert np.all(loop.latest().tau == 0.0), "reset does not re-arm"
         assert loop.submit(C.Arm(sender="operator")).result(2.0).accepted
         time.sleep(0.7)
-        assert np.any(loop.latest().tau != 0.0) and "ENABLED" in loop.status()["link"]["status_bits"]
+        assert np.any(loop.latest().tau != 0.0) and "ENABLED" in loop.status().link["status_bits"]
     finally:
         loop.close()
 

@@ -33,7 +33,7 @@ WATCHDOG = 0.010  # max(3 T, 10 ms) at 1 kHz
 def armed_hardware(**kw) -> tuple[ControlLoop, HardwareStandIn]:
     plant = HardwareStandIn()
     loop = ControlLoop(plant, AdaptiveFFC(GaitPath.normative()), clock=plant.clock, **kw)
-    assert not loop.armed and loop.status()["source"] == "hardware", "hardware starts disarmed"
+    assert not loop.armed and loop.status().source == "hardware", "hardware starts disarmed"
     arm = loop.submit(C.Arm())
     loop.run_for(0.6)  # through the 0.5 s arming ramp
     assert arm.result(0).accepted and loop.armed
@@ -56,7 +56,7 @@ def test_the_host_watchdog_zeroes_torque_on_the_first_tick_past_10_ms_and_latche
     assert np.all(t.tau == 0.0) and int(t.latched) == Fault.WATCHDOG and t.flag(FLAG_FAULT)
     np.testing.assert_array_equal(plant.sent[-1], [0.0, 0.0])
     assert not plant.enables[-1], "the device is told to disable in the same tick"
-    age = loop.status()["fault_log"][-1]
+    age = loop.status().fault_log[-1]
     assert age["cause"] == "WATCHDOG" and age["value"] > WATCHDOG and age["limit"] == pytest.approx(WATCHDOG)
     assert plant.clock.now() - silent_at <= WATCHDOG + 2 * loop.period
     # Latched: the link coming back does not restart anything; reset alone does not arm.
@@ -99,7 +99,7 @@ def test_the_devices_stop_and_fault_bits_latch_while_armed_and_block_arming(bit,
     loop.submit(C.ResetFault())
     loop.step()
     block = loop.arm_block()
-    assert "device" in block and loop.status()["safety"]["arm_block"] == block
+    assert "device" in block and loop.status().safety.arm_block == block
     refused = loop.submit(C.Arm())
     loop.step()
     assert not refused.result(0).accepted and refused.result(0).reason == block
@@ -272,4 +272,4 @@ def test_a_logger_that_raises_is_counted_and_the_log_goes_on():
         threading.Event().wait(0.01)
     assert log.write_errors == 3, "each failed write is counted, none silently dropped"
     assert log.counts["WATCHDOG"] == 3 and [e["cause"] for e in log.recent()] == ["WATCHDOG"] * 3
-    assert loop.armed and loop.status()["safety"]["log_write_errors"] == 3, "the loop ran on and says so"
+    assert loop.armed and loop.status().safety.log_write_errors == 3, "the loop ran on and says so"
