@@ -134,7 +134,7 @@ def _pair(x: object, fmt: str = ".1f") -> str:
 
 
 def _names(bits: object) -> str:
-    return ", ".join(str(b) for b in bits) if bits else "none"  # type: ignore[union-attr]
+    return ", ".join(str(b) for b in bits) if isinstance(bits, (list, tuple)) and bits else "none"
 
 
 NOT_REJECTIONS = ("sent", "accepted", "hello", "config_repeat", "seq_gap", "reply_timeout")
@@ -306,12 +306,14 @@ class HardwarePanel:
         self.log = gui.add_markdown("")
         self.note = ""
         """This browser's last refusal (a bad address, not the holder), shown until its next attempt."""
+        self.dirty = False
+        """Set by a callback: the frame thread refreshes the tab at its next frame."""
         self.refresh()
 
     def _connect(self) -> None:
         source, address = str(self.source.value), str(self.address.value)
         self.note = f"Connecting to udp://{address.strip()}… (starting the loop)" if source == HARDWARE else ""
-        self.refresh()
+        self.dirty = True
         outcome = self.switch.switch(self.id, source, address)
         failed = "could not connect" in outcome.message
         self.note = "" if outcome.ok or failed else f"❌ **Refused**: {outcome.message}"
@@ -320,10 +322,11 @@ class HardwarePanel:
         else:
             self.client.add_notification("Connect failed" if failed else "Connect refused", outcome.message,
                                          auto_close_seconds=10.0, color="red")  # fmt: skip
-        self.refresh()
+        self.dirty = True  # the frame thread shows the outcome
 
     def refresh(self) -> None:
         """Roles, the source line, the link status and the fault log (1 Hz, and after Connect)."""
+        self.dirty = False
         status = self.session.status
         holds = self.session.can_edit(self.id)
         for h in (self.source, self.address, self.connect):

@@ -55,7 +55,7 @@ def _add_serve(sub) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    return core_cli._parser(extra=_add_serve)
+    return core_cli.build_parser(extra=_add_serve)
 
 
 def serve(args: argparse.Namespace) -> int:
@@ -112,7 +112,7 @@ def serve(args: argparse.Namespace) -> int:
         print(f"exoffc dashboard: {dashboard.url}  (Ctrl-C to stop)", flush=True)
         while not done.wait(0.5):
             # The dashboard's client: a rebuilt session (another source, leg or path) has a new one.
-            if not dashboard.client.process.is_alive():  # type: ignore[attr-defined]
+            if not dashboard.client.process.is_alive():  # type: ignore[attr-defined]  # serve builds ProcessClients, which have their process
                 print("exoffc serve: error: the control loop process ended", file=sys.stderr)
                 return 1
     finally:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import Any
 
 import viser
 
@@ -82,11 +83,13 @@ class ClientPanel:
             push.on_click(lambda e: self._push(e))
             self.buttons.append(push)
             self.sim_buttons.append(push)
+        self.dirty = False
+        """Set by a callback: the next frame shows the session's values again, whatever the revision."""
         self.sync(force=True)
 
     # -- building ------------------------------------------------------------------------------
     def _button(self, label: str, action: str, icon, color: str | None = None) -> viser.GuiButtonHandle:
-        b = self.client.gui.add_button(label, icon=icon, color=color)  # type: ignore[arg-type]
+        b = self.client.gui.add_button(label, icon=icon, color=color)  # type: ignore[arg-type]  # viser types color as a fixed set of names; ours are among them
         b.on_click(lambda e: self._act(e, action, label))
         self.buttons.append(b)
         if action in SIMULATED_ONLY_ACTIONS:
@@ -106,11 +109,12 @@ class ClientPanel:
                     continue  # simulated-only settings are built too, and disabled on hardware (the source can change)
                 value = self.session.display(s.key)
                 hint = s.hint or None
+                h: viser.GuiInputHandle[Any]
                 if container is not None and s.key.startswith("P_factor_"):
                     with container:
                         h = gui.add_number(s.label, float(value), step=0.1, hint=hint)
                 elif s.kind == "slider":
-                    lo, hi, step = s.bounds  # type: ignore[misc]
+                    lo, hi, step = s.bounds  # type: ignore[misc]  # a slider setting always has bounds
                     h = gui.add_slider(s.label, lo, hi, step, float(value), hint=hint)
                 elif s.kind == "dropdown":
                     h = gui.add_dropdown(s.label, s.options, initial_value=value, hint=hint)
@@ -129,16 +133,9 @@ class ClientPanel:
             outcome = self.session.edit(self.id, key, event.target.value)
             if not outcome.ok:
                 self._notify("Refused", outcome.message)
-                self._restore(key)
-            self.sync()
+            self.dirty = True  # the frame thread shows the loop's value again (the refused one is not kept)
 
         return callback
-
-    def _restore(self, key: str) -> None:
-        try:
-            self.inputs[key].value = self.session.display(key)
-        except Exception:
-            log.exception("could not restore %s", key)
 
     def _act(self, event, action: str, label: str) -> None:
         self._report(self.session.act(self.id, action), label)
@@ -159,15 +156,19 @@ class ClientPanel:
             self._notify(f"{what} refused", outcome.message)
         elif ok_note and outcome.message:
             self.client.add_notification(what, outcome.message, auto_close_seconds=3.0)
-        self.sync(force=True)
+        self.dirty = True
 
     def _notify(self, title: str, body: str) -> None:
         self.client.add_notification(title, body, auto_close_seconds=8.0, color="red")
 
     # -- from the frame loop -------------------------------------------------------------------
     def sync(self, force: bool = False) -> None:
-        """Show the session's values and this browser's role (when they may have changed)."""
+        """Show the session's values and this browser's role (when they may have changed or a callback marked it).
+
+        Only the frame thread calls it: callbacks never write handles, they set ``dirty``.
+        """
         s = self.session
+        force, self.dirty = force or self.dirty, False
         if not force and self.synced_revision == s.revision:
             return
         self.synced_revision = s.revision
@@ -177,7 +178,7 @@ class ClientPanel:
         for key, h in self.inputs.items():
             value = s.display(key)
             if h.value != value:
-                h.value = value
+                h.value = value  # type: ignore[misc]  # viser 1.1.1 types value read-only; assigning it is its API
             h.disabled = not holds or (hardware and BY_KEY[key].simulated_only)
         for b in self.buttons:
             b.disabled = not holds or (hardware and b in self.sim_buttons)

@@ -53,6 +53,8 @@ class PresetPanel:
         self.marker = gui.add_markdown("")
         self.history = gui.add_markdown("")
         self.inputs = (self.load, self.anyway, self.save, self.new_name, self.save_as, self.revert, self.delete)
+        self.dirty = False
+        """Set by a callback: the frame thread refreshes the tab at its next frame."""
         self.refresh(force=True)
 
     def _confirm_delete(self) -> None:
@@ -78,11 +80,12 @@ class PresetPanel:
             self.client.add_notification(what, outcome.message or "done", auto_close_seconds=4.0)
         else:
             self.client.add_notification(f"{what} refused", outcome.message, auto_close_seconds=8.0, color="red")
-        self.refresh(force=True)
+        self.dirty = True  # the frame thread refreshes this tab next
 
     def refresh(self, force: bool = False) -> None:
         """Options, roles, the differences marker and the history (1 Hz, and after an action)."""
         p = self.presets
+        force, self.dirty = force or self.dirty, False
         holds = p.session.can_edit(self.id)
         for h in self.inputs:
             h.disabled = not holds
@@ -92,7 +95,7 @@ class PresetPanel:
             if tuple(self.choice.options) != names:
                 self.choice.options = names
             if self.choice.value != p.name and p.name in names:
-                self.choice.value = p.name
+                self.choice.value = p.name  # type: ignore[misc]  # viser 1.1.1 types value read-only; assigning it is its API
             try:
                 entries = p.store.history(p.name)[-8:]
             except Exception as exc:  # a damaged log must not break the panel

@@ -75,7 +75,7 @@ class PresetSession:
         if t is None:
             return preset.learned
         cycles = self.session.client.query("cycles", 0)
-        rms = cycles[-1].rms_abs_d if cycles else float("nan")  # type: ignore[index]
+        rms = cycles[-1].rms_abs_d if cycles else float("nan")  # type: ignore[index]  # the answer to the cycles query is a list of CycleMetrics
         return learned_now(np.asarray(t.a_hat), preset, t.t, rms)
 
     # -- actions (holder only) -----------------------------------------------------------------
@@ -153,30 +153,25 @@ class PresetSession:
             except ExoffcError as exc:
                 return Outcome(False, f"the session could not be rebuilt: {exc}")
             sender = f"client-{client_id}"
-            for cmd in (
-                C.SetAssistance(preset.assistance, sender=sender),
-                C.SetCompensation(preset.compensation, sender=sender),
-            ):
-                result = self.session.client.submit(cmd)
-                if not result.accepted:
-                    return Outcome(False, f"{type(cmd).__name__}: {result.reason}")
+            levels = C.LoadSettings(preset.gains, preset.assistance, preset.compensation, sender=sender)
+            result = self.session.client.submit(levels)
+            if not result.accepted:
+                return Outcome(False, f"the rebuilt session refused the preset's levels: {result.reason}")
             self._loaded(name, preset)
             return Outcome(True, "; ".join(["session rebuilt for this preset (paused: press Start)", *notes]))
         sender = f"client-{client_id}"
-        commands: list[C.Command] = [C.SetGains(preset.gains, sender=sender),
-                                     C.SetAssistance(preset.assistance, sender=sender),
-                                     C.SetCompensation(preset.compensation, sender=sender)]  # fmt: skip
+        patient, start_from = None, None
         if paused:
-            if preset.simulated_patient is not None:
-                commands.append(C.SetPatient(preset.simulated_patient, sender=sender))
-            if a_hat is not None:
-                commands.append(C.ResetAdaptation(tuple(a_hat), sender=sender))
+            patient, start_from = preset.simulated_patient, (None if a_hat is None else tuple(a_hat))
         elif a_hat is not None or preset.simulated_patient is not None:
             notes.append("the learned â and the patient load on a pause: pause and load again to apply them")
-        for cmd in commands:
-            result = self.session.client.submit(cmd)
-            if not result.accepted:
-                return Outcome(False, f"{type(cmd).__name__}: {result.reason}")
+        if patient is not None and self.session.status.on_hardware:
+            patient = None  # a preset's simulated patient means nothing to a device
+        load = C.LoadSettings(preset.gains, preset.assistance, preset.compensation, patient=patient,
+                              a_hat=start_from, sender=sender)  # fmt: skip
+        result = self.session.client.submit(load)  # one command: the whole preset at one tick, or none of it
+        if not result.accepted:
+            return Outcome(False, f"the preset was not loaded (nothing changed): {result.reason}")
         self._loaded(name, preset)
         return Outcome(True, "; ".join([f"loaded {name!r} (gains and levels ramp over 1 s)", *notes]))
 

@@ -116,7 +116,7 @@ class SceneView:
             shown = set(arrows.names) if arrows is not None else set()
             self.forces.position = to_world(foot)
             for i, name in enumerate(arrows.names if arrows is not None else ()):
-                relative = arrows.points[i : i + 1] - to_world(foot)  # type: ignore[union-attr]
+                relative = arrows.points[i : i + 1] - to_world(foot)  # type: ignore[union-attr]  # names come from arrows, so arrows is set
                 self.arrows[name].points = relative.astype(np.float32)
             for name, h in self.arrows.items():
                 h.visible = name in shown

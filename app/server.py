@@ -53,6 +53,21 @@ CAMERA_LOOK_AT = (0.12, 0.0, -0.45)
 """The camera on −y looking along +y: the sagittal plane faces it, walking goes to the right."""
 
 
+@dataclasses.dataclass(frozen=True)
+class Browser:
+    """One connected browser's panels: its controls, plots, metrics and the Presets, Hardware and Studies tabs.
+
+    Built in viser's connect callback; after that only the frame thread writes their handles.
+    """
+
+    panel: ClientPanel
+    plots: PlotsPanel
+    metrics: viser.GuiMarkdownHandle
+    presets: PresetPanel
+    hardware: HardwarePanel
+    studies: StudyPanel
+
+
 class Dashboard:
     """The viser dashboard of one loop client.
 
@@ -77,7 +92,7 @@ class Dashboard:
         self._swap = threading.RLock()
         self.server = viser.ViserServer(host=host, port=port, label="exoffc", verbose=False)
         # A public share tunnel through an outside service would expose a dashboard with no login.
-        self.server.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]
+        self.server.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]  # viser has no switch for the share tunnel: this method is replaced on purpose
         self.server.gui.configure_theme(
             titlebar_content=None, control_width="large", show_share_button=False,
             dark_mode=False, brand_color=(40, 90, 160),
@@ -94,12 +109,8 @@ class Dashboard:
         self.source = SourceSwitch(self.session, lambda: self.config, self.restart)
         self.studies = StudyReplay(self.session, Path.cwd() if studies_dir is None else studies_dir, self.restart,
                                    lambda: self.config)  # fmt: skip
-        self.study_panels: dict[int, StudyPanel] = {}
-        self.preset_panels: dict[int, PresetPanel] = {}
-        self.hardware_panels: dict[int, HardwarePanel] = {}
-        self.panels: dict[int, ClientPanel] = {}
-        self.plots: dict[int, PlotsPanel] = {}
-        self.metrics: dict[int, viser.GuiMarkdownHandle] = {}
+        self.browsers: dict[int, Browser] = {}
+        """Every connected browser's panels, by viser client id."""
         self._clients_lock = threading.Lock()
         self._cycles: list = []
         self.frames = 0
@@ -133,19 +144,13 @@ class Dashboard:
         with panel.tabs["Studies"]:
             studies = StudyPanel(client, self.studies)
         with self._clients_lock:
-            self.panels[client.client_id], self.plots[client.client_id] = panel, plots
-            self.metrics[client.client_id] = metrics
-            self.preset_panels[client.client_id] = presets
-            self.hardware_panels[client.client_id] = hardware
-            self.study_panels[client.client_id] = studies
-        log.info("browser %d connected (%d now)", client.client_id, len(self.panels))
+            self.browsers[client.client_id] = Browser(panel, plots, metrics, presets, hardware, studies)
+        log.info("browser %d connected (%d now)", client.client_id, len(self.browsers))
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         self.session.disconnect(client.client_id)
         with self._clients_lock:
-            for d in (self.panels, self.plots, self.metrics, self.preset_panels, self.hardware_panels,
-                      self.study_panels):  # fmt: skip
-                d.pop(client.client_id, None)
+            self.browsers.pop(client.client_id, None)
 
     # -- the frame thread ----------------------------------------------------------------------
     def _frames(self) -> None:
@@ -180,7 +185,7 @@ class Dashboard:
             self._owned.append(new)
         if old in self._owned:
             self._owned.remove(old)
-        old.close()  # type: ignore[attr-defined]
+        old.close()  # type: ignore[attr-defined]  # the dashboard's clients are ProcessClients, which close
         source = getattr(config, "hardware", None) or "simulated leg"
         log.info("session rebuilt (l1 %.3f m, l2 %.3f m, %s)", p.l1_m, p.l2_m, source)
 
@@ -209,13 +214,17 @@ class Dashboard:
         if k % 6 == 0:
             self.session.refresh()
         with self._clients_lock:
-            panels, plots, metrics = list(self.panels.values()), list(self.plots.values()), list(self.metrics.values())
+            browsers = list(self.browsers.values())
+        plots = [b.plots for b in browsers]
         banner, estimates = banner_text(t, self.session.status), estimates_text(t)
-        for panel in panels:
-            if panel.id not in self.panels:
+        for b in browsers:
+            if b.panel.id not in self.browsers:
                 continue  # gone since the copy above (its connection is closed)
-            panel.sync()
-            panel.show(banner, estimates)
+            b.panel.sync()
+            b.panel.show(banner, estimates)
+            for tab in (b.presets, b.hardware, b.studies):
+                if tab.dirty:  # a callback acted in this tab: show its outcome now, not at the next 1 Hz refresh
+                    tab.refresh()
         if k % 6 == 3 and plots:
             by_window: dict[float, dict] = {}
             for plot in plots:
@@ -227,28 +236,20 @@ class Dashboard:
         if k % 30 == 15:
             new = self.client.query("cycles", len(self._cycles))
             if new:
-                self._cycles.extend(new)  # type: ignore[arg-type]
+                self._cycles.extend(new)  # type: ignore[arg-type]  # the answer to the cycles query is a list of CycleMetrics
             text = metrics_markdown(self._cycles)
             angles = (
                 last_cycle_angles(self.client.history(8.0, stride=4), plots[0].grid, self.speed_group)
                 if plots
                 else None
             )
-            for m in metrics:
-                if m.content != text:
-                    m.content = text
-            for plot in plots:
-                plot.show_gait(angles, len(self._cycles))
-            with self._clients_lock:
-                preset_panels = list(self.preset_panels.values())
-                hardware_panels = list(self.hardware_panels.values())
-                study_panels = list(self.study_panels.values())
-            for pp in preset_panels:
-                pp.refresh()
-            for hp in hardware_panels:
-                hp.refresh()
-            for sp in study_panels:
-                sp.refresh()
+            for b in browsers:
+                if b.metrics.content != text:
+                    b.metrics.content = text
+                b.plots.show_gait(angles, len(self._cycles))
+                b.presets.refresh()
+                b.hardware.refresh()
+                b.studies.refresh()
 
     def close(self) -> None:
         """Stop the frame thread and the viser server (the loop client is the caller's to close)."""

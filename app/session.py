@@ -31,8 +31,14 @@ class LoopClient(Protocol):
 
     def submit(self, command: C.Command, timeout: float = 5.0) -> C.CommandResult: ...
     def latest(self) -> Telemetry | None: ...
-    def history(self, seconds: float | None = None) -> np.ndarray: ...
+    def history(self, seconds: float | None = None, stride: int = 1) -> np.ndarray: ...
     def query(self, name: str, *args, timeout: float = 5.0) -> object: ...
+
+
+def _status(answer: object) -> LoopStatus:
+    if not isinstance(answer, LoopStatus):
+        raise TypeError(f"the loop answered the status query with a {type(answer).__name__}, not a LoopStatus")
+    return answer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,7 +74,7 @@ class Session:
         self.holder: int | None = None
         self.clients: list[int] = []
         self.transfers: list[Transfer] = []
-        self.status: LoopStatus = client.query("status")  # type: ignore[assignment]
+        self.status: LoopStatus = _status(client.query("status"))
         base = self.status.gains.adaptation.P
         self.local: dict[str, Any] = {"base_P": base.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8}
         """Values only the session knows (the adaptation gain as a scale and factors of the start P)."""
@@ -170,7 +176,7 @@ class Session:
         if action == "pause":
             return C.Pause()
         if action == "reset_pose":
-            return C.ResetPose(tuple(kw.get("q", (math.radians(170.0), math.radians(25.0)))))  # type: ignore[arg-type]
+            return C.ResetPose(tuple(kw.get("q", (math.radians(170.0), math.radians(25.0)))))
         if action == "reset_adaptation":
             return C.ResetAdaptation()
         if action == "reset_fault":
@@ -193,11 +199,11 @@ class Session:
     def refresh(self) -> None:
         """Re-read the loop's status (after an edit, and periodically for changes made elsewhere)."""
         try:
-            status = self.client.query("status")
+            status = _status(self.client.query("status"))
         except ExoffcError as exc:
             log.warning("could not read the loop status: %s", exc)
             return
         with self._lock:
             if status != self.status:
-                self.status = status  # type: ignore[assignment]
+                self.status = status
                 self.revision += 1

@@ -46,6 +46,8 @@ class StudyPanel:
         self.patient.on_update(lambda e: self._show())
         self.relist.on_click(lambda e: self._relist())
         self.go.on_click(lambda e: self._replay())
+        self.dirty = False
+        """Set by a callback: the frame thread refreshes the outcome line at its next frame."""
         self._study_changed()
         self.refresh()
 
@@ -74,7 +76,7 @@ class StudyPanel:
                 self.gain.options = labels
             self.patient.max = loaded.study.size - 1
             if not isinstance(self.patient.value, (int, float)) or not 0 <= self.patient.value < loaded.study.size:
-                self.patient.value = 0
+                self.patient.value = 0  # type: ignore[misc]  # viser 1.1.1 types value read-only; assigning it is its API
             self._show()
 
     def _show(self) -> None:
@@ -90,7 +92,7 @@ class StudyPanel:
         with self._lock:
             name, gain, index = str(self.study.value), str(self.gain.value), self.patient.value
         self.note = f"Starting the replay of patient {index}… (a new loop process)"
-        self.refresh()
+        self.dirty = True
         try:
             outcome = self.replay.replay(self.id, name, gain, index)
         except Exception as exc:  # viser would only print it
@@ -101,11 +103,12 @@ class StudyPanel:
             self.client.add_notification("Replay", f"patient {index} under {gain}", auto_close_seconds=4.0)
         else:
             self.client.add_notification("Replay refused", outcome.message, auto_close_seconds=10.0, color="red")
-        self.refresh()
+        self.dirty = True  # the frame thread shows the outcome
 
     # -- from the frame loop (1 Hz) and after an action ----------------------------------------
     def refresh(self) -> None:
         """Who may replay, and the outcome line (this browser's note, else the last replay of anyone)."""
+        self.dirty = False
         session = self.replay.session
         self.go.disabled = not session.can_edit(self.id) or on_hardware(session.status) or self.replay.busy
         last = self.replay.last

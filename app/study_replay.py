@@ -249,7 +249,8 @@ class StudyReplay:
         base = (self.config() if self.config is not None else None) or defaults
         spec = study.spec
         return dataclasses.replace(
-            base, gains=gain_set.gains, patient=patient.model, q0=tuple(patient.q0), safety=spec.safety,
+            base, gains=gain_set.gains, patient=patient.model, q0=(float(patient.q0[0]), float(patient.q0[1])),
+            safety=spec.safety,
             path=spec.path, speed_group=spec.path.speed_group, rate_hz=spec.rate_hz, mode=defaults.mode,
             a_hat0=None, ramp_seconds=defaults.ramp_seconds, hardware=None, start_paused=False,
         )  # fmt: skip
@@ -264,10 +265,10 @@ class StudyReplay:
 
 class Found(NamedTuple):
     outcome: Outcome
-    study: Study = None  # type: ignore[assignment]
-    gain_set: GainSet = None  # type: ignore[assignment]
-    patient: VirtualPatient = None  # type: ignore[assignment]
-    row: dict = None  # type: ignore[assignment]
+    study: Study = None  # type: ignore[assignment]  # set whenever outcome.ok
+    gain_set: GainSet = None  # type: ignore[assignment]  # set whenever outcome.ok
+    patient: VirtualPatient = None  # type: ignore[assignment]  # set whenever outcome.ok
+    row: dict = None  # type: ignore[assignment]  # set whenever outcome.ok
 
     @property
     def ok(self) -> bool:
@@ -320,7 +321,7 @@ def _n(x: float, fmt: str, unit: str = "") -> str:
 
 def _float(text: object) -> float:
     try:
-        return float(text)  # type: ignore[arg-type]
+        return float(text)  # type: ignore[arg-type]  # a CSV cell: a bad one raises, caught below
     except (TypeError, ValueError):
         return math.nan
 
@@ -370,7 +371,7 @@ def _same(text: str | None, value: object) -> bool:
     if isinstance(value, str):
         return text == value
     try:
-        return math.isclose(float(text), float(value), rel_tol=1e-9, abs_tol=1e-12)  # type: ignore[arg-type]
+        return math.isclose(float(text), float(value), rel_tol=1e-9, abs_tol=1e-12)  # type: ignore[arg-type]  # a CSV cell: a bad one raises, caught below
     except ValueError:
         return False
 

@@ -361,9 +361,9 @@ def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 
                 line = clients.stdout.readline()  # type: ignore[union-attr]
                 if line.strip() != "ready":
                     raise RuntimeError(f"the browser did not load the dashboard (got {line!r})")
-            while len(dash.panels) < n:
+            while len(dash.browsers) < n:
                 if time.monotonic() > deadline or clients.poll() is not None:
-                    raise RuntimeError(f"only {len(dash.panels)} of {n} clients registered with the dashboard")
+                    raise RuntimeError(f"only {len(dash.browsers)} of {n} clients registered with the dashboard")
                 time.sleep(0.05)
         time.sleep(WARMUP_S)
 

@@ -41,27 +41,22 @@ import math
 import os
 import time
 import warnings
+from typing import Any
 
+import numba
 import numpy as np
-
-try:
-    import numba
-    from numba import prange
-except ImportError:  # pragma: no cover - exercised only without numba
-    numba = None
-    prange = range
+from numba import prange
 
 from exoffc_core.batch.rk4_reference import rk4_steps_numpy
 from exoffc_core.sim.simulation import joint_acceleration
 
-AVAILABLE = numba is not None
+AVAILABLE = True
+"""numba is a dependency; ``EXOFFC_BATCH_BACKEND=numpy`` still runs the numpy reference instead."""
 _FLAGS = {"cache": True, "fastmath": False, "error_model": "numpy"}
 """numba options of every kernel: on-disk cache, IEEE arithmetic, division by zero gives inf/NaN as numpy does."""
 
 
 def _njit(fn=None, *, parallel=False, cache=True):
-    if numba is None:
-        return fn
     return numba.njit(**{**_FLAGS, "cache": cache}, parallel=parallel)(fn)
 
 
@@ -112,6 +107,7 @@ def describe() -> str:
     """One line: the kernel path in use (for benchmarks and logs)."""
     if _backend == "numpy":
         return "numpy (reference path, no compiled kernels)"
+    layer: str
     try:
         layer = numba.threading_layer()
     except ValueError:  # no parallel kernel has run yet
@@ -456,7 +452,7 @@ def _renamed(fn, suffix: str):
 _SOURCES = {"rk4": _rk4_legs, "law": _law_legs, "patient": _patient_legs, "plant": _plant_legs}
 
 
-def _make(cache: bool) -> dict[str, object]:
+def _make(cache: bool) -> dict[tuple[str, bool], Any]:
     out = {}
     for name, fn in _SOURCES.items():
         out[name, True] = _njit(_renamed(fn, "_parallel"), parallel=True, cache=cache)
@@ -509,7 +505,7 @@ def check_cache(names: tuple[str, ...] = ("rk4", "plant")) -> float:
     if not worst <= 1e-12:
         warnings.warn(f"numba's cached plant kernel differs from the numpy plant by {worst:.3g}: a stale cache "
                       "(simulation.joint_acceleration changed?); recompiling without the cache. Delete "
-                      "exoffc_core/__pycache__/batch_kernels.*.nbi/.nbc to refresh it.", stacklevel=2)  # fmt: skip
+                      "exoffc_core/batch/__pycache__/kernels.*.nbi/.nbc to refresh it.", stacklevel=2)  # fmt: skip
         _kernels = _make(cache=False)
     return worst
 

@@ -239,7 +239,7 @@ def control_law_batch_numpy(
     scale = 1.0 - k.dead_zone / np.where(learn, norm, 1.0) if k.dead_zone > 0.0 else 1.0
     g = Y0 * p0[:, None] + Y1 * p1[:, None]
     Pg = g * k.P_diag if k.P_diag is not None else g @ k.P.T
-    rate = beta[:, None] * (-Pg * (scale if np.isscalar(scale) else scale[:, None]))
+    rate = beta[:, None] * (-Pg * (scale[:, None] if isinstance(scale, np.ndarray) else scale))
     if k.lower is not None and k.upper is not None:
         rate = np.where(((a_hat <= k.lower) & (rate < 0)) | ((a_hat >= k.upper) & (rate > 0)), 0.0, rate)
     a_hat_dot = np.where(learn[:, None], rate, 0.0)

@@ -75,6 +75,17 @@ class LegBatch:
     substeps: int = 4
     velocity_cutoff_hz: float = 200.0
     max_phase_step: float = 0.01
+    # Derived in __post_init__ (not arguments; eq and repr are off, so they never compare).
+    theta: np.ndarray = dataclasses.field(init=False)
+    """True parameters a per leg, shape (N, 8)."""
+    l1: np.ndarray = dataclasses.field(init=False)
+    """Thigh lengths [m], shape (N,)."""
+    l2: np.ndarray = dataclasses.field(init=False)
+    """Shank lengths [m], shape (N,)."""
+    s0: np.ndarray = dataclasses.field(init=False)
+    """σ of each start pose's projection [m], shape (N,)."""
+    paths: BatchPaths = dataclasses.field(init=False)
+    patient: BatchPatient = dataclasses.field(init=False)
 
     def __post_init__(self) -> None:
         patients = tuple(self.patients)
@@ -132,10 +143,16 @@ class LegBatch:
         """T [s]."""
         return 1.0 / self.rate_hz
 
+    @property
+    def q_start(self) -> np.ndarray:
+        """Start poses [rad], shape (N, 2): ``q0`` with its default filled in."""
+        assert self.q0 is not None, "__post_init__ fills q0 in"
+        return self.q0
+
     def select(self, legs: Sequence[int]) -> LegBatch:
         """The batch of a subset of these legs (same gains, limits and path choice)."""
         idx = [int(i) for i in legs]
-        return dataclasses.replace(self, patients=tuple(self.patients[i] for i in idx), q0=self.q0[idx])
+        return dataclasses.replace(self, patients=tuple(self.patients[i] for i in idx), q0=self.q_start[idx])
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -202,7 +219,7 @@ def run_batch(
     lower, upper = k_law.lower, k_law.upper
     limits = batch.safety
     L = batch.paths.length
-    q, qd_true = batch.q0.copy(), np.zeros((n, 2))
+    q, qd_true = batch.q_start.copy(), np.zeros((n, 2))
     s, a_hat = batch.s0.copy(), np.zeros((n, 8))
     velocity = BatchVelocity(n, T, batch.velocity_cutoff_hz)
     state = SupervisorState(armed=np.ones(n, bool), arm_time=np.full(n, -ARM_RAMP_S), last_tau=np.zeros((n, 2)))
@@ -226,7 +243,7 @@ def run_batch(
         ok = np.asarray(state.armed) & (np.asarray(state.latched) == 0)
         ok &= np.isfinite(q_meas).all(axis=1) & np.isfinite(qd).all(axis=1)
         # Legs the controller does not serve this tick get a harmless pose, so no NaN is computed.
-        q_law = np.where(ok[:, None], q_meas, batch.q0)
+        q_law = np.where(ok[:, None], q_meas, batch.q_start)
         qd_law = np.where(ok[:, None], qd, 0.0)
         # Every leg is served at tick 0 (armed, finite start pose): it starts from its global projection.
         out = control_law_batch(q_law, qd_law, s, a_hat, batch.l1, batch.l2, batch.paths, k_law, k == 0,

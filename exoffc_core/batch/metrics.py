@@ -51,6 +51,14 @@ class CycleAccumulator:
         theta: True parameters a per leg, shape (N, 8).
     """
 
+    # Running sums of the cycle in progress, per leg (``_begin`` zeroes them where a cycle starts).
+    n: np.ndarray
+    sum_d2: np.ndarray
+    peak: np.ndarray
+    n_in: np.ndarray
+    w_robot: np.ndarray
+    w_patient: np.ndarray
+
     def __init__(self, n: int, path_length: np.ndarray, tunnel_half_width: float, theta: np.ndarray) -> None:
         self.L, self.D_t, self.theta = path_length, tunnel_half_width, theta
         self.s0 = np.full(n, np.nan)

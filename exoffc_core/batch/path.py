@@ -48,6 +48,15 @@ class BatchPaths:
         paths: One ``GaitPath`` per leg (the same object may repeat).
     """
 
+    paths: tuple[GaitPath, ...]
+    length: np.ndarray
+    _h: np.ndarray
+    _n: int
+    _coef: np.ndarray
+    _knots: np.ndarray
+    _seg_base: np.ndarray
+    _knot_base: np.ndarray
+
     def __init__(self, paths: Sequence[GaitPath]) -> None:
         paths = tuple(paths)
         n_seg = {p.segment_count for p in paths}
@@ -61,7 +70,7 @@ class BatchPaths:
         # GaitPath keeps its spline as per-segment Python floats (its scalar hot path); they are read
         # here once, so both loops evaluate the very same coefficients.
         coef = np.array([p.segment_coefficients for p in unique.values()], dtype=float).reshape(len(unique) * n, 8)
-        knots = np.array([p._knots_list for p in unique.values()], dtype=float).reshape(-1)
+        knots = np.array([p.knots for p in unique.values()], dtype=float).reshape(-1)
         fields = {
             "paths": paths,
             "length": np.array([p.length for p in paths]),

@@ -8,7 +8,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
@@ -16,7 +18,7 @@ from pydantic import ValidationError
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.anthropometry import Anthropometry
-from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.gait_path import DEFAULT_REGULARIZATION, GaitPath
 from exoffc_core.model.leg_model import LegModel, LegParams
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
@@ -36,7 +38,7 @@ EXPLICIT_GAINS = {
 }
 
 
-def _parser(extra=None) -> argparse.ArgumentParser:
+def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.ArgumentParser:
     """The command-line parser; ``extra(subparsers)`` may add commands (the dashboard adds ``serve``)."""
     p = argparse.ArgumentParser(prog="exoffc", description="Adaptive assist-as-needed force-field control.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -203,7 +205,7 @@ def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, 
         patient = patient.model_copy(update={"anthropometry": None})
     leg = LegModel(params)
     path = GaitPath.normative(
-        leg.l1, leg.l2, speed_group=args.speed_group, **({"regularization": None} if args.raw_path else {})
+        leg.l1, leg.l2, speed_group=args.speed_group, regularization=None if args.raw_path else DEFAULT_REGULARIZATION
     )
     gains = _gains(args)
     kind = args.kind or gains.study
@@ -315,7 +317,7 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
             from exoffc_core.hardware.emulator.cli import main as emulate
 
             return emulate(argv[1:])
-    args = _parser().parse_args(argv) if args is None else args
+    args = build_parser().parse_args(argv) if args is None else args
     if args.command == "presets":
         return presets_command(args)
     if args.command == "emulate":

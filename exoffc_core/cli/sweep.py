@@ -101,7 +101,7 @@ def build_spec(args: argparse.Namespace) -> SweepSpec:
         from exoffc_core.presets.store import PresetStore
 
         preset = PresetStore(args.presets_dir).load(args.preset)
-        base, label = preset.gains, preset.name
+        base, label = preset.gains, args.preset  # a preset is known by its name in the store
         extra = {"safety": preset_safety(preset), "path": preset.path}
     else:
         base = FieldGains.named(args.gains) if args.gains else FieldGains()

@@ -84,7 +84,14 @@ class AdaptiveFFC:
     @property
     def a_hat(self) -> np.ndarray:
         """Current estimate â, shape (8,) (a copy)."""
-        return (self._true_theta if self.mode == "known" else self._a_hat).copy()
+        return self._in_use().copy()
+
+    def _in_use(self) -> np.ndarray:
+        """The parameters the law applies: the true a in "known" mode (``set_mode`` requires them), else â."""
+        if self.mode == "known":
+            assert self._true_theta is not None, "set_mode('known') requires the true parameters"
+            return self._true_theta
+        return self._a_hat
 
     @property
     def assistance(self) -> float:
@@ -227,11 +234,10 @@ class AdaptiveFFC:
             compensation_scale=self.compensation_level,
             adapt=not self.frozen and output_scale >= 1.0,
             max_phase_step=self.max_phase_step,
-            blend_from=ramp.start if blending else None,  # type: ignore[union-attr]
-            blend=ramp.alpha if blending else 1.0,  # type: ignore[union-attr]
+            blend_from=ramp.start if blending else None,  # type: ignore[union-attr]  # blending implies a ramp
+            blend=ramp.alpha if blending else 1.0,  # type: ignore[union-attr]  # blending implies a ramp
         )
-        a_used = self._true_theta if self.mode == "known" else self._a_hat
-        out = control_law(q, qd, self._s, a_used, settings)
+        out = control_law(q, qd, self._s, self._in_use(), settings)
         self.last = out
         if gate is not None:
             tau, adapt = gate(out.tau)

@@ -8,6 +8,7 @@ that fails the discrete-time check ``check_sampled`` at its rate.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -79,7 +80,7 @@ class AdaptationGains(BaseModel):
         nom = np.asarray(NOMINAL_SCALE)
         diag = np.concatenate([inertial * nom[:4] ** 2, gravity * nom[4:] ** 2])
         bounds = {} if box is None else {"lower_bound": tuple(-box * nom), "upper_bound": tuple(box * nom)}
-        return cls(gain=tuple(diag), **bounds, **kw)  # type: ignore[arg-type]
+        return cls(gain=tuple(diag), **bounds, **kw)
 
 
 def _default_adaptation() -> AdaptationGains:
@@ -171,7 +172,12 @@ class FieldGains(BaseModel):
     @classmethod
     def named(cls, name: str) -> FieldGains:
         """A named set: ``default``, ``paper`` (= ``paper-fig6``) or ``paper-fig5``."""
-        sets = {"default": cls, "paper": cls.paper, "paper-fig6": cls.paper, "paper-fig5": cls.paper_fig5}
+        sets: dict[str, Callable[[], FieldGains]] = {
+            "default": cls,
+            "paper": cls.paper,
+            "paper-fig6": cls.paper,
+            "paper-fig5": cls.paper_fig5,
+        }
         if name not in sets:
             raise KeyError(f"unknown gain set {name!r}; known: {sorted(sets)}")
         return sets[name]()

@@ -11,7 +11,7 @@ import numbers
 import operator
 import struct
 import zlib
-from typing import Final
+from typing import Final, cast
 
 from exoffc_core.errors import ExoffcError
 
@@ -43,7 +43,7 @@ def check_uint(name: str, value: object, bits: int) -> int:
     if isinstance(value, bool):
         raise ProtocolError("value", f"{name} must be an integer, got a bool")
     try:
-        v = operator.index(value)  # accepts numpy integers, refuses floats
+        v = operator.index(value)  # type: ignore[arg-type]  # any object: numpy integers pass, floats raise
     except TypeError:
         raise ProtocolError("value", f"{name} must be an integer, got {type(value).__name__}") from None
     if not 0 <= v < 1 << bits:
@@ -53,10 +53,10 @@ def check_uint(name: str, value: object, bits: int) -> int:
 
 def check_pair(name: str, value: object, *, finite: bool) -> tuple[float, float]:
     try:
-        a, b = value  # type: ignore[misc]
+        a, b = cast("tuple[object, object]", value)  # anything else fails to unpack: caught below
         if not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in (a, b)):
             raise TypeError
-        pair = (float(a), float(b))
+        pair = (float(a), float(b))  # type: ignore[arg-type]  # Real, checked just above
     except (TypeError, ValueError, OverflowError):
         raise ProtocolError("value", f"{name} must be two real numbers (hip, knee), got {value!r}") from None
     if finite and not all(math.isfinite(x) for x in pair):
@@ -87,7 +87,7 @@ def envelope(data: object, size: int, magic: bytes, name: str) -> bytes:
         buf, n = data, len(data)
     else:
         try:  # anything with the buffer protocol; a foreign object's failure is still a bad frame
-            view = memoryview(data)  # type: ignore[arg-type]
+            view = memoryview(data)  # type: ignore[arg-type]  # any object: one without the buffer protocol raises, caught below
             n = view.nbytes  # not len(): a view cast to "I" has a quarter as many items
             buf = view.tobytes() if n == size else b""  # never copy an oversized datagram
         except Exception:

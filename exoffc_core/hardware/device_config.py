@@ -25,6 +25,8 @@ import struct
 from collections.abc import Sequence
 from typing import Final
 
+import numpy as np
+
 from exoffc_core.hardware import protocol as hp
 from exoffc_core.hardware.codec import ProtocolError, check_pair, check_session, check_uint, crc, envelope
 
@@ -155,7 +157,7 @@ class DeviceConfig:
             j, s, o = JOINTS.index(joint), signs[c], offsets[c]
             a, b = (q_min[j] - o) * s, (q_max[j] - o) * s
             lo[c], hi[c], tl[c] = min(a, b), max(a, b), torque_limit[j]
-        return cls(session_id, mode, rate_hz, tuple(joint_order), tuple(signs), tuple(offsets),  # type: ignore[arg-type]
+        return cls(session_id, mode, rate_hz, tuple(joint_order), tuple(signs), tuple(offsets),  # type: ignore[arg-type]  # the tuples of two are checked in __post_init__
                    tuple(lo), tuple(hi), tuple(tl), device_time_us)  # type: ignore[arg-type]  # fmt: skip
 
     @property
@@ -175,7 +177,7 @@ class DeviceConfig:
             out.append(v + self.offsets[c] if offset else v)
         return out[0], out[1]
 
-    def to_device(self, x: Sequence[float], offset: bool = True) -> tuple[float, float]:
+    def to_device(self, x: Sequence[float] | np.ndarray, offset: bool = True) -> tuple[float, float]:
         """FORMULATION values, hip first → device channels (the inverse of ``to_formulation``)."""
         out = [0.0, 0.0]
         for j, c in enumerate(self.channels):

@@ -113,7 +113,7 @@ class HardwareLink:
         self._last_dev_us: int | None = None
         self._last_echo: int | None = None
         info = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
-        self.device = info[0][4][:2]
+        self.device: tuple[str, int] = (str(info[0][4][0]), int(info[0][4][1]))
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1" if self.device[0].startswith("127.") else "0.0.0.0", 0))
         self._sock.setblocking(False)

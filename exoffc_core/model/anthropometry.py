@@ -13,13 +13,13 @@ Human segments have their COM on the link axis (c = 0).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from exoffc_core.model.leg_model import LegParams
 
-DE_LEVA_1996_TABLE_4 = {
+DE_LEVA_1996_TABLE_4: dict[str, dict[str, Any]] = {
     "male": {
         "stature_mm": 1741.0,
         "thigh": {"length_mm": 422.2, "mass": 0.1416, "com": 0.4095, "gyration": 0.329},

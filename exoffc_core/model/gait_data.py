@@ -50,7 +50,7 @@ def _read_rows(text: str, what: str) -> list[dict[str, str]]:
 def _number(row: dict[str, str], key: str, what: str, line: int) -> float:
     raw = row.get(key)
     try:
-        value = float(raw)  # type: ignore[arg-type]
+        value = float(raw)  # type: ignore[arg-type]  # a CSV cell (str or None): a bad one raises, caught below
     except (TypeError, ValueError):
         raise PathError(f"{what}, line {line}: column {key!r} must be a number, got {raw!r}") from None
     if not math.isfinite(value):
@@ -116,6 +116,7 @@ def read_user_csv(path: str | Path) -> tuple[str, np.ndarray, np.ndarray | None]
         raise PathError(f"{what}: empty file, expected a CSV with a header row")
     cols = {c.strip() for c in reader.fieldnames}
     rows = [{k.strip() if isinstance(k, str) else k: v for k, v in r.items()} for r in reader]
+    keys: tuple[str, ...]
     if {"cycle_pct", "hip_flexion_deg", "knee_flexion_deg"} <= cols:
         keys = ("cycle_pct", "hip_flexion_deg", "knee_flexion_deg")
         kind = "angles"

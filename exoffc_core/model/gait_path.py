@@ -148,6 +148,8 @@ class GaitPath:
         kind, a, b = gait_data.read_user_csv(path)
         what = f"path file {str(path)!r}"
         if kind == "angles":
+            if b is None:  # read_user_csv gives the knee column with every angle file
+                raise PathError(f"{what}: no knee angles")
             angles = gait_data.angles_from_user_csv(a, b, what)
             if max(abs(angles.closure_gap[0]), abs(angles.closure_gap[1])) > math.radians(5.0):
                 raise PathError(f"{what}: not a closed loop: the 100 % row differs from the 0 % row by more than 5°")
@@ -191,6 +193,11 @@ class GaitPath:
     def segment_length(self) -> float:
         """Nominal arc length of one segment, L / segment_count [m] (the first guess of a segment lookup)."""
         return self._h
+
+    @property
+    def knots(self) -> list[float]:
+        """σ at the start of each segment, and L at the end (segment_count + 1 values) [m]."""
+        return self._knots_list
 
     @property
     def segment_coefficients(self) -> list[tuple[float, ...]]:

@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.control.law import MODES
+from exoffc_core.control.law import MODES, Mode
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
@@ -143,6 +143,31 @@ class ResetAdaptation(Command):
 
 
 @dataclasses.dataclass(frozen=True)
+class LoadSettings(Command):
+    """A preset's settings, all applied at one tick boundary or none (a load is never half-applied).
+
+    The gains and both levels ramp as their own commands do; ``patient`` (simulation only)
+    replaces the simulated patient and ``a_hat`` restarts adaptation from it, when given.
+    """
+
+    gains: FieldGains
+    assistance: float
+    compensation: float
+    patient: PatientModel | None = None
+    a_hat: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.gains, FieldGains):
+            raise InvalidParameter(f"gains must be a FieldGains, got {type(self.gains).__name__}")
+        _finite("assistance", self.assistance, 0.0, 1.0)
+        _finite("compensation", self.compensation, 0.0, 1.0)
+        if self.patient is not None and not isinstance(self.patient, PatientModel):
+            raise InvalidParameter(f"patient must be a PatientModel, got {type(self.patient).__name__}")
+        if self.a_hat is not None:
+            object.__setattr__(self, "a_hat", ResetAdaptation(self.a_hat).a_hat)
+
+
+@dataclasses.dataclass(frozen=True)
 class FreezeAdaptation(Command):
     """Hold â where it is."""
 
@@ -156,7 +181,7 @@ class UnfreezeAdaptation(Command):
 class SetMode(Command):
     """Controller mode: adaptive, known (simulation only: needs the true a), field_only, none."""
 
-    mode: str
+    mode: Mode
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -243,4 +268,6 @@ def applies_to_hardware(cmd: Command) -> tuple[bool, str]:
     """(True, "") when ``cmd`` may run on hardware, else (False, reason)."""
     if cmd.simulation_only or (isinstance(cmd, SetMode) and cmd.needs_simulation):
         return False, f"{type(cmd).__name__} applies to the simulated leg only, not to hardware"
+    if isinstance(cmd, LoadSettings) and cmd.patient is not None:
+        return False, "LoadSettings with a simulated patient applies to the simulated leg only, not to hardware"
     return True, ""

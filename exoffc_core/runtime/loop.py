@@ -50,7 +50,7 @@ from exoffc_core.runtime.telemetry import (
     Telemetry,
     TelemetryRing,
 )
-from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, fault_names
+from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
 from exoffc_core.safety.supervisor import LoopSupervisor
 from exoffc_core.sim.simulated_leg import patient_plant
 
@@ -178,7 +178,7 @@ class ControlLoop:
         self._last_wall: float | None = None
         self._speed_ref: tuple[float, float] | None = None
         self._row = np.zeros(ROW_WIDTH)
-        self._verdict = None
+        self._verdict: Verdict | None = None
         self._device_view: dict = {"link": None, "arm_block": ""}
         self.true_theta = plant.true_parameters()
         """The plant's true parameters a (what the known-model mode applies), None on hardware."""
@@ -198,13 +198,14 @@ class ControlLoop:
             return pending
         pending = PendingCommand(command)
         try:
-            if isinstance(command, C.SetPatient) and self.plant.capabilities.simulated_patient:
-                pending.prepared = patient_plant(self.plant).prepare_patient(command.patient)
+            patient = command.patient if isinstance(command, (C.SetPatient, C.LoadSettings)) else None
+            if patient is not None and self.plant.capabilities.simulated_patient:
+                pending.prepared = patient_plant(self.plant).prepare_patient(patient)
             elif isinstance(command, C.StartRecording):
                 pending.prepared = Recorder(Path(command.directory), command.name, self.settings()).start()
         except Exception as exc:
             pending.prepared = f"{type(exc).__name__}: {exc}"
-            if isinstance(command, C.SetPatient):
+            if isinstance(command, (C.SetPatient, C.LoadSettings)):
                 pending._resolve(C.CommandResult(False, str(exc)))
                 return pending
         self._queue.put(pending)
@@ -404,7 +405,7 @@ class ControlLoop:
         # device that clears its latch on the host's enable-low frame is not re-latched by the reply.
         device_stop = armed and state.device_stop
         device_fault = armed and state.device_fault
-        verdict = None
+        verdict: Verdict | None = None
         out = None
         if armed and not self.paused and finite and bool(np.all(np.isfinite(qd))):
 

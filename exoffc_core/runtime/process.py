@@ -116,13 +116,13 @@ def build_loop(config: LoopConfig, clock=None, plant: Plant | None = None) -> Co
     """The plant (the simulated leg, or the hardware link), its reference path, the controller and the loop.
 
     ``plant``: another simulated plant to drive instead of ``SimulatedLeg`` (e.g. the MuJoCo leg of
-    ``benchmarks/mujoco_leg.py``); its ``theta`` gives the true parameters ("known" mode, telemetry).
+    ``benchmarks/mujoco_leg.py``); its ``true_parameters()`` gives a ("known" mode, telemetry).
     """
     path = config.build_path()
     if plant is not None:
         if config.hardware is not None:
             raise InvalidParameter("a plant given to build_loop replaces the simulated leg; not with hardware")
-        true_theta = plant.theta
+        true_theta = plant.true_parameters()
     elif config.hardware is not None:
         if config.mode == "known":
             raise InvalidParameter("mode 'known' needs the true parameters: simulation only")
@@ -292,7 +292,9 @@ class ProcessClient:
         """L [m] of the loop's reference path (for per-cycle metrics from the telemetry)."""
         self.window = max(1, round(config.history_seconds * config.rate_hz))
         self._shm = shared_memory.SharedMemory(create=True, size=_shm_size(self.window))
-        self._shm.buf[:8] = bytes(8)
+        buf = self._shm.buf
+        assert buf is not None, "a created shared memory block has a buffer"
+        buf[:8] = bytes(8)
         self.ring = _ring_on(self._shm, self.window)
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
@@ -327,7 +329,7 @@ class ProcessClient:
             return C.CommandResult(False, "the loop process is gone")
         if answer is _LATE:
             return C.CommandResult(False, "the loop process did not answer in time: the command may still be applied")
-        return answer  # type: ignore[return-value]
+        return answer  # type: ignore[return-value]  # the pipe's answer to a command is a CommandResult
 
     def query(self, name: str, *args, timeout: float = 5.0) -> object:
         """``ControlLoop.query`` in the loop process: "status" (a ``LoopStatus``) or "cycles" (since an index)."""
@@ -387,7 +389,7 @@ class ProcessClient:
                 self.process.kill()
                 self.process.join()
             self._conn.close()
-            self._conn = None  # type: ignore[assignment]
+            self._conn = None  # type: ignore[assignment]  # closed: no connection from here on
             del self.ring
             self._shm.close()
             self._shm.unlink()

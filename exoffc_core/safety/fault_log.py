@@ -65,7 +65,7 @@ class FaultLog:
         if self._thread is None:
             self._start()
         for e in events:
-            self.counts[e.cause.name] += 1
+            self.counts[e.cause.name or str(int(e.cause))] += 1  # a single Fault flag always has a name
             if e.cause not in REPORTED:
                 self._recent.append(event_dict(e))
             self._queue.put(e)

@@ -190,7 +190,7 @@ def _explain(exc: ValidationError) -> str:
 
 
 def _frozen(x: Any, dtype: type) -> np.ndarray:
-    a = np.array(x, dtype=dtype)
+    a: np.ndarray = np.array(x, dtype=dtype)
     a.setflags(write=False)
     return a
 
@@ -227,7 +227,7 @@ class SupervisorState:
             raise InvalidParameter(f"SupervisorState fields must match last_tau's batch shape: {exc}") from None
         if not np.all(np.isfinite(fields[1])):
             raise InvalidParameter(f"arm_time must be a finite time [s], got {self.arm_time!r}")
-        _fill(self, *fields[:3], last_tau, fields[3])
+        _fill(self, fields[0], fields[1], fields[2], last_tau, fields[3])
 
     @classmethod
     def initial(cls, batch_shape: tuple[int, ...] = ()) -> SupervisorState:
@@ -297,6 +297,7 @@ class LimitsChange:
 
 def _fill(s: SupervisorState, armed: Any, arm_time: Any, latched: Any, last_tau: np.ndarray, faults: Any) -> None:
     # One leg keeps Python scalars (and Fault), a batch read-only arrays of its shape.
+    values: tuple[Any, ...]
     if last_tau.ndim == 1:
         values = (bool(armed), float(arm_time), _fault(latched), last_tau, _fault(faults))
     else:

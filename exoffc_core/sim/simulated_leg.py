@@ -47,7 +47,7 @@ class SimulatedLeg(NoDevice):
         self._closed = False
         self._push = (np.zeros(2), 0)
         self._k = 0
-        self.set_patient(patient or PatientModel())
+        self.patient: SimulatedPatient = self.prepare_patient(patient or PatientModel())
         self.reset(np.radians([170.0, 25.0]) if q0 is None else np.asarray(q0, dtype=float))
 
     def prepare_patient(self, patient: PatientModel) -> SimulatedPatient:
@@ -64,10 +64,9 @@ class SimulatedLeg(NoDevice):
         """Replace the patient model (the leg lengths must match the path); the gait clock keeps its phase."""
         if prepared is None or prepared.model != patient:
             prepared = self.prepare_patient(patient)
-        start = self.patient.phase(self.t) if hasattr(self, "patient") else None
+        start = self.patient.phase(self.t)
         self.patient = prepared
-        if start is not None:
-            self.patient.start_phase = (start - self.t / self.patient.cycle_time) % 1.0
+        self.patient.start_phase = (start - self.t / self.patient.cycle_time) % 1.0
 
     @property
     def theta(self) -> np.ndarray:

@@ -143,7 +143,7 @@ def rk4_step(
     t1, t2 = float(tau[0]), float(tau[1])
     x = (float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
 
-    def f(y: tuple[float, ...], ty: float) -> tuple[float, float, float, float]:
+    def f(y: tuple[float, ...], ty: float) -> tuple[float, ...]:
         if extra is None:
             return (y[2], y[3], *joint_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2))
         e = extra(ty, np.array(y[:2]), np.array(y[2:]))

@@ -103,7 +103,11 @@ Emit = Callable[[str, Chunk, object], None]
 
 def _in_process(spec: SweepSpec, chunks: list[Chunk], emit: Emit) -> None:
     for c in chunks:
-        emit("done", c, run_chunk(spec, c, lambda n, c=c: emit("progress", c, n)))
+
+        def progress(n: int, c: Chunk = c) -> None:
+            emit("progress", c, n)
+
+        emit("done", c, run_chunk(spec, c, progress))
 
 
 def _local(spec: SweepSpec, chunks: list[Chunk], workers: int, emit: Emit) -> None:
@@ -191,9 +195,9 @@ def run_sweep(
         if kind == "progress":
             # a report may arrive after its chunk's rows: never count past the chunk's size
             left = chunk.size * ticks - reported[chunk]
-            n = 0 if chunk in by_chunk else min(int(payload), left)  # type: ignore[call-overload]
+            n = 0 if chunk in by_chunk else min(int(payload), left)  # type: ignore[call-overload]  # a progress report's payload is its leg-step count
         else:
-            by_chunk[chunk] = payload  # type: ignore[assignment]
+            by_chunk[chunk] = payload  # type: ignore[assignment]  # a done report's payload is its chunk's rows
             n = chunk.size * ticks - reported[chunk]
             if on_chunk is not None:
                 on_chunk(chunk)

@@ -11,6 +11,8 @@ from stand_ins import HardwareStandIn
 
 from exoffc_core import FieldGains
 from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.gains import check_sampled
+from exoffc_core.errors import GainSetNotAllowed
 from exoffc_core.model.kinematics import foot_position
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import ControlLoop, FakeClock
@@ -44,6 +46,51 @@ def test_commands_take_effect_exactly_at_a_tick_boundary():
     h = loop.history()
     ticks, level = column(h, "tick"), column(h, "assistance")
     assert np.all(level[ticks < k] == 1.0) and np.all(level[ticks >= k] == 0.5)
+
+
+def test_a_preset_load_is_one_command_applied_whole_at_one_tick():
+    """Gains, both levels, the patient and â all change at the same tick boundary."""
+    loop = fast_loop(ramp_seconds=0.0)
+    loop.run_for(0.1)
+    before = loop.status()
+    gains = FieldGains().replace(tunnel_half_width=0.03, tangential_push=35.0)
+    patient = PatientModel(effort=0.4)
+    a_hat = tuple(float(i) for i in range(1, 9))
+    pending = loop.submit(C.LoadSettings(gains, 0.6, 0.7, patient=patient, a_hat=a_hat))
+    k = loop.tick_count
+    loop.step()
+    assert pending.result(0).accepted and pending.result(0).tick == k
+    after = loop.status()
+    assert (after.gains, after.assistance, after.compensation, after.patient) == (gains, 0.6, 0.7, patient)
+    assert before.gains != gains and before.patient != patient
+    h = loop.history()
+    ticks = column(h, "tick")
+    for name, old, new in (("assistance", 1.0, 0.6), ("compensation", 1.0, 0.7), ("tunnel_half_width", 0.05, 0.03)):
+        v = column(h, name)
+        assert np.all(v[ticks < k] == old) and np.all(v[ticks >= k] == pytest.approx(new)), name
+    # â restarted from the preset's at that tick (one adaptation step taken since)
+    np.testing.assert_allclose(column(h, "a_hat")[ticks == k][0], a_hat, atol=1e-3)
+
+
+def test_a_refused_preset_load_changes_nothing():
+    """Gains that fail the 1 kHz check: the whole load is refused, the levels and patient included."""
+    loop = fast_loop(ramp_seconds=0.0)
+    loop.run_for(0.05)
+    before = loop.status()
+    too_stiff = FieldGains().replace(tangential_damping=5000.0)
+    with pytest.raises(GainSetNotAllowed):  # the gain set itself is valid; only the loop's rate refuses it
+        check_sampled(too_stiff, 1000.0)
+    pending = loop.submit(C.LoadSettings(too_stiff, 0.2, 0.3, patient=PatientModel(effort=0.9)))
+    loop.step()
+    result = pending.result(0)
+    assert not result.accepted and result.reason
+    after = loop.status()
+    assert (after.gains, after.assistance, after.compensation, after.patient) == (
+        before.gains,
+        before.assistance,
+        before.compensation,
+        before.patient,
+    )
 
 
 def test_a_command_from_another_thread_never_tears_a_tick():
@@ -148,11 +195,14 @@ def test_simulation_only_commands_are_rejected_on_hardware():
     loop = hardware_loop(HardwareStandIn())
     pendings = [loop.submit(c) for c in (C.ResetPose((3.0, 0.4)), C.Push(10.0, 0.0, 0.1), C.SetSpeedFactor(2.0),
                                          C.SetMode("known"), C.SetPatient(PatientModel()),
-                                         C.SetAssistance(0.5))]  # fmt: skip
+                                         C.LoadSettings(FieldGains(), 0.5, 0.5, patient=PatientModel()),
+                                         C.SetAssistance(0.5),
+                                         C.LoadSettings(FieldGains(), 0.4, 0.5))]  # fmt: skip
     loop.step()
     results = [p.result(0) for p in pendings]
-    assert [r.accepted for r in results] == [False, False, False, False, False, True]
-    assert all("simulated leg only" in r.reason for r in results[:5])
+    assert [r.accepted for r in results] == [False, False, False, False, False, False, True, True]
+    assert all("simulated leg only" in r.reason for r in results[:6])
+    assert loop.status().assistance == 0.4, "a load without a simulated patient applies on hardware"
 
 
 def test_zero_torque_on_stop():

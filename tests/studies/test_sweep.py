@@ -19,6 +19,8 @@ from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.path_choice import build_path
+from exoffc_core.presets.apply import preset_safety
+from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.loop import ControlLoop
 from exoffc_core.runtime.telemetry import column
@@ -32,6 +34,8 @@ pytestmark = pytest.mark.slow
 
 STUDY = ["--patients", "12", "--seed", "4", "--vary", "K_ft=20,40", "--duration", "4", "--window", "2",
          "--chunk-size", "5"]  # fmt: skip
+
+SHIPPED = Path(__file__).resolve().parents[2] / "presets"
 
 
 def exoffc(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
@@ -143,6 +147,19 @@ def test_an_existing_study_is_never_overwritten(tmp_path):
     run = exoffc("sweep", *STUDY, "--out", str(out))
     assert run.returncode == 2 and "already exists" in run.stderr
     assert (out / "rows.csv").read_text() == "precious\n"
+
+
+def test_a_study_from_a_preset_takes_its_gains_limits_and_path_and_is_labelled_by_its_name(tmp_path):
+    """``--preset NAME``: the base gains, safety limits and path are the preset's (a crash here went unseen)."""
+    out = tmp_path / "from-preset"
+    run = exoffc("sweep", "--preset", "example-patient-a", "--patients", "2", "--duration", "0.5", "--window", "0.25",
+                 "--vary", "K_ft=20", "--workers", "1", "--quiet", "--out", str(out))  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    preset = PresetStore(SHIPPED).load("example-patient-a")
+    spec = SweepSpec.model_validate_json((out / "sweep.json").read_text())
+    assert [g.label for g in spec.gain_sets] == ["example-patient-a: K_ft=20"]
+    assert spec.gain_sets[0].gains == preset.gains.replace(tangential_push=20.0)
+    assert spec.path == preset.path and spec.safety == preset_safety(preset)
 
 
 @pytest.mark.parametrize(

@@ -15,7 +15,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
-from typing import IO
+from typing import IO, Any
 
 from pydantic import ValidationError
 
@@ -174,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``exoffc emulate``: serve until SIGINT, SIGTERM or ``die`` on stdin. Returns the exit status."""
     parser = _parser()
     a = parser.parse_args(_join_lists(list(sys.argv[1:] if argv is None else argv)))
-    kwargs: dict[str, object] = {"rate_hz": a.rate, "lockstep": a.lockstep}
+    kwargs: dict[str, Any] = {"rate_hz": a.rate, "lockstep": a.lockstep}
     try:
         faults = FaultInjection(
             drop_pct=a.drop_pct, delay_s=a.delay_s, duplicate_pct=a.duplicate_pct, reorder_pct=a.reorder_pct,
@@ -197,9 +197,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "effort": base.effort if a.effort is None else a.effort,
                 "passive_damping": base.passive_damping if a.passive_damping is None else a.passive_damping,
             })  # fmt: skip
-            PatientModel.model_validate(kwargs["patient"].model_dump())  # type: ignore[union-attr]
+            PatientModel.model_validate(kwargs["patient"].model_dump())
         kwargs["command_timeout"] = a.command_timeout
-        emu = Emulator(a.port, a.host, **kwargs)  # type: ignore[arg-type]
+        emu = Emulator(a.port, a.host, **kwargs)
     except (ValueError, ValidationError, hp.ProtocolError, OSError) as exc:
         parser.error(str(exc))
     mode = "lockstep" if a.lockstep else "free-running"
