@@ -12,7 +12,6 @@ the plant's ``capabilities``, never which plant it has.
 from __future__ import annotations
 
 import atexit
-import dataclasses
 import logging
 import math
 import os
@@ -25,31 +24,25 @@ import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
-from exoffc_core.control.law import MODES
+from exoffc_core.control.law import ControlOutput
 from exoffc_core.control.velocity import VelocityEstimator
 from exoffc_core.errors import ExoffcError, InvalidParameter
-from exoffc_core.model.kinematics import foot_position
-from exoffc_core.plant import Plant
+from exoffc_core.plant import Plant, PlantState
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
 from exoffc_core.runtime.loop_commands import arm_block, describe, execute
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
+from exoffc_core.runtime.pending import LoopTiming, PendingCommand
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.runtime.telemetry import (
-    FLAG_DISARMED,
     FLAG_FAULT,
-    FLAG_FROZEN,
-    FLAG_PAUSED,
-    FLAG_PUSHING,
-    FLAG_RAMPING,
-    FLAG_SATURATED,
-    FLAG_STOP,
     OFFSETS,
     ROW_WIDTH,
     Telemetry,
     TelemetryRing,
 )
+from exoffc_core.runtime.tick_row import pack_row, tick_flags, unwrap
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
 from exoffc_core.safety.supervisor import LoopSupervisor
 from exoffc_core.sim.simulated_leg import patient_plant
@@ -64,38 +57,6 @@ _LIVE_LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
 def _stop_all_loops() -> None:
     for loop in list(_LIVE_LOOPS):
         loop.stop()
-
-
-class PendingCommand:
-    """A submitted command; ``result()`` waits for the loop's verdict at the next tick boundary."""
-
-    def __init__(self, command: C.Command) -> None:
-        self.command = command
-        self.prepared: object = None
-        self._done = threading.Event()
-        self._result: C.CommandResult | None = None
-
-    def _resolve(self, result: C.CommandResult) -> None:
-        self._result = result
-        self._done.set()
-
-    def result(self, timeout: float | None = 5.0) -> C.CommandResult:
-        if not self._done.wait(timeout):
-            return C.CommandResult(False, "the loop did not take the command in time (is it running?)")
-        assert self._result is not None
-        return self._result
-
-
-@dataclasses.dataclass
-class LoopTiming:
-    """Wall-clock figures of the running loop."""
-
-    overruns: int = 0
-    last_period: float = math.nan
-    last_compute: float = math.nan
-    achieved_speed: float = math.nan
-    realtime: bool = False
-    """True when the loop thread got SCHED_FIFO."""
 
 
 class ControlLoop:
@@ -194,7 +155,7 @@ class ControlLoop:
         """
         if not isinstance(command, C.Command):
             pending = PendingCommand(command)
-            pending._resolve(C.CommandResult(False, f"not a command: {type(command).__name__}"))
+            pending.resolve(C.CommandResult(False, f"not a command: {type(command).__name__}"))
             return pending
         pending = PendingCommand(command)
         try:
@@ -206,7 +167,7 @@ class ControlLoop:
         except Exception as exc:
             pending.prepared = f"{type(exc).__name__}: {exc}"
             if isinstance(command, (C.SetPatient, C.LoadSettings)):
-                pending._resolve(C.CommandResult(False, str(exc)))
+                pending.resolve(C.CommandResult(False, str(exc)))
                 return pending
         self._queue.put(pending)
         return pending
@@ -374,7 +335,7 @@ class ControlLoop:
                 pending = self._queue.get_nowait()
             except queue.Empty:
                 break
-            pending._resolve(self._apply(pending))
+            pending.resolve(self._apply(pending))
         if self.fault != self._logged_fault:
             self.log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
             self._logged_fault = self.fault
@@ -444,48 +405,20 @@ class ControlLoop:
             "arm_block": "" if self.armed else self.arm_block(),
         }
 
-    def _publish(self, state, qd, tau, out, wall0: float, faulted: bool) -> None:
-        row, o = self._row, OFFSETS
+    def _publish(self, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: ControlOutput | None,
+                 wall0: float, faulted: bool) -> None:  # fmt: skip
         ctrl = self.controller
-        row[o["t"]] = state.t
-        row[o["tick"]] = self.tick_count
-        row[o["q"]] = state.q
-        row[o["qd"]] = qd
         if out is not None:
-            pr = out.projection
-            if self._s_unwrapped is None:
-                self._s_unwrapped = pr.s
-            else:
-                step = (pr.s - self._s_prev + 0.5 * ctrl.path.length) % ctrl.path.length - 0.5 * ctrl.path.length
-                self._s_unwrapped += step
-            self._s_prev = pr.s
-            row[o["foot"]], row[o["p_d"]], row[o["t_hat"]], row[o["n_hat"]] = out.foot, pr.point, pr.t, pr.n
-            row[o["d"]], row[o["s"]], row[o["gait_phase"]] = pr.d, self._s_unwrapped, pr.phase
-            row[o["v_m"]], row[o["F_total"]], row[o["F"]], row[o["tau_cmd"]] = out.v_m, out.F_total, out.F, out.tau
-        else:
-            # No controller output this tick (paused or faulted): say so rather than repeat old values.
-            for name in ("p_d", "t_hat", "n_hat", "d", "s", "gait_phase", "v_m", "F_total", "F"):
-                row[o[name]] = np.nan
-            row[o["foot"]] = foot_position(ctrl.path.l1, ctrl.path.l2, state.q)
-            row[o["tau_cmd"]] = 0.0
-        row[o["tau"]] = tau
-        row[o["tau_patient"]] = state.tau_patient if state.tau_patient is not None else 0.0
-        row[o["a_hat"]] = ctrl.a_hat
-        row[o["a_true"]] = self.true_theta if self.true_theta is not None else np.nan
-        row[o["mode"]] = MODES.index(ctrl.mode)
-        row[o["assistance"]] = ctrl.assistance
-        row[o["tunnel_half_width"]] = ctrl.effective_gains.tunnel_half_width
-        row[o["compensation"]] = ctrl.compensation_level
-        row[o["arm_scale"]] = self.arm_scale
+            s = out.projection.s
+            self._s_unwrapped = (
+                s if self._s_unwrapped is None else unwrap(self._s_unwrapped, self._s_prev, s, ctrl.path.length)
+            )
+            self._s_prev = s
         v = self._verdict
-        row[o["faults"]] = 0 if v is None else int(v.faults)
-        row[o["latched"]] = int(self.supervisor.state.latched)
-        flags = (FLAG_PAUSED if self.paused else 0) | (FLAG_FROZEN if ctrl.frozen else 0)
-        flags |= (FLAG_SATURATED if v is not None and v.saturated else 0) | (FLAG_FAULT if faulted else 0)
-        flags |= FLAG_PUSHING if self.plant.pushing else 0
-        flags |= (FLAG_STOP if self.stop_latched else 0) | (0 if self.supervisor.armed else FLAG_DISARMED)
-        flags |= FLAG_RAMPING if ctrl.ramping else 0
-        row[o["flags"]] = flags
+        flags = tick_flags(
+            paused=self.paused, frozen=ctrl.frozen, saturated=v is not None and bool(v.saturated), faulted=faulted,
+            pushing=self.plant.pushing, stop=self.stop_latched, armed=self.supervisor.armed, ramping=ctrl.ramping,
+        )  # fmt: skip
         wall1 = self.clock.now()
         period = math.nan if self._last_wall is None else wall0 - self._last_wall
         self._last_wall = wall0
@@ -493,11 +426,14 @@ class ControlLoop:
             if self._speed_ref is not None:
                 self.timing.achieved_speed = (state.t - self._speed_ref[1]) / (wall0 - self._speed_ref[0])
             self._speed_ref = (wall0, state.t)
-        row[o["period"]] = period
-        row[o["period_error"]] = period - self.period / self.speed_factor
-        row[o["overruns"]] = self.timing.overruns
-        row[o["compute"]] = wall1 - wall0
-        row[o["speed_factor"]] = self.timing.achieved_speed
+        row = self._row
+        pack_row(
+            row, tick=self.tick_count, state=state, qd=qd, tau=tau, out=out, s_unwrapped=self._s_unwrapped,
+            controller=ctrl, true_theta=self.true_theta, arm_scale=self.arm_scale,
+            faults=0 if v is None else int(v.faults), latched=int(self.supervisor.state.latched), flags=flags,
+            period=period, period_error=period - self.period / self.speed_factor, overruns=self.timing.overruns,
+            compute=wall1 - wall0, achieved_speed=self.timing.achieved_speed,
+        )  # fmt: skip
         self.ring.write(row)
         if out is not None:
             self.cycles.update(row, self.period)

@@ -1,0 +1,85 @@
+"""One tick as a telemetry row: what the loop measured, computed and sent, packed by pure functions.
+
+The layout is ``telemetry.OFFSETS``; the loop keeps the state (σ unwrapped, timing) and passes it in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.law import MODES, ControlOutput
+from exoffc_core.model.kinematics import foot_position
+from exoffc_core.plant import PlantState
+from exoffc_core.runtime.telemetry import (
+    FLAG_DISARMED,
+    FLAG_FAULT,
+    FLAG_FROZEN,
+    FLAG_PAUSED,
+    FLAG_PUSHING,
+    FLAG_RAMPING,
+    FLAG_SATURATED,
+    FLAG_STOP,
+    OFFSETS,
+)
+
+_NO_OUTPUT = ("p_d", "t_hat", "n_hat", "d", "s", "gait_phase", "v_m", "F_total", "F")
+
+
+def unwrap(unwrapped: float, previous: float, s: float, length: float) -> float:
+    """σ continued past the path's end: ``unwrapped`` [m] plus the step from ``previous`` to ``s`` in [−L/2, L/2)."""
+    step = (s - previous + 0.5 * length) % length - 0.5 * length
+    return unwrapped + step
+
+
+def tick_flags(*, paused: bool, frozen: bool, saturated: bool, faulted: bool, pushing: bool, stop: bool,
+               armed: bool, ramping: bool) -> int:  # fmt: skip
+    """The row's ``flags`` bits (``telemetry.FLAG_*``)."""
+    flags = (FLAG_PAUSED if paused else 0) | (FLAG_FROZEN if frozen else 0)
+    flags |= (FLAG_SATURATED if saturated else 0) | (FLAG_FAULT if faulted else 0)
+    flags |= FLAG_PUSHING if pushing else 0
+    flags |= (FLAG_STOP if stop else 0) | (0 if armed else FLAG_DISARMED)
+    flags |= FLAG_RAMPING if ramping else 0
+    return flags
+
+
+def pack_row(
+    row: np.ndarray, *, tick: int, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: ControlOutput | None,
+    s_unwrapped: float | None, controller: AdaptiveFFC, true_theta: np.ndarray | None, arm_scale: float,
+    faults: int, latched: int, flags: int, period: float, period_error: float, overruns: int, compute: float,
+    achieved_speed: float,
+) -> None:  # fmt: skip
+    """Fill ``row`` (``telemetry.ROW_WIDTH``) with one tick. Without a controller output (paused, faulted) the
+    path quantities are NaN rather than repeated, and the foot is computed from the measured q."""
+    o, ctrl = OFFSETS, controller
+    row[o["t"]] = state.t
+    row[o["tick"]] = tick
+    row[o["q"]] = state.q
+    row[o["qd"]] = qd
+    if out is not None:
+        pr = out.projection
+        row[o["foot"]], row[o["p_d"]], row[o["t_hat"]], row[o["n_hat"]] = out.foot, pr.point, pr.t, pr.n
+        row[o["d"]], row[o["s"]], row[o["gait_phase"]] = pr.d, s_unwrapped, pr.phase
+        row[o["v_m"]], row[o["F_total"]], row[o["F"]], row[o["tau_cmd"]] = out.v_m, out.F_total, out.F, out.tau
+    else:
+        for name in _NO_OUTPUT:
+            row[o[name]] = np.nan
+        row[o["foot"]] = foot_position(ctrl.path.l1, ctrl.path.l2, state.q)
+        row[o["tau_cmd"]] = 0.0
+    row[o["tau"]] = tau
+    row[o["tau_patient"]] = state.tau_patient if state.tau_patient is not None else 0.0
+    row[o["a_hat"]] = ctrl.a_hat
+    row[o["a_true"]] = true_theta if true_theta is not None else np.nan
+    row[o["mode"]] = MODES.index(ctrl.mode)
+    row[o["assistance"]] = ctrl.assistance
+    row[o["tunnel_half_width"]] = ctrl.effective_gains.tunnel_half_width
+    row[o["compensation"]] = ctrl.compensation_level
+    row[o["arm_scale"]] = arm_scale
+    row[o["faults"]] = faults
+    row[o["latched"]] = latched
+    row[o["flags"]] = flags
+    row[o["period"]] = period
+    row[o["period_error"]] = period_error
+    row[o["overruns"]] = overruns
+    row[o["compute"]] = compute
+    row[o["speed_factor"]] = achieved_speed
