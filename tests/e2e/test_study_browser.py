@@ -114,8 +114,8 @@ def test_a_patient_picked_in_the_studies_tab_is_replayed_in_the_3d_view(session)
     status = dashboard.client.query("status")
     assert status.path.l1_m == pytest.approx(float(row["thigh_length_m"]), abs=5e-5)
     assert status.path.l2_m == pytest.approx(float(row["shank_length_m"]), abs=5e-5)
-    assert status.patient == patient.model.model_dump(mode="json")
-    assert status.gains == spec.gain_sets[1].gains.model_dump(mode="json")
+    assert status.patient == patient.model
+    assert status.gains == spec.gain_sets[1].gains
     assert status.armed and not status.paused and status.source == "simulated"
     t0 = dashboard.client.latest().t
     wait_until(lambda: dashboard.client.latest().t > t0 + 0.5, "the replayed leg walking", 10.0)
