@@ -23,7 +23,7 @@ from exoffc_core.runtime.metrics import CycleTracker
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.safety.supervisor import LoopSupervisor
-from exoffc_core.sim.patient import SimulatedPatient
+from exoffc_core.sim.patient import PatientModel, SimulatedPatient
 from exoffc_core.sim.simulated_leg import patient_plant
 
 
@@ -102,10 +102,7 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     elif isinstance(cmd, C.LoadSettings):
         _load_settings(loop, cmd, prepared)
     elif isinstance(cmd, C.SetPatient):
-        patient_plant(loop.plant).set_patient(cmd.patient, prepared if isinstance(prepared, SimulatedPatient) else None)
-        loop.true_theta = loop.plant.true_parameters()
-        if ctrl.mode == "known":
-            ctrl.set_mode("known", loop.true_theta)
+        _replace_patient(loop, cmd.patient, prepared if isinstance(prepared, SimulatedPatient) else None)
     elif isinstance(cmd, C.SetSpeedFactor):
         loop.speed_factor = cmd.factor
     elif isinstance(cmd, C.ResetFault):
@@ -129,21 +126,27 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         raise InvalidParameter(f"unknown command {type(cmd).__name__}")
 
 
+def _replace_patient(loop: ControlLoop, patient: PatientModel, prepared: SimulatedPatient | None) -> None:
+    """The simulated patient swapped in; the known-model mode follows its true parameters."""
+    patient_plant(loop.plant).set_patient(patient, prepared)
+    loop.true_theta = loop.plant.true_parameters()
+    if loop.controller.mode == "known":
+        loop.controller.set_mode("known", loop.true_theta)
+
+
 def _load_settings(loop: ControlLoop, cmd: C.LoadSettings, prepared: object) -> None:
     """Everything is checked before anything changes, so a refused load leaves the loop as it was."""
     ctrl = loop.controller
     check_sampled(cmd.gains, loop.rate_hz)
     if cmd.patient is not None and not isinstance(prepared, SimulatedPatient):
         raise InvalidParameter(f"could not prepare the patient: {prepared}")
-    plant = patient_plant(loop.plant) if cmd.patient is not None else None
+    if cmd.patient is not None:
+        patient_plant(loop.plant)  # refuses hardware before anything changes
     ctrl.ramp_gains(cmd.gains, loop.ramp_seconds)
     ctrl.ramp_assistance(cmd.assistance, loop.ramp_seconds)
     ctrl.ramp_compensation(cmd.compensation, loop.ramp_seconds)
-    if plant is not None and cmd.patient is not None and isinstance(prepared, SimulatedPatient):
-        plant.set_patient(cmd.patient, prepared)
-        loop.true_theta = loop.plant.true_parameters()
-        if ctrl.mode == "known":
-            ctrl.set_mode("known", loop.true_theta)
+    if cmd.patient is not None and isinstance(prepared, SimulatedPatient):
+        _replace_patient(loop, cmd.patient, prepared)
     if cmd.a_hat is not None:
         ctrl.reset_adaptation(np.asarray(cmd.a_hat))
 
