@@ -1,8 +1,9 @@
 """The dashboard: a viser server in this process, the control loop in its own, a frame thread between.
 
 The frame thread reads the loop's telemetry at ``frame_hz`` (30 Hz) and moves the shared scene;
-at lower rates it refreshes the loop status (5 Hz), the plots (5 Hz), the per-cycle metrics and
-the link status (1 Hz) of every connected browser. It never writes to the loop: edits go through
+at the lower rates of ``REFRESH_HZ``, whatever the scene rate, it refreshes the loop status, the
+status text and estimates (5 Hz, and at once when the loop's state changes), the plots (5 Hz), the
+per-cycle metrics and the link status (1 Hz) of every connected browser. It never writes to the loop: edits go through
 ``Session``; a switch of source (simulated leg or a device over UDP) rebuilds the session.
 """
 
@@ -18,6 +19,7 @@ import numpy as np
 import viser
 
 from app.hardware_panel import HardwarePanel, SourceSwitch
+from app.loop_processes import LoopProcesses
 from app.panels import ClientPanel
 from app.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
 from app.preset_panel import PresetPanel
@@ -33,7 +35,7 @@ from exoffc_core.presets.schema import (
     Preset,
 )
 from exoffc_core.presets.store import PresetStore
-from exoffc_core.runtime.process import LoopConfig, ProcessClient
+from exoffc_core.runtime.process import LoopConfig
 from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.runtime.telemetry import (
     FLAG_DISARMED,
@@ -48,6 +50,10 @@ from exoffc_core.runtime.telemetry import (
 
 log = logging.getLogger(__name__)
 
+REFRESH_HZ = {"trace": 10.0, "status": 5.0, "text": 5.0, "plots": 5.0, "tabs": 1.0}
+"""How often the frame thread refreshes each part [Hz]: the foot's trace in the scene, the loop status,
+the banner and estimates text, the plots, and the tabs (metrics, gait plot, presets, hardware, studies).
+Text is slow to lay out in a browser: more than a few updates a second only costs the page."""
 CAMERA_POSITION = (0.12, -1.7, -0.45)
 CAMERA_LOOK_AT = (0.12, 0.0, -0.45)
 """The camera on −y looking along +y: the sagittal plane faces it, walking goes to the right."""
@@ -85,10 +91,13 @@ class Dashboard:
                  store: PresetStore | None = None, preset_name: str = "default", preset: Preset | None = None,
                  studies_dir: str | Path | None = None) -> None:  # fmt: skip
         self.client, self.frame_hz, self.rate_hz, self.speed_group = client, frame_hz, rate_hz, speed_group
+        self._every = {name: max(1, round(frame_hz / hz)) for name, hz in REFRESH_HZ.items()}
+        """Frames between refreshes of each kind (``REFRESH_HZ``), whatever the scene rate."""
+        self._shown_flags: int | None = None
         self.store = store if store is not None else PresetStore()
         preset = preset if preset is not None else self.store.load(preset_name)
-        self._owned: list = []
-        """Loop clients this dashboard started (a session rebuilt for a preset): closed with it."""
+        self.loops = LoopProcesses()
+        """The loop processes this dashboard starts when it rebuilds the session: closed with it."""
         self._swap = threading.RLock()
         self.server = viser.ViserServer(host=host, port=port, label="exoffc", verbose=False)
         # A public share tunnel through an outside service would expose a dashboard with no login.
@@ -172,7 +181,7 @@ class Dashboard:
 
         Raises ``ExoffcError`` (``LinkError`` when the device does not answer) with the running session untouched.
         """
-        new = ProcessClient(config)
+        new = self.loops.start(config)
         with self._swap:
             old, self.client = self.client, new
             self.config = config
@@ -182,10 +191,7 @@ class Dashboard:
             self.path = _loop_path(p, (config.path_choice(),))
             self.scene = SceneView(self.server, self.path)
             self._cycles = []
-            self._owned.append(new)
-        if old in self._owned:
-            self._owned.remove(old)
-        old.close()  # type: ignore[attr-defined]  # the dashboard's clients are ProcessClients, which close
+        self.loops.retire(old)
         source = getattr(config, "hardware", None) or "simulated leg"
         log.info("session rebuilt (l1 %.3f m, l2 %.3f m, %s)", p.l1_m, p.l2_m, source)
 
@@ -205,27 +211,33 @@ class Dashboard:
             return
         k = self.frames
         self.frames += 1
+        every = self._every
         trace = None
-        if k % 3 == 0:
+        if k % every["trace"] == 0:
             cycle_time = self.path.length / max(self.session.status.gains.free_speed, 0.05)
             h = self.client.history(min(cycle_time, 10.0), stride=10)
             trace = column(h, "foot") if len(h) else None
         self.scene.update(t, trace)
-        if k % 6 == 0:
+        if k % every["status"] == 0:
             self.session.refresh()
         with self._clients_lock:
             browsers = list(self.browsers.values())
         plots = [b.plots for b in browsers]
-        banner, estimates = banner_text(t, self.session.status), estimates_text(t)
+        # The text at its own rate (each update re-lays out every page), but a change of state at once.
+        text_due = k % every["text"] == 0 or int(t.flags) != self._shown_flags
+        if text_due:
+            self._shown_flags = int(t.flags)
+            banner, estimates = banner_text(t, self.session.status), estimates_text(t)
         for b in browsers:
             if b.panel.id not in self.browsers:
                 continue  # gone since the copy above (its connection is closed)
             b.panel.sync()
-            b.panel.show(banner, estimates)
+            if text_due:
+                b.panel.show(banner, estimates)
             for tab in (b.presets, b.hardware, b.studies):
                 if tab.dirty:  # a callback acted in this tab: show its outcome now, not at the next 1 Hz refresh
                     tab.refresh()
-        if k % 6 == 3 and plots:
+        if k % every["plots"] == every["plots"] // 2 and plots:
             by_window: dict[float, dict] = {}
             for plot in plots:
                 w = plot.window_s
@@ -233,7 +245,7 @@ class Dashboard:
                     h = self.client.history(w, stride=max(1, int(w * self.rate_hz / 600)))
                     by_window[w] = time_series(h, 1.0 / self.rate_hz, w)
                 plot.show(by_window[w], w)
-        if k % 30 == 15:
+        if k % every["tabs"] == every["tabs"] // 2:
             new = self.client.query("cycles", len(self._cycles))
             if new:
                 self._cycles.extend(new)  # type: ignore[arg-type]  # the answer to the cycles query is a list of CycleMetrics
@@ -256,8 +268,7 @@ class Dashboard:
         self._stop.set()
         self._thread.join(timeout=5.0)
         self.server.stop()
-        for c in self._owned:
-            c.close()
+        self.loops.close()
 
 
 def _loop_path(loop_path: PathStatus, choices: tuple[PathChoice, ...]) -> GaitPath:

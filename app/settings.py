@@ -21,7 +21,7 @@ from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.sim.patient import PatientModel
 
 MODE_LABELS = {"adaptive": "adaptive", "known": "known model", "field_only": "field only", "none": "no assistance"}
-"""Dropdown label of each controller mode (``exoffc_core.control.law.MODES``)."""
+"""Dropdown label of each controller mode (``exoffc_core.control.law.CONTROL_MODES``)."""
 MODE_BY_LABEL = {v: k for k, v in MODE_LABELS.items()}
 
 

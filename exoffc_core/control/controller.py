@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains, check_sampled
-from exoffc_core.control.law import MODES, ControlOutput, ControlSettings, Mode, control_law
+from exoffc_core.control.law import CONTROL_MODES, ControlOutput, ControlSettings, Mode, control_law
 from exoffc_core.control.ramp import GainRamp, LevelRamp
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
@@ -53,8 +53,8 @@ class AdaptiveFFC:
         for name, given, built in (("l1", l1, path.l1), ("l2", l2, path.l2)):
             if given is not None and abs(given - built) > 1e-9:
                 raise InvalidParameter(f"{name} = {given} m does not match the path, built for {name} = {built} m")
-        if mode not in MODES:
-            raise InvalidParameter(f"mode must be one of {MODES}, got {mode!r}")
+        if mode not in CONTROL_MODES:
+            raise InvalidParameter(f"mode must be one of {CONTROL_MODES}, got {mode!r}")
         if mode == "known" and true_theta is None:
             raise InvalidParameter("mode 'known' needs true_theta (the true parameter vector a)")
         if torque_limit is not None and not (math.isfinite(torque_limit) and torque_limit > 0):
@@ -160,8 +160,8 @@ class AdaptiveFFC:
 
     def set_mode(self, mode: Mode, true_theta: np.ndarray | None = None) -> None:
         """Switch mode at the next step; "known" needs the true a (given now or at construction)."""
-        if mode not in MODES:
-            raise InvalidParameter(f"mode must be one of {MODES}, got {mode!r}")
+        if mode not in CONTROL_MODES:
+            raise InvalidParameter(f"mode must be one of {CONTROL_MODES}, got {mode!r}")
         if true_theta is not None:
             self._true_theta = np.array(true_theta, dtype=float)
         if mode == "known" and self._true_theta is None:

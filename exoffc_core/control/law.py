@@ -41,7 +41,7 @@ from exoffc_core.model.gait_path import MIN_FOCUS, GaitPath, PathProjection
 from exoffc_core.model.leg_model import regressor
 
 Mode = Literal["adaptive", "known", "field_only", "none"]
-MODES: tuple[str, ...] = ("adaptive", "known", "field_only", "none")
+CONTROL_MODES: tuple[str, ...] = ("adaptive", "known", "field_only", "none")
 
 SINGULAR_FULL = math.radians(6.0)
 """Knee angle [rad] above which the task-space terms act fully."""

@@ -40,7 +40,7 @@ CONFIG_SIZE: Final = struct.calcsize(CONFIG_FORMAT)
 _HELLO_BODY = struct.Struct(HELLO_FORMAT[:-1])
 _CONFIG_BODY = struct.Struct(CONFIG_FORMAT[:-1])
 
-MODES: Final = ("lockstep", "free-running")
+LINK_MODES: Final = ("lockstep", "free-running")
 """Device control modes, by their wire value (CONFIG byte 6)."""
 JOINTS: Final = ("hip", "knee")
 """FORMULATION joints, by their wire value (CONFIG bytes 12-13): q1 hip, q2 knee."""
@@ -115,8 +115,8 @@ class DeviceConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "session_id", check_session(self.session_id))
-        if self.mode not in MODES:
-            raise ProtocolError("value", f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.mode not in LINK_MODES:
+            raise ProtocolError("value", f"mode must be one of {LINK_MODES}, got {self.mode!r}")
         object.__setattr__(self, "rate_hz", _rate(self.rate_hz))
         order = tuple(self.joint_order) if isinstance(self.joint_order, (tuple, list)) else ()
         if sorted(order) != sorted(JOINTS):
@@ -236,7 +236,7 @@ def encode_config(config: DeviceConfig) -> bytes:
         raise ProtocolError("value", f"encode_config takes a DeviceConfig, got {type(config).__name__}")
     c = config
     body = _CONFIG_BODY.pack(
-        hp.CONFIG_MAGIC, hp.VERSION, hp.KIND_CONFIG, MODES.index(c.mode), 0, c.session_id,
+        hp.CONFIG_MAGIC, hp.VERSION, hp.KIND_CONFIG, LINK_MODES.index(c.mode), 0, c.session_id,
         *(JOINTS.index(j) for j in c.joint_order), *c.signs, c.device_time_us, c.rate_hz,
         *c.offsets, *c.q_min, *c.q_max, *c.torque_limit,
     )  # fmt: skip
@@ -251,7 +251,7 @@ def decode_config(data: bytes | bytearray | memoryview) -> DeviceConfig:
         raise ProtocolError("value", f"a config frame has kind {hp.KIND_CONFIG}, got {kind}")
     if reserved:
         raise ProtocolError("value", f"reserved byte 7 must be zero, got 0x{reserved:02x}")
-    if mode >= len(MODES) or j0 >= len(JOINTS) or j1 >= len(JOINTS):
+    if mode >= len(LINK_MODES) or j0 >= len(JOINTS) or j1 >= len(JOINTS):
         raise ProtocolError("value", f"mode must be 0 or 1 and joints 0 (hip) or 1 (knee), got {mode}, {j0}, {j1}")
-    return DeviceConfig(session, MODES[mode], rate, (JOINTS[j0], JOINTS[j1]), (s0, s1),
+    return DeviceConfig(session, LINK_MODES[mode], rate, (JOINTS[j0], JOINTS[j1]), (s0, s1),
                         (x[0], x[1]), (x[2], x[3]), (x[4], x[5]), (x[6], x[7]), t_us)  # fmt: skip

@@ -48,15 +48,16 @@ def path_hash(path: GaitPath) -> str:
     return hashlib.sha256(samples.tobytes() + repr((path.l1, path.l2)).encode()).hexdigest()
 
 
-class SafetyLimits(_Strict):
-    """Per-joint limits of this patient, inside the device's own."""
+class PresetLimits(_Strict):
+    """Per-joint limits of this patient as a preset file stores them (degrees, inside the device's own);
+    ``presets.apply.preset_safety`` turns them into the supervisor's ``safety.supervise.SafetyLimits``."""
 
     q1_range_deg: tuple[float, float] = Field((100.0, 260.0), description="thigh angle q1 range [deg]")
     q2_range_deg: tuple[float, float] = Field((2.0, 110.0), description="knee angle q2 range [deg]")
     torque_limit_Nm: tuple[float, float] = Field((100.0, 100.0), description="(hip, knee) torque limits [N·m]")
 
     @model_validator(mode="after")
-    def _inside_device(self) -> SafetyLimits:
+    def _inside_device(self) -> PresetLimits:
         for name, (lo, hi), (dlo, dhi) in (
             ("q1_range_deg", self.q1_range_deg, DEVICE_RANGE_DEG[0]),
             ("q2_range_deg", self.q2_range_deg, DEVICE_RANGE_DEG[1]),
@@ -127,7 +128,7 @@ class Preset(_Strict):
     assistance: float = Field(1.0, ge=0.0, le=1.0, description="field assistance level [0, 1]")
     compensation: float = Field(1.0, ge=0.0, le=1.0, description="model compensation level [0, 1]")
     learned: LearnedCompensation | None = None
-    safety: SafetyLimits = Field(default_factory=SafetyLimits)
+    safety: PresetLimits = Field(default_factory=PresetLimits)
     simulated_patient: PatientModel | None = Field(None, description="the simulated leg's patient (simulation only)")
     notes: str = Field("", max_length=4000)
     created: dt.datetime = Field(default_factory=_now)

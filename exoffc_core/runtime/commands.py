@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.control.law import MODES, Mode
+from exoffc_core.control.law import CONTROL_MODES, Mode
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
@@ -184,8 +184,8 @@ class SetMode(Command):
     mode: Mode
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise InvalidParameter(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.mode not in CONTROL_MODES:
+            raise InvalidParameter(f"mode must be one of {CONTROL_MODES}, got {self.mode!r}")
 
     @property
     def needs_simulation(self) -> bool:

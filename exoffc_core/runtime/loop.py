@@ -13,39 +13,37 @@ from __future__ import annotations
 
 import atexit
 import logging
-import math
-import os
 import queue
 import threading
 import weakref
-from pathlib import Path
 
 import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
 from exoffc_core.control.law import ControlOutput
-from exoffc_core.control.velocity import VelocityEstimator
-from exoffc_core.errors import ExoffcError, InvalidParameter
+from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant, PlantState
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
-from exoffc_core.runtime.loop_commands import arm_block, describe, execute
+from exoffc_core.runtime.joint_velocity import JointVelocity
+from exoffc_core.runtime.loop_commands import apply, arm_block, prepare
+from exoffc_core.runtime.loop_report import loop_settings, loop_status
+from exoffc_core.runtime.loop_thread import LoopThread
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
-from exoffc_core.runtime.pending import LoopTiming, PendingCommand
-from exoffc_core.runtime.recording import Recorder
-from exoffc_core.runtime.status import LoopStatus, PathStatus
+from exoffc_core.runtime.pending import PendingCommand
+from exoffc_core.runtime.state_freshness import StateFreshness
+from exoffc_core.runtime.status import LoopStatus
+from exoffc_core.runtime.supervised_law import supervised_torque
 from exoffc_core.runtime.telemetry import (
-    FLAG_FAULT,
-    OFFSETS,
     ROW_WIDTH,
     Telemetry,
     TelemetryRing,
 )
-from exoffc_core.runtime.tick_row import pack_row, tick_flags, unwrap
+from exoffc_core.runtime.tick_row import ArcLengthUnwrap, faulted_row, pack_row, tick_flags
+from exoffc_core.runtime.timing import LoopTiming
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
 from exoffc_core.safety.supervisor import LoopSupervisor
-from exoffc_core.sim.simulated_leg import patient_plant
 
 log = logging.getLogger(__name__)
 STATUS_EVERY = 200
@@ -106,7 +104,7 @@ class ControlLoop:
         if not (0.1 <= speed_factor <= 10.0) or (speed_factor != 1.0 and not caps.simulated_patient):
             raise InvalidParameter(f"speed_factor must be in [0.1, 10] (1 on hardware), got {speed_factor!r}")
         self.speed_factor = speed_factor
-        self.velocity = VelocityEstimator(self.period, velocity_cutoff_hz)
+        self.velocity = JointVelocity(self.period, velocity_cutoff_hz)
         self.ring = TelemetryRing(max(1, int(round(history_seconds * rate_hz))))
         self.cycles = CycleTracker(controller.path.length)
         self.recorder = recorder
@@ -124,23 +122,19 @@ class ControlLoop:
         # The simulated leg starts armed (ramp done); hardware starts disarmed: an operator arms it.
         self.supervisor = LoopSupervisor(limits, self.period, -ARM_RAMP_S if caps.simulated_patient else None)
         """Torque reaches the plant only while armed; any fault disarms, and only ``Arm`` re-arms."""
-        self._q_bad = False
-        self._seen_valid = plant.last_valid_time
-        self._valid_tick_time = 0.0  # a link is connected once its first state came
+        self.freshness = StateFreshness(plant, self.clock)
         self.dead = False
         """True once an exception ended the loop: it will not tick again."""
         self._logged_fault: str | None = None
         self._closed = False
         self._queue: queue.SimpleQueue[PendingCommand] = queue.SimpleQueue()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._s_unwrapped: float | None = None
-        self._s_prev = 0.0
-        self._last_wall: float | None = None
-        self._speed_ref: tuple[float, float] | None = None
+        self._thread: LoopThread | None = None
+        self.arc_length = ArcLengthUnwrap()
         self._row = np.zeros(ROW_WIDTH)
-        self._verdict: Verdict | None = None
-        self._device_view: dict = {"link": None, "arm_block": ""}
+        self.device_link: dict | None = None
+        """The link's meters as of the last refresh (None without a device)."""
+        self.arm_refusal = ""
+        """Why Arm would be refused, as of the last refresh ("" while armed or when it would be taken)."""
         self.true_theta = plant.true_parameters()
         """The plant's true parameters a (what the known-model mode applies), None on hardware."""
         self._refresh_device_view()
@@ -153,23 +147,9 @@ class ControlLoop:
         Work too slow for a tick (building a patient's desired gait, opening recording files) is
         done here, in the submitting thread; the tick only swaps the prepared object in.
         """
-        if not isinstance(command, C.Command):
-            pending = PendingCommand(command)
-            pending.resolve(C.CommandResult(False, f"not a command: {type(command).__name__}"))
-            return pending
-        pending = PendingCommand(command)
-        try:
-            patient = command.patient if isinstance(command, (C.SetPatient, C.LoadSettings)) else None
-            if patient is not None and self.plant.capabilities.simulated_patient:
-                pending.prepared = patient_plant(self.plant).prepare_patient(patient)
-            elif isinstance(command, C.StartRecording):
-                pending.prepared = Recorder(Path(command.directory), command.name, self.settings()).start()
-        except Exception as exc:
-            pending.prepared = f"{type(exc).__name__}: {exc}"
-            if isinstance(command, (C.SetPatient, C.LoadSettings)):
-                pending.resolve(C.CommandResult(False, str(exc)))
-                return pending
-        self._queue.put(pending)
+        pending = prepare(self, command)
+        if not pending.done:
+            self._queue.put(pending)
         return pending
 
     def latest(self) -> Telemetry | None:
@@ -186,28 +166,7 @@ class ControlLoop:
 
     def status(self) -> LoopStatus:
         """The loop's non-numeric state (what a dashboard shows beside the telemetry), one field per fact."""
-        ctrl = self.controller
-        return LoopStatus(
-            fault=self.fault,
-            stop_latched=self.stop_latched,
-            armed=self.armed,
-            paused=self.paused,
-            dead=self.dead,
-            mode=ctrl.mode,
-            frozen=ctrl.frozen,
-            gains=ctrl.gains,
-            assistance=ctrl.assistance_target,
-            compensation=ctrl.compensation_target,
-            speed_factor=self.speed_factor,
-            recording=self.recorder is not None and self.recorder.running,
-            source=self.plant.capabilities.source,
-            patient=self.plant.describe_patient(),
-            cycles_completed=len(self.cycles.completed),
-            link=self._device_view["link"],
-            safety=self.supervisor.status(self._device_view["arm_block"]),
-            fault_log=tuple(self.supervisor.log.recent()),
-            path=PathStatus(l1_m=ctrl.path.l1, l2_m=ctrl.path.l2, length_m=ctrl.path.length, source=ctrl.path.source),
-        )
+        return loop_status(self)
 
     def query(self, name: str, *args) -> object:
         """Read-only questions a client may ask across a process boundary: "status", "cycles" (since index)."""
@@ -220,24 +179,21 @@ class ControlLoop:
 
     # -- lifecycle ----------------------------------------------------------------------------
     def start(self) -> None:
-        """Run on a background thread until ``stop``."""
+        """Run on a background thread (``loop_thread.LoopThread``) until ``stop``."""
         if self.dead or self._closed:
             raise RuntimeError("this loop ended (exception or close); build a new one")
         if self._thread is not None:
             raise RuntimeError("the loop is already running")
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="exoffc-control-loop", daemon=True)
+        self._thread = LoopThread(self.step, lambda: self.period / self.speed_factor, self.clock, self.timing,
+                                  self._die, self._zero_torque, self.realtime_priority)  # fmt: skip
         self._thread.start()
 
     def stop(self) -> None:
         """Stop the thread (if any) and command zero torque. Idempotent."""
-        self._stop.set()
         thread = self._thread
-        if thread is not None and thread is not threading.current_thread():
-            thread.join(timeout=5.0)
-            if thread.is_alive():
-                log.error("the control loop thread did not stop within 5 s")
-                return  # it still owns the plant; it sends zero torque itself when it ends
+        if thread is not None and not thread.stop(timeout=5.0):
+            log.error("the control loop thread did not stop within 5 s")
+            return  # it still owns the plant; it sends zero torque itself when it ends
         self._thread = None
         self._zero_torque()
         if self.recorder is not None:
@@ -262,7 +218,7 @@ class ControlLoop:
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._thread is not None and self._thread.alive
 
     def run_for(self, duration: float) -> None:
         """Run ticks synchronously, as fast as the clock allows, for ``duration`` [s] of loop time.
@@ -276,40 +232,13 @@ class ControlLoop:
             self._die(exc)
             raise
 
-    def _run(self) -> None:
-        if self.realtime_priority is not None:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
-                self.timing.realtime = True
-            except (AttributeError, PermissionError, OSError) as exc:
-                log.info("real-time priority refused (%s); the loop runs at normal priority", exc)
-        deadline = self.clock.now()
-        try:
-            while not self._stop.is_set():
-                self.step()
-                deadline += self.period / self.speed_factor
-                now = self.clock.now()
-                if now > deadline + self.period / self.speed_factor:
-                    self.timing.overruns += 1
-                    deadline = now
-                self.clock.sleep_until(deadline)
-        except Exception as exc:
-            log.exception("control loop stopped by an exception; torque set to zero")
-            self._die(exc)
-        finally:
-            self._zero_torque()
-
     def _die(self, exc: BaseException) -> None:
         """After an exception in a tick: latch the fault, zero torque, and say so in the telemetry and the log."""
         self.fault = f"exception in the control loop: {type(exc).__name__}: {exc}"
         self.dead = True
         self._zero_torque()
         try:
-            row = self._row.copy()
-            row[OFFSETS["tau"]] = 0.0
-            row[OFFSETS["tau_cmd"]] = 0.0
-            row[OFFSETS["flags"]] = int(row[OFFSETS["flags"]][0]) | FLAG_FAULT
-            self.ring.write(row)
+            self.ring.write(faulted_row(self._row))
             self.log_event("fault", "loop", self.fault)
         except Exception:
             log.exception("could not publish the fault")
@@ -335,51 +264,19 @@ class ControlLoop:
                 pending = self._queue.get_nowait()
             except queue.Empty:
                 break
-            pending.resolve(self._apply(pending))
+            pending.resolve(apply(self, pending))
         if self.fault != self._logged_fault:
             self.log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
             self._logged_fault = self.fault
         state = self.plant.read()
-        q = state.q
-        finite = bool(np.all(np.isfinite(q)))
-        device_qd = state.qd
-        if device_qd is not None:
-            # A device measures q̇ on its own clock; differencing the host's irregular samples of a
-            # free-running device would not (a tick that saw no new frame would read as a jolt).
-            qd = np.asarray(device_qd, dtype=float)
-        elif finite:
-            if self._q_bad:  # a sensor came back: do not differentiate across the gap
-                self.velocity.reset(q)
-            qd = self.velocity.update(q)
-        else:
-            qd = np.full(2, np.nan)
-        self._q_bad = not finite
-        ctrl, sup, plant = self.controller, self.supervisor, self.plant
+        qd = self.velocity.update(state.q, state.qd)
+        sup, plant = self.supervisor, self.plant
         t_safe = self.safety_time()
-        valid_t = self._last_valid_state_time(t_safe)
         # One reading of the fault per tick: another thread (the process relay) may latch it meanwhile.
-        external = self.fault is not None and int(sup.state.latched) == 0
-        if external:
+        if self.fault is not None and int(sup.state.latched) == 0:
             sup.disarm()
-        armed = sup.armed
-        # Device stop and fault bits latch while armed; disarmed they block Arm (``arm_block``), so a
-        # device that clears its latch on the host's enable-low frame is not re-latched by the reply.
-        device_stop = armed and state.device_stop
-        device_fault = armed and state.device_fault
-        verdict: Verdict | None = None
-        out = None
-        if armed and not self.paused and finite and bool(np.all(np.isfinite(qd))):
-
-            def gate(tau_cmd: np.ndarray) -> tuple[np.ndarray, bool]:
-                nonlocal verdict
-                verdict = sup.check(q, qd, tau_cmd, t_safe, valid_t, device_stop, device_fault)
-                return verdict.tau, bool(verdict.adapt_allowed)
-
-            ctrl.step(q, qd, self.period, gate=gate)
-            out = ctrl.last
-        if verdict is None:
-            verdict = sup.check(q, qd, np.zeros(2), t_safe, valid_t, device_stop, device_fault)
-            out = None
+        verdict, out = supervised_torque(self.controller, sup, state, qd, self.period, t_safe,
+                                         self.freshness.last_valid(t_safe), run_law=not self.paused)  # fmt: skip
         tau = np.array(verdict.tau)
         if int(verdict.latched) and self.fault is None:
             self.fault = sup.cause or f"safety fault: {fault_names(int(verdict.latched))}"
@@ -390,47 +287,34 @@ class ControlLoop:
         # hold it, reset its pose and arm); hardware gets the supervisor's torque every tick.
         if not (self.paused and plant.capabilities.simulated_patient):
             plant.apply(tau)
-        self._verdict = verdict
-        self._publish(state, qd, tau, out, wall0, faulted)
+        self._publish(state, qd, tau, out, verdict, wall0, faulted)
         self.tick_count += 1
         if self.tick_count % STATUS_EVERY == 1 or self._view_key != (self.armed, self.fault):
             self._refresh_device_view()
 
     def _refresh_device_view(self) -> None:
-        """What ``status`` reports of the device and of Arm, computed here on the loop's thread:
-        the link's meters and socket belong to this thread, and ``status`` is asked from others."""
+        """The device part of ``status``, computed here on the loop's thread: the link's meters and
+        socket belong to this thread, and ``status`` is asked from others."""
         self._view_key = (self.armed, self.fault)
-        self._device_view = {
-            "link": self.plant.link_status(),
-            "arm_block": "" if self.armed else self.arm_block(),
-        }
+        self.device_link = self.plant.link_status()
+        self.arm_refusal = "" if self.armed else self.arm_block()
 
     def _publish(self, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: ControlOutput | None,
-                 wall0: float, faulted: bool) -> None:  # fmt: skip
+                 v: Verdict, wall0: float, faulted: bool) -> None:  # fmt: skip
         ctrl = self.controller
         if out is not None:
-            s = out.projection.s
-            self._s_unwrapped = (
-                s if self._s_unwrapped is None else unwrap(self._s_unwrapped, self._s_prev, s, ctrl.path.length)
-            )
-            self._s_prev = s
-        v = self._verdict
+            self.arc_length.update(out.projection.s, ctrl.path.length)
         flags = tick_flags(
-            paused=self.paused, frozen=ctrl.frozen, saturated=v is not None and bool(v.saturated), faulted=faulted,
+            paused=self.paused, frozen=ctrl.frozen, saturated=bool(v.saturated), faulted=faulted,
             pushing=self.plant.pushing, stop=self.stop_latched, armed=self.supervisor.armed, ramping=ctrl.ramping,
         )  # fmt: skip
         wall1 = self.clock.now()
-        period = math.nan if self._last_wall is None else wall0 - self._last_wall
-        self._last_wall = wall0
-        if self._speed_ref is None or wall0 - self._speed_ref[0] >= 1.0:
-            if self._speed_ref is not None:
-                self.timing.achieved_speed = (state.t - self._speed_ref[1]) / (wall0 - self._speed_ref[0])
-            self._speed_ref = (wall0, state.t)
+        period = self.timing.tick(wall0, state.t)
         row = self._row
         pack_row(
-            row, tick=self.tick_count, state=state, qd=qd, tau=tau, out=out, s_unwrapped=self._s_unwrapped,
+            row, tick=self.tick_count, state=state, qd=qd, tau=tau, out=out, s_unwrapped=self.arc_length.total,
             controller=ctrl, true_theta=self.true_theta, arm_scale=self.arm_scale,
-            faults=0 if v is None else int(v.faults), latched=int(self.supervisor.state.latched), flags=flags,
+            faults=int(v.faults), latched=int(self.supervisor.state.latched), flags=flags,
             period=period, period_error=period - self.period / self.speed_factor, overruns=self.timing.overruns,
             compute=wall1 - wall0, achieved_speed=self.timing.achieved_speed,
         )  # fmt: skip
@@ -442,27 +326,11 @@ class ControlLoop:
 
     def settings(self) -> dict:
         """What a recording's sidecar keeps of this session's settings (JSON-friendly)."""
-        ctrl = self.controller
-        out = {
-            "rate_hz": self.rate_hz,
-            "gains": ctrl.gains.model_dump(mode="json"),
-            "mode": ctrl.mode,
-            "assistance": ctrl.assistance,
-            "exact_frame": ctrl.exact_frame,
-            "safety_limits": self.supervisor.limits.model_dump(mode="json"),
-            "velocity_cutoff_hz": self.velocity.cutoff_hz,
-            "path": {
-                "source": ctrl.path.source,
-                "l1_m": ctrl.path.l1,
-                "l2_m": ctrl.path.l2,
-                "length_m": ctrl.path.length,
-            },
-            "plant": self.plant.capabilities.source,
-        }
-        patient = self.plant.describe_patient()
-        if patient is not None:
-            out["patient"] = patient
-        return out
+        return loop_settings(self)
+
+    @property
+    def velocity_cutoff_hz(self) -> float:
+        return self.velocity.cutoff_hz
 
     @property
     def arm_scale(self) -> float:
@@ -474,28 +342,10 @@ class ControlLoop:
         """Armed and nothing latched: torque may reach the plant."""
         return self.supervisor.armed
 
-    @property
-    def _ticks_are_time(self) -> bool:
-        # The simulated leg and a lockstep device advance one period per tick, whatever the wall clock.
-        return self.plant.capabilities.ticks_are_time
-
     def safety_time(self) -> float:
-        """The supervisor's clock [s]: loop time (ticks × T) where the plant advances one period per
-        tick (the simulated leg, a lockstep device), so a stalled host is not a lost device; the
-        monotonic clock for a free-running device (the link stamps its frames with it)."""
-        return self.loop_time if self._ticks_are_time else self.clock.now()
-
-    def _last_valid_state_time(self, now: float) -> float:
-        """When the last valid state came, on the supervisor's clock (NaN: none yet)."""
-        plant = self.plant
-        if not plant.capabilities.device:
-            return now  # no link to go stale: every reading is fresh
-        last = plant.last_valid_time
-        if not self._ticks_are_time:
-            return math.nan if last is None else last
-        if last != self._seen_valid:  # a lockstep reply arrived since the last tick: fresh now
-            self._seen_valid, self._valid_tick_time = last, now
-        return self._valid_tick_time
+        """The supervisor's clock [s] (``state_freshness.StateFreshness``): loop time where the plant
+        advances one period per tick, the monotonic clock for a free-running device."""
+        return self.freshness.safety_time(self.loop_time)
 
     @property
     def loop_time(self) -> float:
@@ -509,7 +359,7 @@ class ControlLoop:
     def stale(self) -> bool:
         """No valid state within the watchdog time, on the supervisor's clock."""
         now = self.safety_time()
-        return not (now - self._last_valid_state_time(now) <= self.supervisor.limits.watchdog_timeout(self.period))
+        return not (now - self.freshness.last_valid(now) <= self.supervisor.limits.watchdog_timeout(self.period))
 
     def log_event(self, kind: str, sender: str, detail: dict | str) -> None:
         """Add an event to the recording's log (if one runs), at loop time."""
@@ -519,24 +369,4 @@ class ControlLoop:
     # -- commands -----------------------------------------------------------------------------
     def restart_phase_unwrap(self) -> None:
         """The next tick's σ starts the unwrapped arc length afresh (after a pose reset)."""
-        self._s_unwrapped = None
-
-    def _apply(self, pending: PendingCommand) -> C.CommandResult:
-        cmd = pending.command
-        ok, reason = (True, "") if self.plant.capabilities.simulated_patient else C.applies_to_hardware(cmd)
-        if ok:
-            try:
-                self._execute(cmd, pending.prepared)
-            except (ExoffcError, ValueError) as exc:
-                ok, reason = False, str(exc)
-            except Exception as exc:  # a malformed command must not end the loop: refuse it, say why
-                log.exception("command %s failed", type(cmd).__name__)
-                ok, reason = False, f"{type(cmd).__name__} failed: {type(exc).__name__}: {exc}"
-        try:
-            self.log_event(type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": describe(cmd)})
-        except Exception:
-            log.exception("could not log a command")
-        return C.CommandResult(ok, reason, self.tick_count if ok else -1)
-
-    def _execute(self, cmd: C.Command, prepared: object = None) -> None:
-        execute(self, cmd, prepared)
+        self.arc_length.restart()

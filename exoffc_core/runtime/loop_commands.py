@@ -1,30 +1,36 @@
 """What each command does to the loop, applied at a tick boundary (one reason to change: the command set).
 
-``ControlLoop`` calls ``execute`` on its own thread at the start of a tick; raising refuses the
-command with the exception's message as the reason.
+``ControlLoop.submit`` calls ``prepare`` in the submitting thread (work too slow for a tick);
+the loop calls ``apply`` on its own thread at the start of the next tick, which runs ``execute``:
+raising there refuses the command with the exception's message as the reason.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import threading
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
-from exoffc_core.control.velocity import VelocityEstimator
-from exoffc_core.errors import InvalidParameter
+from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
+from exoffc_core.runtime.pending import PendingCommand
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.safety.supervisor import LoopSupervisor
 from exoffc_core.sim.patient import PatientModel, SimulatedPatient
 from exoffc_core.sim.simulated_leg import patient_plant
+
+log = logging.getLogger(__name__)
 
 
 class ControlLoop(Protocol):
@@ -33,7 +39,7 @@ class ControlLoop(Protocol):
     plant: Plant
     controller: AdaptiveFFC
     supervisor: LoopSupervisor
-    velocity: VelocityEstimator
+    velocity: JointVelocity
     cycles: CycleTracker
     recorder: Recorder | None
     rate_hz: float
@@ -43,6 +49,9 @@ class ControlLoop(Protocol):
     fault: str | None
     stop_latched: bool
     true_theta: np.ndarray | None
+    tick_count: int
+
+    def settings(self) -> dict: ...
 
     def safety_time(self) -> float: ...
 
@@ -51,6 +60,49 @@ class ControlLoop(Protocol):
     def restart_phase_unwrap(self) -> None: ...
 
     def log_event(self, kind: str, sender: str, detail: dict | str) -> None: ...
+
+
+def prepare(loop: ControlLoop, command: C.Command) -> PendingCommand:
+    """A submitted command with the slow part of its work done (a patient's desired gait built, a
+    recording's files opened); resolved at once, refused, if that work fails for a patient."""
+    pending = PendingCommand(command)
+    if not isinstance(command, C.Command):
+        pending.resolve(C.CommandResult(False, f"not a command: {type(command).__name__}"))
+        return pending
+    try:
+        patient = command.patient if isinstance(command, (C.SetPatient, C.LoadSettings)) else None
+        if patient is not None and loop.plant.capabilities.simulated_patient:
+            pending.prepared = patient_plant(loop.plant).prepare_patient(patient)
+        elif isinstance(command, C.StartRecording):
+            pending.prepared = Recorder(Path(command.directory), command.name, loop.settings()).start()
+    except Exception as exc:
+        pending.prepared = f"{type(exc).__name__}: {exc}"
+        if isinstance(command, (C.SetPatient, C.LoadSettings)):
+            pending.resolve(C.CommandResult(False, str(exc)))
+    return pending
+
+
+def apply(loop: ControlLoop, pending: PendingCommand) -> C.CommandResult:
+    """Apply a queued command whole, or refuse it whole with the reason; logged either way.
+
+    Hardware takes only the commands ``commands.applies_to_hardware`` allows. A command that fails
+    in an unexpected way is refused, never allowed to end the loop.
+    """
+    cmd = pending.command
+    ok, reason = (True, "") if loop.plant.capabilities.simulated_patient else C.applies_to_hardware(cmd)
+    if ok:
+        try:
+            execute(loop, cmd, pending.prepared)
+        except (ExoffcError, ValueError) as exc:
+            ok, reason = False, str(exc)
+        except Exception as exc:
+            log.exception("command %s failed", type(cmd).__name__)
+            ok, reason = False, f"{type(cmd).__name__} failed: {type(exc).__name__}: {exc}"
+    try:
+        loop.log_event(type(cmd).__name__, cmd.sender, {"accepted": ok, "reason": reason, "command": describe(cmd)})
+    except Exception:
+        log.exception("could not log a command")
+    return C.CommandResult(ok, reason, loop.tick_count if ok else -1)
 
 
 def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:

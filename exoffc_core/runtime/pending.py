@@ -1,9 +1,7 @@
-"""What the loop hands back for a submitted command, and the loop's wall-clock figures."""
+"""What the loop hands back for a submitted command: its verdict, once the next tick has applied or refused it."""
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import threading
 
 from exoffc_core.runtime import commands as C
@@ -23,20 +21,13 @@ class PendingCommand:
         self._result = result
         self._done.set()
 
+    @property
+    def done(self) -> bool:
+        """True once resolved (applied or refused)."""
+        return self._done.is_set()
+
     def result(self, timeout: float | None = 5.0) -> C.CommandResult:
         if not self._done.wait(timeout):
             return C.CommandResult(False, "the loop did not take the command in time (is it running?)")
         assert self._result is not None
         return self._result
-
-
-@dataclasses.dataclass
-class LoopTiming:
-    """Wall-clock figures of the running loop."""
-
-    overruns: int = 0
-    last_period: float = math.nan
-    last_compute: float = math.nan
-    achieved_speed: float = math.nan
-    realtime: bool = False
-    """True when the loop thread got SCHED_FIFO."""

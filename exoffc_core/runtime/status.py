@@ -47,7 +47,7 @@ class LoopStatus(_Frozen):
     dead: bool
     """An exception ended the loop; it will not tick again."""
     mode: str
-    """The controller's mode (``control.law.MODES``)."""
+    """The controller's mode (``control.law.CONTROL_MODES``)."""
     frozen: bool
     """Adaptation frozen."""
     gains: FieldGains

@@ -34,7 +34,7 @@ FIELDS: tuple[tuple[str, int], ...] = (
     ("tau_patient", 2),  # the simulated patient's own torque [N·m] (0 on hardware)
     ("a_hat", 8),        # estimate â
     ("a_true", 8),       # true a (simulation; NaN on hardware)
-    ("mode", 1),         # index into adaptive.MODES
+    ("mode", 1),         # index into control.law.CONTROL_MODES
     ("assistance", 1),   # overall assistance level [0, 1]
     ("tunnel_half_width", 1),  # D_t [m]
     ("flags", 1),        # bit field, see FLAG_*

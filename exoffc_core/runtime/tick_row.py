@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
-from exoffc_core.control.law import MODES, ControlOutput
+from exoffc_core.control.law import CONTROL_MODES, ControlOutput
 from exoffc_core.model.kinematics import foot_position
 from exoffc_core.plant import PlantState
 from exoffc_core.runtime.telemetry import (
@@ -30,6 +30,32 @@ def unwrap(unwrapped: float, previous: float, s: float, length: float) -> float:
     """σ continued past the path's end: ``unwrapped`` [m] plus the step from ``previous`` to ``s`` in [−L/2, L/2)."""
     step = (s - previous + 0.5 * length) % length - 0.5 * length
     return unwrapped + step
+
+
+class ArcLengthUnwrap:
+    """σ of successive ticks continued past the path's end (``total`` [m], None before the first)."""
+
+    def __init__(self) -> None:
+        self.total: float | None = None
+        self._previous = 0.0
+
+    def update(self, s: float, length: float) -> float:
+        self.total = s if self.total is None else unwrap(self.total, self._previous, s, length)
+        self._previous = s
+        return self.total
+
+    def restart(self) -> None:
+        """The next σ starts the count afresh (after a pose reset)."""
+        self.total = None
+
+
+def faulted_row(row: np.ndarray) -> np.ndarray:
+    """A copy of the last row saying the loop faulted: zero torque sent and commanded, the fault flag set."""
+    out = row.copy()
+    out[OFFSETS["tau"]] = 0.0
+    out[OFFSETS["tau_cmd"]] = 0.0
+    out[OFFSETS["flags"]] = int(row[OFFSETS["flags"]][0]) | FLAG_FAULT
+    return out
 
 
 def tick_flags(*, paused: bool, frozen: bool, saturated: bool, faulted: bool, pushing: bool, stop: bool,
@@ -70,7 +96,7 @@ def pack_row(
     row[o["tau_patient"]] = state.tau_patient if state.tau_patient is not None else 0.0
     row[o["a_hat"]] = ctrl.a_hat
     row[o["a_true"]] = true_theta if true_theta is not None else np.nan
-    row[o["mode"]] = MODES.index(ctrl.mode)
+    row[o["mode"]] = CONTROL_MODES.index(ctrl.mode)
     row[o["assistance"]] = ctrl.assistance
     row[o["tunnel_half_width"]] = ctrl.effective_gains.tunnel_half_width
     row[o["compensation"]] = ctrl.compensation_level

@@ -25,9 +25,9 @@ import pytest
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import NOMINAL_SCALE, AdaptationGains, FieldGains
 from exoffc_core.control.law import (
+    CONTROL_MODES,
     KNEE_GUARD_DAMPING,
     KNEE_GUARD_STIFFNESS,
-    MODES,
     ControlSettings,
     adaptation_rate,
     control_law,
@@ -435,7 +435,7 @@ def test_controller_constructor_checks(path, theta):
         AdaptiveFFC(path, mode="adaptve")
     with pytest.raises(InvalidParameter, match="a_hat0"):
         AdaptiveFFC(path, a_hat0=np.ones(7))
-    assert set(MODES) == {"adaptive", "known", "field_only", "none"}
+    assert set(CONTROL_MODES) == {"adaptive", "known", "field_only", "none"}
     AdaptiveFFC(path, l1=L1, l2=L2, mode="known", true_theta=theta)
 
 

@@ -27,6 +27,9 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]  # fmt: skip
 SCREENSHOTS = Path(__file__).resolve().parents[2] / "build" / "screenshots"
 SHIPPED = Path(__file__).resolve().parents[2] / "presets"
+SCENE_HZ = 10.0
+"""The dashboard's scene rate in these tests: each page renders in software (SwiftShader) on the same
+two cores as the loop, and at the default 30 Hz two pages starve the browser's input handling."""
 LABELS = (
     "Speed factor [× real time]", "Mode", "Field assistance level [%]", "Model compensation level [%]",
     "Tunnel half-width D_t [cm]", "Tangential push K_ft [N]", "Tangential damping K_dt [N·s/m]",
@@ -59,7 +62,7 @@ def session(tmp_path_factory):
     for f in SHIPPED.glob("*.json"):
         shutil.copy(f, store_dir / f.name)
     client = ProcessClient(LoopConfig(history_seconds=20.0))
-    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir))
+    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir), frame_hz=SCENE_HZ)
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
@@ -70,11 +73,32 @@ def session(tmp_path_factory):
             client.close()
 
 
+def settle(page: Page, quiet: float = 5.0, timeout: float = 120.0) -> None:
+    """Wait until the page has built its scene: SwiftShader compiles each of three.js's shader programs
+    on the page's own thread, so a page stalls for seconds (about 6 s here) when a batch of scene
+    objects arrives, a few seconds after the panel is up. Settled: the program count has not changed
+    for ``quiet`` seconds and the page answers within 3 s (two cores: the loop, the browser and the test share them)."""
+    probe = "() => window.__viserTestpoints?.rendererInfo?.programs?.length ?? -1"
+    deadline = time.monotonic() + timeout
+    last, since = None, time.monotonic()
+    while time.monotonic() < deadline:
+        t0 = time.monotonic()
+        programs = page.evaluate(probe)
+        answered = time.monotonic() - t0
+        if programs != last:
+            last, since = programs, time.monotonic()
+        elif programs > 0 and answered < 3.0 and time.monotonic() - since >= quiet:
+            return
+        time.sleep(0.25)
+    raise AssertionError(f"the page did not settle within {timeout} s (shader programs: {last})")
+
+
 def open_page(session, name: str) -> Page:
     page = session["browser"].new_context(viewport={"width": 1280, "height": 800}).new_page()
     page.goto(f"http://127.0.0.1:{session['dashboard'].port}/")
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=60_000)
     expect(page.get_by_role("button", name="STOP")).to_be_visible(timeout=60_000)
+    settle(page)
     session["pages"][name] = page
     return page
 
@@ -85,6 +109,16 @@ def click_tab(page: Page, name: str) -> None:
     for event in ("pointerdown", "mousedown", "pointerup", "mouseup", "click"):
         tab.dispatch_event(event)
     expect(tab).to_have_attribute("aria-selected", "true", timeout=10_000)
+
+
+def press(page: Page, name: str) -> None:
+    """Press a button by the events a click fires, sent in the page. A second page on these two cores
+    can take over 30 s to acknowledge a click's input events (Playwright's ``click`` waits for that),
+    while the page itself handles them at once."""
+    button = page.get_by_role("button", name=name, exact=True)
+    expect(button).to_be_enabled(timeout=30_000)
+    for event in ("pointerdown", "mousedown", "pointerup", "mouseup", "click"):
+        button.dispatch_event(event)
 
 
 def gui_label(page: Page, label: str):
@@ -292,6 +326,7 @@ def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> Non
     expect(page.get_by_text("Live settings differ").first).to_be_visible(timeout=10_000)
     page.reload()
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=60_000)
+    settle(page)
     expect(page.get_by_text("You hold control").first).to_be_visible(timeout=30_000)
     click_tab(page, "Presets")
     combo = page.get_by_label("Patient preset")

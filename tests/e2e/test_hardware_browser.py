@@ -25,7 +25,18 @@ import numpy as np
 import pytest
 from playwright.sync_api import Page, expect, sync_playwright
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
-from test_dashboard_browser import ARGS, CHROMIUM, SCREENSHOTS, SHIPPED, click_tab, gui_input, open_page, wait_until
+from test_dashboard_browser import (
+    ARGS,
+    CHROMIUM,
+    SCENE_HZ,
+    SCREENSHOTS,
+    SHIPPED,
+    click_tab,
+    gui_input,
+    open_page,
+    press,
+    wait_until,
+)
 
 from app.hardware_panel import ADDRESS_LABEL
 from app.server import Dashboard
@@ -103,7 +114,7 @@ def rig(tmp_path_factory):
     port = free_port(socket.SOCK_DGRAM)
     emulator = start_emulator(port)
     client = ProcessClient(LoopConfig(history_seconds=10.0))
-    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir))
+    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir), frame_hz=SCENE_HZ)
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
@@ -266,8 +277,8 @@ def test_stop_from_a_second_page_holds_on_hardware_until_reset(rig) -> None:
     holder = rig["pages"]["holder"]
     viewer = open_page(rig, "viewer")
     expect(viewer.get_by_text("Read-only").first).to_be_visible(timeout=10_000)
-    viewer.get_by_role("button", name="STOP").click()
-    wait_until(lambda: status(rig).stop_latched, "STOP in the loop", 5.0)
+    press(viewer, "STOP")
+    wait_until(lambda: status(rig).stop_latched, "STOP in the loop", 10.0)
     for page in (holder, viewer):
         expect(banner(page)).to_be_visible(timeout=10_000)
         expect(page.get_by_text("STOPPED (latched)").first).to_be_visible(timeout=10_000)

@@ -109,7 +109,7 @@ def hello_values(f: dc.HelloFrame) -> dict[str, object]:
 
 
 def config_values(c: dc.DeviceConfig) -> dict[str, object]:
-    v: dict[str, object] = {"magic": b"EXOF", "version": 2, "kind": 0x05, "mode": dc.MODES.index(c.mode),
+    v: dict[str, object] = {"magic": b"EXOF", "version": 2, "kind": 0x05, "mode": dc.LINK_MODES.index(c.mode),
                             "reserved": 0, "session_id": c.session_id, "device_time_us": c.device_time_us,
                             "rate_hz": c.rate_hz}  # fmt: skip
     for name in ("joint", "sign", "offset", "q_min", "q_max", "torque_limit"):
@@ -167,7 +167,7 @@ def configs(draw) -> dc.DeviceConfig:
     lo = (draw(angles), draw(angles))
     hi = tuple(a + draw(st.floats(1e-3, 10.0)) for a in lo)
     return dc.DeviceConfig(
-        draw(sessions), draw(st.sampled_from(dc.MODES)), draw(rates),
+        draw(sessions), draw(st.sampled_from(dc.LINK_MODES)), draw(rates),
         draw(st.sampled_from([("hip", "knee"), ("knee", "hip")])),
         (draw(st.sampled_from([1, -1])), draw(st.sampled_from([1, -1]))), (draw(angles), draw(angles)), lo, hi,
         (draw(st.floats(1e-3, 1e4)), draw(st.floats(1e-3, 1e4))), draw(u64),
@@ -517,7 +517,7 @@ def _random_hello(rng: random.Random) -> dc.HelloFrame:
 def _random_config(rng: random.Random) -> dc.DeviceConfig:
     lo = (rng.uniform(-4, 4), rng.uniform(-4, 4))
     return dc.DeviceConfig(
-        rng.randrange(1, M32), rng.choice(dc.MODES), rng.uniform(1, 1e4),
+        rng.randrange(1, M32), rng.choice(dc.LINK_MODES), rng.uniform(1, 1e4),
         rng.choice([("hip", "knee"), ("knee", "hip")]),
         (rng.choice([1, -1]), rng.choice([1, -1])), (rng.uniform(-4, 4), rng.uniform(-4, 4)), lo,
         (lo[0] + rng.uniform(0.1, 3), lo[1] + rng.uniform(0.1, 3)), (rng.uniform(1, 200), rng.uniform(1, 200)),

@@ -27,7 +27,7 @@ from exoffc_core.presets.schema import (
     LearnedCompensation,
     Preset,
     PresetError,
-    SafetyLimits,
+    PresetLimits,
     differences,
     dump_preset,
     migrate,
@@ -75,7 +75,7 @@ def full_preset() -> Preset:
         shank_length=leg.shank_length,
         path=PathChoice(speed_group="Slow", thigh_convention="hip_flexion", scaling=0.9, custom_file="my_gait.csv"),
         gains=gains, assistance=0.6, compensation=0.35, learned=learned,
-        safety=SafetyLimits(q1_range_deg=(95.0, 250.0), q2_range_deg=(5.0, 100.0), torque_limit_Nm=(60.0, 45.0)),
+        safety=PresetLimits(q1_range_deg=(95.0, 250.0), q2_range_deg=(5.0, 100.0), torque_limit_Nm=(60.0, 45.0)),
         simulated_patient=patient, notes='Ünïcødé notes: "quoted", tab\tand\nnewline — 足 ✓',
         created=dt.datetime(2025, 1, 2, 3, 4, 5, tzinfo=UTC), modified=dt.datetime(2026, 2, 3, 4, 5, 6, tzinfo=UTC),
     )  # fmt: skip
@@ -288,10 +288,10 @@ def test_safety_limits_lie_inside_the_device(field, value, words):
 
 def test_safety_limits_at_the_device_edges_pass():
     """The device's own range and torque are the widest a preset may ask for."""
-    s = SafetyLimits(q1_range_deg=DEVICE_RANGE_DEG[0], q2_range_deg=DEVICE_RANGE_DEG[1],
+    s = PresetLimits(q1_range_deg=DEVICE_RANGE_DEG[0], q2_range_deg=DEVICE_RANGE_DEG[1],
                      torque_limit_Nm=DEVICE_TORQUE_LIMIT)  # fmt: skip
     assert s.torque_limit_Nm == DEVICE_TORQUE_LIMIT
-    default = SafetyLimits()
+    default = PresetLimits()
     for (lo, hi), (dlo, dhi) in zip((default.q1_range_deg, default.q2_range_deg), DEVICE_RANGE_DEG):
         assert dlo <= lo < hi <= dhi
 
@@ -412,7 +412,7 @@ def test_migrate_from_version_1():
     assert p.assistance == pytest.approx(0.7)
     assert p.learned is None
     assert (p.patient_id, p.thigh_length, p.shank_length, p.notes) == ("old-7", 0.46, 0.41, "from v1")
-    assert p.safety == SafetyLimits()
+    assert p.safety == PresetLimits()
     assert g.adaptation == FieldGains().adaptation  # v1 had no adaptation: the default one
 
 

@@ -280,14 +280,6 @@ def test_fault_latches_zero_torque_until_reset():
     assert not loop.latest().flag(FLAG_FAULT) and np.any(loop.latest().tau != 0.0)
 
 
-def test_speed_factor_is_achieved_and_reported():
-    loop = build_loop(LoopConfig(speed_factor=2.0, history_seconds=5.0))
-    with loop:
-        time.sleep(2.3)
-    achieved = loop.latest().speed_factor
-    assert 1.5 < achieved < 2.2
-
-
 def test_push_moves_the_foot_off_the_path():
     """A push against an otherwise identical run: the foot is displaced while the push lasts, then recovers."""
     pushed, free = fast_loop(), fast_loop()

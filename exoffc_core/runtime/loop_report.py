@@ -1,0 +1,84 @@
+"""What a control loop reports of itself: the status a dashboard shows, the settings a recording keeps."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.plant import Plant
+from exoffc_core.runtime.metrics import CycleTracker
+from exoffc_core.runtime.recording import Recorder
+from exoffc_core.runtime.status import LoopStatus, PathStatus
+from exoffc_core.safety.supervisor import LoopSupervisor
+
+
+class ReportedLoop(Protocol):
+    """What the reports read (``runtime.loop.ControlLoop``)."""
+
+    plant: Plant
+    controller: AdaptiveFFC
+    supervisor: LoopSupervisor
+    cycles: CycleTracker
+    recorder: Recorder | None
+    rate_hz: float
+    speed_factor: float
+    paused: bool
+    dead: bool
+    fault: str | None
+    stop_latched: bool
+    device_link: dict | None
+    arm_refusal: str
+
+    @property
+    def armed(self) -> bool: ...
+
+    @property
+    def velocity_cutoff_hz(self) -> float: ...
+
+
+def loop_status(loop: ReportedLoop) -> LoopStatus:
+    """The loop's non-numeric state, one field per fact (the device's part as of its last refresh)."""
+    ctrl = loop.controller
+    path = ctrl.path
+    return LoopStatus(
+        fault=loop.fault,
+        stop_latched=loop.stop_latched,
+        armed=loop.armed,
+        paused=loop.paused,
+        dead=loop.dead,
+        mode=ctrl.mode,
+        frozen=ctrl.frozen,
+        gains=ctrl.gains,
+        assistance=ctrl.assistance_target,
+        compensation=ctrl.compensation_target,
+        speed_factor=loop.speed_factor,
+        recording=loop.recorder is not None and loop.recorder.running,
+        source=loop.plant.capabilities.source,
+        patient=loop.plant.describe_patient(),
+        cycles_completed=len(loop.cycles.completed),
+        link=loop.device_link,
+        safety=loop.supervisor.status(loop.arm_refusal),
+        fault_log=tuple(loop.supervisor.log.recent()),
+        path=PathStatus(l1_m=path.l1, l2_m=path.l2, length_m=path.length, source=path.source),
+    )
+
+
+def loop_settings(loop: ReportedLoop) -> dict:
+    """What a recording's sidecar keeps of the session's settings (JSON-friendly)."""
+    ctrl = loop.controller
+    path = ctrl.path
+    out = {
+        "rate_hz": loop.rate_hz,
+        "gains": ctrl.gains.model_dump(mode="json"),
+        "mode": ctrl.mode,
+        "assistance": ctrl.assistance,
+        "exact_frame": ctrl.exact_frame,
+        "safety_limits": loop.supervisor.limits.model_dump(mode="json"),
+        "velocity_cutoff_hz": loop.velocity_cutoff_hz,
+        "path": {"source": path.source, "l1_m": path.l1, "l2_m": path.l2, "length_m": path.length},
+        "plant": loop.plant.capabilities.source,
+    }
+    patient = loop.plant.describe_patient()
+    if patient is not None:
+        out["patient"] = patient
+    return out

@@ -1,0 +1,81 @@
+"""The tick's torque (``runtime.supervised_law``): the law through the supervisor, or zero torque checked."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.kinematics import inverse_kinematics
+from exoffc_core.plant import PlantState
+from exoffc_core.runtime.supervised_law import supervised_torque
+from exoffc_core.safety.supervise import Fault, SafetyLimits
+from exoffc_core.safety.supervisor import LoopSupervisor
+
+T = 0.001
+
+
+L1, L2 = 0.42, 0.43
+
+
+@pytest.fixture(scope="module")
+def path() -> GaitPath:
+    return GaitPath.normative(l1=L1, l2=L2)
+
+
+def parts(path: GaitPath) -> tuple[AdaptiveFFC, LoopSupervisor]:
+    ctrl = AdaptiveFFC(path)
+    sup = LoopSupervisor(SafetyLimits(), T, armed_at=-1.0)  # armed, the arming ramp done
+    return ctrl, sup
+
+
+def on_path(path: GaitPath, offset=(0.0, 0.0), **kw) -> PlantState:
+    """A state with the foot at the path's start plus ``offset`` [m]."""
+    p = np.asarray(path.point(0.0)) + np.asarray(offset)
+    q = inverse_kinematics(L1, L2, p)
+    return PlantState(0.0, np.asarray(q, dtype=float), np.zeros(2), **kw)
+
+
+def test_armed_the_law_runs_and_its_torque_passes_the_supervisor(path):
+    ctrl, sup = parts(path)
+    verdict, out = supervised_torque(ctrl, sup, on_path(path, (0.0, 0.02)), np.zeros(2), T, 0.0, 0.0, run_law=True)
+    assert out is not None and out is ctrl.last
+    assert np.any(verdict.tau != 0.0)
+    # From zero torque the first tick moves at most rate · T per joint: the law's torque, rate-limited.
+    step = np.asarray(SafetyLimits().torque_rate_limit) * T
+    np.testing.assert_allclose(verdict.tau, np.clip(out.tau, -step, step), rtol=1e-12)
+
+
+def test_paused_disarmed_or_non_finite_the_law_holds_and_zero_torque_is_checked(path):
+    for case in ("paused", "disarmed", "nan"):
+        ctrl, sup = parts(path)
+        state = on_path(path, (0.0, 0.02))
+        qd = np.zeros(2)
+        if case == "disarmed":
+            sup.disarm()
+        if case == "nan":
+            qd = np.array([np.nan, 0.0])
+        verdict, out = supervised_torque(ctrl, sup, state, qd, T, 0.0, 0.0, run_law=case != "paused")
+        assert out is None and ctrl.last is None, case
+        np.testing.assert_array_equal(verdict.tau, np.zeros(2))
+        if case == "nan":
+            assert Fault.NONFINITE_STATE in Fault(int(verdict.faults))
+
+
+def test_the_device_stop_bit_latches_only_while_armed(path):
+    """Armed, a device stop zeroes the torque and latches; disarmed it is left to block Arm."""
+    ctrl, sup = parts(path)
+    verdict, _ = supervised_torque(ctrl, sup, on_path(path, device_stop=True), np.zeros(2), T, 0.0, 0.0, run_law=True)
+    assert Fault.DEVICE_STOP in Fault(int(verdict.latched)) and np.all(verdict.tau == 0.0)
+    ctrl, sup = parts(path)
+    sup.disarm()
+    verdict, _ = supervised_torque(ctrl, sup, on_path(path, device_stop=True), np.zeros(2), T, 0.0, 0.0, run_law=True)
+    assert int(verdict.latched) == 0
+
+
+def test_a_stale_state_trips_the_watchdog_whether_the_law_runs_or_not(path):
+    for run_law in (True, False):
+        ctrl, sup = parts(path)
+        verdict, _ = supervised_torque(ctrl, sup, on_path(path), np.zeros(2), T, 1.0, 0.0, run_law=run_law)
+        assert Fault.WATCHDOG in Fault(int(verdict.latched)) and np.all(verdict.tau == 0.0)
