@@ -18,16 +18,16 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from app.hardware_panel import HardwarePanel, SourceSwitch
-from app.loop_processes import LoopProcesses
-from app.panels import ClientPanel
-from app.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
-from app.preset_panel import PresetPanel
-from app.preset_session import PresetSession
-from app.scene import SceneView
-from app.session import LoopClient, Session
-from app.study_panel import StudyPanel
-from app.study_replay import StudyReplay
+from app.logic.loop_processes import LoopProcesses
+from app.logic.preset_session import PresetSession
+from app.logic.session import LoopClient, Session
+from app.logic.study_replay import StudyReplay
+from app.panels.client_panel import ClientPanel
+from app.panels.hardware_panel import HardwarePanel, SourceSwitch
+from app.panels.preset_panel import PresetPanel
+from app.panels.study_panel import StudyPanel
+from app.views.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
+from app.views.scene import SceneView
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice, build_path

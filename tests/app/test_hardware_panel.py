@@ -1,4 +1,4 @@
-"""The dashboard's source switch and hardware texts (``app.hardware_panel``), with fake loop statuses.
+"""The dashboard's source switch and hardware texts (``app.panels.hardware_panel``), with fake loop statuses.
 
 Address validation names the field; switching is the holder's, never while armed on hardware, and
 a failed connect leaves the session on its previous source; the link status, the fault banner and
@@ -12,7 +12,8 @@ import dataclasses
 import pytest
 from stand_ins import edit, fake_status
 
-from app.hardware_panel import (
+from app.logic.session import Session
+from app.panels.hardware_panel import (
     HARDWARE,
     SIMULATED,
     SourceSwitch,
@@ -25,7 +26,6 @@ from app.hardware_panel import (
     parse_address,
     source_markdown,
 )
-from app.session import Session
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.hardware.link import LinkError
 from exoffc_core.runtime import commands as C

@@ -1,4 +1,4 @@
-"""The dashboard's plot data and texts (``app.plots``, ``app.server.banner_text`` / ``estimates_text``).
+"""The dashboard's plot data and texts (``app.views.plots``, ``app.server.banner_text`` / ``estimates_text``).
 
 Synthetic telemetry rows (``telemetry.OFFSETS``) with known signals; the expected values are
 computed here from those signals, not by the functions under test.
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from stand_ins import fake_status
 
-from app.plots import POINTS, hold_nan, last_cycle_angles, metrics_markdown, resample, sparkline, time_series
 from app.server import banner_text, estimates_text
+from app.views.plots import POINTS, hold_nan, last_cycle_angles, metrics_markdown, resample, sparkline, time_series
 from exoffc_core.model.gait_data import normative_table
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.telemetry import (

@@ -1,4 +1,4 @@
-"""Presets in the dashboard (``app.preset_session``) against a real control loop running at 1 kHz on its own thread.
+"""Presets in the dashboard (``logic.preset_session``) against a real control loop running at 1 kHz on its own thread.
 
 Save (holder only) writes the live gains, levels and the current â with its context; save-as never
 overwrites; ``differences`` lists only the settings that differ; load ramps gains in while running,
@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.preset_session import PresetSession
-from app.session import Session
+from app.logic.preset_session import PresetSession
+from app.logic.session import Session
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError
 from exoffc_core.presets.apply import learned_now, loop_config, warm_start

@@ -1,4 +1,4 @@
-"""The dashboard's settings (``app.settings``): labels with units, GUI units ↔ SI, validation, accepted commands.
+"""The dashboard's settings (``app.logic.settings``): labels with units, GUI units ↔ SI, validation, accepted commands.
 
 Commands are applied to a real (fresh) control loop on a fake clock, one tick at a time.
 """
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from app.settings import BY_KEY, MODE_LABELS, SETTINGS, adaptation_with, explain, gains_of
+from app.logic.settings import BY_KEY, MODE_LABELS, SETTINGS, adaptation_with, explain, gains_of
 from exoffc_core.control.gains import FieldGains, check_sampled
 from exoffc_core.errors import ExoffcError, GainSetNotAllowed, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath

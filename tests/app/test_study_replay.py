@@ -1,4 +1,4 @@
-"""Replaying a patient of a population study in the dashboard (``app.study_replay``), on a real small study.
+"""Replaying a patient of a population study in the dashboard (``app.logic.study_replay``), on a real small study.
 
 The study is made by the sweep itself (``sweep_runner.run_sweep`` + ``sweep_report.write_study``):
 4 patients × 2 gain sets × 2 s, with limits and a path that are not the defaults. A replay rebuilds
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from stand_ins import edit, fake_status
 
-from app.session import Session
-from app.study_replay import StudyReplay, figures_text
+from app.logic.session import Session
+from app.logic.study_replay import StudyReplay, figures_text
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.path_choice import PathChoice

@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import viser
 
-from app.session import Outcome, Session
+from app.logic.session import Outcome, Session
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.runtime.process import LoopConfig
 from exoffc_core.runtime.process import parse_address as core_parse_address
@@ -38,10 +38,6 @@ def parse_address(text: str) -> str:
     except InvalidParameter as exc:
         raise InvalidParameter(f"{ADDRESS_LABEL}: {exc}") from None
     return f"{host}:{port}"
-
-
-def on_hardware(status: LoopStatus) -> bool:
-    return status.on_hardware
 
 
 class SourceSwitch:
@@ -146,8 +142,8 @@ MISSING = ("seq_gap", "reply_timeout")
 def link_markdown(status: LoopStatus) -> str:
     """The link status of a hardware session (1 Hz); a one-liner for the simulated leg."""
     link = status.link
-    if not on_hardware(status) or link is None:
-        return "Simulated leg: no link." if not on_hardware(status) else "**Hardware**: no link status yet."
+    if not status.on_hardware or link is None:
+        return "Simulated leg: no link." if not status.on_hardware else "**Hardware**: no link status yet."
     q = link.get("quality") or {}
     dev = link.get("device") or {}
     health = "⚠️ **STALE** (no valid state frame within the timeout)" if link.get("stale") else "● **connected**"
@@ -186,7 +182,7 @@ def link_markdown(status: LoopStatus) -> str:
 def source_markdown(status: LoopStatus, switch: SourceSwitch | None) -> str:
     now = (
         "**Source now**: "
-        f"{switch.describe() if switch else ('hardware' if on_hardware(status) else 'the simulated leg')}"
+        f"{switch.describe() if switch else ('hardware' if status.on_hardware else 'the simulated leg')}"
     )
     if switch is not None and switch.busy:
         now += " · switching…"
@@ -268,7 +264,7 @@ def arm_note(status: LoopStatus) -> str:
     """Armed or not, and why Arm would be refused now (a latched fault is the banner's to say)."""
     block = status.safety.arm_block
     if status.armed:
-        return "**Armed** on " + ("hardware" if on_hardware(status) else "the simulated leg")
+        return "**Armed** on " + ("hardware" if status.on_hardware else "the simulated leg")
     if fault_is_latched(status):
         return "Disarmed: torque is zero."
     return f"Disarmed. **Arm is refused now**: {block}" if block else "Disarmed: torque is zero until Arm."

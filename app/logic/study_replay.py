@@ -28,8 +28,7 @@ from typing import NamedTuple
 
 from pydantic import ValidationError
 
-from app.hardware_panel import on_hardware
-from app.session import Outcome, Session
+from app.logic.session import Outcome, Session
 from exoffc_core.errors import ExoffcError
 from exoffc_core.runtime.process import LoopConfig
 from exoffc_core.studies.population import VirtualPatient, sample_patient
@@ -166,7 +165,7 @@ class StudyReplay:
         if self.session.armed_on_hardware:
             return Outcome(False, "armed on hardware: a replay runs the simulated leg; press Disarm, then switch "
                                   "the source to the simulated leg (Hardware tab)")  # fmt: skip
-        if on_hardware(status):
+        if status.on_hardware:
             return Outcome(False, "the session drives hardware: a replay runs the simulated leg; switch the source "
                                   "to the simulated leg first (Hardware tab)")  # fmt: skip
         return Outcome(True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from app.geometry import (
+from app.views.geometry import (
     ARROW_COLORS,
     PathDrawing,
     desired_pose,

@@ -13,10 +13,10 @@ from typing import Any
 
 import viser
 
-from app.geometry import ARROW_LEGEND
-from app.hardware_panel import arm_note, fault_banner_html, fault_is_latched, on_hardware
-from app.session import Outcome, Session
-from app.settings import BY_KEY, SETTINGS
+from app.logic.session import Outcome, Session
+from app.logic.settings import BY_KEY, SETTINGS
+from app.panels.hardware_panel import arm_note, fault_banner_html, fault_is_latched
+from app.views.geometry import ARROW_LEGEND
 from exoffc_core.runtime.status import LoopStatus
 
 log = logging.getLogger(__name__)
@@ -174,7 +174,7 @@ class ClientPanel:
         self.synced_revision = s.revision
         holds = s.can_edit(self.id)
         status = s.status
-        hardware = on_hardware(status)
+        hardware = status.on_hardware
         for key, h in self.inputs.items():
             value = s.display(key)
             if h.value != value:

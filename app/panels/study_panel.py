@@ -12,9 +12,8 @@ import threading
 
 import viser
 
-from app.hardware_panel import on_hardware
-from app.session import Outcome
-from app.study_replay import StudyReplay
+from app.logic.session import Outcome
+from app.logic.study_replay import StudyReplay
 
 log = logging.getLogger(__name__)
 
@@ -110,7 +109,7 @@ class StudyPanel:
         """Who may replay, and the outcome line (this browser's note, else the last replay of anyone)."""
         self.dirty = False
         session = self.replay.session
-        self.go.disabled = not session.can_edit(self.id) or on_hardware(session.status) or self.replay.busy
+        self.go.disabled = not session.can_edit(self.id) or session.status.on_hardware or self.replay.busy
         last = self.replay.last
         if self.note:
             text = self.note
@@ -120,7 +119,7 @@ class StudyPanel:
             text = ""
         if not session.can_edit(self.id):
             text = "Read-only: take control to replay a patient." + (f"\n\n{text}" if text else "")
-        elif on_hardware(session.status):
+        elif session.status.on_hardware:
             text = "On hardware: a replay runs the simulated leg (switch the source in the Hardware tab)."
         if self.outcome.content != text:
             self.outcome.content = text

@@ -1,0 +1,1 @@
+"""The dashboard's logic, no GUI handles: the session, settings checks, presets, studies, loop processes."""

@@ -1,0 +1,1 @@
+"""What the dashboard draws: the 3D scene, its geometry, the plots."""
