@@ -108,6 +108,7 @@ def assert_leg_equal(result, i: int, history: np.ndarray, tol_q: float = 1e-9) -
     return errs
 
 
+@pytest.mark.slow
 def test_batch_equals_single_leg_loop_on_twenty_random_legs(batch, batch_result):
     worst = {}
     for i in range(N_LEGS):
@@ -167,6 +168,7 @@ def test_decimated_record_and_window_summary(batch, batch_result):
     np.testing.assert_allclose(sub.rms_abs_d, np.sqrt(np.mean(d**2, axis=0)), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_cycle_metrics_equal_the_cycle_tracker():
     """Per-cycle figures (``metrics.CycleTracker``'s) over two gait cycles of one walking patient."""
     gains = FieldGains().replace(tangential_push=75.0)  # c = 0.75 m/s: two cycles in 4 s

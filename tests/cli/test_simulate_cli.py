@@ -22,6 +22,7 @@ def run_cli(*args: str, cwd) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_simulate_writes_csv_summary_and_figures(tmp_path):
     out, fig = tmp_path / "run.csv", tmp_path / "fig.png"
     proc = run_cli("--q0-deg", "180", "35", "--duration", "6", "--out", str(out), "--plot", str(fig), cwd=tmp_path)
@@ -67,6 +68,7 @@ def test_simulate_rejects_bad_input_with_a_clear_error(tmp_path, args, message):
     assert not (tmp_path / "x.csv").exists()
 
 
+@pytest.mark.slow
 def test_simulate_with_a_patient_runs_through_the_loop_and_prints_cycles(tmp_path):
     out = tmp_path / "patient.csv"
     proc = run_cli(

@@ -13,6 +13,8 @@ from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.sim.patient import PatientModel
 
+pytestmark = pytest.mark.slow  # closed-loop runs of tens of simulated seconds: CI runs them, the fast tier does not
+
 EFFORTS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 

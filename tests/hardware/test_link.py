@@ -546,6 +546,7 @@ def test_fault_injection_is_validated(free):
 TRIALS = 10
 
 
+@pytest.mark.slow
 def test_killed_emulator_process_is_stale_within_the_timeout():
     """Emulator processes (spawn), each driven, then SIGKILLed: time from kill to stale()."""
     ctx = mp.get_context("spawn")

@@ -601,6 +601,7 @@ FUZZ_RANDOM = 20_000
 FUZZ_MUTATED = 200_000
 
 
+@pytest.mark.slow
 def test_fuzzed_bytes_and_mutated_frames_never_crash_the_decoders(record_property) -> None:
     rng = random.Random(6)
     counts: collections.Counter[str] = collections.Counter()
@@ -645,6 +646,7 @@ def test_any_bytes_give_a_frame_or_a_protocol_error(data: bytes) -> None:
                  configs().map(dc.encode_config)),
        st.lists(st.tuples(st.integers(0, 127), st.integers(0, 255)), min_size=1, max_size=6),
        st.booleans())  # fmt: skip
+@pytest.mark.slow
 def test_mutated_valid_frames_give_a_frame_or_a_protocol_error(raw: bytes, edits, resealed: bool) -> None:
     """Valid-looking frames: bytes overwritten, resealed or not (so the field checks see them too)."""
     b = bytearray(raw)

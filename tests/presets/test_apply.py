@@ -27,6 +27,7 @@ def store(tmp_path: Path) -> PresetStore:
     return PresetStore(tmp_path)
 
 
+@pytest.mark.slow
 def test_tune_save_close_start_again_and_the_learned_model_is_restored(store: PresetStore) -> None:
     """A session learns for 12 s; its â is saved in the preset; a new session from that preset starts from it."""
     preset = store.load("example-patient-a")

@@ -280,6 +280,7 @@ def test_fault_latches_zero_torque_until_reset():
     assert not loop.latest().flag(FLAG_FAULT) and np.any(loop.latest().tau != 0.0)
 
 
+@pytest.mark.slow
 def test_push_moves_the_foot_off_the_path():
     """A push against an otherwise identical run: the foot is displaced while the push lasts, then recovers."""
     pushed, free = fast_loop(), fast_loop()

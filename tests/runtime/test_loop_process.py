@@ -303,6 +303,7 @@ def test_kill_9_of_the_client_process_zero_torque_and_fault(tmp_path) -> None:
                     resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
 
 
+@pytest.mark.slow
 def test_both_clients_give_per_cycle_metrics_from_the_telemetry():
     from exoffc_core.runtime.loop import FakeClock
 

@@ -161,6 +161,7 @@ def test_adaptation_holds_on_every_tick_a_limit_engages_and_while_disarmed():
     assert np.count_nonzero(moved) > 1000, "and it adapts otherwise"
 
 
+@pytest.mark.slow
 def test_a_fuzzed_controller_output_never_gets_past_the_limits(monkeypatch):
     """Random torques (huge, tiny, NaN, ±inf) from the control law, on a leg near its joint limits."""
     rng = np.random.default_rng(6)

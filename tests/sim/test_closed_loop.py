@@ -13,6 +13,8 @@ import pytest
 
 from exoffc_core import FieldGains, simulate_continuous, simulate_sampled
 
+pytestmark = pytest.mark.slow  # closed-loop runs of tens of simulated seconds: CI runs them, the fast tier does not
+
 START_POSES_DEG = [(170.0, 25.0), (180.0, 25.0), (180.0, 35.0)]
 PAPER_D0_M = {(170.0, 25.0): 0.0189, (180.0, 25.0): 0.0177, (180.0, 35.0): 0.03}
 

@@ -205,6 +205,7 @@ flips a discrete event (the tunnel edge, a torque clamp, a cycle boundary); 1 µ
 and still 2000× below the 2–10 mm being compared."""
 
 
+@pytest.mark.slow
 def test_closed_loop_converges_alike_with_mujoco():
     """build_loop's single-leg loop and the same loop around MujocoLeg: the same cycles, RMS |d| to 1 µm."""
     config = LoopConfig()

@@ -43,6 +43,7 @@ def test_rk4_substeps_match_a_tight_reference_integration(leg):
         np.testing.assert_allclose(qdn, ref.y[2:, -1], atol=1e-7)
 
 
+@pytest.mark.slow
 def test_sampled_and_continuous_agree_for_soft_gains(leg, path):
     """The two kinds simulate the same closed loop: for the default (soft) gains they agree closely."""
     q0 = np.radians([175.0, 25.0])
