@@ -329,10 +329,6 @@ class ControlLoop:
         return loop_settings(self)
 
     @property
-    def velocity_cutoff_hz(self) -> float:
-        return self.velocity.cutoff_hz
-
-    @property
     def arm_scale(self) -> float:
         """The arming ramp on the torque in the last tick, in [0, 1] (0 while disarmed or faulted)."""
         return self.supervisor.ramp

@@ -6,6 +6,7 @@ from typing import Protocol
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.plant import Plant
+from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.status import LoopStatus, PathStatus
@@ -28,12 +29,10 @@ class ReportedLoop(Protocol):
     stop_latched: bool
     device_link: dict | None
     arm_refusal: str
+    velocity: JointVelocity
 
     @property
     def armed(self) -> bool: ...
-
-    @property
-    def velocity_cutoff_hz(self) -> float: ...
 
 
 def loop_status(loop: ReportedLoop) -> LoopStatus:
@@ -74,7 +73,7 @@ def loop_settings(loop: ReportedLoop) -> dict:
         "assistance": ctrl.assistance,
         "exact_frame": ctrl.exact_frame,
         "safety_limits": loop.supervisor.limits.model_dump(mode="json"),
-        "velocity_cutoff_hz": loop.velocity_cutoff_hz,
+        "velocity_cutoff_hz": loop.velocity.cutoff_hz,
         "path": {"source": path.source, "l1_m": path.l1, "l2_m": path.l2, "length_m": path.length},
         "plant": loop.plant.capabilities.source,
     }
