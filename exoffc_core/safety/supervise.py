@@ -8,7 +8,7 @@ zero torque.
 
 Checks, in order (signs from ``conventions``: τ_j > 0 drives q_j up):
 
-1. non-finite q, q̇ or τ_cmd; watchdog (t − t_valid > max(3 T, 10 ms)); STOP, device stop,
+1. non-finite q, q̇ or τ_cmd; watchdog (t − t_valid > max(3 T, 10 ms by default)); STOP, device stop,
    device fault → zero torque, latched (checked armed or not);
 2. disarmed or any fault latched → zero torque;
 3. q outside [q_min, q_max] (protective stop) or |q̇| > velocity limit → zero torque, latched;
@@ -42,7 +42,8 @@ ARM_RAMP_S = 0.5
 """[s] arming ramps the torque in from zero over this time; adaptation is held until it ends."""
 WATCHDOG_PERIODS = 3
 WATCHDOG_MIN_S = 0.010
-"""The watchdog fires after no valid state frame for max(WATCHDOG_PERIODS · T, WATCHDOG_MIN_S) [s]."""
+"""The watchdog fires after no valid state frame for max(WATCHDOG_PERIODS · T, WATCHDOG_MIN_S) [s] (the floor
+is ``SafetyLimits.watchdog_min_s``, this by default)."""
 JOINTS = ("hip", "knee")
 
 
@@ -113,6 +114,11 @@ class SafetyLimits(BaseModel):
         math.radians(5.0), description="band inside each joint limit where outward torque is removed [rad]"
     )
     velocity_limit: tuple[Positive, Positive] = Field((6.0, 10.0), description="|q̇_j| ≤ this [rad/s]")
+    watchdog_min_s: float = Field(
+        WATCHDOG_MIN_S, ge=0.002, le=0.5,
+        description="the watchdog's floor [s]: no valid state frame for max(3 T, this) is a fault "
+        "(a link with more latency, or a host that is not real-time, needs more)",
+    )  # fmt: skip
     _arrays: _Arrays = PrivateAttr()
 
     def __init__(self, **data: Any) -> None:
@@ -157,8 +163,8 @@ class SafetyLimits(BaseModel):
         return SafetyLimits(**{**self.model_dump(), **change})
 
     def watchdog_timeout(self, period: float) -> float:
-        """[s] max(3 T, 10 ms) for a loop period T [s]: longer without a valid state frame is a fault."""
-        return max(WATCHDOG_PERIODS * period, WATCHDOG_MIN_S)
+        """[s] max(3 T, ``watchdog_min_s``) for a loop period T [s]: longer without a valid state frame is a fault."""
+        return max(WATCHDOG_PERIODS * period, self.watchdog_min_s)
 
     def raised_fields(self, other: SafetyLimits) -> tuple[str, ...]:
         """The fields where ``other`` is less strict than ``self`` (a larger limit, a wider range, a thinner band)."""
@@ -173,6 +179,7 @@ class SafetyLimits(BaseModel):
             "q_max": up(self.q_max, other.q_max),
             "rom_margin": other.rom_margin < self.rom_margin,
             "velocity_limit": up(self.velocity_limit, other.velocity_limit),
+            "watchdog_min_s": other.watchdog_min_s > self.watchdog_min_s,
         }
         return tuple(k for k, v in raised.items() if v)
 

@@ -9,6 +9,7 @@ measured in benchmarks/bench_link.py, not asserted here.
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -23,11 +24,24 @@ from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.metrics import cycles_from_history
 from exoffc_core.runtime.process import LoopConfig, ProcessClient, build_loop
 from exoffc_core.runtime.telemetry import column
-from exoffc_core.safety.supervise import Fault
+from exoffc_core.safety.supervise import Fault, SafetyLimits
 
 pytestmark = pytest.mark.realtime
 
 LISTENING = re.compile(r"exoffc emulator listening on udp://127\.0\.0\.1:(\d+)")
+
+
+LOOP_PRIORITY = 50
+"""SCHED_FIFO priority of the loop thread: what ``ProcessClient`` asks for, as ``exoffc serve`` runs it."""
+
+
+def _device_priority() -> None:
+    """A device has a processor of its own; the emulator shares two cores with the tests: give it real-time
+    priority (below the loop's) where the system allows (root or CAP_SYS_NICE; refused, it runs as is)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(LOOP_PRIORITY - 10))
+    except (AttributeError, OSError):
+        pass
 
 
 class EmulatorProcess:
@@ -37,6 +51,7 @@ class EmulatorProcess:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "app.main", "emulate", "--port", "0", *args],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1,
+            preexec_fn=_device_priority,
         )  # fmt: skip
         line = self.proc.stdout.readline()
         match = LISTENING.search(line)
@@ -75,9 +90,21 @@ def lockstep():
     emu.close()
 
 
+# Free-running, the device streams on its own clock and the host's watchdog runs on the wall clock. Two busy
+# cores (or two CPU-bound processes beside the tests) pause this test process's loop thread by more than the
+# 10 ms default often enough (seen: 6 trips in one 25 s run), and the device's 20 ms command timeout
+# likewise: both floors are raised here, as an integrator raises them for a link with more latency
+# (``SafetyLimits.watchdog_min_s``, ``exoffc emulate --command-timeout``). That the watchdogs fire at their
+# limits is tested on the supervisor's own clock (tests/safety/test_supervise.py) and on the device's
+# (tests/hardware/test_device_watchdog.py); the latency from a dead device to zero torque is measured in
+# benchmarks/bench_link.py.
+WATCHDOG_S = 0.1
+DEVICE_COMMAND_TIMEOUT_S = 0.5
+
+
 @pytest.fixture
 def free_running():
-    emu = EmulatorProcess()
+    emu = EmulatorProcess("--command-timeout", str(DEVICE_COMMAND_TIMEOUT_S))
     yield emu
     emu.close()
 
@@ -116,13 +143,55 @@ def test_the_closed_loop_through_the_link_converges_as_in_simulation(lockstep):
         sim.close()
 
 
+STALL_RETRIES = 5
+"""A host stall longer than the watchdog trips it, and the torque the device holds meanwhile can carry the knee
+past its range: the supervisor latching these is the correct response, so an arm is retried, and nothing else
+may undo it."""
+STALL_FAULTS = ("WATCHDOG", "ROM_PAST", "VELOCITY")
+
+
+def stall_fault(loop) -> bool:
+    """True when what the loop latched is what a host stall causes (printed, for ``scripts/under_load``)."""
+    fault = str(loop.fault)
+    print("[stall]", next((name for name in STALL_FAULTS if name in fault), fault))
+    return any(name in fault for name in STALL_FAULTS)
+
+
+def arm_until_running(loop, sender: str = "operator") -> None:
+    """Arm (resetting a latched fault first) until the loop is armed with torque flowing after the arming
+    ramp; only what a host stall causes (``STALL_FAULTS``) may undo an attempt. After a protective stop the
+    emulated patient's own effort moves the leg back inside the range, where Arm is taken again."""
+    for attempt in range(STALL_RETRIES):
+        if attempt:
+            assert stall_fault(loop), loop.fault
+        if loop.fault is not None:
+            assert loop.submit(C.ResetFault(sender=sender)).result(2.0).accepted
+        if not wait_for(lambda: loop.arm_block() == "", 5.0):
+            assert loop.fault is not None, f"Arm stays refused: {loop.arm_block()}"
+            continue  # a stall latched again meanwhile
+        result = loop.submit(C.Arm(sender=sender)).result(2.0)
+        if result.accepted:
+            time.sleep(0.7)  # through the arming ramp
+            if loop.armed and np.any(loop.latest().tau != 0.0):
+                return
+        else:
+            assert loop.fault is not None, result.reason
+    raise AssertionError(f"not armed after {STALL_RETRIES} attempts: {loop.fault}")
+
+
 def armed_running(address: str):
-    loop = build_loop(LoopConfig(hardware=address, history_seconds=5.0))
+    limits = SafetyLimits(watchdog_min_s=WATCHDOG_S)
+    loop = build_loop(LoopConfig(hardware=address, history_seconds=5.0, safety=limits, realtime_priority=LOOP_PRIORITY))
     loop.start()
-    assert loop.submit(C.Arm()).result(2.0).accepted
-    time.sleep(0.7)  # through the arming ramp
-    assert loop.armed and np.any(loop.latest().tau != 0.0), loop.fault
+    arm_until_running(loop)
     return loop
+
+
+def rows_since(loop, tick: int) -> np.ndarray:
+    """Telemetry rows of the ticks after ``tick`` (by tick, not by time: on hardware ``t`` is the device's
+    clock, which stops with the device, and a busy machine skips ticks)."""
+    rows = loop.history()
+    return rows[column(rows, "tick") > tick]
 
 
 def wait_for(condition, timeout: float = 3.0) -> bool:
@@ -134,68 +203,94 @@ def wait_for(condition, timeout: float = 3.0) -> bool:
     return condition()
 
 
+def frames(n: dict) -> int:
+    return n.get("accepted", 0)
+
+
+# (fault command, what the link or the supervisor must show given (link status, counter increments), does the
+# supervisor latch?). Counts are in proportion to the frames the host took in: a busy machine reads fewer.
+FAULTS = [
+    # Frames lost: about 0.4 per frame taken in is expected at 30 %.
+    ("drop_pct=30", lambda s, n: frames(n) > 100 and n.get("seq_gap", 0) > 0.2 * frames(n), None),
+    ("duplicate_pct=30", lambda s, n: frames(n) > 100 and n.get("duplicate", 0) > 0.1 * frames(n), None),
+    ("reorder_pct=30", lambda s, n: frames(n) > 100 and n.get("out_of_order", 0) > 0.02 * frames(n), None),
+    ("corrupt_pct=30", lambda s, n: frames(n) > 100 and n.get("crc", 0) + n.get("magic", 0) > 0.1 * frames(n), None),
+    ("delay_s=0.004", lambda s, n: (s["quality"]["latency_p99_ms"] or 0) > 4.0, None),
+    ("freeze=true", lambda s, n: n.get("duplicate", 0) > 5, "WATCHDOG"),
+    ("silent=true", lambda s, n: s["stale"], "WATCHDOG"),
+    ("nan=true", lambda s, n: "ENCODER" in s["fault_bits"], "NONFINITE_STATE"),
+]
+
+
+def link_counters(loop) -> dict:
+    """The link's counters now (``status().link`` refreshes every 200 ticks; a copy may meet a new key)."""
+    for _ in range(10):
+        try:
+            return dict(loop.plant.counters)
+        except RuntimeError:  # dictionary changed size during iteration
+            continue
+    return dict(loop.plant.counters)
+
+
+def rows_from_latch(loop, tick: int, fault: str) -> np.ndarray:
+    """Telemetry rows from the first tick after ``tick`` with ``fault`` latched, on."""
+    rows = rows_since(loop, tick)
+    bit = Fault[fault].value
+    latched = (column(rows, "latched").astype(np.int64) & bit) != 0
+    assert latched.any(), (fault, "never latched")
+    return rows[int(np.argmax(latched)) :]
+
+
+def inject(emulator, loop, command: str):
+    """Inject ``command`` for 0.6 s; (status, counter increments, the tick before it started)."""
+    before, t0 = link_counters(loop), int(loop.latest().tick)
+    emulator.say(command)
+    time.sleep(0.6)
+    after, st = link_counters(loop), loop.status()
+    return st, {k: v - before.get(k, 0) for k, v in after.items()}, t0
+
+
 def test_killing_the_emulator_zeroes_the_torque_and_shows_the_watchdog_fault(free_running):
     loop = armed_running(free_running.address)
     try:
+        t0 = int(loop.latest().tick)
         free_running.kill()
         assert wait_for(lambda: not loop.armed), "the loop saw the device go"
         time.sleep(0.1)
         st = loop.status()
         assert "WATCHDOG" in st.safety.latched and "WATCHDOG" in st.fault and st.link["stale"]
         assert st.fault_log[-1]["cause"] == "WATCHDOG"
-        assert np.all(column(loop.history(0.05), "tau") == 0.0) and loop.running and not loop.dead
+        assert np.all(column(rows_from_latch(loop, t0, "WATCHDOG"), "tau") == 0.0)
+        assert loop.running and not loop.dead
         assert not loop.plant.enable
     finally:
         loop.close()
-
-
-# (fault command, what the link or the supervisor must show, does the supervisor latch?)
-FAULTS = [
-    # 20 %, not 30 %: with 30 % independent drops, 9 frames lost in a row (a correct 10 ms watchdog trip) come
-    # in about 1 run in 120 of 0.6 s at 1 kHz, and a 3 ms host stall inside the run needs only 6 (about 1 in 3
-    # where one lands); at 20 % these are 1 in 4000 and 1 in 30. Seen in CI: WATCHDOG at 10.6 ms during 30 %.
-    ("drop_pct=20", lambda s: s["counters"].get("seq_gap", 0) > 50, None),
-    ("duplicate_pct=30", lambda s: s["counters"].get("duplicate", 0) > 50, None),
-    ("reorder_pct=30", lambda s: s["counters"].get("out_of_order", 0) > 20, None),
-    ("corrupt_pct=30", lambda s: s["counters"].get("crc", 0) + s["counters"].get("magic", 0) > 50, None),
-    ("delay_s=0.004", lambda s: (s["quality"]["latency_p99_ms"] or 0) > 4.0, None),
-    ("freeze=true", lambda s: s["counters"].get("duplicate", 0) > 5, "WATCHDOG"),
-    ("silent=true", lambda s: s["stale"], "WATCHDOG"),
-    ("nan=true", lambda s: "ENCODER" in s["fault_bits"], "NONFINITE_STATE"),
-]
 
 
 def test_each_injected_fault_is_detected_counted_shown_and_survived(free_running):
     loop = armed_running(free_running.address)
     try:
         for command, seen, latches in FAULTS:
-            before = dict(loop.plant.counters)
-            free_running.say(command)
-            time.sleep(0.6)
-            st = loop.status()
-            link = st.link
-            diff = {k: v - before.get(k, 0) for k, v in link["counters"].items()}
-            assert seen({**link, "counters": diff}), (command, diff, link["quality"])
+            for _ in range(STALL_RETRIES):
+                st, diff, t0 = inject(free_running, loop, command)
+                print(command, diff)
+                assert seen(st.link, diff), (command, diff, st.link["quality"])
+                if latches is not None or loop.armed:
+                    break
+                # A degraded link that survives alone may still trip with a host stall.
+                assert stall_fault(loop), (command, loop.fault)
+                free_running.say("clear")
+                arm_until_running(loop)
             if latches is None:
                 assert loop.armed, (command, loop.fault)
             else:
                 assert latches in st.safety.latched, (command, st.safety)
-                assert np.all(column(loop.history(0.2), "tau") == 0.0)
+                assert np.all(column(rows_from_latch(loop, t0, latches), "tau") == 0.0), command
             assert loop.running and not loop.dead
             free_running.say("clear")
             time.sleep(0.1)
-            for attempt in range(3):
-                if loop.armed:
-                    break
-                if attempt:
-                    # Only a host stall longer than the 10 ms watchdog (seen up to 54 ms on this shared
-                    # 2-core machine) may undo a re-arm: the supervisor latching it is the correct response.
-                    assert loop.fault is not None and "WATCHDOG" in str(loop.fault), (command, loop.fault)
-                assert loop.submit(C.ResetFault(sender="operator")).result(2.0).accepted
-                time.sleep(0.05)
-                assert wait_for(lambda: loop.arm_block() == "", 2.0), loop.arm_block()
-                assert loop.submit(C.Arm(sender="operator")).result(2.0).accepted, command
-                time.sleep(0.6)
+            if not loop.armed:
+                arm_until_running(loop)
             assert loop.armed and np.any(loop.latest().tau != 0.0), (command, loop.fault)
     finally:
         loop.close()
@@ -204,22 +299,21 @@ def test_each_injected_fault_is_detected_counted_shown_and_survived(free_running
 def test_stop_from_a_second_client_holds_on_the_device_until_reset(free_running):
     loop = armed_running(free_running.address)
     try:
+        t0 = int(loop.latest().tick)
         assert loop.submit(C.Stop(sender="viewer-2")).result(2.0).accepted
         time.sleep(0.1)
         st = loop.status()
         assert st.stop_latched and int(loop.latest().latched) & Fault.STOP
         # (status() refreshes the link's part every 200 ticks: wait for the device's next report.)
         assert wait_for(lambda: "STOP_LATCHED" in loop.status().link["status_bits"]), "the device latched the stop too"
-        assert np.all(column(loop.history(0.05), "tau") == 0.0)
         assert not loop.submit(C.Arm(sender="clinician")).result(2.0).accepted
         time.sleep(0.3)
-        assert np.all(column(loop.history(0.3), "tau") == 0.0), "nothing restarts by itself"
+        assert np.all(column(rows_from_latch(loop, t0, "STOP"), "tau") == 0.0), "nothing restarts by itself"
         assert loop.submit(C.ResetFault(sender="operator")).result(2.0).accepted
         assert wait_for(lambda: "STOP_LATCHED" not in loop.status().link["status_bits"])
         assert np.all(loop.latest().tau == 0.0), "reset does not re-arm"
-        assert loop.submit(C.Arm(sender="operator")).result(2.0).accepted
-        time.sleep(0.7)
-        assert np.any(loop.latest().tau != 0.0) and "ENABLED" in loop.status().link["status_bits"]
+        arm_until_running(loop)
+        assert "ENABLED" in loop.status().link["status_bits"]
     finally:
         loop.close()
 

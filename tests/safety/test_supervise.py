@@ -102,6 +102,14 @@ def test_watchdog_fires_just_past_max_of_3_periods_and_10_ms(period, timeout):
     assert fresh_again.latched == Fault.WATCHDOG and not fresh_again.tau.any()
 
 
+def test_a_raised_watchdog_floor_fires_just_past_it():
+    limits = LIM.replace(watchdog_min_s=0.2)
+    assert limits.watchdog_timeout(0.001) == 0.2 and limits.watchdog_timeout(0.1) == pytest.approx(0.3)
+    assert tick(running(), t=1.2, t_valid=1.0, limits=limits).faults == Fault.NONE
+    past = tick(running(), t=np.nextafter(1.2, np.inf) + 1e-12, t_valid=1.0, limits=limits)
+    assert past.faults == Fault.WATCHDOG and not past.tau.any()
+
+
 @pytest.mark.parametrize(("t", "t_valid"), [(np.nan, 1.0), (1.0, np.nan), (np.inf, np.inf), (1.0, -np.inf)])
 def test_watchdog_fails_closed_on_a_non_finite_time(t, t_valid):
     v = tick(running(), t=t, t_valid=t_valid)
@@ -261,6 +269,7 @@ RAISED = {
     "q_max": (math.radians(260.0), math.radians(120.0)),
     "rom_margin": math.radians(3.0),
     "velocity_limit": (6.0, 11.0),
+    "watchdog_min_s": 0.05,
 }
 LOWERED = {
     "torque_limit": (80.0, 100.0),
@@ -269,6 +278,7 @@ LOWERED = {
     "q_max": (math.radians(260.0), math.radians(100.0)),
     "rom_margin": math.radians(8.0),
     "velocity_limit": (5.0, 10.0),
+    "watchdog_min_s": 0.005,
 }
 
 
@@ -340,6 +350,8 @@ def test_adaptation_is_held(case):
         ({"rom_margin": 1.0}, "rom_margin"),
         ({"q_min": (1.7, -0.1)}, "q_min"),
         ({"torque_limits": (1.0, 1.0)}, "torque_limits"),
+        ({"watchdog_min_s": 0.001}, "watchdog_min_s"),
+        ({"watchdog_min_s": 1.0}, "watchdog_min_s"),
     ],
 )
 def test_bad_limits_raise_naming_the_field(change, field):
