@@ -59,7 +59,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def serve(args: argparse.Namespace) -> int:
-    from app.panels.hardware_panel import parse_address
+    from app.logic.source_switch import parse_address
     from app.server import Dashboard
     from exoffc_core.runtime.process import ProcessClient
 

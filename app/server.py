@@ -21,9 +21,10 @@ import viser
 from app.logic.loop_processes import LoopProcesses
 from app.logic.preset_session import PresetSession
 from app.logic.session import LoopClient, Session
+from app.logic.source_switch import SourceSwitch
 from app.logic.study_replay import StudyReplay
 from app.panels.client_panel import ClientPanel
-from app.panels.hardware_panel import HardwarePanel, SourceSwitch
+from app.panels.hardware_panel import HardwarePanel
 from app.panels.preset_panel import PresetPanel
 from app.panels.study_panel import StudyPanel
 from app.views.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series

@@ -15,8 +15,8 @@ import viser
 
 from app.logic.session import Outcome, Session
 from app.logic.settings import BY_KEY, SETTINGS
-from app.panels.hardware_panel import arm_note, fault_banner_html, fault_is_latched
 from app.views.geometry import ARROW_LEGEND
+from app.views.status_text import arm_note, fault_banner_html, fault_is_latched
 from exoffc_core.runtime.status import LoopStatus
 
 log = logging.getLogger(__name__)

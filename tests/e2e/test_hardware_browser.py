@@ -38,7 +38,7 @@ from test_dashboard_browser import (
     wait_until,
 )
 
-from app.panels.hardware_panel import ADDRESS_LABEL
+from app.logic.source_switch import ADDRESS_LABEL
 from app.server import Dashboard
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.process import LoopConfig, ProcessClient
