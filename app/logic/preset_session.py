@@ -9,7 +9,6 @@ No viser here.
 from __future__ import annotations
 
 import dataclasses
-import datetime as dt
 import logging
 import threading
 from collections.abc import Callable
@@ -88,9 +87,8 @@ class PresetSession:
             try:
                 live = self.live()
                 live = live.model_copy(update={"learned": self._learned(live)})
-                if as_new:
-                    live = live.model_copy(update={"created": dt.datetime.now(dt.UTC).replace(microsecond=0)})
-                written = self.store.save(target, live, who=f"client-{client_id}", must_exist=False if as_new else None)
+                written = self.store.save(target, live, who=f"client-{client_id}", must_exist=False if as_new else None,
+                                          created_now=as_new)  # fmt: skip
             except (PresetError, ExoffcError, ValueError) as exc:
                 return Outcome(False, str(exc))
             self.name, self.saved = target, written

@@ -108,10 +108,13 @@ class PresetStore:
             raise PresetError(f"the history of {name!r} cannot be read: {exc}") from None
 
     # -- writing -------------------------------------------------------------------------------
-    def save(self, name: str, preset: Preset, who: str = "local", must_exist: bool | None = None) -> Preset:
+    def save(self, name: str, preset: Preset, who: str = "local", must_exist: bool | None = None,
+             created_now: bool = False) -> Preset:  # fmt: skip
         """Write ``preset`` as ``name`` (its ``modified`` time set now) and log what changed; returns what was written.
 
         ``must_exist``: True to refuse creating, False to refuse overwriting (save as), None for either.
+        ``created_now``: a new file's ``created`` is the write time, equal to ``modified`` (a preset saved as a
+        new one), not the preset's own (a copy keeps it).
         """
         path = self.path_of(name)
         previous, history = self.path_of(name, ".previous.json"), self.path_of(name, ".history.jsonl")
@@ -122,7 +125,8 @@ class PresetStore:
                 raise PresetError(f"no preset {name!r} to save over (use save as)")
             if must_exist is False and old is not None:
                 raise PresetError(f"preset {name!r} exists already: pick another name")
-            created = old.created if old is not None else preset.created
+            # A new file keeps the preset's creation time, or takes the write time (one clock reading for both).
+            created = old.created if old is not None else (now if created_now else preset.created)
             new = preset.model_copy(update={"modified": now, "created": created})
             text = dump_preset(new)
             parse_preset(text, f"preset {name!r}")  # what is written must read back

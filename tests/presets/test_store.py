@@ -230,6 +230,27 @@ def test_save_then_load_round_trip(store):
     assert parse_preset(store.path_of("rt").read_bytes()) == written
 
 
+def test_a_preset_saved_as_a_new_one_is_created_when_it_is_written(store, monkeypatch):
+    """created_now: created is the write time, the same clock reading as modified (on a clock whose every
+    reading is a second later than the one before, two readings would differ)."""
+    real = dt.datetime
+    seconds = iter(range(10**6))
+
+    class Clock(dt.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return real(2026, 1, 2, 3, 4, 5, tzinfo=dt.UTC) + dt.timedelta(seconds=next(seconds))
+
+    old = preset(created=real(2020, 1, 1, tzinfo=dt.UTC))
+    monkeypatch.setattr(dt, "datetime", Clock)
+    written = store.save("fresh", old, must_exist=False, created_now=True)
+    copy = store.save("copy", old, must_exist=False)
+    monkeypatch.undo()
+    assert written.created == written.modified and written.created > old.created
+    assert store.load("fresh").created == store.load("fresh").modified
+    assert copy.created == old.created, "a copy keeps its own"
+
+
 def test_save_keeps_created_of_the_existing_file(store):
     """Saving over a preset keeps the file's created time, whatever the new object carries."""
     first = store.save("k", preset())
