@@ -118,7 +118,8 @@ def press(page: Page, name: str) -> None:
     button = page.get_by_role("button", name=name, exact=True)
     expect(button).to_be_enabled(timeout=30_000)
     for event in ("pointerdown", "mousedown", "pointerup", "mouseup", "click"):
-        button.dispatch_event(event)
+        # Each event finds the button again; a page just opened beside another took over 30 s (CI).
+        button.dispatch_event(event, timeout=90_000)
 
 
 def gui_label(page: Page, label: str):
