@@ -42,6 +42,10 @@ class SceneView:
         self.half_width: float | None = None
         sc = server.scene
         sc.set_up_direction("+z")
+        # No shadows: in this side view they add little, and a computer without a graphics card (a clinic's
+        # PC, a headless test browser) renders in software, where the shadow pass cost over half of each
+        # frame (5.4 → 12 frames/s in headless Chromium, measured with this scene).
+        sc.configure_default_lights(True, cast_shadow=False)
         sc.add_grid("/grid", width=2.0, height=2.0, plane="xz", position=(0.2, 0.05, -0.6), cell_size=0.1)
         self.path_lines = sc.add_line_segments(
             "/path", polyline_segments(self.drawing.points, closed=True), (20, 150, 60), thickness=0.004

@@ -35,11 +35,7 @@ from exoffc_core.runtime.pending import PendingCommand
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.runtime.supervised_law import supervised_torque
-from exoffc_core.runtime.telemetry import (
-    ROW_WIDTH,
-    Telemetry,
-    TelemetryRing,
-)
+from exoffc_core.runtime.telemetry import ROW_WIDTH, Telemetry, TelemetryRing
 from exoffc_core.runtime.tick_row import ArcLengthUnwrap, faulted_row, pack_row, tick_flags
 from exoffc_core.runtime.timing import LoopTiming
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
@@ -109,8 +105,7 @@ class ControlLoop:
         self.cycles = CycleTracker(controller.path.length)
         self.recorder = recorder
         self.timing = LoopTiming()
-        self.tick_count = 0
-        self.paused = False
+        self.tick_count, self.paused = 0, False
         self.fault: str | None = None
         """Why the loop holds zero torque (latched until ResetFault), or None."""
         self.stop_latched = False
@@ -293,11 +288,9 @@ class ControlLoop:
             self._refresh_device_view()
 
     def _refresh_device_view(self) -> None:
-        """The device part of ``status``, computed here on the loop's thread: the link's meters and
-        socket belong to this thread, and ``status`` is asked from others."""
+        """The device part of ``status``, on the loop's thread (the link's socket belongs to it)."""
         self._view_key = (self.armed, self.fault)
-        self.device_link = self.plant.link_status()
-        self.arm_refusal = "" if self.armed else self.arm_block()
+        self.device_link, self.arm_refusal = self.plant.link_status(), "" if self.armed else self.arm_block()
 
     def _publish(self, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: ControlOutput | None,
                  v: Verdict, wall0: float, faulted: bool) -> None:  # fmt: skip
@@ -351,11 +344,6 @@ class ControlLoop:
     def arm_block(self) -> str:
         """Why ``Arm`` would be refused now ("" when it would be taken): ``loop_commands.arm_block``."""
         return arm_block(self)
-
-    def stale(self) -> bool:
-        """No valid state within the watchdog time, on the supervisor's clock."""
-        now = self.safety_time()
-        return not (now - self.freshness.last_valid(now) <= self.supervisor.limits.watchdog_timeout(self.period))
 
     def log_event(self, kind: str, sender: str, detail: dict | str) -> None:
         """Add an event to the recording's log (if one runs), at loop time."""

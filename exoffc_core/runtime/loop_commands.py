@@ -25,6 +25,7 @@ from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
 from exoffc_core.runtime.recording import Recorder
+from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.safety.supervisor import LoopSupervisor
 from exoffc_core.sim.patient import PatientModel, SimulatedPatient
@@ -39,6 +40,8 @@ class ControlLoop(Protocol):
     plant: Plant
     controller: AdaptiveFFC
     supervisor: LoopSupervisor
+    freshness: StateFreshness
+    period: float
     velocity: JointVelocity
     cycles: CycleTracker
     recorder: Recorder | None
@@ -55,7 +58,6 @@ class ControlLoop(Protocol):
 
     def safety_time(self) -> float: ...
 
-    def stale(self) -> bool: ...
 
     def restart_phase_unwrap(self) -> None: ...
 
@@ -211,7 +213,8 @@ def arm_block(loop: ControlLoop) -> str:
     if not plant.capabilities.device:
         return ""
     state = plant.read()  # takes in what has arrived: the freshest state there is
-    if loop.stale():
+    now = loop.safety_time()
+    if loop.freshness.stale(now, loop.supervisor.limits.watchdog_timeout(loop.period)):
         return "cannot arm: no valid state from the device within the watchdog time (is it on, is the link up?)"
     if state.device_stop:
         return "cannot arm: the device's stop is active (release it, then Reset fault)"

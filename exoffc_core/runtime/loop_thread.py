@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import logging
-import os
 import threading
 from collections.abc import Callable
 
+from exoffc_core.realtime import request_fifo
 from exoffc_core.runtime.clock import Clock
 from exoffc_core.runtime.timing import LoopTiming
 
@@ -60,11 +60,10 @@ class LoopThread:
 
     def _run(self) -> None:
         if self._priority is not None:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self._priority))
-                self._timing.realtime = True
-            except (AttributeError, PermissionError, OSError) as exc:
-                log.info("real-time priority refused (%s); the loop runs at normal priority", exc)
+            refused = request_fifo(self._priority)
+            self._timing.realtime = not refused
+            if refused:
+                log.info("real-time priority refused (%s); the loop runs at normal priority", refused)
         clock = self._clock
         deadline = clock.now()
         try:

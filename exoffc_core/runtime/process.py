@@ -32,6 +32,7 @@ from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.plant import Plant
+from exoffc_core.realtime import LOOP_PRIORITY
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import ControlLoop
 from exoffc_core.runtime.metrics import CycleMetrics, cycles_from_history
@@ -59,7 +60,7 @@ class LoopConfig:
     orphan_grace: float = 5.0
     """[s] the loop process stays up at zero torque after its client is gone."""
     realtime_priority: int | None = None
-    """SCHED_FIFO priority for the loop thread (None: normal). ``ProcessClient`` asks for 50."""
+    """SCHED_FIFO priority for the loop thread (None: normal). ``ProcessClient`` asks for ``realtime.LOOP_PRIORITY``."""
     ramp_seconds: float = 1.0
     """[s] gains and assistance levels reach newly set values over at least this (0: at the next tick)."""
     safety: SafetyLimits | None = None
@@ -286,7 +287,7 @@ class ProcessClient:
 
     def __init__(self, config: LoopConfig, start_timeout: float = 60.0) -> None:
         if config.realtime_priority is None:
-            config = dataclasses.replace(config, realtime_priority=50)
+            config = dataclasses.replace(config, realtime_priority=LOOP_PRIORITY)
         self.config = config
         self.path_length = config.build_path().length
         """L [m] of the loop's reference path (for per-cycle metrics from the telemetry)."""

@@ -37,3 +37,7 @@ class StateFreshness:
         if last != self._seen:  # a lockstep reply arrived since the last tick: fresh now
             self._seen, self._fresh_at = last, now
         return self._fresh_at
+
+    def stale(self, now: float, timeout: float) -> bool:
+        """No valid state within ``timeout`` [s] of ``now`` on the supervisor's clock (none yet: stale)."""
+        return not (now - self.last_valid(now) <= timeout)

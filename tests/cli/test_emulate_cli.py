@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import signal
 import subprocess
@@ -142,10 +143,33 @@ def test_die_on_stdin_stops_the_emulator() -> None:
 
 
 def test_bad_options_are_refused() -> None:
-    for args in (["--signs", "2,1"], ["--joint-order", "hip,hip"], ["--offsets-deg", "1"], ["--drop-pct", "101"]):
+    for args in (["--signs", "2,1"], ["--joint-order", "hip,hip"], ["--offsets-deg", "1"], ["--drop-pct", "101"],
+                 ["--realtime-priority", "0"], ["--realtime-priority", "100"]):  # fmt: skip
         r = subprocess.run([sys.executable, "-m", "app.main", "emulate", *args], capture_output=True, text=True,
                            check=False, timeout=60, stdin=subprocess.DEVNULL)  # fmt: skip
         assert r.returncode == 2 and "error" in r.stderr, (args, r.stderr)
+
+
+def test_realtime_priority_reaches_every_thread_of_the_device_or_is_refused_aloud() -> None:
+    """``--realtime-priority``: every thread of the emulator (the device's, the command reader's, those its
+    libraries started at import) runs at it; where the system refuses it (no root, no CAP_SYS_NICE) the
+    emulator says so and serves anyway."""
+    proc, port = start("--realtime-priority", "30")
+    try:
+        link = HardwareLink("127.0.0.1", port)
+        drive(link, 5)  # the device answers
+        threads = [int(t) for t in os.listdir(f"/proc/{proc.pid}/task")]
+        policies = {t: os.sched_getscheduler(t) for t in threads}
+        assert len(threads) >= 3, "the main thread, the device's and the command reader's"
+        if all(p == os.SCHED_FIFO for p in policies.values()):
+            assert {os.sched_getparam(t).sched_priority for t in threads} == {30}
+        else:
+            say(proc, "die")
+            proc.wait(timeout=10)
+            assert "real-time priority refused" in proc.stderr.read(), policies
+        link.close()
+    finally:
+        stop(proc)
 
 
 def test_fault_command_parses_one_line() -> None:

@@ -41,6 +41,7 @@ from test_dashboard_browser import (
 from app.logic.source_switch import ADDRESS_LABEL
 from app.server import Dashboard
 from exoffc_core.presets.store import PresetStore
+from exoffc_core.realtime import LOOP_PRIORITY
 from exoffc_core.runtime.process import LoopConfig, ProcessClient
 from exoffc_core.runtime.telemetry import column
 
@@ -71,26 +72,17 @@ def read_line(proc: subprocess.Popen, pattern: re.Pattern, timeout: float = 30.0
     raise AssertionError(f"no line matching {pattern.pattern!r} (exit {proc.poll()}); got {seen!r}")
 
 
-def _device_priority() -> None:
-    """A device has a processor of its own; the emulator shares two cores with Chromium: give it real-time
-    priority (below the loop's 50) where the system allows, so the host's watchdog sees the link, not the load."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))
-    except (AttributeError, OSError):
-        pass
-
-
 # Lockstep: Chromium's software rendering, the dashboard, the loop and the emulator share two
 # cores here, and a free-running device's 10 ms host watchdog trips on the scheduler's pauses. A
 # lockstep device moves only with commands, so the watchdog counts ticks; free-running is what
-# tests/runtime/test_loop_hardware.py drives, fault by fault, without a browser.
-EMULATOR_ARGS = ("--lockstep", "--command-timeout", "1.0")
+# tests/runtime/test_loop_hardware.py drives, fault by fault, without a browser. The emulator runs at
+# real-time priority (below the loop's): a device has a processor of its own, this one shares two cores.
+EMULATOR_ARGS = ("--lockstep", "--command-timeout", "1.0", "--realtime-priority", str(LOOP_PRIORITY - 10))
 
 
 def start_emulator(port: int) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-m", "app.main", "emulate", "--port", str(port), *EMULATOR_ARGS],
-                            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
-                            preexec_fn=_device_priority)  # fmt: skip
+                            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)  # fmt: skip
     m = read_line(proc, LISTENING)
     assert int(m.group(2)) == port
     return proc

@@ -9,7 +9,6 @@ measured in benchmarks/bench_link.py, not asserted here.
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -19,6 +18,7 @@ import numpy as np
 import pytest
 
 from exoffc_core.errors import ExoffcError
+from exoffc_core.realtime import LOOP_PRIORITY
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.metrics import cycles_from_history
@@ -31,17 +31,9 @@ pytestmark = pytest.mark.realtime
 LISTENING = re.compile(r"exoffc emulator listening on udp://127\.0\.0\.1:(\d+)")
 
 
-LOOP_PRIORITY = 50
-"""SCHED_FIFO priority of the loop thread: what ``ProcessClient`` asks for, as ``exoffc serve`` runs it."""
-
-
-def _device_priority() -> None:
-    """A device has a processor of its own; the emulator shares two cores with the tests: give it real-time
-    priority (below the loop's) where the system allows (root or CAP_SYS_NICE; refused, it runs as is)."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(LOOP_PRIORITY - 10))
-    except (AttributeError, OSError):
-        pass
+DEVICE_PRIORITY = str(LOOP_PRIORITY - 10)
+"""The emulator's SCHED_FIFO priority: a device has a processor of its own, and this one shares two cores
+with the tests; below the host loop's, so the loop is not held up by it."""
 
 
 class EmulatorProcess:
@@ -49,9 +41,8 @@ class EmulatorProcess:
 
     def __init__(self, *args: str) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.main", "emulate", "--port", "0", *args],
+            [sys.executable, "-m", "app.main", "emulate", "--port", "0", "--realtime-priority", DEVICE_PRIORITY, *args],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1,
-            preexec_fn=_device_priority,
         )  # fmt: skip
         line = self.proc.stdout.readline()
         match = LISTENING.search(line)

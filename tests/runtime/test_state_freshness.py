@@ -43,3 +43,14 @@ def test_a_lockstep_device_is_fresh_at_the_tick_its_reply_came_and_ages_in_ticks
     clock.t += 60.0  # a minute's stall of the host: the clock moves, loop time does not
     assert f.safety_time(0.006) == 0.006
     assert f.last_valid(0.006) == 0.005, "no reply since: the state is one tick old, not a minute"
+
+
+def test_stale_once_the_last_valid_state_is_older_than_the_timeout_and_before_any():
+    clock = FakeClock(10.0)
+    p = plant(ticks_are_time=False, device=True, last_valid_time=None)
+    f = StateFreshness(p, clock)
+    assert f.stale(10.0, 0.01), "no state yet: stale"
+    p.last_valid_time = 9.99
+    assert not f.stale(10.0, 0.01), "exactly the timeout old: still fresh"
+    assert f.stale(10.0 + 1e-6, 0.01)
+    assert not StateFreshness(plant(ticks_are_time=True, device=False), clock).stale(5.0, 0.0), "a simulation"

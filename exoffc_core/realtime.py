@@ -1,0 +1,30 @@
+"""Real-time scheduling: ask the kernel for SCHED_FIFO for the calling thread (Linux).
+
+A control loop (and, in tests, the device emulator that stands for a device's own processor) asks
+for it so that other work on the machine does not delay its ticks. It needs the right to (root or
+CAP_SYS_NICE); refused, the thread runs on at normal priority.
+"""
+
+from __future__ import annotations
+
+import os
+
+LOOP_PRIORITY = 50
+"""SCHED_FIFO priority of the control loop's thread when it asks for one (``ProcessClient``, ``exoffc serve``)."""
+
+
+def request_fifo(priority: int, whole_process: bool = False) -> str:
+    """Ask for SCHED_FIFO at ``priority`` (1–99) for the calling thread, or for every thread of this process
+    (threads started later inherit it from the one that starts them); "" if granted, else why not."""
+    if not 1 <= priority <= 99:
+        raise ValueError(f"a SCHED_FIFO priority is 1–99, got {priority!r}")
+    try:
+        threads = [int(t) for t in os.listdir("/proc/self/task")] if whole_process else [0]
+        for tid in threads:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        return str(exc) or type(exc).__name__
+    return ""
+
+
+__all__ = ["LOOP_PRIORITY", "request_fifo"]
