@@ -36,7 +36,7 @@ RUN python -m venv /opt/venv \
 
 EXPOSE 8080
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \
-    CMD ["python", "-m", "app.healthcheck", "--port", "8080"]
+    CMD ["python", "-m", "exoffc_app.healthcheck", "--port", "8080"]
 
 # Binding 0.0.0.0 is what makes the port reachable through `docker run -p`; serve refuses it
 # without --allow-remote, and with it prints a warning on stderr that the dashboard has no login.

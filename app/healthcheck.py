@@ -1,4 +1,4 @@
-"""Health check of a running ``exoffc serve``: ``python -m app.healthcheck --port 8080``.
+"""Health check of a running ``exoffc serve``: ``python -m exoffc_app.healthcheck --port 8080``.
 
 Exit 0 when ``GET http://HOST:PORT/`` answers 200 within the timeout (3 s), else exit 1 with a
 one-line reason on stderr. Standard library only (the container image has no curl), and no
@@ -51,7 +51,7 @@ def check(host: str = DEFAULT_HOST, port: int = 8080, timeout: float = DEFAULT_T
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m app.healthcheck", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m exoffc_app.healthcheck", description=__doc__.splitlines()[0])
     p.add_argument("--host", default=DEFAULT_HOST, help=f"server address (default {DEFAULT_HOST})")
     p.add_argument("--port", type=int, default=8080, help="server port (default 8080)")
     p.add_argument(

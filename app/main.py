@@ -59,8 +59,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def serve(args: argparse.Namespace) -> int:
-    from app.logic.source_switch import parse_address
-    from app.server import Dashboard
+    from exoffc_app.logic.source_switch import parse_address
+    from exoffc_app.server import Dashboard
     from exoffc_core.runtime.process import ProcessClient
 
     if not is_loopback(args.host):

@@ -18,17 +18,17 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from app.logic.loop_processes import LoopProcesses
-from app.logic.preset_session import PresetSession
-from app.logic.session import LoopClient, Session
-from app.logic.source_switch import SourceSwitch
-from app.logic.study_replay import StudyReplay
-from app.panels.client_panel import ClientPanel
-from app.panels.hardware_panel import HardwarePanel
-from app.panels.preset_panel import PresetPanel
-from app.panels.study_panel import StudyPanel
-from app.views.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
-from app.views.scene import SceneView
+from exoffc_app.logic.loop_processes import LoopProcesses
+from exoffc_app.logic.preset_session import PresetSession
+from exoffc_app.logic.session import LoopClient, Session
+from exoffc_app.logic.source_switch import SourceSwitch
+from exoffc_app.logic.study_replay import StudyReplay
+from exoffc_app.panels.client_panel import ClientPanel
+from exoffc_app.panels.hardware_panel import HardwarePanel
+from exoffc_app.panels.preset_panel import PresetPanel
+from exoffc_app.panels.study_panel import StudyPanel
+from exoffc_app.views.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
+from exoffc_app.views.scene import SceneView
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice, build_path

@@ -64,7 +64,7 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]  # fmt: skip
 
-# The camera the dashboard asks for (app.server CAMERA_*): at (0.15, -2.6, -0.45) looking along +y,
+# The camera the dashboard asks for (exoffc_app.server CAMERA_*): at (0.15, -2.6, -0.45) looking along +y,
 # up +z. In viser's OpenCV convention (+z forward, −y up) that is R = [[1,0,0],[0,0,1],[0,−1,0]],
 # a −90° turn about x.
 CAMERA_MESSAGE = {
@@ -338,7 +338,7 @@ def _realtime(pid: int) -> str:
 
 
 def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 0.0) -> dict:
-    from app.server import Dashboard
+    from exoffc_app.server import Dashboard
     from exoffc_core.control.gains import FieldGains
     from exoffc_core.runtime.process import LoopConfig, ProcessClient
     from exoffc_core.runtime.telemetry import column

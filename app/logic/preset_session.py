@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from app.logic.session import Outcome, Session
+from exoffc_app.logic.session import Outcome, Session
 from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import ExoffcError
 from exoffc_core.presets.apply import learned_now, loop_config, warm_start

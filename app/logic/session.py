@@ -17,7 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from app.logic.settings import BY_KEY, explain
+from exoffc_app.logic.settings import BY_KEY, explain
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.status import LoopStatus

@@ -11,7 +11,7 @@ import logging
 import threading
 from collections.abc import Callable
 
-from app.logic.session import Outcome, Session
+from exoffc_app.logic.session import Outcome, Session
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.runtime.process import LoopConfig
 from exoffc_core.runtime.process import parse_address as core_parse_address

@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 from pydantic import ValidationError
 
-from app.logic.session import Outcome, Session
+from exoffc_app.logic.session import Outcome, Session
 from exoffc_core.errors import ExoffcError
 from exoffc_core.runtime.process import LoopConfig
 from exoffc_core.studies.population import VirtualPatient, sample_patient

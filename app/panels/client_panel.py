@@ -13,10 +13,10 @@ from typing import Any
 
 import viser
 
-from app.logic.session import Outcome, Session
-from app.logic.settings import BY_KEY, SETTINGS
-from app.views.geometry import ARROW_LEGEND
-from app.views.status_text import arm_note, fault_banner_html, fault_is_latched
+from exoffc_app.logic.session import Outcome, Session
+from exoffc_app.logic.settings import BY_KEY, SETTINGS
+from exoffc_app.views.geometry import ARROW_LEGEND
+from exoffc_app.views.status_text import arm_note, fault_banner_html, fault_is_latched
 from exoffc_core.runtime.status import LoopStatus
 
 log = logging.getLogger(__name__)

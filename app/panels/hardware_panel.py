@@ -6,9 +6,9 @@ import time
 
 import viser
 
-from app.logic.session import Session
-from app.logic.source_switch import ADDRESS_LABEL, HARDWARE, SIMULATED, SOURCES, SourceSwitch
-from app.views.status_text import fault_log_markdown, link_markdown, source_markdown
+from exoffc_app.logic.session import Session
+from exoffc_app.logic.source_switch import ADDRESS_LABEL, HARDWARE, SIMULATED, SOURCES, SourceSwitch
+from exoffc_app.views.status_text import fault_log_markdown, link_markdown, source_markdown
 
 
 class HardwarePanel:

@@ -6,8 +6,8 @@ import logging
 
 import viser
 
-from app.logic.preset_session import PresetSession
-from app.logic.session import Outcome
+from exoffc_app.logic.preset_session import PresetSession
+from exoffc_app.logic.session import Outcome
 
 log = logging.getLogger(__name__)
 

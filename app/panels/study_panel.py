@@ -14,8 +14,8 @@ import threading
 
 import viser
 
-from app.logic.session import Outcome
-from app.logic.study_replay import StudyReplay
+from exoffc_app.logic.session import Outcome
+from exoffc_app.logic.study_replay import StudyReplay
 
 log = logging.getLogger(__name__)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from app.views.geometry import (
+from exoffc_app.views.geometry import (
     ARROW_COLORS,
     PathDrawing,
     desired_pose,

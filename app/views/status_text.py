@@ -6,7 +6,7 @@ from __future__ import annotations
 import html
 import math
 
-from app.logic.source_switch import SourceSwitch
+from exoffc_app.logic.source_switch import SourceSwitch
 from exoffc_core.runtime.status import LoopStatus
 
 LOG_ROWS = 10

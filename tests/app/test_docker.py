@@ -11,7 +11,7 @@ No engine runs on CI's machine, so the image is never built here. Instead:
   against each other, and SIGTERM stops the server.
 
 Also: ``exoffc serve`` refuses a non-loopback bind without ``--allow-remote``, and
-``app.healthcheck`` against a tiny HTTP server (200 → 0; 500, a closed port, a slow answer → 1).
+``exoffc_app.healthcheck`` against a tiny HTTP server (200 → 0; 500, a closed port, a slow answer → 1).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import pytest
 
-from app import healthcheck
+from exoffc_app import healthcheck
 
 pytestmark = [pytest.mark.packaging, pytest.mark.slow]
 
@@ -243,7 +243,7 @@ def test_exposes_8080_and_serves_remotely_only_with_the_explicit_flag(dockerfile
 
 def test_healthcheck_is_python_not_curl(dockerfile):
     flags, argv = dockerfile.healthcheck()
-    assert argv[:3] == ["python", "-m", "app.healthcheck"], argv
+    assert argv[:3] == ["python", "-m", "exoffc_app.healthcheck"], argv
     assert ("--port", IMAGE_PORT) in list(itertools.pairwise(argv)), argv
     text = DOCKERFILE.read_text()
     for tool in ("curl", "wget"):
@@ -594,7 +594,7 @@ def test_remote_bind_is_refused_without_allow_remote():
 
 
 # --------------------------------------------------------------------------------------------
-# app.healthcheck against a tiny HTTP server
+# exoffc_app.healthcheck against a tiny HTTP server
 
 
 @contextlib.contextmanager
@@ -663,7 +663,7 @@ def test_healthcheck_ignores_proxy_settings_and_defaults_to_loopback(monkeypatch
 def test_healthcheck_module_runs_as_the_image_runs_it():
     with tiny_server(200) as port:
         ok = subprocess.run(
-            [sys.executable, "-m", "app.healthcheck", "--port", str(port)],
+            [sys.executable, "-m", "exoffc_app.healthcheck", "--port", str(port)],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -672,7 +672,7 @@ def test_healthcheck_module_runs_as_the_image_runs_it():
         )
     assert ok.returncode == 0, ok.stderr
     bad = subprocess.run(
-        [sys.executable, "-m", "app.healthcheck", "--port", str(free_port())],
+        [sys.executable, "-m", "exoffc_app.healthcheck", "--port", str(free_port())],
         cwd=ROOT,
         capture_output=True,
         text=True,

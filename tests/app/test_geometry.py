@@ -1,4 +1,4 @@
-"""What the 3D scene draws (``app.views.geometry``): checked against kinematics, the path's own projection
+"""What the 3D scene draws (``exoffc_app.views.geometry``): checked against kinematics, the path's own projection
 and plain vector algebra, never against the function under test.
 
 The sagittal plane of frame 0 (x forward, y up) is the world's x–z plane: (x, y) → (x, 0, y).
@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from app.views.geometry import (
+from exoffc_app.views.geometry import (
     ARROW_COLORS,
     FORCE_SCALE_N_PER_M,
     MIN_ARROW_FORCE,

@@ -1,10 +1,10 @@
-"""The dashboard's loop processes (``app.logic.loop_processes``): start one, retire the old, close the rest."""
+"""The dashboard's loop processes (``exoffc_app.logic.loop_processes``): start one, retire the old, close the rest."""
 
 from __future__ import annotations
 
 import pytest
 
-from app.logic.loop_processes import LoopProcesses
+from exoffc_app.logic.loop_processes import LoopProcesses
 from exoffc_core.hardware.link import LinkError
 from exoffc_core.runtime.process import LoopConfig
 

@@ -1,4 +1,5 @@
-"""The dashboard's plot data and texts (``app.views.plots``, ``app.server.banner_text`` / ``estimates_text``).
+"""The dashboard's plot data and texts (``exoffc_app.views.plots``; ``exoffc_app.server.banner_text``,
+``estimates_text``).
 
 Synthetic telemetry rows (``telemetry.OFFSETS``) with known signals; the expected values are
 computed here from those signals, not by the functions under test.
@@ -12,8 +13,16 @@ import numpy as np
 import pytest
 from stand_ins import fake_status
 
-from app.server import banner_text, estimates_text
-from app.views.plots import POINTS, hold_nan, last_cycle_angles, metrics_markdown, resample, sparkline, time_series
+from exoffc_app.server import banner_text, estimates_text
+from exoffc_app.views.plots import (
+    POINTS,
+    hold_nan,
+    last_cycle_angles,
+    metrics_markdown,
+    resample,
+    sparkline,
+    time_series,
+)
 from exoffc_core.model.gait_data import normative_table
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.telemetry import (
@@ -329,7 +338,7 @@ def test_dashboard_gait_plot_uses_the_loops_speed_group() -> None:
     """Dashboard(speed_group="Fast"): the normative hip band of a browser's gait plot is the Fast group's."""
     from unittest import mock
 
-    from app.server import Dashboard
+    from exoffc_app.server import Dashboard
     from exoffc_core.runtime.clock import FakeClock
     from exoffc_core.runtime.process import InThreadClient, LoopConfig, build_loop
 

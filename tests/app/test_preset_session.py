@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.logic.preset_session import PresetSession
-from app.logic.session import Session
+from exoffc_app.logic.preset_session import PresetSession
+from exoffc_app.logic.session import Session
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError
 from exoffc_core.presets.apply import learned_now, loop_config, warm_start
@@ -58,7 +58,7 @@ class Rig:
     restarts: list[LoopConfig]
     clients: list[InThreadClient]
     swap: bool = False
-    """When True the restart callback really rebuilds the session (as ``app.server.Dashboard.restart``)."""
+    """When True the restart callback really rebuilds the session (as ``exoffc_app.server.Dashboard.restart``)."""
 
     @property
     def client(self) -> InThreadClient:

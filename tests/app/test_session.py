@@ -1,4 +1,4 @@
-"""The dashboard session (``app.logic.session``) against a real control loop running at 1 kHz on its own thread.
+"""The dashboard session (``exoffc_app.logic.session``) against a real control loop running at 1 kHz on its own thread.
 
 Who holds control, read-only viewers, STOP from anyone, edits reaching the loop and refused edits
 changing nothing. Nothing here asserts a timing: polls have generous deadlines only so that a
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from stand_ins import edit
 
-from app.logic.session import Session
-from app.logic.settings import BY_KEY
+from exoffc_app.logic.session import Session
+from exoffc_app.logic.settings import BY_KEY
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.runtime.process import InThreadClient, LoopConfig, build_loop
 from exoffc_core.runtime.telemetry import FLAG_DISARMED, FLAG_FAULT, FLAG_PAUSED, FLAG_STOP, column

@@ -1,4 +1,5 @@
-"""The dashboard's settings (``app.logic.settings``): labels with units, GUI units ↔ SI, validation, accepted commands.
+"""The dashboard's settings (``exoffc_app.logic.settings``): labels with units, GUI units ↔ SI, validation,
+accepted commands.
 
 Commands are applied to a real (fresh) control loop on a fake clock, one tick at a time.
 """
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from app.logic.settings import BY_KEY, MODE_LABELS, SETTINGS, adaptation_with, explain, gains_of
+from exoffc_app.logic.settings import BY_KEY, MODE_LABELS, SETTINGS, adaptation_with, explain, gains_of
 from exoffc_core.control.gains import FieldGains, check_sampled
 from exoffc_core.errors import ExoffcError, GainSetNotAllowed, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath

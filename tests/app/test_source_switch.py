@@ -1,4 +1,4 @@
-"""Switching the dashboard's source (``app.logic.source_switch``), with a fake loop status and restart.
+"""Switching the dashboard's source (``exoffc_app.logic.source_switch``), with a fake loop status and restart.
 
 Address validation names the field; switching is the holder's, never while armed on hardware, and
 a failed connect leaves the session on its previous source.
@@ -11,9 +11,9 @@ import dataclasses
 import pytest
 from stand_ins import edit, fake_status
 
-from app.logic.session import Session
-from app.logic.source_switch import HARDWARE, SIMULATED, SourceSwitch, parse_address
-from app.views.status_text import source_markdown
+from exoffc_app.logic.session import Session
+from exoffc_app.logic.source_switch import HARDWARE, SIMULATED, SourceSwitch, parse_address
+from exoffc_app.views.status_text import source_markdown
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.hardware.link import LinkError
 from exoffc_core.runtime import commands as C

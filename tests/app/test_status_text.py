@@ -1,11 +1,11 @@
-"""The dashboard's status texts (``app.views.status_text``), from fake loop statuses: the link status, the
+"""The dashboard's status texts (``exoffc_app.views.status_text``), from fake loop statuses: the link status, the
 fault banner and the fault log show what the loop status says, in the dashboard's units."""
 
 from __future__ import annotations
 
 from stand_ins import edit, fake_status
 
-from app.views.status_text import (
+from exoffc_app.views.status_text import (
     arm_note,
     fault_banner_html,
     fault_is_latched,

@@ -1,4 +1,5 @@
-"""Replaying a patient of a population study in the dashboard (``app.logic.study_replay``), on a real small study.
+"""Replaying a patient of a population study in the dashboard (``exoffc_app.logic.study_replay``), on a real
+small study.
 
 The study is made by the sweep itself (``sweep_runner.run_sweep`` + ``sweep_report.write_study``):
 4 patients × 2 gain sets × 2 s, with limits and a path that are not the defaults. A replay rebuilds
@@ -20,8 +21,8 @@ import numpy as np
 import pytest
 from stand_ins import edit, fake_status
 
-from app.logic.session import Session
-from app.logic.study_replay import StudyReplay, figures_text
+from exoffc_app.logic.session import Session
+from exoffc_app.logic.study_replay import StudyReplay, figures_text
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.path_choice import PathChoice
@@ -303,7 +304,7 @@ def test_figures_text_settled_latched_and_not_a_number() -> None:
 
 # -- exoffc serve --studies-dir -------------------------------------------------------------------
 def test_serve_takes_a_studies_dir_and_refuses_one_that_is_not_a_directory(tmp_path: Path, capsys) -> None:
-    from app.main import parser, serve
+    from exoffc_app.main import parser, serve
 
     assert parser().parse_args(["serve"]).studies_dir is None  # the Dashboard then looks in the current directory
     args = parser().parse_args(["serve", "--studies-dir", str(tmp_path / "missing")])

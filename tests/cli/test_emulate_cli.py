@@ -24,7 +24,7 @@ LISTENING = re.compile(r"exoffc emulator listening on udp://127\.0\.0\.1:(\d+)")
 
 
 def start(*args: str) -> tuple[subprocess.Popen, int]:
-    proc = subprocess.Popen([sys.executable, "-m", "app.main", "emulate", "--port", "0", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "exoffc_app.main", "emulate", "--port", "0", *args],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             bufsize=1)  # fmt: skip
     line = proc.stdout.readline()
@@ -145,7 +145,7 @@ def test_die_on_stdin_stops_the_emulator() -> None:
 def test_bad_options_are_refused() -> None:
     for args in (["--signs", "2,1"], ["--joint-order", "hip,hip"], ["--offsets-deg", "1"], ["--drop-pct", "101"],
                  ["--realtime-priority", "0"], ["--realtime-priority", "100"]):  # fmt: skip
-        r = subprocess.run([sys.executable, "-m", "app.main", "emulate", *args], capture_output=True, text=True,
+        r = subprocess.run([sys.executable, "-m", "exoffc_app.main", "emulate", *args], capture_output=True, text=True,
                            check=False, timeout=60, stdin=subprocess.DEVNULL)  # fmt: skip
         assert r.returncode == 2 and "error" in r.stderr, (args, r.stderr)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from app.main import main as exoffc
+from exoffc_app.main import main as exoffc
 from exoffc_core.presets.store import PresetStore
 
 SHIPPED = Path(__file__).resolve().parents[2] / "presets"

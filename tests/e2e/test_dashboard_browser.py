@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from playwright.sync_api import Page, expect, sync_playwright
 
-from app.server import Dashboard
+from exoffc_app.server import Dashboard
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.process import LoopConfig, ProcessClient
 from exoffc_core.runtime.telemetry import FLAG_STOP, column

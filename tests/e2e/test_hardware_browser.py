@@ -38,8 +38,8 @@ from test_dashboard_browser import (
     wait_until,
 )
 
-from app.logic.source_switch import ADDRESS_LABEL
-from app.server import Dashboard
+from exoffc_app.logic.source_switch import ADDRESS_LABEL
+from exoffc_app.server import Dashboard
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.realtime import LOOP_PRIORITY
 from exoffc_core.runtime.process import LoopConfig, ProcessClient
@@ -81,7 +81,7 @@ EMULATOR_ARGS = ("--lockstep", "--command-timeout", "1.0", "--realtime-priority"
 
 
 def start_emulator(port: int) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "app.main", "emulate", "--port", str(port), *EMULATOR_ARGS],
+    proc = subprocess.Popen([sys.executable, "-m", "exoffc_app.main", "emulate", "--port", str(port), *EMULATOR_ARGS],
                             cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)  # fmt: skip
     m = read_line(proc, LISTENING)
     assert int(m.group(2)) == port
@@ -296,7 +296,7 @@ def test_a_dead_emulator_trips_the_watchdog_shown_in_the_page(rig) -> None:
 
 def test_exoffc_serve_hardware_starts_on_the_device_or_says_why_not(rig, tmp_path) -> None:
     udp = free_port(socket.SOCK_DGRAM)
-    command = [sys.executable, "-m", "app.main", "serve", "--port", "0", "--hardware", f"127.0.0.1:{udp}"]
+    command = [sys.executable, "-m", "exoffc_app.main", "serve", "--port", "0", "--hardware", f"127.0.0.1:{udp}"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     absent = subprocess.run(command, check=False, cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
     assert absent.returncode == 1

@@ -17,7 +17,7 @@ import pytest
 from playwright.sync_api import Page, expect, sync_playwright
 from test_dashboard_browser import ARGS, CHROMIUM, SCREENSHOTS, SHIPPED, click_tab, gui_input, open_page, wait_until
 
-from app.server import Dashboard
+from exoffc_app.server import Dashboard
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.process import LoopConfig, ProcessClient

@@ -41,7 +41,8 @@ class EmulatorProcess:
 
     def __init__(self, *args: str) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.main", "emulate", "--port", "0", "--realtime-priority", DEVICE_PRIORITY, *args],
+            [sys.executable, "-m", "exoffc_app.main", "emulate", "--port", "0",
+             "--realtime-priority", DEVICE_PRIORITY, *args],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1,
         )  # fmt: skip
         line = self.proc.stdout.readline()

@@ -39,7 +39,7 @@ SHIPPED = Path(__file__).resolve().parents[2] / "presets"
 
 
 def exoffc(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "app.main", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "exoffc_app.main", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=Path(__file__).resolve().parents[2])  # fmt: skip
 
 
