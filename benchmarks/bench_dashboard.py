@@ -23,6 +23,7 @@ After the clients are registered and a warm-up of ``WARMUP_S``, the measurement 
 - the loop's period error (telemetry columns ``period_error``, ``overruns``, ``compute``, every
   tick, read from the shared-memory ring once a second): p50 / p99 / p99.9 / max, the ticks later
   than 5 ms, and the wall time spent computing each tick;
+- the frames the browser drew per second (three.js's frame counter in the page, with ``--browser``);
 - the GUI's achieved frame rate (``Dashboard.frames`` over the window) and, by wrapping
   ``Dashboard.frame`` on the instance, the frame's own wall time and CPU time, and the gap
   between frame starts;
@@ -299,10 +300,17 @@ def run_browser_client(port: int) -> None:
         page.get_by_role("button", name="STOP").wait_for(state="visible", timeout=60_000)  # the client's panel
         print("ready", flush=True)
         threading.Thread(target=lambda: (sys.stdin.readline(), stop.set()), daemon=True).start()
+        # What the page drew: three.js's frame counter, sampled about once a second (the page answers
+        # between frames, so a sample can come late while it renders in software).
+        rendered: list[tuple[float, int]] = []
+        probe = "() => window.__viserTestpoints?.rendererInfo?.render?.frame ?? -1"
         while not stop.is_set():
             page.wait_for_timeout(100)  # lets Playwright deliver the frame events
+            if not rendered or time.monotonic() - rendered[-1][0] >= 1.0:
+                rendered.append((time.monotonic(), int(page.evaluate(probe))))
         browser.close()
-    print(json.dumps([{"connected": rec.connected, "local_port": None, "rows": rec.rows}]), flush=True)
+    print(json.dumps([{"connected": rec.connected, "local_port": None, "rows": rec.rows, "rendered": rendered}]),
+          flush=True)  # fmt: skip
 
 
 # -- the GUI side (this process) ------------------------------------------------------------------
@@ -428,6 +436,8 @@ def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 
     r["plot_frame"] = np.percentile(plot, [50, 99]).tolist() if len(plot) else [np.nan, np.nan]
     plain = dt[(ks % 3 != 0) & (ks % 6 != 3)]
     r["plain_frame"] = np.percentile(plain, [50, 99]).tolist() if len(plain) else [np.nan, np.nan]
+    drawn = [x for c in received for x in c.get("rendered", []) if w0 <= x[0] < w1 and x[1] >= 0]
+    r["rendered_fps"] = (drawn[-1][1] - drawn[0][1]) / (drawn[-1][0] - drawn[0][0]) if len(drawn) > 1 else None
     # bytes
     r["clients"] = []
     for c in received:
@@ -506,6 +516,7 @@ def table(results: list[dict]) -> None:
         (f"{r['compute'][0]:.2f}/{r['compute'][1]:.2f}/{r['compute'][2]:.1f}" for r in results))  # fmt: skip
     row("loop ticks measured (dropped)", (f"{r['ticks']} ({r['dropped']})" for r in results))
     row("GUI frames [Hz] (target 30)", (_f(r["fps"]) for r in results))
+    row("frames the browser drew [Hz]", (_f(r.get("rendered_fps")) for r in results))
     row("frame start gap p99/max [ms]", (f"{_f(r['gap'][0], '{:.1f}')}/{_f(r['gap'][1], '{:.1f}')}" for r in results))
     row("frame() wall p50/p99/max [ms]",
         (f"{_f(r['frame'][0], '{:.1f}')}/{_f(r['frame'][1], '{:.1f}')}/{_f(r['frame'][2], '{:.0f}')}"
