@@ -88,6 +88,8 @@ class ControlLoop:
         safety_limits: SafetyLimits | None = None,
     ) -> None:
         self.period = 1.0 / rate_hz
+        if realtime_priority is not None and not 1 <= realtime_priority <= 99:
+            raise InvalidParameter(f"realtime_priority is a SCHED_FIFO priority, 1–99, got {realtime_priority!r}")
         self.realtime_priority = realtime_priority
         if abs(plant.period - self.period) > 1e-12:
             raise InvalidParameter(f"plant period {plant.period} s does not match the loop rate {rate_hz} Hz")

@@ -12,7 +12,7 @@ from stand_ins import HardwareStandIn
 from exoffc_core import FieldGains
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
-from exoffc_core.errors import GainSetNotAllowed
+from exoffc_core.errors import GainSetNotAllowed, InvalidParameter
 from exoffc_core.model.kinematics import foot_position
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import ControlLoop, FakeClock
@@ -377,3 +377,11 @@ def test_recording_through_the_loop_round_trips_rows_and_events(tmp_path):
     assert rec.settings["gains"]["tangential_push"] == 50.0 and rec.settings["plant"] == "simulated"
     times = [e["t"] for e in rec.events]
     assert times == sorted(times)
+
+
+def test_a_realtime_priority_outside_1_to_99_is_refused_when_the_loop_is_built():
+    """Refused at once with a clear error, not later inside the loop's thread."""
+    for bad in (0, 100, -1):
+        with pytest.raises(InvalidParameter, match="1–99"):
+            build_loop(LoopConfig(realtime_priority=bad), clock=FakeClock())
+    assert build_loop(LoopConfig(realtime_priority=99), clock=FakeClock()).realtime_priority == 99
