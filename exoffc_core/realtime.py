@@ -11,13 +11,20 @@ import os
 
 LOOP_PRIORITY = 50
 """SCHED_FIFO priority of the control loop's thread when it asks for one (``ProcessClient``, ``exoffc serve``)."""
+DEVICE_PRIORITY = LOOP_PRIORITY - 10
+"""For an emulated device sharing a machine with the loop (``exoffc emulate --realtime-priority``): below it."""
+
+
+def check_fifo_priority(priority: int) -> None:
+    """Raise ``ValueError`` unless ``priority`` is a SCHED_FIFO priority (1–99)."""
+    if not 1 <= priority <= 99:
+        raise ValueError(f"a SCHED_FIFO priority is 1–99, got {priority!r}")
 
 
 def request_fifo(priority: int, whole_process: bool = False) -> str:
     """Ask for SCHED_FIFO at ``priority`` (1–99) for the calling thread, or for every thread of this process
     (threads started later inherit it from the one that starts them); "" if granted, else why not."""
-    if not 1 <= priority <= 99:
-        raise ValueError(f"a SCHED_FIFO priority is 1–99, got {priority!r}")
+    check_fifo_priority(priority)
     try:
         threads = [int(t) for t in os.listdir("/proc/self/task")] if whole_process else [0]
         for tid in threads:
@@ -27,4 +34,4 @@ def request_fifo(priority: int, whole_process: bool = False) -> str:
     return ""
 
 
-__all__ = ["LOOP_PRIORITY", "request_fifo"]
+__all__ = ["DEVICE_PRIORITY", "LOOP_PRIORITY", "check_fifo_priority", "request_fifo"]

@@ -24,6 +24,7 @@ from exoffc_core.control.gains import check_sampled
 from exoffc_core.control.law import ControlOutput
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant, PlantState
+from exoffc_core.realtime import check_fifo_priority
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
 from exoffc_core.runtime.joint_velocity import JointVelocity
@@ -88,8 +89,11 @@ class ControlLoop:
         safety_limits: SafetyLimits | None = None,
     ) -> None:
         self.period = 1.0 / rate_hz
-        if realtime_priority is not None and not 1 <= realtime_priority <= 99:
-            raise InvalidParameter(f"realtime_priority is a SCHED_FIFO priority, 1–99, got {realtime_priority!r}")
+        try:  # refused here, at once, rather than inside the loop's thread
+            if realtime_priority is not None:
+                check_fifo_priority(realtime_priority)
+        except ValueError as exc:
+            raise InvalidParameter(f"realtime_priority: {exc}") from None
         self.realtime_priority = realtime_priority
         if abs(plant.period - self.period) > 1e-12:
             raise InvalidParameter(f"plant period {plant.period} s does not match the loop rate {rate_hz} Hz")

@@ -41,7 +41,7 @@ from test_dashboard_browser import (
 from exoffc_app.logic.source_switch import ADDRESS_LABEL
 from exoffc_app.server import Dashboard
 from exoffc_core.presets.store import PresetStore
-from exoffc_core.realtime import LOOP_PRIORITY
+from exoffc_core.realtime import DEVICE_PRIORITY
 from exoffc_core.runtime.process import LoopConfig, ProcessClient
 from exoffc_core.runtime.telemetry import column
 
@@ -77,7 +77,7 @@ def read_line(proc: subprocess.Popen, pattern: re.Pattern, timeout: float = 30.0
 # lockstep device moves only with commands, so the watchdog counts ticks; free-running is what
 # tests/runtime/test_loop_hardware.py drives, fault by fault, without a browser. The emulator runs at
 # real-time priority (below the loop's): a device has a processor of its own, this one shares two cores.
-EMULATOR_ARGS = ("--lockstep", "--command-timeout", "1.0", "--realtime-priority", str(LOOP_PRIORITY - 10))
+EMULATOR_ARGS = ("--lockstep", "--command-timeout", "1.0", "--realtime-priority", str(DEVICE_PRIORITY))
 
 
 def start_emulator(port: int) -> subprocess.Popen:

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from exoffc_core.errors import ExoffcError
-from exoffc_core.realtime import LOOP_PRIORITY
+from exoffc_core.realtime import DEVICE_PRIORITY, LOOP_PRIORITY
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.metrics import cycles_from_history
@@ -31,9 +31,8 @@ pytestmark = pytest.mark.realtime
 LISTENING = re.compile(r"exoffc emulator listening on udp://127\.0\.0\.1:(\d+)")
 
 
-DEVICE_PRIORITY = str(LOOP_PRIORITY - 10)
-"""The emulator's SCHED_FIFO priority: a device has a processor of its own, and this one shares two cores
-with the tests; below the host loop's, so the loop is not held up by it."""
+# The emulator at real-time priority, below the loop's: a device has a processor of its own, and this one
+# shares two cores with the tests.
 
 
 class EmulatorProcess:
@@ -42,7 +41,7 @@ class EmulatorProcess:
     def __init__(self, *args: str) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "exoffc_app.main", "emulate", "--port", "0",
-             "--realtime-priority", DEVICE_PRIORITY, *args],
+             "--realtime-priority", str(DEVICE_PRIORITY), *args],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1,
         )  # fmt: skip
         line = self.proc.stdout.readline()

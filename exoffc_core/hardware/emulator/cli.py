@@ -22,7 +22,7 @@ from pydantic import ValidationError
 from exoffc_core.hardware import protocol as hp
 from exoffc_core.hardware.emulator.device import DEFAULT_PATIENT, Emulator
 from exoffc_core.hardware.emulator.faults import FaultInjection
-from exoffc_core.realtime import LOOP_PRIORITY, request_fifo
+from exoffc_core.realtime import DEVICE_PRIORITY, LOOP_PRIORITY, request_fifo
 from exoffc_core.sim.patient import PatientModel
 
 __all__ = ["fault_command", "main", "run_emulator", "serve"]
@@ -171,7 +171,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime-priority", type=int, default=None, metavar="1-99",
                    help="serve at SCHED_FIFO priority N, as a device's own processor would not be held up by "
                         "other work (Linux; root or CAP_SYS_NICE; refused, it says so and runs as is). "
-                        f"Below the host loop's {LOOP_PRIORITY} when both share a machine")  # fmt: skip
+                        f"Beside the host loop ({LOOP_PRIORITY}) use one below it, e.g. {DEVICE_PRIORITY}")  # fmt: skip
     return p
 
 
@@ -204,12 +204,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             })  # fmt: skip
             PatientModel.model_validate(kwargs["patient"].model_dump())
         kwargs["command_timeout"] = a.command_timeout
-        if a.realtime_priority is not None:
-            if not 1 <= a.realtime_priority <= 99:
-                raise ValueError(f"--realtime-priority takes 1-99, got {a.realtime_priority}")
-            if refused := request_fifo(a.realtime_priority, whole_process=True):
-                print(f"exoffc emulate: real-time priority refused ({refused}); serving at normal priority",
-                      file=sys.stderr)  # fmt: skip
+        # A priority outside 1–99 raises ValueError here, refused like every other option.
+        if a.realtime_priority is not None and (refused := request_fifo(a.realtime_priority, whole_process=True)):
+            print(f"exoffc emulate: real-time priority refused ({refused}); serving at normal priority",
+                  file=sys.stderr)  # fmt: skip
         emu = Emulator(a.port, a.host, **kwargs)
     except (ValueError, ValidationError, hp.ProtocolError, OSError) as exc:
         parser.error(str(exc))
