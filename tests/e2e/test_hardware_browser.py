@@ -145,8 +145,11 @@ def zero_torque_for(rig, seconds: float) -> None:
     time.sleep(seconds)
     h = rig["dashboard"].client.history(10.0)
     latched = column(h, "latched") != 0
-    assert latched[-1] and np.count_nonzero(latched) > 5, "the fault holds"
-    since = int(np.argmax(latched))
+    # This fault's rows are the last run of latched ones: an earlier test's fault, reset and re-armed since,
+    # can still be in the window (seen in CI: the STOP test's, a few seconds before the watchdog's).
+    free = np.flatnonzero(~latched)
+    since = int(free[-1]) + 1 if len(free) else 0
+    assert latched[-1] and len(latched) - since > 5, "the fault holds"
     assert np.all(column(h, "tau")[since:] == 0.0), "zero torque since the fault latched"
 
 
