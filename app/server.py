@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from exoffc_app import viser_wakeup
 from exoffc_app.logic.loop_processes import LoopProcesses
 from exoffc_app.logic.preset_session import PresetSession
 from exoffc_app.logic.session import LoopClient, Session
@@ -100,6 +101,7 @@ class Dashboard:
         self.loops = LoopProcesses()
         """The loop processes this dashboard starts when it rebuilds the session: closed with it."""
         self._swap = threading.RLock()
+        viser_wakeup.install()  # before the server builds its message buffers (a lost wakeup froze pages)
         self.server = viser.ViserServer(host=host, port=port, label="exoffc", verbose=False)
         # A public share tunnel through an outside service would expose a dashboard with no login.
         self.server.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]  # viser has no switch for the share tunnel: this method is replaced on purpose
