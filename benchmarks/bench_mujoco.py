@@ -144,7 +144,7 @@ def main(seconds: float = 6.0, repeats: int = 3, plant_ticks: int = 5000) -> Non
     print(
         f"Python {platform.python_version()}, numpy {np.__version__}, MuJoCo {mujoco.__version__}, {platform.machine()}"
     )
-    print(f"ours:   SimulatedLeg, closed-form q̈ (simulation.joint_acceleration) + classical RK4 (simulation.rk4_step), "
+    print(f"ours:   SimulatedLeg, closed-form q̈ + classical RK4, compiled (sim.plant_kernels), "
           f"{ours.substeps} × {ours.period / ours.substeps * 1e3:g} ms per {ours.period * 1e3:g} ms tick")  # fmt: skip
     print(f"MuJoCo: MujocoLeg, {theirs.integrator} (MJCF of the Table 1 leg, no contacts, no damping/armature)")
     plant_only(path, plant_ticks, repeats)

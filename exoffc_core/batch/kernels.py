@@ -1,36 +1,32 @@
-"""Compiled per-leg kernels of the batched loop: numba, one loop over legs, the numpy modules' formulas.
+"""Compiled kernels of the batched loop: numba, one loop over legs.
 
-The numpy code of ``batch_plant``, ``batch_path`` and ``batch_law`` is the reference; these kernels
-evaluate the same formulas, in the same order of operations, one leg at a time inside a loop over
-legs (``prange``: the legs are shared between the cores; nothing mixes legs, so a leg's numbers do
-not depend on N or on the number of threads). They are compiled with ``fastmath=False``: no
-reassociation, no fused multiply-adds, IEEE semantics, so they differ from the numpy path by the
-last bits of sin/cos only (libm here, numpy's SIMD versions there); ``tests/batch/test_batch_kernels.py``
-holds them to the numpy reference.
-
-- ``plant`` (``_plant_legs``): one control period of the plant in one pass over the legs: the
-  patient's torque (``BatchPatient.torque``), then ``substeps`` RK4 steps with q̈ from
-  ``simulation.joint_acceleration`` itself (the one closed-form dynamics of both loops, compiled here
-  with ``xp=math``: not a copy); ``rk4`` and ``patient`` are its two halves alone.
+- ``plant`` (``_plant_legs``): one control period of the plant in one pass over the legs, each leg
+  ``sim.plant_kernels.leg_period`` (the patient's torque, then RK4 with ``joint_acceleration``): the
+  plant's one implementation, which the single-leg ``SimulatedLeg`` calls too; ``rk4`` and
+  ``patient`` are its two halves alone. There is no other plant: the numpy backend is the law's only.
 - ``law`` (``_law_legs``): ``batch_law.control_law_batch`` with the projection of ``batch_path``
   (``frame`` on the first tick, else ``track``: Newton from the last phase), the field, the
-  regressor and the adaptation rate.
+  regressor and the adaptation rate. The numpy code of ``batch_law`` and ``batch_path`` is its
+  reference: the same formulas in the same order of operations, so they differ by the last bits of
+  sin/cos only (libm here, numpy's SIMD versions there); ``tests/batch/test_batch_kernels.py``
+  holds them together.
 
-``safety.supervise`` and the loop's bookkeeping stay on numpy, once per tick on (N, 2) arrays.
+Legs are independent (``prange``: the legs are shared between the cores; nothing mixes legs, so a
+leg's numbers do not depend on N or on the number of threads). ``safety.supervise`` and the loop's
+bookkeeping stay on numpy, once per tick on (N, 2) arrays.
 
 Constants of other modules (Newton iterations, MIN_FOCUS, the knee guard's gains ...) are passed
 as arguments, never read as globals: numba freezes globals into its on-disk cache, whose
-invalidation only sees this file. For the same reason (the cached plant inlines
-``simulation.joint_acceleration``, a function of another file) ``check_cache`` compares the plant
-kernels with the numpy plant on their first use in a process and recompiles without the cache if
-they differ.
+invalidation only sees this file. For the same reason (the cached plant kernels compile in
+``plant_kernels``' functions, of another file) ``check_cache`` compares them with those functions,
+leg by leg, on their first use in a process and recompiles without the cache if they differ.
 
 Each kernel exists serial and parallel (``prange``: legs shared between the cores); they give the
 same numbers bit for bit, so which one runs is a matter of speed: for N ≥ ``PARALLEL_MIN_LEGS``
 the faster as last measured (both are timed every ``PROBE_EVERY`` calls): on a machine shared
 with other work a parallel region waits for its slowest thread and can cost more than the serial
-loop. Environment: ``EXOFFC_BATCH_BACKEND`` = ``numba`` (default when numba imports) or
-``numpy``; ``EXOFFC_BATCH_THREADS`` (threads, default one per core; a process pool that fills
+loop. Environment: ``EXOFFC_BATCH_BACKEND`` = ``numba`` (default) or ``numpy`` (the law's numpy
+reference); ``EXOFFC_BATCH_THREADS`` (threads, default one per core; a process pool that fills
 the cores should set 1); ``EXOFFC_BATCH_PARALLEL`` = ``auto`` / ``always`` / ``never``;
 ``EXOFFC_BATCH_PARALLEL_MIN_LEGS``.
 """
@@ -47,21 +43,11 @@ import numba
 import numpy as np
 from numba import prange
 
-from exoffc_core.batch.rk4_reference import rk4_steps_numpy
-from exoffc_core.sim.simulation import joint_acceleration
+from exoffc_core.jit import njit as _njit
+from exoffc_core.sim.plant_kernels import leg_period, leg_row, patient_torque, rk4_period
 
 AVAILABLE = True
-"""numba is a dependency; ``EXOFFC_BATCH_BACKEND=numpy`` still runs the numpy reference instead."""
-_FLAGS = {"cache": True, "fastmath": False, "error_model": "numpy"}
-"""numba options of every kernel: on-disk cache, IEEE arithmetic, division by zero gives inf/NaN as numpy does."""
-
-
-def _njit(fn=None, *, parallel=False, cache=True):
-    return numba.njit(**{**_FLAGS, "cache": cache}, parallel=parallel)(fn)
-
-
-_accel = _njit(joint_acceleration)
-"""``simulation.joint_acceleration`` compiled (``xp`` keeps its default, ``math``): the plant's one formula."""
+"""numba is a dependency; ``EXOFFC_BATCH_BACKEND=numpy`` still runs the numpy reference of the law instead."""
 PARALLEL_MIN_LEGS = int(os.environ.get("EXOFFC_BATCH_PARALLEL_MIN_LEGS", "1000"))
 """Below this many legs the serial kernels run (``EXOFFC_BATCH_PARALLEL_MIN_LEGS``): waking the threads costs
 tens of µs per parallel region, and on a loaded machine a region waits for its slowest thread."""
@@ -106,7 +92,7 @@ def use_kernels() -> bool:
 def describe() -> str:
     """One line: the kernel path in use (for benchmarks and logs)."""
     if _backend == "numpy":
-        return "numpy (reference path, no compiled kernels)"
+        return "numpy reference of the law; the plant compiled (sim.plant_kernels)"
     layer: str
     try:
         layer = numba.threading_layer()
@@ -118,7 +104,7 @@ def describe() -> str:
         )
     else:
         measured = ""
-    return (f"numba {numba.__version__} kernels (plant RK4, projection + law + regressor, patient), parallel "
+    return (f"numba {numba.__version__} kernels (plant: patient + RK4; projection + law + regressor), parallel "
             f"over legs on {numba.get_num_threads()} threads (threading layer: {layer}) from N ≥ {PARALLEL_MIN_LEGS} "
             f"({PARALLEL}: when measured faster than serial, probed every {PROBE_EVERY} calls), serial below; "
             f"fastmath off; "
@@ -129,36 +115,11 @@ def describe() -> str:
 # Plain Python functions first (readable, and ``py_func`` of the compiled ones): compiled below.
 
 
-@_njit
-def _rk4_one(i, theta, l1, q, qd, t1, t2, period, substeps, q_out, qd_out):
-    # Leg i: ``substeps`` RK4 steps of ``simulation.rk4_step`` (zero-order-hold τ = (t1, t2)) over one period.
-    h = period / substeps
-    half, sixth = 0.5 * h, h / 6.0
-    a = (theta[i, 0], theta[i, 1], theta[i, 2], theta[i, 3], theta[i, 4], theta[i, 5], theta[i, 6], theta[i, 7])
-    li = l1[i]
-    x0, x1, x2, x3 = q[i, 0], q[i, 1], qd[i, 0], qd[i, 1]
-    for _ in range(substeps):
-        a1, b1 = _accel(a, li, x0, x1, x2, x3, t1, t2)
-        k10, k11, k12, k13 = x2, x3, a1, b1
-        y0, y1, y2, y3 = x0 + half * k10, x1 + half * k11, x2 + half * k12, x3 + half * k13
-        a2, b2 = _accel(a, li, y0, y1, y2, y3, t1, t2)
-        k20, k21, k22, k23 = y2, y3, a2, b2
-        y0, y1, y2, y3 = x0 + half * k20, x1 + half * k21, x2 + half * k22, x3 + half * k23
-        a3, b3 = _accel(a, li, y0, y1, y2, y3, t1, t2)
-        k30, k31, k32, k33 = y2, y3, a3, b3
-        y0, y1, y2, y3 = x0 + h * k30, x1 + h * k31, x2 + h * k32, x3 + h * k33
-        a4, b4 = _accel(a, li, y0, y1, y2, y3, t1, t2)
-        k40, k41, k42, k43 = y2, y3, a4, b4
-        x0 = x0 + sixth * (k10 + 2 * k20 + 2 * k30 + k40)
-        x1 = x1 + sixth * (k11 + 2 * k21 + 2 * k31 + k41)
-        x2 = x2 + sixth * (k12 + 2 * k22 + 2 * k32 + k42)
-        x3 = x3 + sixth * (k13 + 2 * k23 + 2 * k33 + k43)
-    q_out[i, 0], q_out[i, 1], qd_out[i, 0], qd_out[i, 1] = x0, x1, x2, x3
-
-
 def _rk4_legs(theta, l1, q, qd, tau, period, substeps, q_out, qd_out):
     for i in prange(q.shape[0]):
-        _rk4_one(i, theta, l1, q, qd, tau[i, 0], tau[i, 1], period, substeps, q_out, qd_out)
+        y = rk4_period(leg_row(theta, i), l1[i], q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], tau[i, 0], tau[i, 1], period,
+                       substeps)  # fmt: skip
+        q_out[i, 0], q_out[i, 1], qd_out[i, 0], qd_out[i, 1] = y
 
 
 @_njit
@@ -340,101 +301,16 @@ def _law_legs(q, qd, s_prev, a_hat, l1, l2, coef, knots, seg_base, knot_base, n_
         v_out[0, i], v_out[1, i] = v_t, v_n
 
 
-@_njit
-def _poly(c, off, deg, s, j):
-    # batch_plant._poly for one leg and joint j: Σ_k c[off + deg − k] s^k.
-    res = 0.0
-    z = 1.0
-    for kp in range(deg + 1):
-        res = res + c[off + deg - kp, j] * z
-        if kp < deg:
-            z = z * s
-    return res
-
-
-@_njit
-def _remainder_2pi(e):
-    # math.remainder(e, 2π) as batch_plant writes it (e itself for |e| ≤ π).
-    return e if abs(e) <= math.pi else e - 2 * math.pi * np.rint(e / (2 * math.pi))
-
-
-@_njit
-def _patient_one(i, t, q, qd, active, start_phase, cycle_time, breaks, table, which, theta, l1, effort, pd_k, pd_d,
-                 knee_strength, hip_strength, spasticity, spasticity_threshold, tremor_amplitude, tremor_frequency,
-                 passive_damping, out):  # fmt: skip
-    # Leg i of BatchPatient.torque, into out[i].
-    n_seg = table.shape[1]
-    tau0, tau1 = 0.0, 0.0
-    if active:
-        phase = (start_phase[i] + t / cycle_time[i]) % 1.0
-        p = phase % 1.0
-        w = 1.0 / cycle_time[i]
-        lo, hi = 0, breaks.shape[0]  # searchsorted(breaks, p, side="right")
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if p < breaks[mid]:
-                hi = mid
-            else:
-                lo = mid + 1
-        k = min(max(lo - 1, 0), n_seg - 1)
-        s = p - breaks[k]
-        c = table[which[i], k]
-        qd0, qd1 = _poly(c, 0, 3, s, 0), _poly(c, 0, 3, s, 1)
-        vd0, vd1 = _poly(c, 4, 2, s, 0) * w, _poly(c, 4, 2, s, 1) * w
-        ad0, ad1 = _poly(c, 7, 1, s, 0) * w * w, _poly(c, 7, 1, s, 1) * w * w
-        e = _remainder_2pi(qd0 - q[i, 0])
-        pd0 = pd_k[i] * e + pd_d[i] * (vd0 - qd[i, 0])
-        pd1 = pd_k[i] * (qd1 - q[i, 1]) + pd_d[i] * (vd1 - qd[i, 1])
-        # BatchPatient._inverse_dynamics at (q_d, q̇_d, q̈_d).
-        a0, a1, a2, a3 = theta[i, 0], theta[i, 1], theta[i, 2], theta[i, 3]
-        a4, a5, a6, a7 = theta[i, 4], theta[i, 5], theta[i, 6], theta[i, 7]
-        c2, s2 = np.cos(qd1), np.sin(qd1)
-        kk = l1[i] * (a0 * c2 + a1 * s2)
-        m12 = a2 + kk
-        hh = l1[i] * (a1 * c2 - a0 * s2)
-        s12, c12 = np.sin(qd0 + qd1), np.cos(qd0 + qd1)
-        g2 = -(a4 * s12 - a5 * c12)
-        g1 = g2 - (a7 * np.sin(qd0) - a6 * np.cos(qd0))
-        id0 = (a3 + 2.0 * kk) * ad0 + m12 * ad1 + (hh * vd1 * vd0 + hh * (vd0 + vd1) * vd1) + g1
-        id1 = m12 * ad0 + a2 * ad1 + (-hh * vd0 * vd0 + 0.0 * vd1) + g2
-        if effort[i] > 0.0:
-            tau0, tau1 = effort[i] * (id0 + pd0), effort[i] * (id1 + pd1)
-        if tau1 > 0.0:
-            tau1 = tau1 * knee_strength[i]
-        if tau0 < 0.0:
-            tau0 = tau0 * hip_strength[i]
-    for j in range(2):
-        v = qd[i, j]
-        tj = tau0 if j == 0 else tau1
-        excess = abs(v) - spasticity_threshold[i]
-        if spasticity[i, j] > 0.0 and excess > 0.0:
-            tj = tj - spasticity[i, j] * excess * math.copysign(1.0, v)
-        if tremor_amplitude[i] > 0.0:
-            wt = 2 * math.pi * tremor_frequency[i] * t
-            tj = tj + tremor_amplitude[i] * (np.sin(wt) if j == 0 else np.sin(wt + 1.3))
-        out[i, j] = tj - passive_damping[i] * v
-
-
-def _patient_legs(t, q, qd, active, start_phase, cycle_time, breaks, table, which, theta, l1, effort, pd_k, pd_d,
-                  knee_strength, hip_strength, spasticity, spasticity_threshold, tremor_amplitude, tremor_frequency,
-                  passive_damping, out):  # fmt: skip
+def _patient_legs(t, q, qd, patients, out):
     for i in prange(q.shape[0]):
-        _patient_one(i, t, q, qd, active, start_phase, cycle_time, breaks, table, which, theta, l1, effort, pd_k,
-                     pd_d, knee_strength, hip_strength, spasticity, spasticity_threshold, tremor_amplitude,
-                     tremor_frequency, passive_damping, out)  # fmt: skip
+        out[i, 0], out[i, 1] = patient_torque(i, t, q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], patients)
 
 
-def _plant_legs(t, q, qd, tau, period, substeps, active, start_phase, cycle_time, breaks, table, which, theta, l1,
-                effort, pd_k, pd_d, knee_strength, hip_strength, spasticity, spasticity_threshold, tremor_amplitude,
-                tremor_frequency, passive_damping, tau_p, q_out, qd_out):  # fmt: skip
-    # One control period of the plant in one pass over the legs: the patient's torque at the period's
-    # start (held), then RK4 under τ + τ_p (``SimulatedLeg.apply``; run_batch's two steps, fused).
+def _plant_legs(t, q, qd, tau, period, substeps, patients, tau_p, q_out, qd_out):
+    # One control period of the plant in one pass over the legs (``plant_kernels.leg_period``: the patient's
+    # torque at the period's start, held, then RK4 under τ + τ_p, as ``SimulatedLeg.apply``).
     for i in prange(q.shape[0]):
-        _patient_one(i, t, q, qd, active, start_phase, cycle_time, breaks, table, which, theta, l1, effort, pd_k,
-                     pd_d, knee_strength, hip_strength, spasticity, spasticity_threshold, tremor_amplitude,
-                     tremor_frequency, passive_damping, tau_p)  # fmt: skip
-        _rk4_one(i, theta, l1, q, qd, tau[i, 0] + tau_p[i, 0], tau[i, 1] + tau_p[i, 1], period, substeps, q_out,
-                 qd_out)  # fmt: skip
+        leg_period(i, t, q, qd, tau, period, substeps, patients, tau_p, q_out, qd_out)
 
 
 # ------------------------------------------------------------------------------------- compilation
@@ -473,25 +349,47 @@ def parallel_for(n: int) -> bool:
     return n >= PARALLEL_MIN_LEGS and numba.get_num_threads() > 1
 
 
+def _check_patients(rng, n: int):
+    # Patients of every kind at once (walking, weak, spastic, trembling, damped) on a random gait table.
+    from exoffc_core.sim.plant_kernels import PatientArrays
+
+    def u(lo, hi, shape=n):
+        return rng.uniform(lo, hi, shape)
+
+    return PatientArrays(
+        active=True, start_phase=u(0, 1), cycle_time=u(1, 3), breaks=np.linspace(0.0, 1.0, 5),
+        table=rng.uniform(-1.0, 1.0, (1, 4, 9, 2)), which=np.zeros(n, np.int64), theta=np.empty((n, 8)),
+        l1=np.empty(n), effort=u(0, 1), pd_stiffness=u(0, 10), pd_damping=u(0, 1), knee_strength=u(0, 1),
+        hip_strength=u(0, 1), spasticity=u(0, 3, (n, 2)), spasticity_threshold=u(0, 1), tremor_amplitude=u(0, 1),
+        tremor_frequency=u(1, 8), passive_damping=u(0, 1),
+    )  # fmt: skip
+
+
 def check_cache(names: tuple[str, ...] = ("rk4", "plant")) -> float:
-    """The compiled plant (``names``: the kernels that inline ``simulation.joint_acceleration``) against
-    ``batch_plant.rk4_steps_numpy`` on a few fixed legs; recompiles every kernel without the cache (with a
-    warning) if they differ by more than 1e-12: numba's cache does not see an edit of a function of another
-    file. Returns the largest difference. Run on a kernel's first use in a process."""
+    """The batched plant kernels (``names``) against ``plant_kernels``' own compiled functions, leg by leg, on a
+    few random legs; recompiles every kernel without the cache (with a warning) if they differ at all: numba's
+    cache of a kernel here does not see an edit of ``plant_kernels`` (another file), whose functions it has
+    compiled in. Returns the largest difference. Run on a kernel's first use in a process."""
     global _kernels
     _checked.update(names)
     rng = np.random.default_rng(20261215)
     n = 3
-    theta, l1 = rng.uniform(0.05, 2.0, (n, 8)), rng.uniform(0.3, 0.5, n)
+    patients = _check_patients(rng, n)
+    theta, l1 = patients.theta, patients.l1
+    theta[:] = rng.uniform(0.05, 2.0, (n, 8))
     theta[:, 3] += 4.0 * theta[:, 2]  # a positive-definite mass matrix
+    l1[:] = rng.uniform(0.3, 0.5, n)
     q, qd, tau = rng.uniform(0.0, 3.0, (n, 2)), rng.uniform(-3.0, 3.0, (n, 2)), rng.uniform(-50.0, 50.0, (n, 2))
-    want = rk4_steps_numpy(theta, l1, q, qd, tau, 1e-3, 4)
     for a in (theta, l1, tau):
         a.setflags(write=False)  # as LegBatch's and the supervisor's: the compiled signature of the loop
+    want: dict[str, tuple[np.ndarray, np.ndarray]] = {"rk4": (np.empty((n, 2)), np.empty((n, 2))),
+                                                      "plant": (np.empty((n, 2)), np.empty((n, 2)))}  # fmt: skip
+    tau_p = np.empty((n, 2))
+    for i in range(n):
+        y = rk4_period(leg_row(theta, i), l1[i], q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], tau[i, 0], tau[i, 1], 1e-3, 4)
+        want["rk4"][0][i], want["rk4"][1][i] = y[:2], y[2:]
+        leg_period(i, 0.37, q, qd, tau, 1e-3, 4, patients, tau_p, *want["plant"])
     worst = 0.0
-    zeros, one = np.zeros(n), np.ones(n)
-    idle = (False, zeros, one, np.zeros(1), np.zeros((1, 1, 9, 2)), np.zeros(n, np.int64), theta, l1, zeros, zeros,
-            zeros, one, one, np.zeros((n, 2)), zeros, zeros, zeros, zeros)  # a patient giving τ_p = 0  # fmt: skip
     for parallel in (False, True):
         for name in names:
             got = np.empty((n, 2)), np.empty((n, 2))
@@ -499,12 +397,12 @@ def check_cache(names: tuple[str, ...] = ("rk4", "plant")) -> float:
             if name == "rk4":
                 _kernels[name, parallel](theta, l1, q, qd, tau, 1e-3, 4, *got)
             else:
-                _kernels[name, parallel](0.0, q, qd, tau, 1e-3, 4, *idle, np.empty((n, 2)), *got)
+                _kernels[name, parallel](0.37, q, qd, tau, 1e-3, 4, patients, np.empty((n, 2)), *got)
             compile_seconds.setdefault(f"{name}_{'parallel' if parallel else 'serial'}", time.perf_counter() - t0)
-            worst = max(worst, *(float(np.max(np.abs(g - w))) for g, w in zip(got, want)))
-    if not worst <= 1e-12:
-        warnings.warn(f"numba's cached plant kernel differs from the numpy plant by {worst:.3g}: a stale cache "
-                      "(simulation.joint_acceleration changed?); recompiling without the cache. Delete "
+            worst = max(worst, *(float(np.max(np.abs(g - w))) for g, w in zip(got, want[name])))
+    if worst != 0.0:
+        warnings.warn(f"numba's cached batch plant differs from plant_kernels by {worst:.3g}: a stale cache "
+                      "(plant_kernels changed?); recompiling without the cache. Delete "
                       "exoffc_core/batch/__pycache__/kernels.*.nbi/.nbc to refresh it.", stacklevel=2)  # fmt: skip
         _kernels = _make(cache=False)
     return worst
@@ -601,23 +499,19 @@ def law(q, qd, s_prev, a_hat, l1, l2, tables, first, max_step, iterations, min_f
     return tau, a_dot, proj, v
 
 
-def patient(t, q, qd, active, start_phase, cycle_time, breaks, table, which, theta, l1, effort, pd_k, pd_d,
-            knee_strength, hip_strength, spasticity, spasticity_threshold, tremor_amplitude, tremor_frequency,
-            passive_damping):  # fmt: skip
-    """``batch_plant.BatchPatient.torque`` compiled: the patients' torques [N·m], shape (N, 2)."""
+def patient(t, q, qd, patients):
+    """The patients' torques [N·m] of N legs (``plant_kernels.patient_torque`` per leg), shape (N, 2)."""
     n = q.shape[0]
     out = np.empty((n, 2))
-    _call("patient", n, float(t), as_float64(q), as_float64(qd), bool(active), start_phase, cycle_time, breaks, table,
-          which, theta, l1, effort, pd_k, pd_d, knee_strength, hip_strength, spasticity, spasticity_threshold,
-          tremor_amplitude, tremor_frequency, passive_damping, out)  # fmt: skip
+    _call("patient", n, float(t), as_float64(q), as_float64(qd), patients, out)
     return out
 
 
-def plant(t, q, qd, tau, period, substeps, patient_args):
-    """One period of the plant (``batch_plant.plant_period``) compiled: (q, q̇, τ_patient), shapes (N, 2).
-    ``patient_args``: ``BatchPatient``'s kernel arguments (θ and l1 among them)."""
+def plant(t, q, qd, tau, period, substeps, patients):
+    """One period of the plant of N legs (``plant_kernels.leg_period`` per leg): (q, q̇, τ_patient), shapes (N, 2).
+    ``patients``: the legs' ``PatientArrays`` (θ and l1 among them)."""
     n = q.shape[0]
     tau_p, q_out, qd_out = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
     _call("plant", n, float(t), as_float64(q), as_float64(qd), as_float64(tau), float(period), int(substeps),
-          *patient_args, tau_p, q_out, qd_out)  # fmt: skip
+          patients, tau_p, q_out, qd_out)  # fmt: skip
     return q_out, qd_out, tau_p

@@ -278,7 +278,7 @@ def run_batch(
             rec_q[j], rec_tau[j], rec_d[j], rec_a[j] = q_meas, tau, d, a_hat
 
         # The plant: patient torque at the period's start (held), then RK4 substeps.
-        q, qd_true, tau_p = plant_period(batch.patient, batch.theta, batch.l1, t, q, qd_true, tau, T, batch.substeps)
+        q, qd_true, tau_p = plant_period(batch.patient, t, q, qd_true, tau, T, batch.substeps)
 
     if progress is not None and ticks:
         progress(ticks - (ticks - 1) // progress_every * progress_every)

@@ -19,6 +19,7 @@ lowers q1 (q1 = π − thigh flexion), so a hip flexion torque is τ1 < 0.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -29,6 +30,7 @@ from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.leg_model import LegModel, LegParams, inverse_dynamics
+from exoffc_core.sim.plant_kernels import patient_arrays, patient_torque
 
 GAIT_SAMPLES = 1024
 """Samples per cycle of the desired gait q_d(φ)."""
@@ -109,8 +111,10 @@ class DesiredGait:
         self._l1 = path.l1
 
     def spline_table(self) -> tuple[np.ndarray, np.ndarray]:
-        """The periodic splines of q_d, q̇_d, q̈_d in the phase: coefficients (4 + 3 + 2, segments, 2) and breaks."""
-        return np.concatenate([self._q.c, self._dq.c, self._ddq.c], axis=0), np.asarray(self._q.x)
+        """The periodic splines of q_d, q̇_d, q̈_d in the phase, as the compiled patient reads them: coefficients
+        (segments, 4 + 3 + 2, 2), highest power first, and the breaks (segments + 1,)."""
+        table = np.concatenate([self._q.c, self._dq.c, self._ddq.c], axis=0)
+        return np.ascontiguousarray(np.transpose(table, (1, 0, 2))), np.asarray(self._q.x)
 
     def pose(self, phase: float, cycle_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_d [rad], q̇_d [rad/s], q̈_d [rad/s²] at gait phase ``phase`` walking one cycle per ``cycle_time`` [s]."""
@@ -122,6 +126,12 @@ class DesiredGait:
         """τ_ID: the joint torque the healthy gait needs at ``phase`` [N·m]."""
         q, qd, qdd = self.pose(phase, cycle_time)
         return inverse_dynamics(self._theta, self._l1, q, qd, qdd)
+
+
+@functools.lru_cache(maxsize=64)
+def gait_table(path: GaitPath) -> tuple[np.ndarray, np.ndarray]:
+    """``DesiredGait.spline_table`` of ``path`` (q_d(φ) depends on the path only; θ enters τ_ID when evaluated)."""
+    return DesiredGait(path, np.zeros(8)).spline_table()
 
 
 class SimulatedPatient:
@@ -139,10 +149,23 @@ class SimulatedPatient:
     ) -> None:
         self.model = model
         self.leg = LegModel(model.leg_params())
+        self.theta_tuple = tuple(float(x) for x in self.leg.theta)
+        """The true parameters a as the compiled plant takes them."""
         self.cycle_time = model.cycle_time or default_cycle_time
-        self.start_phase = start_phase
         self.gait = DesiredGait(path, self.leg.theta)
         self._blocks: dict[tuple[int, int], np.ndarray] = {}
+        self.arrays = patient_arrays([model], [self.gait.spline_table()], [0], np.asarray(self.leg.theta)[None, :],
+                                     [self.leg.l1], [start_phase], [self.cycle_time])  # fmt: skip
+        """This patient as the compiled plant reads it (``PatientArrays`` of one leg)."""
+
+    @property
+    def start_phase(self) -> float:
+        """Gait phase of the patient's clock at t = 0."""
+        return float(self.arrays.start_phase[0])
+
+    @start_phase.setter
+    def start_phase(self, phase: float) -> None:
+        self.arrays.start_phase[0] = phase
 
     def phase(self, t: float) -> float:
         """The patient's own gait phase at time t [s]."""
@@ -159,29 +182,11 @@ class SimulatedPatient:
         return block[i]
 
     def torque(self, k: int, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """The patient's joint torque [N·m] during control sample k (time t [s]), shape (2,)."""
-        m = self.model
-        phase = self.phase(t)
-        tau = np.zeros(2)
-        if m.effort > 0.0:
-            q_d, qd_d, _ = self.gait.pose(phase, self.cycle_time)
-            q_err = np.array([math.remainder(q_d[0] - q[0], 2 * math.pi), q_d[1] - q[1]])
-            pd = m.pd_stiffness * q_err + m.pd_damping * (qd_d - qd)
-            tau = m.effort * (self.gait.torque(phase, self.cycle_time) + pd)
-        if tau[1] > 0.0:
-            tau[1] *= m.knee_flexion_strength
-        if tau[0] < 0.0:
-            tau[0] *= m.hip_flexion_strength
-        for j in range(2):
-            excess = abs(qd[j]) - m.spasticity_threshold
-            if m.spasticity[j] > 0.0 and excess > 0.0:
-                tau[j] -= m.spasticity[j] * excess * math.copysign(1.0, qd[j])
-        if m.tremor_amplitude > 0.0:
-            w = 2 * math.pi * m.tremor_frequency * t
-            tau += m.tremor_amplitude * np.array([math.sin(w), math.sin(w + 1.3)])
-        if m.torque_noise > 0.0:
-            tau += m.torque_noise * self._noise(1, k)
-        return tau - m.passive_damping * np.asarray(qd)
+        """The patient's joint torque [N·m] during control sample k (time t [s]), shape (2,) (``plant_kernels``)."""
+        tau = np.array(patient_torque(0, float(t), float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), self.arrays))
+        if self.model.torque_noise > 0.0:
+            tau += self.model.torque_noise * self._noise(1, k)
+        return tau
 
     def measure(self, k: int, q: np.ndarray) -> np.ndarray:
         """What the encoders report for true angles q [rad] at sample k: noise, then quantization."""

@@ -14,7 +14,7 @@ from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import jacobian
 from exoffc_core.plant import NoDevice, Plant, PlantCapabilities, PlantState
 from exoffc_core.sim.patient import PatientModel, SimulatedPatient
-from exoffc_core.sim.simulation import rk4_step
+from exoffc_core.sim.plant_kernels import rk4_period
 
 
 class SimulatedLeg(NoDevice):
@@ -122,14 +122,12 @@ class SimulatedLeg(NoDevice):
         self._tau = tau.copy()
         self._tau_p = self.patient.torque(self._k, self.t, self._q, self._qd)
         total = tau + self._tau_p
+        leg = self.patient.leg
         if self.pushing:
-            leg = self.patient.leg
             total = total + jacobian(leg.l1, leg.l2, self._q).T @ self._push[0]
-        h = self.period / self.substeps
-        q, qd = self._q, self._qd
-        for _ in range(self.substeps):
-            q, qd = rk4_step(self.patient.leg, q, qd, total, h)
-        self._q, self._qd = q, qd
+        q, qd, a = self._q, self._qd, self.patient.theta_tuple
+        y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], total[0], total[1], self.period, self.substeps)
+        self._q, self._qd = np.array(y[:2]), np.array(y[2:])
         self._k += 1
         self.t = self._k * self.period
 

@@ -5,15 +5,15 @@
   paper's very stiff gains need. The phase σ is a state: σ̇ = (the law's σ̇) + k_σ·(σ_proj − σ),
   where σ_proj is the projection continued from σ, so the right-hand side depends on the state only.
 - ``simulate_sampled``: the controller runs at ``rate_hz`` with zero-order-hold torque; the plant
-  is integrated between samples by classical RK4 with ``substeps`` steps per sample: what
-  hardware sees.
+  is integrated between samples by classical RK4 with ``substeps`` steps per sample
+  (``plant_kernels.rk4_period``, the plant of every loop): what hardware sees.
 
-Both accept ``patient_torque(t, q, q̇) -> τ_patient`` [N·m], added to the controller's torque.
+Both accept ``patient_torque(t, q, q̇) -> τ_patient`` [N·m], added to the controller's torque: in the
+ODE at every evaluation; in the sampled loop held over each RK4 substep from its start.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
@@ -25,6 +25,7 @@ from exoffc_core.control.law import ControlSettings, Mode, control_law, project_
 from exoffc_core.errors import InvalidParameter, SimulationFailed
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.leg_model import LegModel, forward_dynamics
+from exoffc_core.sim.plant_kernels import rk4_period
 from exoffc_core.sim.results import SimulationResult
 
 PatientTorque = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
@@ -106,57 +107,6 @@ def simulate_continuous(
     )
 
 
-def joint_acceleration(a, l1, q1, q2, w1, w2, t1, t2, xp=math):
-    """q̈ of the plant (``leg_model.forward_dynamics`` in closed form: the sampled loop's hot path).
-
-    Scalars with ``xp=math`` (the single leg: math's sin and cos are the fast ones on floats);
-    arrays of N legs with ``xp=numpy`` (``batch_plant``): one formula for both loops.
-    """
-    c2, s2 = xp.cos(q2), xp.sin(q2)
-    k = l1 * (a[0] * c2 + a[1] * s2)
-    h = l1 * (a[1] * c2 - a[0] * s2)
-    s12, c12 = xp.sin(q1 + q2), xp.cos(q1 + q2)
-    g2 = -(a[4] * s12 - a[5] * c12)
-    g1 = g2 - (a[7] * xp.sin(q1) - a[6] * xp.cos(q1))
-    r1 = t1 - h * w2 * w1 - h * (w1 + w2) * w2 - g1
-    r2 = t2 + h * w1 * w1 - g2
-    m11, m12, m22 = a[3] + 2.0 * k, a[2] + k, a[2]
-    det = m11 * m22 - m12 * m12
-    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
-
-
-def rk4_step(
-    leg: LegModel,
-    q: np.ndarray,
-    qd: np.ndarray,
-    tau: np.ndarray,
-    h: float,
-    extra: PatientTorque | None = None,
-    t: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """One classical Runge–Kutta step of the plant over h [s] from time t [s].
-
-    τ [N·m] is held constant (zero-order hold); ``extra(t, q, q̇)`` [N·m], if given, is a
-    state-dependent torque (the patient's) evaluated at every stage.
-    """
-    a, l1 = tuple(float(x) for x in leg.theta), leg.l1
-    t1, t2 = float(tau[0]), float(tau[1])
-    x = (float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
-
-    def f(y: tuple[float, ...], ty: float) -> tuple[float, ...]:
-        if extra is None:
-            return (y[2], y[3], *joint_acceleration(a, l1, y[0], y[1], y[2], y[3], t1, t2))
-        e = extra(ty, np.array(y[:2]), np.array(y[2:]))
-        return (y[2], y[3], *joint_acceleration(a, l1, y[0], y[1], y[2], y[3], t1 + float(e[0]), t2 + float(e[1])))
-
-    k1 = f(x, t)
-    k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)), t + 0.5 * h)
-    k3 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2)), t + 0.5 * h)
-    k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3)), t + h)
-    y = [xi + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4) for xi, a1, a2, a3, a4 in zip(x, k1, k2, k3, k4)]
-    return np.array(y[:2]), np.array(y[2:])
-
-
 def simulate_sampled(
     leg: LegModel,
     path: GaitPath,
@@ -180,6 +130,7 @@ def simulate_sampled(
         exact_frame=exact_frame, torque_limit=torque_limit,
     )  # fmt: skip
     T = 1.0 / rate_hz
+    a = tuple(float(x) for x in leg.theta)
     n = round(duration * rate_hz) + 1
     q = np.asarray(q0, dtype=float).copy()
     qd = np.zeros(2) if qd0 is None else np.asarray(qd0, dtype=float).copy()
@@ -200,9 +151,15 @@ def simulate_sampled(
         rec["q"][k], rec["qd"][k], rec["foot"][k] = q, qd, out.foot
         rec["F"][k], rec["tau"][k], rec["cmd"][k], rec["a"][k] = out.F_total, tau, out.tau, a_before
         d[k], s_unwrapped[k], v_t[k] = out.projection.d, s_acc, out.v_m[0]
-        h = T / substeps
-        for j in range(substeps):
-            q, qd = rk4_step(leg, q, qd, tau, h, patient_torque, t + j * h)
+        if patient_torque is None:
+            y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], tau[0], tau[1], T, substeps)
+        else:  # the patient's torque, a Python function, held over each substep from its start
+            h = T / substeps
+            for j in range(substeps):
+                total = tau + np.asarray(patient_torque(t + j * h, q, qd), dtype=float)
+                y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], total[0], total[1], h, 1)
+                q, qd = np.array(y[:2]), np.array(y[2:])
+        q, qd = np.array(y[:2]), np.array(y[2:])
     return SimulationResult(
         t=np.arange(n) * T, q=rec["q"], qd=rec["qd"], foot=rec["foot"], d=d, s=s_unwrapped, v_t=v_t,
         F_total=rec["F"], tau=rec["tau"], tau_cmd=rec["cmd"], a_hat=rec["a"], path_length=path.length,

@@ -1,10 +1,11 @@
-"""The compiled kernels of the batched loop (``batch_kernels``) against their numpy references, on random states.
+"""The compiled kernels of the batched loop (``batch_kernels``) on random states.
 
-The numpy formulas stay the reference: ``simulation.joint_acceleration`` (the one closed-form q̈ of both
-loops) and ``batch_plant.rk4_steps_numpy``, ``batch_law.control_law_batch_numpy`` (with
-``batch_path``'s projection) and ``batch_plant.BatchPatient.torque_numpy``. The kernels must agree
-to rounding (1e-13; they run with fastmath off, so only sin/cos may differ in the last bit), the
-serial and the parallel kernels bit for bit, and a whole run on either backend likewise.
+- The plant: each leg of the batched kernels is ``plant_kernels``' single-leg function, bit for bit
+  (the plant's one implementation); the patient's torque also against an evaluation written here
+  with scipy's splines (``DesiredGait.pose``) and ``leg_model.inverse_dynamics``.
+- The law: the kernel against ``batch_law.control_law_batch_numpy`` (with ``batch_path``'s
+  projection) to rounding (1e-13; fastmath off, so only sin/cos may differ in the last bit).
+- Serial and parallel kernels bit for bit, and a whole run on either backend of the law likewise.
 """
 
 from __future__ import annotations
@@ -19,12 +20,13 @@ pytest.importorskip("numba")
 from exoffc_core.batch import kernels as batch_kernels
 from exoffc_core.batch.law import LawConstants, control_law_batch, control_law_batch_numpy
 from exoffc_core.batch.loop import LegBatch, run_batch
-from exoffc_core.batch.plant import plant_period, rk4_steps, rk4_steps_numpy
+from exoffc_core.batch.plant import plant_period, rk4_steps
 from exoffc_core.control.gains import AdaptationGains, FieldGains
 from exoffc_core.model.anthropometry import Anthropometry
-from exoffc_core.model.leg_model import parameter_vector
-from exoffc_core.sim.patient import PatientModel
-from exoffc_core.sim.simulation import joint_acceleration
+from exoffc_core.model.leg_model import LegModel, inverse_dynamics, parameter_vector
+from exoffc_core.sim import plant_kernels
+from exoffc_core.sim.patient import DesiredGait, PatientModel
+from exoffc_core.sim.plant_kernels import joint_acceleration, leg_row, rk4_period
 
 N = 301
 """Random legs per check (not a multiple of anything: the parallel chunks end mid-way)."""
@@ -59,14 +61,14 @@ def random_plant(rng: np.random.Generator, n: int = N):
     return theta, l1, q, qd, tau
 
 
-def test_compiled_acceleration_is_simulations_formula():
+def test_compiled_acceleration_is_the_formula_on_arrays():
     rng = np.random.default_rng(1)
     theta, l1, q, qd, tau = random_plant(rng)
     a_cols = tuple(theta[:, j] for j in range(8))
     want = joint_acceleration(a_cols, l1, q[:, 0], q[:, 1], qd[:, 0], qd[:, 1], tau[:, 0], tau[:, 1], xp=np)
     for i in range(N):
         args = (tuple(theta[i]), l1[i], q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], tau[i, 0], tau[i, 1])
-        got = batch_kernels._accel(*args)
+        got = plant_kernels._accel(*args)
         scalar = joint_acceleration(*args)  # xp=math: the single-leg plant
         for j in range(2):
             assert got[j] == scalar[j]
@@ -74,15 +76,17 @@ def test_compiled_acceleration_is_simulations_formula():
 
 
 @pytest.mark.parametrize("substeps", [1, 4])
-def test_rk4_kernel_equals_numpy_rk4(mode, substeps):
+def test_rk4_kernel_is_the_single_leg_rk4_leg_by_leg(mode, substeps):
     rng = np.random.default_rng(2)
     theta, l1, q, qd, tau = random_plant(rng)
     for _ in range(3):
         got = rk4_steps(theta, l1, q, qd, tau, 1e-3, substeps)
-        want = rk4_steps_numpy(theta, l1, q, qd, tau, 1e-3, substeps)
-        for g, w in zip(got, want):
-            np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-13)
-        q, qd = want
+        want = np.array(
+            [rk4_period(leg_row(theta, i), l1[i], *q[i], *qd[i], *tau[i], 1e-3, substeps) for i in range(N)]
+        )
+        np.testing.assert_array_equal(got[0], want[:, :2])
+        np.testing.assert_array_equal(got[1], want[:, 2:])
+        q, qd = got
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +131,30 @@ def test_law_kernel_equals_numpy_law(mode, two_paths, gains, first):
     assert np.any(want.a_hat_dot != 0.0) and np.any(want.a_hat_dot == 0.0)
 
 
-def test_patient_kernel_equals_numpy_patient(mode):
+def reference_patient_torque(model: PatientModel, gait: DesiredGait, cycle: float, phase0: float, t, q, qd):
+    """sim.patient's model evaluated independently: scipy's splines for q_d(φ), inverse_dynamics for τ_ID."""
+    leg = LegModel(model.leg_params())
+    phase = (phase0 + t / cycle) % 1.0
+    tau = np.zeros(2)
+    if model.effort > 0.0:
+        q_d, qd_d, qdd_d = gait.pose(phase, cycle)
+        q_err = np.array([math.remainder(q_d[0] - q[0], 2 * math.pi), q_d[1] - q[1]])
+        pd = model.pd_stiffness * q_err + model.pd_damping * (qd_d - qd)
+        tau = model.effort * (inverse_dynamics(leg.theta, leg.l1, q_d, qd_d, qdd_d) + pd)
+    if tau[1] > 0.0:
+        tau[1] *= model.knee_flexion_strength
+    if tau[0] < 0.0:
+        tau[0] *= model.hip_flexion_strength
+    for j in range(2):
+        excess = abs(qd[j]) - model.spasticity_threshold
+        if model.spasticity[j] > 0.0 and excess > 0.0:
+            tau[j] -= model.spasticity[j] * excess * math.copysign(1.0, qd[j])
+    w = 2 * math.pi * model.tremor_frequency * t
+    tau += model.tremor_amplitude * np.array([math.sin(w), math.sin(w + 1.3)])
+    return tau - model.passive_damping * qd
+
+
+def test_patient_kernel_against_scipy_splines_and_inverse_dynamics(mode):
     rng = np.random.default_rng(4)
     bodies = [Anthropometry(body_mass=float(m), height=1.75, sex="male") for m in rng.uniform(50, 110, 4)]
     patients = []
@@ -140,16 +167,27 @@ def test_patient_kernel_equals_numpy_patient(mode):
             tremor_amplitude=float(rng.choice([0.0, 1.0])), passive_damping=float(rng.choice([0.0, 1.0])),
         ))  # fmt: skip
     batch = LegBatch(tuple(patients))
-    patient = batch.select(np.arange(N) % len(patients)).patient
+    legs = np.arange(N) % len(patients)
+    sub = batch.select(legs)
+    arrays = sub.patient.arrays
+    gaits = {i: DesiredGait(sub.paths.paths[i], LegModel(patients[legs[i]].leg_params()).theta)
+             for i in range(len(patients))}  # fmt: skip
     for t in (0.0, 0.4567, 3.21):
         q = np.column_stack([rng.uniform(2.5, 3.8, N), rng.uniform(0.0, 1.5, N)])
         q[:5, 0] += 2 * math.pi  # the hip error wraps
         qd = rng.uniform(-3.0, 3.0, (N, 2))
-        np.testing.assert_allclose(patient.torque(t, q, qd), patient.torque_numpy(t, q, qd), rtol=1e-13, atol=1e-12)
+        got = sub.patient.torque(t, q, qd)
+        for i in range(N):
+            model = patients[legs[i]]
+            want = reference_patient_torque(model, gaits[legs[i]], arrays.cycle_time[i], arrays.start_phase[i], t,
+                                            q[i], qd[i])  # fmt: skip
+            np.testing.assert_allclose(got[i], want, rtol=1e-11, atol=1e-9, err_msg=f"leg {i}")
+    assert np.any(got != 0.0)
 
 
-def test_fused_plant_kernel_equals_patient_then_rk4(mode):
-    """``plant_period`` in one pass (patient torque, then RK4 under τ + τ_p) against the numpy steps."""
+def test_fused_plant_kernel_is_the_single_leg_period_leg_by_leg(mode):
+    """``plant_period`` (patient torque, then RK4 under τ + τ_p, in one pass) is ``leg_period`` for each leg,
+    and equals its two halves run one after the other."""
     rng = np.random.default_rng(6)
     patients = tuple(
         PatientModel(effort=float(e), spasticity=(0.0, 3.0), tremor_amplitude=float(a), passive_damping=1.0)
@@ -160,11 +198,17 @@ def test_fused_plant_kernel_equals_patient_then_rk4(mode):
     q = sub.q0 + rng.normal(0.0, 0.05, (N, 2))
     qd, tau = rng.uniform(-3.0, 3.0, (N, 2)), rng.uniform(-60.0, 60.0, (N, 2))
     for t in (0.0, 0.123):
-        got = plant_period(sub.patient, sub.theta, sub.l1, t, q, qd, tau, sub.period, sub.substeps)
-        tau_p = sub.patient.torque_numpy(t, q, qd)
-        want = (*rk4_steps_numpy(sub.theta, sub.l1, q, qd, tau + tau_p, sub.period, sub.substeps), tau_p)
+        got = plant_period(sub.patient, t, q, qd, tau, sub.period, sub.substeps)
+        want = np.empty((N, 2)), np.empty((N, 2)), np.empty((N, 2))
+        for i in range(N):
+            plant_kernels.leg_period(i, t, q, qd, tau, sub.period, sub.substeps, sub.patient.arrays, want[2], want[0],
+                                     want[1])  # fmt: skip
         for g, w in zip(got, want):
-            np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-13)
+            np.testing.assert_array_equal(g, w)
+        tau_p = sub.patient.torque(t, q, qd)
+        halves = (*rk4_steps(sub.theta, sub.l1, q, qd, tau + tau_p, sub.period, sub.substeps), tau_p)
+        for g, w in zip(got, halves):
+            np.testing.assert_array_equal(g, w)
 
 
 def test_serial_and_parallel_kernels_agree_bit_for_bit(monkeypatch):
@@ -209,18 +253,17 @@ def test_a_run_on_either_backend_is_the_same():
 
 
 def test_cache_check_finds_the_kernels_current():
-    assert batch_kernels.check_cache() <= 1e-12
+    assert batch_kernels.check_cache() == 0.0
 
 
 def test_a_stale_cached_plant_is_recompiled(monkeypatch):
-    """numba's cache does not see an edit of simulation.joint_acceleration: the first-use check catches a mismatch."""
-    from exoffc_core.batch.rk4_reference import rk4_steps_numpy as reference
+    """numba's cache of the batch kernels does not see an edit of plant_kernels: the first-use check catches it."""
 
-    def edited(*args):  # stands for a changed formula: the cached kernels now disagree with it
-        q, qd = reference(*args)
-        return q + 1e-6, qd
+    def edited(*args):  # stands for a changed plant_kernels.rk4_period: the cached kernels now disagree with it
+        y = rk4_period(*args)
+        return (y[0] + 1e-6, *y[1:])
 
-    monkeypatch.setattr(batch_kernels, "rk4_steps_numpy", edited)  # the reference check_cache compares with
+    monkeypatch.setattr(batch_kernels, "rk4_period", edited)  # what check_cache compares with
     monkeypatch.setattr(batch_kernels, "_kernels", dict(batch_kernels._kernels))  # restored afterwards
     before = batch_kernels._kernels["plant", False]
     with pytest.warns(UserWarning, match="stale cache"):

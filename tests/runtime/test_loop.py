@@ -330,7 +330,7 @@ def test_simulated_leg_in_the_loop_is_the_core_plant(effort):
     """The loop's leg is the core's RK4 plant (4 substeps per sample) under the torques the telemetry
     reports: the robot's τ of each tick plus the patient's torque held over the same period."""
     from exoffc_core.model.leg_model import LegModel
-    from exoffc_core.sim.simulation import rk4_step
+    from exoffc_core.sim.plant_kernels import rk4_period
 
     loop = fast_loop(patient=PatientModel(effort=effort))
     loop.run_for(0.5)
@@ -342,8 +342,8 @@ def test_simulated_leg_in_the_loop_is_the_core_plant(effort):
     for k in range(len(h) - 1):
         np.testing.assert_allclose(q_tel[k], q, atol=1e-10)
         total = tau[k] + tau_p[k + 1]  # row k+1 reports the patient's torque over period k
-        for _ in range(4):
-            q, qd = rk4_step(leg, q, qd, total, loop.period / 4)
+        y = rk4_period(tuple(leg.theta), leg.l1, *q, *qd, *total, loop.period, 4)
+        q, qd = np.array(y[:2]), np.array(y[2:])
 
 
 def test_recording_through_the_loop_round_trips_rows_and_events(tmp_path):

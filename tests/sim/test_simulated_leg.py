@@ -14,8 +14,8 @@ from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.kinematics import foot_position, jacobian
 from exoffc_core.plant import NoDevice, Plant, PlantCapabilities, PlantState, check_plant
 from exoffc_core.sim.patient import PatientModel
+from exoffc_core.sim.plant_kernels import rk4_period
 from exoffc_core.sim.simulated_leg import SimulatedLeg
-from exoffc_core.sim.simulation import rk4_step
 
 T = 1e-3
 Q0 = np.radians([172.0, 28.0])
@@ -232,8 +232,8 @@ def test_passive_patient_equals_the_passive_plant(path, patient):
     q, qd = Q0.copy(), np.zeros(2)
     for k, tau in enumerate(taus):
         sim.apply(tau)
-        for _ in range(4):
-            q, qd = rk4_step(leg_model, q, qd, tau, T / 4)
+        y = rk4_period(tuple(leg_model.theta), leg_model.l1, *q, *qd, *tau, T, 4)
+        q, qd = np.array(y[:2]), np.array(y[2:])
         st = sim.read()
         np.testing.assert_allclose(st.q_true, q, rtol=0, atol=1e-12)
         np.testing.assert_allclose(st.qd_true, qd, rtol=0, atol=1e-12)

@@ -14,7 +14,7 @@ from exoffc_core import (
     simulate_continuous,
     simulate_sampled,
 )
-from exoffc_core.sim.simulation import joint_acceleration, rk4_step
+from exoffc_core.sim.plant_kernels import joint_acceleration, rk4_period
 
 
 def test_scalar_plant_matches_leg_model(leg):
@@ -32,9 +32,8 @@ def test_rk4_substeps_match_a_tight_reference_integration(leg):
         q = np.array([np.pi + rng.uniform(-0.5, 0.5), rng.uniform(0.2, 1.2)])
         qd = rng.normal(size=2) * 4.0
         tau = rng.normal(size=2) * 60.0
-        qn, qdn = q, qd
-        for _ in range(4):
-            qn, qdn = rk4_step(leg, qn, qdn, tau, 0.00025)
+        y = rk4_period(tuple(leg.theta), leg.l1, *q, *qd, *tau, 0.001, 4)
+        qn, qdn = np.array(y[:2]), np.array(y[2:])
         ref = solve_ivp(
             lambda t, y, tau=tau: np.concatenate([y[2:], leg.forward_dynamics(y[:2], y[2:], tau)]),
             (0.0, 0.001), np.concatenate([q, qd]), method="DOP853", rtol=1e-12, atol=1e-14,
