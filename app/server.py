@@ -3,7 +3,8 @@
 The frame thread reads the loop's telemetry at ``frame_hz`` (30 Hz) and moves the shared scene;
 at the lower rates of ``REFRESH_HZ``, whatever the scene rate, it refreshes the loop status, the
 status text and estimates (5 Hz, and at once when the loop's state changes), the plots (5 Hz), the
-per-cycle metrics and the link status (1 Hz) of every connected browser. It never writes to the loop: edits go through
+per-cycle metrics and the link status (1 Hz) of every connected browser. With no browser connected it
+draws nothing and only keeps the loop status fresh (5 Hz). It never writes to the loop: edits go through
 ``Session``; a switch of source (simulated leg or a device over UDP) rebuilds the session.
 """
 
@@ -126,7 +127,8 @@ class Dashboard:
         self._clients_lock = threading.Lock()
         self._cycles: list = []
         self.frames = 0
-        """Frames drawn since the start (the benchmark reads it)."""
+        """Frames drawn since the start (the benchmark reads it); none while no browser is connected."""
+        self._idle = 0
         self._stop = threading.Event()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -209,6 +211,13 @@ class Dashboard:
             self._frame()
 
     def _frame(self) -> None:
+        with self._clients_lock:
+            watched = bool(self.browsers)
+        if not watched:  # nobody to draw for: the status stays fresh (5 Hz) for the next browser, nothing else runs
+            self._idle += 1
+            if self._idle % self._every["status"] == 0:
+                self.session.refresh()
+            return
         t = self.client.latest()
         if t is None:
             return

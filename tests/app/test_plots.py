@@ -357,3 +357,36 @@ def test_dashboard_gait_plot_uses_the_loops_speed_group() -> None:
         np.testing.assert_allclose(data[2], fast["hip_flexion_deg"] + fast["hip_flexion_sd_deg"])
     finally:
         dashboard.close()
+
+
+def test_the_dashboard_draws_nothing_while_no_browser_is_connected() -> None:
+    """No browser: the frame thread moves no scene and counts no frame, but keeps the status fresh; one
+    browser connecting: the scene is drawn from the next frame on."""
+    from unittest import mock
+
+    from exoffc_app.server import Dashboard
+    from exoffc_core.runtime.clock import FakeClock
+    from exoffc_core.runtime.process import InThreadClient, LoopConfig, build_loop
+
+    loop = build_loop(LoopConfig(history_seconds=1.0), clock=FakeClock())
+    loop.run_for(0.05)
+    client = InThreadClient(loop, start=False)
+    dashboard = Dashboard(client, port=0, frame_hz=30.0)
+    dashboard.close()  # its own frame thread stopped: frames are driven here
+    try:
+        dashboard.scene.update = mock.MagicMock()
+        dashboard.session.refresh = mock.MagicMock()
+        for _ in range(60):
+            dashboard.frame()
+        assert dashboard.frames == 0 and dashboard.scene.update.call_count == 0
+        assert dashboard.session.refresh.call_count == 60 // dashboard._every["status"]  # 5 Hz of 30 Hz frames
+        browser = mock.MagicMock()
+        browser.client_id = 3
+        dashboard._connect(browser)
+        dashboard.frame()
+        assert dashboard.frames == 1 and dashboard.scene.update.call_count == 1
+        dashboard._disconnect(browser)
+        dashboard.frame()
+        assert dashboard.frames == 1 and dashboard.scene.update.call_count == 1
+    finally:
+        client.close()
