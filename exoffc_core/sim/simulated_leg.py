@@ -49,6 +49,15 @@ class SimulatedLeg(NoDevice):
         self._k = 0
         self.patient: SimulatedPatient = self.prepare_patient(patient or PatientModel())
         self.reset(np.radians([170.0, 25.0]) if q0 is None else np.asarray(q0, dtype=float))
+        self._compile()
+
+    def _compile(self) -> None:
+        # The compiled plant (sim.plant_kernels) compiles, or loads from numba's cache, on its first call:
+        # here, before any tick, with the argument types every tick passes. The state is untouched.
+        q, qd = self._q, self._qd
+        self.patient.torque(self._k, self.t, q, qd)
+        rk4_period(self.patient.theta_tuple, self.patient.leg.l1, q[0], q[1], qd[0], qd[1], 0.0, 0.0, self.period,
+                   self.substeps)  # fmt: skip
 
     def prepare_patient(self, patient: PatientModel) -> SimulatedPatient:
         """Build (slowly: its desired gait) the simulated patient for ``set_patient``; touches no state."""

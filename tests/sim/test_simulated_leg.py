@@ -395,3 +395,30 @@ def test_apply_rejects_bad_torques_and_close_zeroes_the_torque(path):
     np.testing.assert_array_equal(leg.read().tau_measured, np.zeros(2))
     with pytest.raises(RuntimeError):
         leg.apply(np.zeros(2))
+
+
+def test_the_compiled_plant_is_ready_before_the_first_tick():
+    """Built, the leg has compiled (or loaded) its plant for the types every tick passes: the ticks compile
+    nothing. In a fresh process, so that nothing else compiled it first."""
+    import subprocess
+    import sys
+
+    script = """
+import numpy as np
+from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.sim.patient import PatientModel
+from exoffc_core.sim.plant_kernels import patient_torque, rk4_period
+from exoffc_core.sim.simulated_leg import SimulatedLeg
+def sigs():
+    return (len(rk4_period.signatures), len(patient_torque.signatures))
+print(sigs())
+leg = SimulatedLeg(GaitPath.normative(), PatientModel(effort=0.5))
+print(sigs())
+for k in range(5):
+    leg.apply(np.array([3.0, -2.0]) * k)
+leg.push(20.0, 0.3, 0.01)
+leg.apply(np.zeros(2))
+print(sigs())
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split("\n")[:3] == ["(0, 0)", "(1, 1)", "(1, 1)"], out.stdout + out.stderr
