@@ -7,7 +7,7 @@ at 1 kHz in a spawned process, SCHED_FIFO 50 when allowed, default gains) and a 
 127.0.0.1 and a free port. This process is then the GUI process. The clients run in a separate
 process (this script with ``--_client``), so their own CPU is not charged to the GUI process.
 
-- ``0 clients``: the dashboard with nobody connected (the frame thread still moves the scene).
+- ``0 clients``: the dashboard with nobody connected (the frame thread draws nothing, only reads the status).
 - ``2 ws clients``: two non-rendering websocket clients (``websockets``). Each one opens the
   socket with the browser's subprotocol ``viser-v<version>`` and sends one
   ``ViewerCameraMessage``, as the browser does; viser registers a client only after that first
@@ -430,8 +430,11 @@ def scenario(title: str, kind: str, n: int, seconds: float, quiet_wait: float = 
     dt = np.array([row[2] for row in fr]) * 1e3
     ct = np.array([row[3] for row in fr]) * 1e3
     r["fps"] = (f1 - f0) / wall
-    r["gap"] = np.percentile(np.diff(starts) * 1e3, [99]).tolist() + [np.diff(starts).max() * 1e3]
-    r["frame"] = np.percentile(dt, [50, 99]).tolist() + [dt.max(), ct.mean()]
+    if len(fr) > 1:
+        r["gap"] = np.percentile(np.diff(starts) * 1e3, [99]).tolist() + [np.diff(starts).max() * 1e3]
+        r["frame"] = np.percentile(dt, [50, 99]).tolist() + [dt.max(), ct.mean()]
+    else:  # no browser: the frame thread draws nothing
+        r["gap"], r["frame"] = [np.nan, np.nan], [np.nan] * 4
     plot = dt[ks % 6 == 3]
     r["plot_frame"] = np.percentile(plot, [50, 99]).tolist() if len(plot) else [np.nan, np.nan]
     plain = dt[(ks % 3 != 0) & (ks % 6 != 3)]
