@@ -8,8 +8,10 @@ A clinician's edit made while the leg walks must not jerk it. ``LevelRamp`` move
   (``effective``); a new target during a ramp starts a new ramp from the set in force now, so
   the gains stay continuous however often they are edited;
 - when n changes, no gain set lies between the two, so the field *force* is blended:
-  F = (1 − α) F(old) + α F(new) (``blend``). Another change during such a ramp is refused (the
-  caller says why) rather than jump.
+  F = (1 − α) F(old) + α F(new) (``blend``), F(new) with the target's n and D_n and the other
+  continuous gains interpolated as above; what the law uses outside the force (c = K_ft / K_dt in the reference
+  rates and the adaptation error, the curvature cap, D_t in force) moves continuously too.
+  Another change during such a ramp is refused (the caller says why) rather than jump.
 
 The adaptation gains of the target apply at once: they change a rate, not a force.
 """
@@ -32,16 +34,20 @@ CONTINUOUS_GAINS = (
 """Gains interpolated linearly during a ramp (``FieldGains`` field names)."""
 
 
-def interpolate_gains(start: FieldGains, target: FieldGains, alpha: float) -> FieldGains:
+def interpolate_gains(start: FieldGains, target: FieldGains, alpha: float, blend_n: bool = False) -> FieldGains:
     """The gain set a fraction ``alpha`` in [0, 1] of the way from ``start`` to ``target`` (same n).
 
     Every value lies between its two ends, so each bound ``FieldGains`` checks still holds; the
-    result carries the target's name, adaptation gains and study.
+    result carries the target's name, n, adaptation gains and study. ``blend_n``: the two n may
+    differ (the set of an n change's ramp, whose force is blended with the old set's); D_n is then
+    the target's, since a D_n between two sets of different n gives a normal stiffness that belongs
+    to neither (orders of magnitude above both near the old end).
     """
-    if start.normal_exponent != target.normal_exponent:
+    if start.normal_exponent != target.normal_exponent and not blend_n:
         raise InvalidParameter("gain sets with different n cannot be interpolated: blend their forces")
     a = min(max(alpha, 0.0), 1.0)
-    change = {k: (1.0 - a) * getattr(start, k) + a * getattr(target, k) for k in CONTINUOUS_GAINS}
+    names = [k for k in CONTINUOUS_GAINS if not (blend_n and k == "normal_scale")]
+    change = {k: (1.0 - a) * getattr(start, k) + a * getattr(target, k) for k in names}
     return target.model_copy(update=change)
 
 
@@ -101,14 +107,14 @@ class GainRamp:
         return self.start.normal_exponent != self.target.normal_exponent
 
     def effective(self) -> FieldGains:
-        """The set in force now (for an n change: the target, whose force weight is ``alpha``).
+        """The set in force now: the continuous gains interpolated (for an n change, with the target's n: the
+        set whose force weighs ``alpha`` in the blend).
 
         Built once per step (the control law and the telemetry both ask for it every tick).
         """
-        if self.blends_forces:
-            return self.target
         if self._effective is None or self._effective[0] != self.elapsed:
-            self._effective = (self.elapsed, interpolate_gains(self.start, self.target, self.alpha))
+            g = interpolate_gains(self.start, self.target, self.alpha, blend_n=self.blends_forces)
+            self._effective = (self.elapsed, g)
         return self._effective[1]
 
     def advance(self, dt: float) -> None:

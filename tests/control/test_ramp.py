@@ -130,3 +130,43 @@ def test_stop_latches_until_reset_and_arm_then_torque_ramps_in() -> None:
     a_hat = column(h, "a_hat")
     np.testing.assert_array_equal(a_hat[:450], np.broadcast_to(a_before, a_hat[:450].shape))
     assert np.any(a_hat[-1] != a_before)
+
+
+def _ramp_run(target: FieldGains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """3 s of walking, then a 1 s ramp to ``target``: (τ, D_t in force, the ramp's rows) over the last 1.4 s."""
+    loop = build_loop(LoopConfig(history_seconds=5.0), clock=FakeClock())
+    loop.run_for(3.0)
+    assert loop.submit(C.SetGains(target)) is not None
+    loop.run_for(1.2)
+    h = loop.history(1.4)
+    ramping = np.flatnonzero(column(h, "flags").astype(int) & FLAG_RAMPING)
+    assert len(ramping) == pytest.approx(1000, abs=2)
+    return column(h, "tau"), column(h, "tunnel_half_width"), ramping
+
+
+def test_an_exponent_change_moves_c_the_tunnel_and_the_curvature_cap_continuously() -> None:
+    """n 1 → 3 with c, D_t and the κ cap changing too: what is not blended as a force (c in the reference
+    rates and the adaptation error, D_t in force, the cap in the frame's rotation) is interpolated, so the
+    first tick of the ramp moves the torque no more than the walking does from tick to tick, and the ramp
+    is as smooth as the same change of c, D_t and cap without the change of n."""
+    target = A.replace(normal_exponent=3, normal_scale=0.006, tangential_push=80.0, tunnel_half_width=0.03,
+                       curvature_cap=30.0)  # fmt: skip
+    ramp = GainRamp(A, target, 1.0)
+    for alpha in (0.0, 0.3, 1.0):
+        ramp.elapsed = alpha
+        g = ramp.effective()
+        assert g.normal_exponent == 3 and g.normal_scale == target.normal_scale  # the pull: blended as a force
+        for k in ("tangential_push", "tunnel_half_width", "curvature_cap"):
+            assert getattr(g, k) == pytest.approx((1 - alpha) * getattr(A, k) + alpha * getattr(target, k))
+    tau, width, ramping = _ramp_run(target)
+    first = int(ramping[0])
+    walking = np.max(np.abs(np.diff(tau[first - 100 : first], axis=0)), axis=0)
+    step = np.abs(tau[first] - tau[first - 1])
+    during = np.max(np.abs(np.diff(tau[first - 1 : ramping[-1] + 1], axis=0)), axis=0)
+    same_n_tau, _, same_n = _ramp_run(A.replace(tangential_push=80.0, tunnel_half_width=0.03, curvature_cap=30.0))
+    same_n_during = np.max(np.abs(np.diff(same_n_tau[same_n[0] - 1 : same_n[-1] + 1], axis=0)), axis=0)
+    print(f"\nn 1 → 3: first ramp tick |Δτ| {step} N·m (walking before: max {walking} per tick over 0.1 s); "
+          f"max per tick during the ramp {during}, the same ramp without the n change {same_n_during} N·m")  # fmt: skip
+    assert np.all(step <= 1.5 * walking + 1e-3), (step, walking)
+    assert np.all(during <= 1.25 * same_n_during), (during, same_n_during)
+    assert abs(width[first] - A.tunnel_half_width) < 1e-4, "D_t in force starts where it was"
