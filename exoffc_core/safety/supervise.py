@@ -1,8 +1,9 @@
 """Safety supervisor: the one explicit step sensors → controller → ``supervise`` → actuators.
 
-``supervise`` is pure and vectorized over legs: q, q̇ and τ_cmd have shape (..., 2) (hip, knee),
-so one call serves one leg, shape (2,), or a batch, shape (N, 2), with no Python loop over N
-(one supervisor for both loops, the single-leg and the batched). It returns the torque to send
+``supervise`` is pure and serves any number of legs: q, q̇ and τ_cmd have shape (..., 2) (hip, knee),
+so one call serves one leg, shape (2,), or a batch, shape (N, 2) (one supervisor for both loops,
+the single-leg and the batched). Its per-leg arithmetic is compiled (``supervise_kernel``: a loop
+over legs); the verdict and the fault events are assembled here. It returns the torque to send
 and the faults it found; it never clips silently and never raises in the loop. It fails closed:
 zero torque.
 
@@ -37,6 +38,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from exoffc_core.errors import InvalidParameter
+from exoffc_core.safety.supervise_kernel import BAD_Q, BAND_LOW, BITS, PAST_LOW, supervise_legs
 
 ARM_RAMP_S = 0.5
 """[s] arming ramps the torque in from zero over this time; adaptation is held until it ends."""
@@ -322,7 +324,8 @@ def _new_state(armed: Any, arm_time: Any, latched: Any, tau: np.ndarray, faults:
     return s
 
 
-_F = {f: int(f) for f in Fault}
+_BITS = np.array([int(Fault[name]) for name in BITS], dtype=np.int64)
+"""The Fault values the compiled core sets, in its order (``supervise_kernel.BITS``)."""
 _FAULTS: dict[int, Fault] = {}
 
 
@@ -333,11 +336,6 @@ def _fault(bits: Any) -> Fault:
     if f is None:
         f = _FAULTS[bits] = Fault(bits)
     return f
-
-
-def _either(mask: np.ndarray) -> np.ndarray:
-    # mask.any(axis=-1) for the two joints, at a third of its cost on small arrays.
-    return mask[..., 0] | mask[..., 1]
 
 
 def supervise(
@@ -373,79 +371,72 @@ def supervise(
     """
     L = limits._arrays
     q, qd, tau_cmd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float), np.asarray(tau_cmd, dtype=float)
+    batch = q.shape[:-1]
+    m = math.prod(batch)
     t = np.asarray(t, dtype=float)
-    t_valid = np.asarray(last_valid_state_t, dtype=float)
     last_tau = state.last_tau
     latched_in = np.asarray(state.latched, dtype=np.int64)
     last_faults = np.asarray(state.last_faults, dtype=np.int64)
     timeout = limits.watchdog_timeout(period)
 
-    # 1. Faults that latch whatever the arming; NaN compares False, so every "ok" test fails closed.
-    bad_q = ~np.isfinite(q)
-    bad_qd = ~np.isfinite(qd)
-    bad_cmd = ~np.isfinite(tau_cmd)
-    clock_ok = np.isfinite(t) & np.isfinite(t_valid)
-    age = np.where(clock_ok, t, np.nan) - np.where(clock_ok, t_valid, 0.0)  # no inf − inf
-    first = (
-        _either(bad_q | bad_qd) * _F[Fault.NONFINITE_STATE]
-        | _either(bad_cmd) * _F[Fault.NONFINITE_COMMAND]
-        | ~(age <= timeout) * _F[Fault.WATCHDOG]
-        | np.asarray(stop_requested, dtype=bool) * _F[Fault.STOP]
-        | np.asarray(device_stop, dtype=bool) * _F[Fault.DEVICE_STOP]
-        | np.asarray(device_fault, dtype=bool) * _F[Fault.DEVICE_FAULT]
-    )
-    # 2. Disarmed or latched: zero.
-    armed = np.asarray(state.armed, dtype=bool) & ((latched_in | first) == 0)
-    # 3. Protective stops.
-    past_lo, past_hi = q < L.q_min, q > L.q_max
-    past_j = (past_lo | past_hi) & armed[..., None]
-    fast_j = (np.abs(qd) > L.velocity) & armed[..., None]
-    second = _either(past_j) * _F[Fault.ROM_PAST] | _either(fast_j) * _F[Fault.VELOCITY]
-    latched = latched_in | first | second
-    armed = armed & (second == 0)
-    active = armed[..., None]
+    # The kernel's inputs: flat, contiguous and read-only (one compiled signature, whoever calls).
+    def legs(x: Any, dtype: type) -> np.ndarray:
+        a: np.ndarray = np.asarray(x, dtype=dtype)
+        if a.size != m or not a.flags.c_contiguous:  # a scalar for every leg, or an array to broadcast
+            a = np.ascontiguousarray(np.broadcast_to(a, batch))
+        a = a.reshape(m)
+        a.flags.writeable = False
+        return a
 
-    # 4–7. Limits on the torque of active legs (other legs' values are discarded below).
-    in_lo, in_hi = q < L.band_lo, q > L.band_hi
-    out_cmd = (in_lo & (tau_cmd < 0.0)) | (in_hi & (tau_cmd > 0.0))
-    tau = np.where(out_cmd, 0.0, tau_cmd)
-    over = np.abs(tau) > L.tau
-    tau = np.minimum(np.maximum(tau, -L.tau), L.tau)
-    ramp = np.minimum(np.maximum((t - state.arm_time) / ARM_RAMP_S, 0.0), 1.0)
-    target = tau * ramp[..., None]
-    step = L.rate * period
-    tau = np.minimum(np.maximum(target, last_tau - step), last_tau + step)
-    over_after = np.abs(tau) > L.tau
-    rate_j = tau != target
-    tau = np.minimum(np.maximum(tau, -L.tau), L.tau)
-    out_after = (in_lo & (tau < 0.0)) | (in_hi & (tau > 0.0))
-    rate_j &= ~(over_after | out_after) & active  # reported only where the rate limit set the torque sent
-    tau = np.where(out_after | ~active, 0.0, tau)
+    def joints(x: np.ndarray) -> np.ndarray:
+        if x.shape != (*batch, 2) or not x.flags.c_contiguous:
+            x = np.ascontiguousarray(np.broadcast_to(x, (*batch, 2)), dtype=float)
+        x = x.reshape(m, 2)
+        x.flags.writeable = False
+        return x
+
+    # What the kernel writes, per leg (flat); reshaped to the batch's shape below.
+    tau: np.ndarray = np.empty((m, 2))
+    target: np.ndarray = np.empty((m, 2))
+    joint: np.ndarray = np.empty((m, 2), np.int64)
+    faults: np.ndarray = np.empty(m, np.int64)
+    latched: np.ndarray = np.empty(m, np.int64)
+    saturated: np.ndarray = np.empty(m, bool)
+    adapt: np.ndarray = np.empty(m, bool)
+    armed: np.ndarray = np.empty(m, bool)
+    ramp: np.ndarray = np.empty(m)
+    age: np.ndarray = np.empty(m)
+    supervise_legs(joints(q), joints(qd), joints(tau_cmd), legs(t, float), legs(last_valid_state_t, float),
+                   legs(state.armed, bool), legs(state.arm_time, float), legs(latched_in, np.int64), joints(last_tau),
+                   legs(stop_requested, bool), legs(device_stop, bool), legs(device_fault, bool), L.q_min, L.q_max,
+                   L.velocity, L.band_lo, L.band_hi, L.tau, L.rate, float(timeout), float(period), ARM_RAMP_S, _BITS,
+                   tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age)  # fmt: skip
+    tau = tau.reshape(*batch, 2)
     tau.setflags(write=False)
-
-    near_j = (out_cmd | out_after) & active
-    torque_j = (over | over_after) & active
-    reported = (
-        _either(torque_j) * _F[Fault.TORQUE_LIMIT]
-        | _either(rate_j) * _F[Fault.RATE_LIMIT]
-        | _either(near_j) * _F[Fault.ROM_NEAR]
-    )
-    faults = first | second | reported
-    saturated = reported != 0
-    ramp = np.where(armed, ramp, 0.0)
-    adapt = armed & ~saturated & (ramp >= 1.0)
+    faults, latched, saturated, adapt, ramp, armed = (x.reshape(batch) for x in (faults, latched, saturated, adapt,
+                                                                                   ramp, armed))  # fmt: skip
 
     new = faults & ~(last_faults | latched_in)
     events: tuple[FaultEvent, ...] = ()
     if new.any():
+        joint, target, age = joint.reshape(*batch, 2), target.reshape(*batch, 2), age.reshape(batch)
+
+        def hit(fault: Fault | int) -> np.ndarray:
+            return (joint & int(fault)) != 0
+
         per_joint = {
-            Fault.NONFINITE_STATE: (bad_q | bad_qd, np.where(bad_q, q, qd), None, "q or qd"),
-            Fault.NONFINITE_COMMAND: (bad_cmd, tau_cmd, None, "tau_cmd"),
-            Fault.ROM_PAST: (past_j, q, np.where(past_lo, L.q_min, L.q_max), "q [rad]"),
-            Fault.VELOCITY: (fast_j, qd, L.velocity, "qd [rad/s]"),
-            Fault.ROM_NEAR: (near_j, q, np.where(in_lo, L.q_min, L.q_max), "q [rad]"),
-            Fault.TORQUE_LIMIT: (torque_j, tau_cmd, L.tau, "tau_cmd [N·m]"),
-            Fault.RATE_LIMIT: (rate_j, (target - last_tau) / period, L.rate, "requested dtau/dt [N·m/s]"),
+            Fault.NONFINITE_STATE: (hit(Fault.NONFINITE_STATE), np.where(hit(BAD_Q), q, qd), None, "q or qd"),
+            Fault.NONFINITE_COMMAND: (hit(Fault.NONFINITE_COMMAND), tau_cmd, None, "tau_cmd"),
+            Fault.ROM_PAST: (hit(Fault.ROM_PAST), q, np.where(hit(PAST_LOW), L.q_min, L.q_max), "q [rad]"),
+            Fault.VELOCITY: (hit(Fault.VELOCITY), qd, L.velocity, "qd [rad/s]"),
+            Fault.ROM_NEAR: (hit(Fault.ROM_NEAR), q, np.where(hit(BAND_LOW), L.q_min, L.q_max), "q [rad]"),
+            Fault.TORQUE_LIMIT: (hit(Fault.TORQUE_LIMIT), tau_cmd, L.tau, "tau_cmd [N·m]"),
+            Fault.RATE_LIMIT: (
+                hit(Fault.RATE_LIMIT),
+                (target - last_tau) / period,
+                L.rate,
+                "requested dtau/dt [N·m/s]",
+            ),
         }
         per_leg = {
             Fault.WATCHDOG: (age, timeout, "t - last_valid_state_t [s]"),

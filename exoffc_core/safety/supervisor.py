@@ -81,6 +81,10 @@ class LoopSupervisor:
         """The first latching fault since the last reset, as text (None: none)."""
         self.last: Verdict | None = None
         self._stop_request = False
+        # The compiled core (supervise_kernel) compiles, or loads from numba's cache, on its first call: here,
+        # before any tick. A disarmed leg at rest; the verdict is discarded.
+        zero = np.zeros(2)
+        supervise(zero, zero, zero, 0.0, 0.0, SupervisorState.initial(), limits, period)
 
     # -- each tick --------------------------------------------------------------------------------
     def check(

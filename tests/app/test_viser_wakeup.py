@@ -50,7 +50,7 @@ def sent_after_a_push_inside_the_wait(event_kind: str, within_s: float = 2.0) ->
         return sent.wait(within_s)
     finally:
         buffer.set_done()
-        sender.join(5.0)
+        sender.join(5.0 if sent.is_set() else 0.5)  # a parked sender never wakes: a daemon thread, left
         if not sender.is_alive():
             loop.close()
 

@@ -274,3 +274,25 @@ def test_a_logger_that_raises_is_counted_and_the_log_goes_on():
     assert log.write_errors == 3, "each failed write is counted, none silently dropped"
     assert log.counts["WATCHDOG"] == 3 and [e["cause"] for e in log.recent()] == ["WATCHDOG"] * 3
     assert loop.armed and loop.status().safety.log_write_errors == 3, "the loop ran on and says so"
+
+
+def test_the_compiled_supervisor_is_ready_before_the_first_tick():
+    """A loop's supervisor compiles (or loads) its core when built, for the types every tick passes: ticks,
+    a fault and its events compile nothing. In a fresh process, so that nothing else compiled it first."""
+    import subprocess
+    import sys
+
+    script = """
+import numpy as np
+from exoffc_core.runtime.clock import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.safety.supervise_kernel import supervise_legs
+print(len(supervise_legs.signatures))
+loop = build_loop(LoopConfig(history_seconds=1.0), clock=FakeClock())
+print(len(supervise_legs.signatures))
+loop.run_for(0.2)
+loop.supervisor.check(np.array([np.nan, 0.3]), np.zeros(2), np.zeros(2), 0.3, 0.3)
+print(len(supervise_legs.signatures), loop.supervisor.cause is not None)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split("\n")[:3] == ["0", "1", "1 True"], out.stdout + out.stderr
