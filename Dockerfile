@@ -31,11 +31,12 @@ COPY --chown=exoffc:exoffc app/ app/
 COPY --chown=exoffc:exoffc presets/ presets/
 
 USER 10001:10001
-# The compiled plant (numba) is compiled here, into the installed package's cache (-I: not the sources
-# in the working directory), so the first start loads it (numba recompiles on a host whose CPU differs).
+# The loop's compiled parts (numba: the simulated plant, the supervisor) are compiled here, into the installed
+# package's cache (-I: not the sources in the working directory), so the first start loads them (numba
+# compiles them again on a host whose CPU differs).
 RUN python -m venv /opt/venv \
     && pip install --no-cache-dir . \
-    && /opt/venv/bin/python -I -c "from exoffc_core.model.gait_path import GaitPath; from exoffc_core.sim.simulated_leg import SimulatedLeg; SimulatedLeg(GaitPath.normative())"
+    && /opt/venv/bin/python -I -c "from exoffc_core.runtime.process import LoopConfig, build_loop; build_loop(LoopConfig()).close()"
 
 EXPOSE 8080
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \

@@ -507,11 +507,13 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
-def test_the_image_build_compiles_the_plant_into_numba_s_cache(replay):
-    """Into the installed package's cache (what ``exoffc serve`` imports), not the copied sources' (-I)."""
-    site = Path(replay.env["VIRTUAL_ENV"]).glob("lib/python3.*/site-packages/exoffc_core/sim/__pycache__")
-    cached = [p.name for d in site for p in d.glob("plant_kernels.*.nbi")]
-    assert any("rk4_period" in n for n in cached) and any("patient_torque" in n for n in cached), cached
+def test_the_image_build_compiles_the_loop_into_numba_s_cache(replay):
+    """The plant and the supervisor, into the installed package's cache (what ``exoffc serve`` imports), not the
+    copied sources' (-I)."""
+    package = next(Path(replay.env["VIRTUAL_ENV"]).glob("lib/python3.*/site-packages/exoffc_core"))
+    cached = [p.name for p in package.glob("*/__pycache__/*.nbi")]
+    for kernel in ("plant_kernels.rk4_period", "plant_kernels.patient_torque", "supervise_kernel.supervise_legs"):
+        assert any(n.startswith(kernel + "-") for n in cached), (kernel, cached)
 
 
 def test_replayed_image_serves_passes_its_healthcheck_and_stops_on_sigterm(dockerfile, replay, capsys):
