@@ -307,6 +307,9 @@ def test_exoffc_serve_hardware_starts_on_the_device_or_says_why_not(rig, tmp_pat
     emulator = start_emulator(udp)
     serve = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     try:
+        read_line(serve, re.compile(r"exoffc serve: starting the control loop"), timeout=60.0)
+        ready = read_line(serve, re.compile(r"exoffc serve: control loop ready in ([0-9.]+) s"), timeout=120.0)
+        assert float(ready.group(1)) > 0.0
         read_line(serve, re.compile(r"exoffc dashboard: http://127\.0\.0\.1:\d+/"), timeout=120.0)
     finally:
         serve.terminate()
