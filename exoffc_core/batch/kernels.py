@@ -12,8 +12,8 @@
   holds them together.
 
 Legs are independent (``prange``: the legs are shared between the cores; nothing mixes legs, so a
-leg's numbers do not depend on N or on the number of threads). ``safety.supervise`` and the loop's
-bookkeeping stay on numpy, once per tick on (N, 2) arrays.
+leg's numbers do not depend on N or on the number of threads). ``safety.supervise`` (its own compiled
+loop over legs) and the loop's bookkeeping run once per tick on (N, 2) arrays.
 
 Constants of other modules (Newton iterations, MIN_FOCUS, the knee guard's gains ...) are passed
 as arguments, never read as globals: numba freezes globals into its on-disk cache, whose

@@ -115,14 +115,6 @@ class BatchPatient:
         self.arrays = patient_arrays(patients, tables, which, theta, l1, start_phase, cycle_time)
         """What the compiled plant reads (``PatientArrays``)."""
 
-    @property
-    def active(self) -> bool:
-        return self.arrays.active
-
-    @property
-    def cycle_time(self) -> np.ndarray:
-        return self.arrays.cycle_time
-
     def torque(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The patients' joint torques during the control sample at time t [s] [N·m], shape (N, 2) (q, q̇ true)."""
         return batch_kernels.patient(t, q, qd, self.arrays)

@@ -338,6 +338,26 @@ def _fault(bits: Any) -> Fault:
     return f
 
 
+def _per_leg(x: Any, dtype: type, batch: tuple[int, ...], m: int) -> np.ndarray:
+    # One value per leg, flat, contiguous and read-only, as the compiled core reads it (one signature, whoever
+    # calls): a scalar for every leg, or an array broadcast to the batch.
+    a: np.ndarray = np.asarray(x, dtype=dtype)
+    if a.size != m or not a.flags.c_contiguous:
+        a = np.ascontiguousarray(np.broadcast_to(a, batch))
+    a = a.reshape(m)
+    a.flags.writeable = False
+    return a
+
+
+def _per_joint(x: np.ndarray, batch: tuple[int, ...], m: int) -> np.ndarray:
+    # (hip, knee) per leg, shape (M, 2) float64, contiguous and read-only.
+    if x.shape != (*batch, 2) or x.dtype != np.float64 or not x.flags.c_contiguous:
+        x = np.ascontiguousarray(np.broadcast_to(x, (*batch, 2)), dtype=np.float64)
+    x = x.reshape(m, 2)
+    x.flags.writeable = False
+    return x
+
+
 def supervise(
     q: np.ndarray,
     qd: np.ndarray,
@@ -379,22 +399,6 @@ def supervise(
     last_faults = np.asarray(state.last_faults, dtype=np.int64)
     timeout = limits.watchdog_timeout(period)
 
-    # The kernel's inputs: flat, contiguous and read-only (one compiled signature, whoever calls).
-    def legs(x: Any, dtype: type) -> np.ndarray:
-        a: np.ndarray = np.asarray(x, dtype=dtype)
-        if a.size != m or not a.flags.c_contiguous:  # a scalar for every leg, or an array to broadcast
-            a = np.ascontiguousarray(np.broadcast_to(a, batch))
-        a = a.reshape(m)
-        a.flags.writeable = False
-        return a
-
-    def joints(x: np.ndarray) -> np.ndarray:
-        if x.shape != (*batch, 2) or not x.flags.c_contiguous:
-            x = np.ascontiguousarray(np.broadcast_to(x, (*batch, 2)), dtype=float)
-        x = x.reshape(m, 2)
-        x.flags.writeable = False
-        return x
-
     # What the kernel writes, per leg (flat); reshaped to the batch's shape below.
     tau: np.ndarray = np.empty((m, 2))
     target: np.ndarray = np.empty((m, 2))
@@ -406,10 +410,14 @@ def supervise(
     armed: np.ndarray = np.empty(m, bool)
     ramp: np.ndarray = np.empty(m)
     age: np.ndarray = np.empty(m)
-    supervise_legs(joints(q), joints(qd), joints(tau_cmd), legs(t, float), legs(last_valid_state_t, float),
-                   legs(state.armed, bool), legs(state.arm_time, float), legs(latched_in, np.int64), joints(last_tau),
-                   legs(stop_requested, bool), legs(device_stop, bool), legs(device_fault, bool), L.q_min, L.q_max,
-                   L.velocity, L.band_lo, L.band_hi, L.tau, L.rate, float(timeout), float(period), ARM_RAMP_S, _BITS,
+    f, b, j = float, bool, np.int64
+    supervise_legs(_per_joint(q, batch, m), _per_joint(qd, batch, m), _per_joint(tau_cmd, batch, m),
+                   _per_leg(t, f, batch, m), _per_leg(last_valid_state_t, f, batch, m),
+                   _per_leg(state.armed, b, batch, m), _per_leg(state.arm_time, f, batch, m),
+                   _per_leg(latched_in, j, batch, m), _per_joint(last_tau, batch, m),
+                   _per_leg(stop_requested, b, batch, m), _per_leg(device_stop, b, batch, m),
+                   _per_leg(device_fault, b, batch, m), L.q_min, L.q_max, L.velocity, L.band_lo, L.band_hi, L.tau,
+                   L.rate, float(timeout), float(period), ARM_RAMP_S, _BITS,
                    tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age)  # fmt: skip
     tau = tau.reshape(*batch, 2)
     tau.setflags(write=False)

@@ -161,8 +161,7 @@ def patient_torque(i, t, q0, q1, w0, w1, p):
     tau0, tau1 = 0.0, 0.0
     if p.active:
         n_seg = p.table.shape[1]
-        phase = (p.start_phase[i] + t / p.cycle_time[i]) % 1.0
-        ph = phase % 1.0
+        ph = (p.start_phase[i] + t / p.cycle_time[i]) % 1.0  # the patient's own gait phase
         w = 1.0 / p.cycle_time[i]
         lo, hi = 0, p.breaks.shape[0]  # searchsorted(breaks, ph, side="right")
         while lo < hi:

@@ -153,13 +153,13 @@ def simulate_sampled(
         d[k], s_unwrapped[k], v_t[k] = out.projection.d, s_acc, out.v_m[0]
         if patient_torque is None:
             y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], tau[0], tau[1], T, substeps)
-        else:  # the patient's torque, a Python function, held over each substep from its start
-            h = T / substeps
-            for j in range(substeps):
-                total = tau + np.asarray(patient_torque(t + j * h, q, qd), dtype=float)
-                y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], total[0], total[1], h, 1)
-                q, qd = np.array(y[:2]), np.array(y[2:])
-        q, qd = np.array(y[:2]), np.array(y[2:])
+            q, qd = np.array(y[:2]), np.array(y[2:])
+            continue
+        h = T / substeps  # the patient's torque, a Python function, held over each substep from its start
+        for j in range(substeps):
+            total = tau + np.asarray(patient_torque(t + j * h, q, qd), dtype=float)
+            y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], total[0], total[1], h, 1)
+            q, qd = np.array(y[:2]), np.array(y[2:])
     return SimulationResult(
         t=np.arange(n) * T, q=rec["q"], qd=rec["qd"], foot=rec["foot"], d=d, s=s_unwrapped, v_t=v_t,
         F_total=rec["F"], tau=rec["tau"], tau_cmd=rec["cmd"], a_hat=rec["a"], path_length=path.length,

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from exoffc_core.control.gains import FieldGains
+
 HERE = Path(__file__).resolve().parent
 GOLDEN = HERE / "golden"
 SINGLE_LEGS = (0, 2, 7, 11, 15)
@@ -67,9 +69,8 @@ def run_single_golden() -> dict[str, np.ndarray]:
     return out
 
 
-def run_sampled_golden(gains=None) -> dict[str, np.ndarray]:
+def run_sampled_golden(gains: FieldGains | None = None) -> dict[str, np.ndarray]:
     """``gains``: the default set unless given (the negative control nudges one)."""
-    from exoffc_core.control.gains import FieldGains
     from exoffc_core.model.gait_path import GaitPath
     from exoffc_core.model.leg_model import LegModel
     from exoffc_core.sim.simulation import simulate_sampled
