@@ -27,6 +27,9 @@ class SimulatedLeg(NoDevice):
         q0: Initial joint angles [rad].
         default_cycle_time: The patient's gait cycle when the model gives none [s] (L / c).
         substeps: RK4 substeps per control period.
+        end_stops: (q_min, q_max) of a device's mechanical end stops [rad] (None: no stops, the
+            leg's own range is unbounded). A joint that reaches a stop stays on it with its outward
+            velocity lost (a perfectly inelastic stop), as on a device whose range is mechanical.
     """
 
     capabilities = PlantCapabilities(simulated_patient=True, ticks_are_time=True, device=False)
@@ -39,8 +42,10 @@ class SimulatedLeg(NoDevice):
         q0: np.ndarray | None = None,
         default_cycle_time: float = 2.8,
         substeps: int = 4,
+        end_stops: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         self.path = path
+        self.end_stops = None if end_stops is None else _validated_stops(end_stops)
         self.period = 1.0 / rate_hz
         self.substeps = substeps
         self._default_cycle = default_cycle_time
@@ -137,12 +142,28 @@ class SimulatedLeg(NoDevice):
         q, qd, a = self._q, self._qd, self.patient.theta_tuple
         y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], total[0], total[1], self.period, self.substeps)
         self._q, self._qd = np.array(y[:2]), np.array(y[2:])
+        if self.end_stops is not None:
+            self._stop_at_the_ends(*self.end_stops)
         self._k += 1
         self.t = self._k * self.period
+
+    def _stop_at_the_ends(self, q_min: np.ndarray, q_max: np.ndarray) -> None:
+        low, high = self._q < q_min, self._q > q_max
+        self._q = np.clip(self._q, q_min, q_max)
+        self._qd = np.where((low & (self._qd < 0.0)) | (high & (self._qd > 0.0)), 0.0, self._qd)
 
     def close(self) -> None:
         self._tau = np.zeros(2)
         self._closed = True
+
+
+def _validated_stops(end_stops: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    q_min, q_max = (np.asarray(x, dtype=float) for x in end_stops)
+    if q_min.shape != (2,) or q_max.shape != (2,) or not np.all(np.isfinite(q_min) & np.isfinite(q_max)):
+        raise ValueError(f"end_stops must be (q_min, q_max), two finite angles each [rad], got {end_stops!r}")
+    if not np.all(q_min < q_max):
+        raise ValueError(f"each end stop's q_min must lie below its q_max, got {q_min!r}, {q_max!r}")
+    return q_min, q_max
 
 
 class PatientPlant(Plant, Protocol):

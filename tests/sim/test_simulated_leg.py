@@ -397,6 +397,47 @@ def test_apply_rejects_bad_torques_and_close_zeroes_the_torque(path):
         leg.apply(np.zeros(2))
 
 
+def test_an_end_stop_holds_the_joint_at_its_end_and_lets_it_leave(path):
+    """A device's mechanical range: a knee driven into full extension stops on q_min, at rest, and
+    a flexing torque takes it off the stop again; without stops the same torque hyperextends it."""
+    q_min, q_max = np.radians([90.0, 0.0]), np.radians([270.0, 120.0])
+    extend = np.array([0.0, -8.0])  # [N·m] knee extension: straightens the knee past 0 in well under 1 s
+    free = SimulatedLeg(path, q0=np.radians([180.0, 10.0]))
+    stopped = SimulatedLeg(path, q0=np.radians([180.0, 10.0]), end_stops=(q_min, q_max))
+    knee_free, knee_stopped, knee_rate = [], [], []
+    for _ in range(1000):
+        free.apply(extend)
+        stopped.apply(extend)
+        knee_free.append(free.read().q_true[1])
+        knee_stopped.append(stopped.read().q_true[1])
+        knee_rate.append(stopped.read().qd_true[1])
+    assert min(knee_free) < math.radians(-5.0)  # the negative control: the torque does drive it past
+    assert min(knee_stopped) == 0.0 and knee_stopped[-1] == 0.0
+    on_stop = np.array(knee_stopped) == 0.0
+    assert on_stop.sum() > 500 and np.all(np.array(knee_rate)[on_stop] >= 0.0)
+    for _ in range(200):
+        stopped.apply(-extend)
+    assert stopped.read().q_true[1] > math.radians(1.0) and stopped.read().qd_true[1] > 0.0
+
+
+def test_end_stops_are_validated(path):
+    for bad in ((np.zeros(3), np.ones(3)), (np.array([0.0, math.nan]), np.ones(2)), (np.ones(2), np.zeros(2))):
+        with pytest.raises(ValueError, match="end.stop"):
+            SimulatedLeg(path, end_stops=bad)
+
+
+def test_the_emulated_device_stops_its_leg_at_the_range_it_reports():
+    from exoffc_core.hardware.emulator.device import Emulator
+
+    with Emulator(port=0, host="127.0.0.1", q_min=np.radians([100.0, 0.0]), q_max=np.radians([260.0, 110.0])) as emu:
+        assert emu.leg.end_stops is not None
+        np.testing.assert_allclose(emu.leg.end_stops[0], np.radians([100.0, 0.0]))
+        np.testing.assert_allclose(emu.leg.end_stops[1], np.radians([260.0, 110.0]))
+        q_min, q_max, _ = emu.config.formulation_limits()  # what its CONFIG tells a host
+        np.testing.assert_allclose(emu.leg.end_stops[0], q_min)
+        np.testing.assert_allclose(emu.leg.end_stops[1], q_max)
+
+
 def test_the_compiled_plant_is_ready_before_the_first_tick():
     """Built, the leg has compiled (or loaded) its plant for the types every tick passes: the ticks compile
     nothing. In a fresh process, so that nothing else compiled it first."""

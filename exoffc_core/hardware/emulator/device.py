@@ -62,8 +62,9 @@ Q_MAX = tuple(math.radians(r[1]) for r in DEVICE_RANGE_DEG)
 
 DEFAULT_PATIENT = PatientModel(effort=0.5, passive_damping=1.0)
 """A patient who walks with half the healthy gait torque, with some joint damping: the leg stays in
-its range while the device is disarmed (a passive, undamped leg would swing on for ever, and, with
-no knee end stop in the simulation, hang at 10° of hyperextension)."""
+its range while the device is disarmed (a passive, undamped leg would swing on for ever). The
+device's range (``q_min``, ``q_max``) is mechanical: the leg stops at its ends, so a disarmed knee
+that straightens rests at 0, not in hyperextension, where an Arm would latch ROM_PAST."""
 
 
 class Emulator:
@@ -80,7 +81,7 @@ class Emulator:
         joint_order: The joint each device channel carries (channel 0, channel 1).
         signs: Per channel, +1 or −1 (q_formulation = sign · q_device + offset).
         offsets: Per channel [rad].
-        q_min, q_max: The device's joint range, FORMULATION, hip first [rad].
+        q_min, q_max: The device's joint range, FORMULATION, hip first [rad]: its mechanical end stops.
         torque_limit: The device's torque limits, hip first [N·m].
         command_timeout: The device watchdog's T_dev [s] (``DEVICE_COMMAND_TIMEOUT``). Only a test of
             something other than the watchdog loosens it (a lockstep leg stands still between
@@ -109,7 +110,12 @@ class Emulator:
         params = patient.leg_params()
         path = build_path(PathChoice(), params.thigh_length, params.shank_length)
         self.leg = SimulatedLeg(
-            path, patient, rate_hz, np.array([float(x) for x in q0]), default_cycle_time=path.length / gains.free_speed
+            path,
+            patient,
+            rate_hz,
+            np.array([float(x) for x in q0]),
+            default_cycle_time=path.length / gains.free_speed,
+            end_stops=(np.array([float(x) for x in q_min]), np.array([float(x) for x in q_max])),
         )
         self.lockstep = bool(lockstep)
         self.period = 1.0 / rate_hz
