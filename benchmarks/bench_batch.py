@@ -1,6 +1,6 @@
 """Batched closed loop: leg-steps per second against N, beside the single-leg loop.
 
-Run: ``python benchmarks/bench_batch.py [--seconds 0.2] [--sizes 1 100 1000 10000] [--backend numba|numpy]
+Run: ``python benchmarks/bench_batch.py [--seconds 0.2] [--sizes 1 100 1000 10000]
 [--threads K] [--repeat 3] [--cold-compile]`` (about 30 s with the defaults; building the three reference
 paths takes a few seconds of it). A leg-step is one 1 kHz control tick of one leg, plant included.
 Legs are de Leva bodies of three statures, half of them walking (effort 0.5). Wall time and
@@ -27,7 +27,7 @@ import numpy as np
 from exoffc_core.batch import kernels as batch_kernels
 from exoffc_core.batch.loop import LegBatch, run_batch
 from exoffc_core.model.anthropometry import Anthropometry
-from exoffc_core.model.gait_path import NEWTON_ITERATIONS
+from exoffc_core.model.path_kernels import NEWTON_ITERATIONS
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.sim.patient import PatientModel
@@ -55,7 +55,7 @@ def cold_compile_seconds() -> str:
     code = (
         "import time; t0 = time.perf_counter()\n"
         "import numpy as np\n"
-        "from exoffc_core import batch_kernels\n"
+        "from exoffc_core.batch import kernels as batch_kernels\n"
         "from exoffc_core.batch.loop import LegBatch, run_batch\n"
         "from exoffc_core.sim.patient import PatientModel\n"
         "b = LegBatch(tuple(PatientModel(effort=0.5) for _ in range(1000)))\n"
@@ -64,7 +64,7 @@ def cold_compile_seconds() -> str:
         "print(f'{t2 - t1:.1f} s for the first ticks (serial and parallel kernels; {parts} s)')\n"
     )
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "EXOFFC_BATCH_BACKEND": "numba"}
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     return out.stdout.strip()
 
@@ -80,14 +80,13 @@ def main(seconds: float = 0.2, sizes: tuple[int, ...] = (1, 100, 1000, 10000), r
     print(f"kernel path: {batch_kernels.describe()}")
     print(f"integrator RK4, {base.substeps} substeps per {base.period * 1e3:g} ms tick; projection: Newton ≤ "
           f"{NEWTON_ITERATIONS} iterations from the last phase; {ticks} ticks per size, best of {repeat}")  # fmt: skip
-    if batch_kernels.use_kernels():
-        used = [k for k in batch_kernels._kernels.values() if k.signatures]
-        hits = sum(any(k.stats.cache_hits.values()) for k in used)
-        parts = ", ".join(f"{k} {v:.2f}" for k, v in sorted(batch_kernels.compile_seconds.items()))
-        print(f"first call of the kernels in this process: {first_call:.2f} s ({parts} s; {hits} of the "
-              f"{len(used)} kernels used loaded from numba's cache, the rest compiled)")  # fmt: skip
-        if cold:
-            print(f"cold compile (empty cache, fresh process): {cold_compile_seconds()}")
+    used = [k for k in batch_kernels._kernels.values() if k.signatures]
+    hits = sum(any(k.stats.cache_hits.values()) for k in used)
+    parts = ", ".join(f"{k} {v:.2f}" for k, v in sorted(batch_kernels.compile_seconds.items()))
+    print(f"first call of the kernels in this process: {first_call:.2f} s ({parts} s; {hits} of the "
+          f"{len(used)} kernels used loaded from numba's cache, the rest compiled)")  # fmt: skip
+    if cold:
+        print(f"cold compile (empty cache, fresh process): {cold_compile_seconds()}")
     print("       N   leg-steps/s (wall)   leg-steps/s (CPU)   ms per tick   × real time   peak memory per leg")
     for n in sizes:
         batch = base.select(np.arange(n))
@@ -110,14 +109,10 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=0.2, help="loop time per size [s]")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 100, 1000, 10000], help="batch sizes N")
-    parser.add_argument("--backend", choices=["numba", "numpy"], default=None,
-                        help="kernel path (default: numba when it imports; EXOFFC_BATCH_BACKEND)")  # fmt: skip
     parser.add_argument("--threads", type=int, default=None, help="numba threads (default: one per core)")
     parser.add_argument("--repeat", type=int, default=3, help="timed runs per size (the best is shown)")
     parser.add_argument("--cold-compile", action="store_true", help="also time the JIT compile from an empty cache")
     args = parser.parse_args()
-    if args.backend:
-        batch_kernels.set_backend(args.backend)
     if args.threads:
         batch_kernels.set_threads(args.threads)
     main(args.seconds, tuple(args.sizes), args.repeat, args.cold_compile)

@@ -1,13 +1,13 @@
 """The sampled-data closed loop for N simulated legs at once, N a leading array axis.
 
 Per tick, for all legs together and in the single-leg loop's order (``control_loop.ControlLoop.step``):
-sensors (ideal encoders) → q̇ estimate (``BatchVelocity``) → control law (``batch_law``) → the
+sensors (ideal encoders) → q̇ estimate (``BatchVelocity``) → control law (``batch.law``) → the
 one safety supervisor ``safety.supervise`` on arrays of shape (N, 2) → adaptation step where the
 supervisor allows it (explicit Euler, box by clipping, as ``AdaptiveFFC.step``) → plant
 (``batch_plant.plant_period``: the patient's torque, then RK4, ``substeps`` per period). There is no
-Python loop over legs in a tick (the hot parts run in ``batch_kernels``' compiled loops over legs when
-numba is there, else on numpy); what is per leg (building each path, the global projection of the start
-pose) is done once, when the ``LegBatch`` is built.
+Python loop over legs in a tick (the law and the plant run in ``batch.kernels``' compiled loops over
+legs, each leg the single-leg loop's compiled functions); what is per leg (building each path, the
+global projection of the start pose) is done once, when the ``LegBatch`` is built.
 
 Scope of this first version: what ``build_loop(LoopConfig(...))`` runs for a simulated leg with
 no command during the run: mode "adaptive", assistance and compensation 1, armed from the start
@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from exoffc_core.batch.law import LawConstants, control_law_batch
+from exoffc_core.batch.law import control_law_batch
 from exoffc_core.batch.metrics import BatchCycles, CycleAccumulator
 from exoffc_core.batch.path import BatchPaths
 from exoffc_core.batch.plant import BatchPatient, BatchVelocity, plant_period
@@ -215,8 +215,9 @@ def run_batch(
         raise InvalidParameter(f"window must be a time > 0 s (or None: the whole run), got {window!r}")
     T, n = batch.period, len(batch)
     ticks = round(duration * batch.rate_hz)
-    k_law = LawConstants.of(batch.gains)
-    lower, upper = k_law.lower, k_law.upper
+    box = batch.gains.adaptation
+    lower = None if box.lower_bound is None else np.asarray(box.lower_bound, dtype=float)
+    upper = None if box.upper_bound is None else np.asarray(box.upper_bound, dtype=float)
     limits = batch.safety
     L = batch.paths.length
     q, qd_true = batch.q_start.copy(), np.zeros((n, 2))
@@ -246,7 +247,7 @@ def run_batch(
         q_law = np.where(ok[:, None], q_meas, batch.q_start)
         qd_law = np.where(ok[:, None], qd, 0.0)
         # Every leg is served at tick 0 (armed, finite start pose): it starts from its global projection.
-        out = control_law_batch(q_law, qd_law, s, a_hat, batch.l1, batch.l2, batch.paths, k_law, k == 0,
+        out = control_law_batch(q_law, qd_law, s, a_hat, batch.l1, batch.l2, batch.paths, batch.gains, k == 0,
                                 batch.max_phase_step)  # fmt: skip
         tau_cmd = np.where(ok[:, None], out.tau, 0.0)
         verdict = supervise(q_meas, qd, tau_cmd, t, t, state, limits, T)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.control.law_kernel import field_force, field_record
 
 
 def force_field(d: float, v_m: np.ndarray, gains: FieldGains) -> np.ndarray:
@@ -21,12 +22,9 @@ def force_field(d: float, v_m: np.ndarray, gains: FieldGains) -> np.ndarray:
         gains: Field gains.
 
     Returns:
-        F_total [N], shape (2,): (F_t, F_n).
+        F_total [N], shape (2,): (F_t, F_n), as the control law computes it (``law_kernel.field_force``).
     """
-    inside = abs(d) <= gains.tunnel_half_width
-    f_t = (gains.tangential_push - gains.tangential_damping * v_m[0]) if inside else 0.0
-    f_n = -gains.normal_stiffness * d**gains.normal_exponent - gains.normal_damping * v_m[1]
-    return np.array([f_t, f_n])
+    return np.array(field_force(float(d), float(v_m[0]), float(v_m[1]), field_record(gains)))
 
 
 def field_energy(d: float, gains: FieldGains) -> float:

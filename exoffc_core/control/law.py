@@ -2,7 +2,9 @@
 
 One pure control law, ``control_law``: (state, phase guess, â, settings) → output. The
 sampled loop (``AdaptiveFFC.step``) and the continuous-time ODE both call it; in the ODE the
-phase σ and â are states, so nothing here depends on a previous call.
+phase σ and â are states, so nothing here depends on a previous call. Its arithmetic is
+``law_kernel.leg_law`` (compiled), which the batched loop runs for each leg too; this module
+turns the settings into the kernel's records and its result into a ``ControlOutput``.
 
 In joint space the regressor of Eq. 27 is Y = Rᵀ J⁻ᵀ W(q, q̇, q̇_r, q̈_r), where W is the
 Slotine–Li regressor of the leg (``leg_model.regressor``) at the reference rates
@@ -28,29 +30,25 @@ joint-space knee torque that flexes the knee back, K (q2_g − q2) − D q̇2 (`
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Literal
 
 import numpy as np
 
-from exoffc_core.control.force_field import force_field
+from exoffc_core.control import law_kernel as K
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model import kinematics
-from exoffc_core.model.gait_path import MIN_FOCUS, GaitPath, PathProjection
-from exoffc_core.model.leg_model import regressor
+from exoffc_core.model.gait_path import GaitPath, PathProjection
 
 Mode = Literal["adaptive", "known", "field_only", "none"]
 CONTROL_MODES: tuple[str, ...] = ("adaptive", "known", "field_only", "none")
 
-SINGULAR_FULL = math.radians(6.0)
-"""Knee angle [rad] above which the task-space terms act fully."""
-SINGULAR_ZERO = math.radians(3.0)
-"""Knee angle [rad] below which the task-space terms and adaptation are off."""
-KNEE_GUARD_STIFFNESS = 300.0
-"""[N·m/rad]: flexing knee torque per radian of extension below SINGULAR_FULL."""
-KNEE_GUARD_DAMPING = 10.0
-"""[N·m·s/rad]: knee damping inside the guard zone (ramped in over its first degree)."""
+SINGULAR_FULL = K.SINGULAR_FULL
+SINGULAR_ZERO = K.SINGULAR_ZERO
+KNEE_GUARD_STIFFNESS = K.KNEE_GUARD_STIFFNESS
+KNEE_GUARD_DAMPING = K.KNEE_GUARD_DAMPING
+singularity_fade = K.singularity_fade
+knee_guard = K.knee_guard
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -81,6 +79,23 @@ class ControlSettings:
             if not (0.0 <= v <= 1.0):
                 raise InvalidParameter(f"{name} must be in [0, 1], got {v!r}")
 
+    def switches(self) -> tuple[K.LawSwitches, K.FieldRecord]:
+        """What the compiled law reads of these settings besides the gains: the switches, and the field
+        a ramp blends from (the gains' own when none)."""
+        compensate = self.mode in ("adaptive", "known") and self.compensation_scale > 0.0
+        learning = (
+            self.mode == "adaptive"
+            and self.adapt
+            and self.field_scale >= self.gains.adaptation.freeze_below_assistance
+            and self.compensation_scale > 0.0
+        )
+        blending = self.blend_from is not None and self.blend < 1.0
+        old = K.law_gains(self.blend_from if blending else self.gains).field  # type: ignore[arg-type]
+        switches = K.LawSwitches(self.mode != "none", compensate, learning, self.exact_frame, float(self.field_scale),
+                                 float(self.compensation_scale), float(self.blend) if blending else 1.0,
+                                 float(self.max_phase_step))  # fmt: skip
+        return switches, old
+
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class ControlOutput:
@@ -110,84 +125,34 @@ class ControlOutput:
     """Knee-guard torque included in τ[1] [N·m] (0 unless q2 < 6°)."""
 
 
-def singularity_fade(q2: float) -> float:
-    """β: 1 for |sin q2| ≥ sin 6°, 0 for ≤ sin 3°, a smoothstep between."""
-    s = abs(math.sin(q2))
-    lo, hi = math.sin(SINGULAR_ZERO), math.sin(SINGULAR_FULL)
-    if s >= hi:
-        return 1.0
-    if s <= lo:
-        return 0.0
-    x = (s - lo) / (hi - lo)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def knee_guard(q2: float, q2_dot: float) -> float:
-    """Knee torque [N·m] that keeps the knee out of hyperextension (zero for q2 ≥ SINGULAR_FULL).
-
-    K·e − D·q̇2·min(1, e / 1°) with e = SINGULAR_FULL − q2 > 0: continuous in q2 and q̇2.
-    """
-    e = SINGULAR_FULL - q2
-    if e <= 0.0:
-        return 0.0
-    return KNEE_GUARD_STIFFNESS * e - KNEE_GUARD_DAMPING * q2_dot * min(1.0, e / math.radians(1.0))
-
-
-def reference_rates(
-    l1: float,
-    l2: float,
-    q: np.ndarray,
-    qd: np.ndarray,
-    pr: PathProjection,
-    c: float,
-    omega: float,
-    J: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """q̇_r = J⁻¹ c t̂ and q̈_r = J⁻¹ (ω c n̂ − J̇ q̇_r) (requires sin q2 ≠ 0); J may be passed in if known."""
-    if J is None:
-        J = kinematics.jacobian(l1, l2, q)
-    Jd = kinematics.jacobian_dot(l1, l2, q, qd)
-    qd_r = np.linalg.solve(J, c * pr.t)
-    qdd_r = np.linalg.solve(J, omega * c * pr.n - Jd @ qd_r)
-    return qd_r, qdd_r
-
-
 def path_regressor(
     l1: float, l2: float, q: np.ndarray, qd: np.ndarray, pr: PathProjection, c: float, omega: float
 ) -> np.ndarray:
-    """Y with Y a = H_p [c, 0] + G_p (Eq. 26–27, exact H_p when ω ≠ 0), shape (2, 8)."""
-    J = kinematics.jacobian(l1, l2, q)
-    qd_r, qdd_r = reference_rates(l1, l2, q, qd, pr, c, omega, J)
-    W = regressor(l1, q, qd, qd_r, qdd_r)
-    R = np.column_stack([pr.t, pr.n])
-    return R.T @ np.linalg.solve(J.T, W)
+    """Y with Y a = H_p [c, 0] + G_p (Eq. 26–27, exact H_p when ω ≠ 0), shape (2, 8) (requires sin q2 ≠ 0)."""
+    W, Y = np.empty((2, 8)), np.empty((2, 8))
+    K.path_regressors(l1, l2, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), float(pr.t[0]), float(pr.t[1]),
+                      float(c), float(omega), 1.0, W, Y)  # fmt: skip
+    return Y
 
 
 def adaptation_rate(Y: np.ndarray, p: np.ndarray, gains: FieldGains) -> np.ndarray:
-    """â̇ = −P Yᵀ p (Eq. 33), with the dead zone and the error gate on |p| of the gain set.
+    """â̇ = −P Yᵀ p (Eq. 33), with the dead zone and the error gate on |p| of the gain set (no box).
 
     Dead zone: no adaptation while |p| ≤ dz, and p scaled by (1 − dz/|p|) above it (continuous
     in p). Error gate: no adaptation while |p| > gate (large transients such as the initial
     approach to the path, where p reflects the field's pull rather than model error).
     """
-    ad = gains.adaptation
-    dz = ad.dead_zone
-    norm = math.hypot(p[0], p[1])
-    if norm <= dz or (ad.error_gate is not None and norm > ad.error_gate):
-        return np.zeros(8)
-    scale = 1.0 - dz / norm if dz > 0.0 else 1.0
-    return -(ad.P @ (Y.T @ p)) * scale
+    out = np.empty(8)
+    ad = K.law_gains(gains).adaptation._replace(box=False)
+    K.adaptation_rate(np.ascontiguousarray(Y, dtype=float), float(p[0]), float(p[1]), np.zeros(8), ad, 1.0, out)
+    return out
 
 
 def project_rate_to_bounds(a_hat: np.ndarray, a_hat_dot: np.ndarray, gains: FieldGains) -> np.ndarray:
     """Projection of â̇ onto the box of the gain set: components pushing out at a bound are zeroed."""
-    ad = gains.adaptation
-    if ad.lower_bound is None or ad.upper_bound is None:
-        return a_hat_dot
-    lo, hi = np.asarray(ad.lower_bound), np.asarray(ad.upper_bound)
-    out = a_hat_dot.copy()
-    out[(a_hat <= lo) & (out < 0)] = 0.0
-    out[(a_hat >= hi) & (out > 0)] = 0.0
+    out = np.empty(8)
+    K.project_to_box(np.asarray(a_hat, dtype=float), np.asarray(a_hat_dot, dtype=float), K.law_gains(gains).adaptation,
+                     out)  # fmt: skip
     return out
 
 
@@ -206,56 +171,23 @@ def control_law(
     Returns:
         The torque, â̇, projection and the intermediate task-space quantities.
     """
-    path, gains = settings.path, settings.gains
-    l1, l2 = path.l1, path.l2
-    J = kinematics.jacobian(l1, l2, q)
-    foot = kinematics.foot_position(l1, l2, q)
-    xd = J @ qd
-    pr = path.project(foot) if s_guess is None else path.track(foot, s_guess, settings.max_phase_step)
-    v_m = np.array([pr.t @ xd, pr.n @ xd])
-    kappa = min(max(pr.kappa, -gains.curvature_cap), gains.curvature_cap)
-    focus = max(1.0 - kappa * pr.d, MIN_FOCUS)
-    s_dot = v_m[0] / (pr.speed * max(1.0 - pr.kappa * pr.d, MIN_FOCUS))
-    omega = kappa * v_m[0] / focus if settings.exact_frame else 0.0
-    zero2 = np.zeros(2)
-    if settings.mode == "none":
-        return ControlOutput(zero2, np.zeros(8), pr, s_dot, foot, v_m, zero2, zero2, np.zeros((2, 8)), 0.0, 0.0)
-
-    F_total = settings.field_scale * force_field(pr.d, v_m, gains)
-    if settings.blend_from is not None and settings.blend < 1.0:
-        w = settings.blend
-        F_total = w * F_total + (1.0 - w) * settings.field_scale * force_field(pr.d, v_m, settings.blend_from)
-    R = np.column_stack([pr.t, pr.n])
-    tau_field = J.T @ (R @ F_total)
-    beta = singularity_fade(q[1])
-    c = gains.free_speed
-    compensate = settings.mode in ("adaptive", "known") and settings.compensation_scale > 0.0
-    if beta > 0.0:
-        qd_r, qdd_r = reference_rates(l1, l2, q, qd, pr, c, omega, J)
-        W = regressor(l1, q, qd, beta * qd_r, beta * qdd_r)
-        Y = R.T @ np.linalg.solve(J.T, W)
+    path = settings.path
+    if s_guess is None:
+        s0, track = path.project(kinematics.foot_position(path.l1, path.l2, q)).s, False
     else:
-        W = regressor(l1, q, qd, zero2, zero2)
-        Y = np.zeros((2, 8))
-    if compensate:
-        tau_comp = settings.compensation_scale * (W @ a_hat)
-        F = settings.compensation_scale * (Y @ a_hat) + F_total
-    else:
-        tau_comp, F = zero2, F_total
-    learning = (
-        settings.mode == "adaptive"
-        and settings.adapt
-        and beta > 0.0
-        and settings.field_scale >= gains.adaptation.freeze_below_assistance
-        and settings.compensation_scale > 0.0
-    )
-    if learning:
-        p = v_m - np.array([c, 0.0])
-        a_hat_dot = project_rate_to_bounds(a_hat, beta * adaptation_rate(Y, p, gains), gains)
-    else:
-        a_hat_dot = np.zeros(8)
-    guard = knee_guard(q[1], qd[1])
-    tau = tau_comp + tau_field
-    if guard != 0.0:
-        tau = tau + np.array([0.0, guard])
-    return ControlOutput(tau, a_hat_dot, pr, s_dot, foot, v_m, F_total, F, Y, beta, guard)
+        s0, track = float(s_guess), True
+    a = np.asarray(a_hat, dtype=float)
+    if not (a.flags.c_contiguous and a.flags.writeable):  # one compiled signature: writable, contiguous
+        a = a.copy()
+    W, Y, a_dot = np.empty((2, 8)), np.empty((2, 8)), np.empty(8)
+    gains = K.law_gains(settings.gains)
+    switches, blend_from = settings.switches()
+    r = K.leg_law(float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), path.l1, path.l2, a, s0, track,
+                  path.spline_table, gains.field, gains.adaptation, switches, blend_from, W, Y, a_dot)  # fmt: skip
+    projection = PathProjection(
+        point=np.array([r.px, r.py]), s=r.s, phase=path.gait_phase(r.s), t=np.array([r.tx, r.ty]),
+        n=np.array([r.ty, -r.tx]), d=r.d, kappa=r.kappa, speed=r.speed,
+    )  # fmt: skip
+    return ControlOutput(np.array([r.tau_hip, r.tau_knee]), a_dot, projection, r.s_dot, np.array([r.foot_x, r.foot_y]),
+                         np.array([r.v_t, r.v_n]), np.array([r.field_t, r.field_n]), np.array([r.force_t, r.force_n]),
+                         Y, r.beta, r.guard)  # fmt: skip

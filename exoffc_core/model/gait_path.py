@@ -29,18 +29,16 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from exoffc_core.errors import InvalidParameter, PathError
-from exoffc_core.model import gait_data
+from exoffc_core.model import gait_data, path_kernels
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.path_geometry import Regularization, RegularizationReport, reference_curve, segments_cross
+from exoffc_core.model.path_kernels import MIN_FOCUS
 
 AMBIGUITY_SEPARATION = 0.005
 """[m] along the path: a local minimum of the distance farther than this from the closest point
 is another stretch (a smooth stretch has one minimum; the knots near it are within a few mm)."""
 AMBIGUITY_MARGIN = 0.005
 """[m]: a second stretch this much farther than the closest point still makes the point ambiguous."""
-MIN_FOCUS = 0.05
-"""Lower bound of 1 − κ d used in the phase rate σ̇ = v_t / (1 − κ d) and in Newton's curvature term."""
-NEWTON_ITERATIONS = 6
 DEFAULT_REGULARIZATION = Regularization()
 """Knee floor 10°, |κ| ≤ 50 1/m (docs/path.md §Regularization)."""
 
@@ -100,11 +98,13 @@ class GaitPath:
         spline = CubicSpline(knots, closed, bc_type="periodic")
         self._knots = knots
         self._h = self.length / len(pts)
-        # Plain Python floats per segment: evaluating one point is then ~1 µs (no numpy overhead).
-        coef = np.transpose(spline.c, (1, 2, 0)).reshape(len(pts), 8)  # (segment, [x c0..c3, y c0..c3])
-        self._coef_list = [tuple(map(float, row)) for row in coef]
-        self._knots_list = [float(k) for k in knots]
+        coef = np.ascontiguousarray(np.transpose(spline.c, (1, 2, 0)).reshape(len(pts), 8))  # [x c0..c3, y c0..c3]
+        self._knot_table = np.ascontiguousarray(knots, dtype=float)
+        for table in (coef, self._knot_table):
+            table.setflags(write=False)
         self._n_seg = len(pts)
+        self.spline_table = (coef, self._knot_table, 0, 0, self._n_seg, self._h, self.length)
+        """The spline as ``path_kernels`` reads it: (coef, knots, segment base, knot base, segments, h, L)."""
         phase_offset = np.append(np.asarray(gait_phase) - knots[:-1] / self.length, gait_phase[0])
         self._phase = CubicSpline(knots, phase_offset, bc_type="periodic")
         self._phase_list = [tuple(map(float, row)) for row in self._phase.c.T]
@@ -194,38 +194,14 @@ class GaitPath:
         """Nominal arc length of one segment, L / segment_count [m] (the first guess of a segment lookup)."""
         return self._h
 
-    @property
-    def knots(self) -> list[float]:
-        """σ at the start of each segment, and L at the end (segment_count + 1 values) [m]."""
-        return self._knots_list
-
-    @property
-    def segment_coefficients(self) -> list[tuple[float, ...]]:
-        """Per segment, the 8 cubic coefficients (x c0..c3, y c0..c3) in the offset u = σ − knot [m]."""
-        return self._coef_list
-
     # -- evaluation ---------------------------------------------------------------------------
     def _segment(self, s: float) -> tuple[int, float]:
         """Spline segment index and offset into it for σ (wrapped)."""
-        s = s % self.length
-        i = min(int(s / self._h), self._n_seg - 1)
-        knots = self._knots_list
-        while i > 0 and s < knots[i]:
-            i -= 1
-        while i < self._n_seg - 1 and s >= knots[i + 1]:
-            i += 1
-        return i, s - knots[i]
+        return path_kernels.locate(self._knot_table, 0, self._n_seg, self._h, self.length, float(s))
 
     def _eval(self, s: float) -> tuple[float, float, float, float, float, float]:
         """C, C', C'' at σ (wrapped), as six floats."""
-        i, u = self._segment(s)
-        c = self._coef_list[i]
-        a0, a1, a2, a3, b0, b1, b2, b3 = c
-        x = ((a0 * u + a1) * u + a2) * u + a3
-        y = ((b0 * u + b1) * u + b2) * u + b3
-        dx = (3 * a0 * u + 2 * a1) * u + a2
-        dy = (3 * b0 * u + 2 * b1) * u + b2
-        return x, y, dx, dy, 6 * a0 * u + 2 * a1, 6 * b0 * u + 2 * b1
+        return path_kernels.evaluate(*self.spline_table, float(s))
 
     def point(self, s: float) -> np.ndarray:
         """C(σ) [m], shape (2,)."""
@@ -236,7 +212,7 @@ class GaitPath:
         """Gait phase at σ, in [0, 1)."""
         i, u = self._segment(s)
         c0, c1, c2, c3 = self._phase_list[i]
-        return (((c0 * u + c1) * u + c2) * u + c3 + (self._knots_list[i] + u) / self.length) % 1.0
+        return (((c0 * u + c1) * u + c2) * u + c3 + (float(self._knot_table[i]) + u) / self.length) % 1.0
 
     def s_at_phase(self, phase: float) -> float:
         """σ [m] of the path point at gait phase ``phase`` (inverse of ``gait_phase``)."""
@@ -257,33 +233,17 @@ class GaitPath:
     # -- projection ---------------------------------------------------------------------------
     def _newton(self, xy: np.ndarray, s0: float, max_step: float) -> PathProjection:
         px, py = float(xy[0]), float(xy[1])
-        s = s0
-        for _ in range(NEWTON_ITERATIONS):
-            x, y, dx, dy, ddx, ddy = self._eval(s)
-            ex, ey = px - x, py - y
-            grad = ex * dx + ey * dy
-            sp2 = dx * dx + dy * dy
-            hess = max(sp2 - (ex * ddx + ey * ddy), MIN_FOCUS * sp2)
-            s_new = min(max(s + grad / hess, s0 - max_step), s0 + max_step)
-            done = abs(s_new - s) < 1e-12
-            s = s_new
-            if done:
-                break
-        return self._frame(px, py, s)
+        return self._frame(px, py, path_kernels.newton(*self.spline_table, px, py, float(s0), float(max_step)))
 
     def _frame(self, px: float, py: float, s: float) -> PathProjection:
-        x, y, dx, dy, ddx, ddy = self._eval(s)
-        sp = math.hypot(dx, dy)
-        tx, ty = dx / sp, dy / sp
-        kappa = -(dx * ddy - dy * ddx) / sp**3
-        s_wrapped = s % self.length
+        s_wrapped, x, y, tx, ty, d, kappa, sp = path_kernels.frame(*self.spline_table, px, py, float(s))
         return PathProjection(
             point=np.array([x, y]),
             s=s_wrapped,
             phase=self.gait_phase(s_wrapped),
             t=np.array([tx, ty]),
             n=np.array([ty, -tx]),
-            d=ty * (px - x) - tx * (py - y),
+            d=d,
             kappa=kappa,
             speed=sp,
         )

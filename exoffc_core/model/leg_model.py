@@ -13,6 +13,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from exoffc_core.model import kinematics
+from exoffc_core.model.regressor_kernel import regressor_into
 
 N_PARAMS = 8
 """Size of the parameter vector a of Eq. 27."""
@@ -93,31 +94,14 @@ def kinetic_energy(theta: np.ndarray, l1: float, q: np.ndarray, qd: np.ndarray) 
 def regressor(l1: float, q: np.ndarray, qd: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> np.ndarray:
     """W with W a = M(q) q̈_r + C(q, q̇) q̇_r + G(q) [N·m per unit of a], shape (2, 8).
 
-    The Slotine–Li regressor: with q̇_r = q̇ and q̈_r = q̈ it is the inverse-dynamics
-    regressor; the controller uses it with reference rates (see ``adaptive``).
+    The Slotine–Li regressor (``regressor_kernel.regressor_into``): with q̇_r = q̇ and q̈_r = q̈ it
+    is the inverse-dynamics regressor; the controller uses it with reference rates (see ``adaptive``).
     """
-    c2, s2 = math.cos(q[1]), math.sin(q[1])
-    s1, c1 = math.sin(q[0]), math.cos(q[0])
-    s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
-    r1, r2 = qd_ref[0], qd_ref[1]
-    u1, u2 = qdd_ref[0], qdd_ref[1]
-    # C q̇_r = h * (w1, w2) with h = l1 (a2 c2 − a1 s2)
-    w1 = qd[1] * r1 + (qd[0] + qd[1]) * r2
-    w2 = -qd[0] * r1
-    # M q̈_r: the part multiplying k = l1 (a1 c2 + a2 s2) is (2 u1 + u2, u1)
-    m1, m2 = 2.0 * u1 + u2, u1
-    W = np.zeros((2, N_PARAMS))
-    W[0, 0] = l1 * (c2 * m1 - s2 * w1)
-    W[1, 0] = l1 * (c2 * m2 - s2 * w2)
-    W[0, 1] = l1 * (s2 * m1 + c2 * w1)
-    W[1, 1] = l1 * (s2 * m2 + c2 * w2)
-    W[0, 2] = u2
-    W[1, 2] = u1 + u2
-    W[0, 3] = u1
-    W[:, 4] = -s12
-    W[:, 5] = c12
-    W[0, 6] = c1
-    W[0, 7] = -s1
+    W = np.empty((2, N_PARAMS))
+    q1, q2 = float(q[0]), float(q[1])
+    regressor_into(l1, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2), math.cos(q1 + q2), math.sin(q1 + q2),
+                   float(qd[0]), float(qd[1]), float(qd_ref[0]), float(qd_ref[1]), float(qdd_ref[0]),
+                   float(qdd_ref[1]), W)  # fmt: skip
     return W
 
 

@@ -3,9 +3,10 @@
 - The plant: each leg of the batched kernels is ``plant_kernels``' single-leg function, bit for bit
   (the plant's one implementation); the patient's torque also against an evaluation written here
   with scipy's splines (``DesiredGait.pose``) and ``leg_model.inverse_dynamics``.
-- The law: the kernel against ``batch_law.control_law_batch_numpy`` (with ``batch_path``'s
-  projection) to rounding (1e-13; fastmath off, so only sin/cos may differ in the last bit).
-- Serial and parallel kernels bit for bit, and a whole run on either backend of the law likewise.
+- The law: each leg of the batched law is the single-leg ``control_law``, bit for bit (the law's one
+  implementation, ``law_kernel.leg_law``; tests/control/test_law.py checks it against independent
+  derivations).
+- Serial and parallel kernels bit for bit.
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ import pytest
 pytest.importorskip("numba")
 
 from exoffc_core.batch import kernels as batch_kernels
-from exoffc_core.batch.law import LawConstants, control_law_batch, control_law_batch_numpy
+from exoffc_core.batch.law import control_law_batch
 from exoffc_core.batch.loop import LegBatch, run_batch
 from exoffc_core.batch.plant import plant_period, rk4_steps
 from exoffc_core.control.gains import AdaptationGains, FieldGains
+from exoffc_core.control.law import ControlSettings, control_law
 from exoffc_core.model.anthropometry import Anthropometry
+from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import LegModel, inverse_dynamics, parameter_vector
 from exoffc_core.sim import plant_kernels
 from exoffc_core.sim.patient import DesiredGait, PatientModel
@@ -30,13 +33,6 @@ from exoffc_core.sim.plant_kernels import joint_acceleration, leg_row, rk4_perio
 
 N = 301
 """Random legs per check (not a multiple of anything: the parallel chunks end mid-way)."""
-
-
-@pytest.fixture(autouse=True)
-def numba_backend():
-    old = batch_kernels.set_backend("numba")
-    yield
-    batch_kernels.set_backend(old)
 
 
 @pytest.fixture(params=["serial", "parallel"])
@@ -106,29 +102,36 @@ def gain_variants():
 
 @pytest.mark.parametrize("gains", list(gain_variants()), ids=str)
 @pytest.mark.parametrize("first", [True, False])
-def test_law_kernel_equals_numpy_law(mode, two_paths, gains, first):
+def test_the_batched_law_is_the_single_leg_law_leg_by_leg(mode, two_paths, gains, first):
+    """On the first tick from each leg's global projection (no Newton step), after it tracking from
+    any phase (wrapping both ways); knees across the singularity fade and the guard; â on the box."""
     rng = np.random.default_rng(3)
     paths = two_paths.select(np.arange(N) % 2)
-    k = LawConstants.of(gain_variants()[gains])
+    g = gain_variants()[gains]
     l1 = np.array([p.l1 for p in paths.paths])
     l2 = np.array([p.l2 for p in paths.paths])
     q = np.column_stack([rng.uniform(math.radians(150), math.radians(200), N), rng.uniform(0.0, 1.2, N)])
     q[:10, 1] = np.radians(np.linspace(0.0, 8.0, 10))  # β between 0 and 1, β = 0, the knee guard
     qd = rng.uniform(-3.0, 3.0, (N, 2))
-    s_prev = rng.uniform(-0.1, 1.1, N) * paths.length  # wrapping both ways
+    if first:
+        s_prev = np.array([p.project(foot_position(p.l1, p.l2, qi)).s for p, qi in zip(paths.paths, q)])
+    else:
+        s_prev = rng.uniform(-0.1, 1.1, N) * paths.length
     a_hat = rng.uniform(-1.0, 1.0, (N, 8)) * 3.0
-    if k.lower is not None:
-        a_hat[:20] = np.where(rng.random((20, 8)) < 0.5, k.lower, k.upper)  # on the box
-    got = control_law_batch(q, qd, s_prev, a_hat, l1, l2, paths, k, first)
-    want = control_law_batch_numpy(q, qd, s_prev, a_hat, l1, l2, paths, k, first)
-    np.testing.assert_allclose(got.tau, want.tau, rtol=1e-13, atol=1e-12)
-    np.testing.assert_allclose(got.a_hat_dot, want.a_hat_dot, rtol=1e-13, atol=1e-15)
-    for name in want.projection._fields:
-        np.testing.assert_allclose(getattr(got.projection, name), getattr(want.projection, name), rtol=1e-13,
-                                   atol=1e-15, err_msg=name)  # fmt: skip
-    np.testing.assert_allclose(got.v_t, want.v_t, rtol=1e-13, atol=1e-15)
-    np.testing.assert_allclose(got.v_n, want.v_n, rtol=1e-13, atol=1e-15)
-    assert np.any(want.a_hat_dot != 0.0) and np.any(want.a_hat_dot == 0.0)
+    box = g.adaptation
+    if box.lower_bound is not None:
+        a_hat[:20] = np.where(rng.random((20, 8)) < 0.5, box.lower_bound, box.upper_bound)  # on the box
+    got = control_law_batch(q, qd, s_prev, a_hat, l1, l2, paths, g, first)
+    for i in range(N):
+        want = control_law(q[i], qd[i], None if first else s_prev[i], a_hat[i], ControlSettings(paths.paths[i], g))
+        np.testing.assert_array_equal(got.tau[i], want.tau, err_msg=f"leg {i}")
+        np.testing.assert_array_equal(got.a_hat_dot[i], want.a_hat_dot, err_msg=f"leg {i}")
+        pr = want.projection
+        mine = [getattr(got.projection, name)[i] for name in got.projection._fields]
+        assert mine == [pr.s, *pr.point, *pr.t, pr.d, pr.kappa, pr.speed], f"leg {i}"
+        assert (got.v_t[i], got.v_n[i]) == tuple(want.v_m), f"leg {i}"
+    assert np.any(got.a_hat_dot != 0.0) and np.any(got.a_hat_dot == 0.0)
+    assert np.any(got.tau != 0.0)
 
 
 def reference_patient_torque(model: PatientModel, gait: DesiredGait, cycle: float, phase0: float, t, q, qd):
@@ -228,7 +231,7 @@ def test_serial_and_parallel_kernels_agree_bit_for_bit(monkeypatch):
 
 
 def test_auto_mode_measures_both_and_stays_equal(monkeypatch):
-    """``auto`` alternates serial and parallel probes: the same numbers either way (run as on numpy)."""
+    """``auto`` alternates serial and parallel probes: the same numbers either way."""
     monkeypatch.setattr(batch_kernels, "PARALLEL_MIN_LEGS", 1)
     monkeypatch.setattr(batch_kernels, "PARALLEL", "auto")
     monkeypatch.setattr(batch_kernels, "PROBE_EVERY", 4)
@@ -237,36 +240,3 @@ def test_auto_mode_measures_both_and_stays_equal(monkeypatch):
     assert {"serial", "parallel"} <= set(batch_kernels.timing["plant"])
     monkeypatch.setattr(batch_kernels, "PARALLEL", "never")
     np.testing.assert_array_equal(run_batch(batch, 0.05).q, got.q)
-
-
-def test_a_run_on_either_backend_is_the_same():
-    patients = (PatientModel(), PatientModel(effort=0.7, spasticity=(0.0, 3.0), tremor_amplitude=1.0),
-                PatientModel(anthropometry=Anthropometry(body_mass=90.0, height=1.90, sex="male"),
-                             effort=0.4))  # fmt: skip
-    batch = LegBatch(patients, q0=np.radians([[175.0, 3.0], [170.0, 25.0], [185.0, 40.0]]))
-    got = run_batch(batch, 0.3)
-    batch_kernels.set_backend("numpy")
-    want = run_batch(batch, 0.3)
-    for name in ("q", "tau", "d", "a_hat"):
-        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-11, err_msg=name)
-    np.testing.assert_array_equal(got.faults_seen, want.faults_seen)
-
-
-def test_cache_check_finds_the_kernels_current():
-    assert batch_kernels.check_cache() == 0.0
-
-
-def test_a_stale_cached_plant_is_recompiled(monkeypatch):
-    """numba's cache of the batch kernels does not see an edit of plant_kernels: the first-use check catches it."""
-
-    def edited(*args):  # stands for a changed plant_kernels.rk4_period: the cached kernels now disagree with it
-        y = rk4_period(*args)
-        return (y[0] + 1e-6, *y[1:])
-
-    monkeypatch.setattr(batch_kernels, "rk4_period", edited)  # what check_cache compares with
-    monkeypatch.setattr(batch_kernels, "_kernels", dict(batch_kernels._kernels))  # restored afterwards
-    before = batch_kernels._kernels["plant", False]
-    with pytest.warns(UserWarning, match="stale cache"):
-        assert batch_kernels.check_cache() > 1e-7
-    assert batch_kernels._kernels["plant", False] is not before
-    assert batch_kernels._kernels["plant", False]._cache.__class__.__name__ == "NullCache"
