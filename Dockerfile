@@ -31,7 +31,7 @@ COPY --chown=exoffc:exoffc app/ app/
 COPY --chown=exoffc:exoffc presets/ presets/
 
 USER 10001:10001
-# The loop's compiled parts (numba: the simulated plant, the supervisor) are compiled here, into the installed
+# The loop's compiled parts (numba: the law, the simulated plant, the supervisor) are compiled here, into the installed
 # package's cache (-I: not the sources in the working directory), so the first start loads them (numba
 # compiles them again on a host whose CPU differs).
 RUN python -m venv /opt/venv \

@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains, check_sampled
-from exoffc_core.control.law import CONTROL_MODES, ControlOutput, ControlSettings, Mode, control_law
+from exoffc_core.control.law import CONTROL_MODES, ControlOutput, ControlSettings, Mode, compile_law, control_law
 from exoffc_core.control.ramp import GainRamp, LevelRamp
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
@@ -80,6 +80,7 @@ class AdaptiveFFC:
         """The last control-law output (τ before the limit in ``last.tau``); None after a rejected sample."""
         self.rejected_samples = 0
         """Samples refused for a non-finite state (zero torque was returned for each)."""
+        compile_law(path, self.gains)  # here, not in the first tick
 
     @property
     def a_hat(self) -> np.ndarray:

@@ -191,3 +191,10 @@ def control_law(
     return ControlOutput(np.array([r.tau_hip, r.tau_knee]), a_dot, projection, r.s_dot, np.array([r.foot_x, r.foot_y]),
                          np.array([r.v_t, r.v_n]), np.array([r.field_t, r.field_n]), np.array([r.force_t, r.force_n]),
                          Y, r.beta, r.guard)  # fmt: skip
+
+
+def compile_law(path: GaitPath, gains: FieldGains) -> None:
+    """Compile the law's kernels (or load them from numba's cache) for the argument types every tick passes,
+    before any tick: a pose on the path, at rest, from a global projection; the output is discarded."""
+    q = np.array([np.pi, 0.5])
+    control_law(q, np.zeros(2), None, np.zeros(8), ControlSettings(path, gains))

@@ -760,3 +760,30 @@ def test_skew_property_fails_only_where_the_focus_guard_acts(path, theta):
     assert len(guarded) == 1 and len(smooth) == 2
     assert all(r < 1e-4 for r in smooth), results
     assert guarded[0] > 1e-2, results
+
+
+def test_the_compiled_law_is_ready_before_the_first_tick():
+    """Built, the loop has compiled (or loaded) the law for the types every tick passes: the ticks, a mode
+    change, a ramp that blends and a gain change compile nothing. In a fresh process, so that nothing
+    else compiled it first."""
+    import subprocess
+    import sys
+
+    script = """
+from exoffc_core.control.law_kernel import leg_law
+from exoffc_core.control.gains import FieldGains
+from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.clock import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+print(len(leg_law.signatures))
+loop = build_loop(LoopConfig(history_seconds=1.0), clock=FakeClock())
+print(len(leg_law.signatures))
+loop.run_for(0.2)
+loop.submit(C.SetMode(mode="field_only"))
+loop.run_for(0.05)
+loop.submit(C.SetGains(gains=FieldGains().replace(normal_exponent=3)))
+loop.run_for(0.3)
+print(len(leg_law.signatures), loop.controller.last is not None)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True)
+    assert out.stdout.split("\n")[:3] == ["0", "1", "1 True"], out.stdout + out.stderr
