@@ -116,13 +116,16 @@ class ControlOutput:
     F_total: np.ndarray
     """Field force in O_p (after the assistance level) [N], shape (2,)."""
     F: np.ndarray
-    """Total task force in O_p, Y â + F_total [N], shape (2,)."""
+    """Total task force in O_p, Y â + F_total [N], shape (2,): τ = Jᵀ R F + ``tau_joint``."""
     Y: np.ndarray
     """Regressor Y (Eq. 26) at this state, shape (2, 8) (zero rows where faded out)."""
     beta: float
     """Singularity fade factor in [0, 1]."""
     tau_knee_guard: float
     """Knee-guard torque included in τ[1] [N·m] (0 unless q2 < 6°)."""
+    tau_joint: np.ndarray
+    """The part of τ applied in joint space, not through F [N·m], shape (2,): the knee guard and, where the
+    singularity fade is 0 (q2 below 3°, Y zero), the gravity compensation W_G â."""
 
 
 def path_regressor(
@@ -190,7 +193,7 @@ def control_law(
     )  # fmt: skip
     return ControlOutput(np.array([r.tau_hip, r.tau_knee]), a_dot, projection, r.s_dot, np.array([r.foot_x, r.foot_y]),
                          np.array([r.v_t, r.v_n]), np.array([r.field_t, r.field_n]), np.array([r.force_t, r.force_n]),
-                         Y, r.beta, r.guard)  # fmt: skip
+                         Y, r.beta, r.guard, np.array([r.joint_hip, r.joint_knee]))  # fmt: skip
 
 
 def compile_law(path: GaitPath, gains: FieldGains) -> None:

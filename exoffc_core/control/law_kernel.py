@@ -124,6 +124,10 @@ class LawResult(NamedTuple):
     force_n: float
     beta: float
     guard: float
+    joint_hip: float
+    joint_knee: float
+    """τ's joint-space part: τ = Jᵀ R (force_t, force_n) + (joint_hip, joint_knee). The knee guard; where
+    β = 0, the gravity compensation too (Y is zero there: J⁻ᵀ is not formed, so it has no task force)."""
 
 
 _CACHE: dict[int, tuple[FieldGains, LawGains]] = {}
@@ -297,7 +301,7 @@ def leg_law(q1, q2, w1, w2, l1, l2, a_hat, s0, track, table, field, adaptation, 
         W[:] = 0.0
         Y[:] = 0.0
         return LawResult(0.0, 0.0, s, px, py, tx, ty, d, kappa_raw, speed, fx, fy, v_t, v_n, s_dot, 0.0, 0.0, 0.0,
-                         0.0, 0.0, 0.0)  # fmt: skip
+                         0.0, 0.0, 0.0, 0.0, 0.0)  # fmt: skip
 
     # The field F_total (Eq. 17) at the assistance level, blended during a ramp that changes n.
     f_t, f_n = field_force(d, v_t, v_n, field)
@@ -318,6 +322,7 @@ def leg_law(q1, q2, w1, w2, l1, l2, a_hat, s0, track, table, field, adaptation, 
     # τ = W â + Jᵀ R F_total; F = Y â + F_total.
     tau0, tau1 = tau_f0, tau_f1
     force_t, force_n = f_t, f_n
+    joint0 = joint1 = 0.0
     if switches.compensate:
         k = switches.compensation_scale
         wa0 = wa1 = ya0 = ya1 = 0.0
@@ -328,9 +333,11 @@ def leg_law(q1, q2, w1, w2, l1, l2, a_hat, s0, track, table, field, adaptation, 
             ya1 += Y[1, j] * a_hat[j]
         tau0, tau1 = k * wa0 + tau_f0, k * wa1 + tau_f1
         force_t, force_n = k * ya0 + f_t, k * ya1 + f_n
+        if beta <= 0.0:  # W is the gravity regressor alone here, and Y zero
+            joint0, joint1 = k * wa0, k * wa1
     if switches.learning and beta > 0.0:
         adaptation_rate(Y, v_t - c, v_n, a_hat, adaptation, beta, a_dot)
     guard = knee_guard(q2, w2)
     tau1 = tau1 + guard
     return LawResult(tau0, tau1, s, px, py, tx, ty, d, kappa_raw, speed, fx, fy, v_t, v_n, s_dot, f_t, f_n, force_t,
-                     force_n, beta, guard)  # fmt: skip
+                     force_n, beta, guard, joint0, joint1 + guard)  # fmt: skip

@@ -28,7 +28,8 @@ FIELDS: tuple[tuple[str, int], ...] = (
     ("gait_phase", 1),   # gait phase of P_d [0, 1)
     ("v_m", 2),          # (v_t, v_n) [m/s]
     ("F_total", 2),      # field (F_t, F_n) in O_p after the assistance level [N]
-    ("F", 2),            # total task force Y â + F_total in O_p [N]
+    ("F", 2),            # total task force Y â + F_total in O_p [N]; tau_cmd − Jᵀ R F is applied in joint space
+                         # (the knee guard, and below the singularity fade the gravity compensation)
     ("tau", 2),          # torque sent to the plant [N·m]
     ("tau_cmd", 2),      # torque commanded before limits [N·m]
     ("tau_patient", 2),  # the simulated patient's own torque [N·m] (0 on hardware)

@@ -618,6 +618,26 @@ def test_control_law_at_the_singularity(path, theta, q2_deg):
         np.testing.assert_allclose(out.tau, want, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.parametrize("q2_deg", [-1.5, 0.0, 2.0, 3.0, 4.5, 5.9, 6.0, 30.0, 90.0])
+def test_the_reported_force_and_joint_torque_make_up_the_torque(path, theta, q2_deg):
+    """τ = Jᵀ R F + τ_joint across the singularity fade: where β = 0 the gravity compensation (W_G â, no task
+    force: J⁻ᵀ is not formed) is reported in τ_joint with the knee guard; elsewhere τ_joint is the guard alone."""
+    rng = np.random.default_rng(34)
+    settings = ControlSettings(path, _gains(), mode="adaptive", compensation_scale=0.7)
+    for q1_deg in (170.0, 185.0):
+        q = np.array([q1_deg * DEG, q2_deg * DEG])
+        qd = rng.uniform(-2.0, 2.0, 2)
+        out = control_law(q, qd, None, theta, settings)
+        rebuilt = _jac(q).T @ _frame(out.projection) @ out.F + out.tau_joint
+        np.testing.assert_allclose(out.tau, rebuilt, rtol=1e-9, atol=1e-9)
+        gravity = 0.7 * leg_model.gravity_vector(theta, q)
+        if out.beta == 0.0:
+            np.testing.assert_allclose(out.tau_joint, gravity + np.array([0.0, out.tau_knee_guard]), rtol=1e-12)
+            assert np.abs(gravity).max() > 1.0  # what τ would lack if only F were counted
+        else:
+            np.testing.assert_array_equal(out.tau_joint, [0.0, out.tau_knee_guard])
+
+
 @pytest.fixture(scope="module")
 def sampled_from_singular(leg, path):
     return simulate_sampled(leg, path, FieldGains(), np.array([180.0, 2.0]) * DEG, 8.0)
