@@ -24,6 +24,7 @@ from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.runtime.telemetry import column
+from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
 from exoffc_core.sim.results import SimulationResult
 from exoffc_core.sim.simulation import simulate_continuous, simulate_sampled
@@ -228,9 +229,9 @@ def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, 
     if not loop_run:
         # The loop builds the regularized path for the patient's own body; a raw path or other
         # measured lengths without a body run the core's sampled simulation (passive patient).
-        result = simulate_sampled(
-            leg, path, gains, q0, args.duration, rate_hz=args.rate_hz, torque_limit=args.torque_limit, **common
-        )
+        limits = SafetyLimits(torque_limit=(args.torque_limit, args.torque_limit))
+        result = simulate_sampled(leg, path, gains, q0, args.duration, rate_hz=args.rate_hz, safety_limits=limits,
+                                  **common)  # fmt: skip
         return result, path, None
     return _through_loop(args, gains, patient, q0)
 
@@ -248,6 +249,7 @@ def format_summary(result: SimulationResult) -> str:
             f"{s['peak_tau1_cmd_Nm']:.1f} / {s['peak_tau2_cmd_Nm']:.1f} N·m commanded",
             f"torque limit engaged     {s['limited_s'] * 1000:8.0f} ms",
         ]
+        + ([f"SAFETY FAULT (zero torque from then on): {result.fault}"] if result.fault else [])
     )
 
 

@@ -35,11 +35,11 @@ from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
-from exoffc_core.runtime.supervised_law import supervised_torque
 from exoffc_core.runtime.telemetry import ROW_WIDTH, Telemetry, TelemetryRing
 from exoffc_core.runtime.tick_row import ArcLengthUnwrap, faulted_row, pack_row, tick_flags
 from exoffc_core.runtime.timing import LoopTiming
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
+from exoffc_core.safety.supervised_law import supervised_torque
 from exoffc_core.safety.supervisor import LoopSupervisor
 
 log = logging.getLogger(__name__)

@@ -46,6 +46,8 @@ class SimulationResult:
     """Estimate â, shape (N, 8)."""
     path_length: float
     """L [m]."""
+    fault: str | None = None
+    """The first latched safety fault of the run (zero torque from then on), None if none."""
 
     def cycle_index(self) -> np.ndarray:
         """Cycle number of each sample, shape (N,)."""

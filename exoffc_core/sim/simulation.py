@@ -24,7 +24,12 @@ from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.law import ControlSettings, Mode, control_law, project_rate_to_bounds
 from exoffc_core.errors import InvalidParameter, SimulationFailed
 from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import LegModel, forward_dynamics
+from exoffc_core.plant import PlantState
+from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits
+from exoffc_core.safety.supervised_law import supervised_torque
+from exoffc_core.safety.supervisor import LoopSupervisor
 from exoffc_core.sim.plant_kernels import rk4_period
 from exoffc_core.sim.results import SimulationResult
 
@@ -120,16 +125,21 @@ def simulate_sampled(
     patient_torque: PatientTorque | None = None,
     rate_hz: float = 1000.0,
     substeps: int = 4,
-    torque_limit: float | None = 100.0,
+    safety_limits: SafetyLimits | None = None,
 ) -> SimulationResult:
-    """Sampled-data closed loop at ``rate_hz`` with zero-order-hold torque (sampled gain sets only)."""
+    """Sampled-data closed loop at ``rate_hz`` with zero-order-hold torque (sampled gain sets only): the
+    true state → the law → the safety supervisor (``safety_limits``, default ``SafetyLimits()``; armed
+    from the start, its arming ramp done) → the leg, as the control loop runs it but for the q̇
+    estimator (the true q̇ is used). A latched fault holds zero torque to the end (``result.fault``
+    says which; the path quantities are NaN from then on)."""
     if not (np.isfinite(rate_hz) and rate_hz > 0) or substeps < 1:
         raise InvalidParameter(f"rate_hz must be > 0 and substeps ≥ 1, got {rate_hz!r}, {substeps!r}")
     ctrl = AdaptiveFFC(
         path, l1=leg.l1, l2=leg.l2, gains=gains, mode=mode, a_hat0=a_hat0, true_theta=leg.theta,
-        exact_frame=exact_frame, torque_limit=torque_limit,
+        exact_frame=exact_frame,
     )  # fmt: skip
     T = 1.0 / rate_hz
+    supervisor = LoopSupervisor(safety_limits if safety_limits is not None else SafetyLimits(), T, -ARM_RAMP_S)
     a = tuple(float(x) for x in leg.theta)
     n = round(duration * rate_hz) + 1
     q = np.asarray(q0, dtype=float).copy()
@@ -139,18 +149,24 @@ def simulate_sampled(
     }
     d, s_unwrapped, v_t = np.zeros(n), np.zeros(n), np.zeros(n)
     s_acc = s_prev = 0.0
+    tau_held = np.zeros(2)
     for k in range(n):
         t = k * T
         a_before = ctrl.a_hat
-        tau = ctrl.step(q, qd, T)
-        out = ctrl.last
-        assert out is not None
-        s_now = out.projection.s
-        s_acc = s_now if k == 0 else s_acc + _wrap(s_now - s_prev, path.length)
-        s_prev = s_now
-        rec["q"][k], rec["qd"][k], rec["foot"][k] = q, qd, out.foot
-        rec["F"][k], rec["tau"][k], rec["cmd"][k], rec["a"][k] = out.F_total, tau, out.tau, a_before
-        d[k], s_unwrapped[k], v_t[k] = out.projection.d, s_acc, out.v_m[0]
+        state = PlantState(t=t, q=q, tau_measured=tau_held)
+        verdict, out = supervised_torque(ctrl, supervisor, state, qd, T, t, t, True)
+        tau = tau_held = np.asarray(verdict.tau, dtype=float)
+        rec["q"][k], rec["qd"][k], rec["tau"][k], rec["a"][k] = q, qd, tau, a_before
+        if out is None:  # a latched fault: zero torque, no law
+            rec["foot"][k] = foot_position(leg.l1, leg.l2, q)
+            rec["F"][k], rec["cmd"][k] = np.nan, 0.0
+            d[k] = s_unwrapped[k] = v_t[k] = np.nan
+        else:
+            s_now = out.projection.s
+            s_acc = s_now if k == 0 else s_acc + _wrap(s_now - s_prev, path.length)
+            s_prev = s_now
+            rec["foot"][k], rec["F"][k], rec["cmd"][k] = out.foot, out.F_total, out.tau
+            d[k], s_unwrapped[k], v_t[k] = out.projection.d, s_acc, out.v_m[0]
         if patient_torque is None:
             y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], tau[0], tau[1], T, substeps)
             q, qd = np.array(y[:2]), np.array(y[2:])
@@ -163,4 +179,5 @@ def simulate_sampled(
     return SimulationResult(
         t=np.arange(n) * T, q=rec["q"], qd=rec["qd"], foot=rec["foot"], d=d, s=s_unwrapped, v_t=v_t,
         F_total=rec["F"], tau=rec["tau"], tau_cmd=rec["cmd"], a_hat=rec["a"], path_length=path.length,
+        fault=supervisor.cause,
     )  # fmt: skip

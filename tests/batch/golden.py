@@ -10,12 +10,14 @@ what the moved law must still compute:
 - ``single``: ``ControlLoop`` on a fake clock driving ``SimulatedLeg`` for five of those legs
   (Table 1, a walking impaired patient, the one past its range, the two nearly straight), 1 s.
 - ``sampled``: ``simulate_sampled`` of the Table 1 leg on the default path and gains from (170°, 25°),
-  3 s, adaptive, its own 100 N·m torque limit.
+  3 s, adaptive, through the supervisor with its default limits (re-recorded when it moved from the
+  controller's own 100 N·m limit to the supervisor: see ``MANIFEST.json``).
 - ``cycles``: per-cycle metrics of four legs over 30 s of ``run_batch``.
 
 Record (only when the law changes on purpose, saying so in the commit)::
 
-    .venv/bin/python tests/batch/golden.py
+    .venv/bin/python tests/batch/golden.py                      # every run
+    .venv/bin/python tests/batch/golden.py sampled --why "..."  # some runs; the manifest says why
 
 It writes ``tests/batch/golden/<name>.npz`` and ``MANIFEST.json`` (the commit, versions and sizes).
 """
@@ -100,19 +102,30 @@ def load(name: str) -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
-def record() -> None:
+def record(names: tuple[str, ...] = tuple(RUNS), why: str = "") -> None:
+    """Record the runs ``names`` (all by default); the manifest keeps, per run, the commit it was recorded at
+    and ``why`` (a re-recording of some runs keeps the others' entries)."""
     GOLDEN.mkdir(exist_ok=True)
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=HERE).stdout.strip()
-    manifest: dict = {"recorded_at_commit": commit, "python": platform.python_version(), "numpy": np.__version__,
-                      "machine": platform.machine(), "runs": {}}  # fmt: skip
-    for name, run in RUNS.items():
-        arrays = run()
+    path = GOLDEN / "MANIFEST.json"
+    old = json.loads(path.read_text()) if path.exists() and set(names) != set(RUNS) else {}
+    manifest: dict = {"recorded_at_commit": old.get("recorded_at_commit", commit), "python": platform.python_version(),
+                      "numpy": np.__version__, "machine": platform.machine(), "runs": old.get("runs", {}),
+                      "rerecorded": old.get("rerecorded", {})}  # fmt: skip
+    for name in names:
+        arrays = RUNS[name]()
         np.savez_compressed(GOLDEN / f"{name}.npz", **arrays)
         manifest["runs"][name] = {k: "×".join(map(str, v.shape)) or "scalar" for k, v in arrays.items()}
+        if old:
+            manifest["rerecorded"][name] = {"at_commit": commit, "why": why}
         print(f"{name}: {len(arrays)} arrays, {(GOLDEN / f'{name}.npz').stat().st_size / 1e3:.0f} kB")
-    (GOLDEN / "MANIFEST.json").write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n")
+    path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n")
 
 
 if __name__ == "__main__":
     sys.path.insert(0, str(HERE))
-    record()
+    # python tests/batch/golden.py [run ...] [--why "the reason"]
+    args = sys.argv[1:]
+    reason = args[args.index("--why") + 1] if "--why" in args else ""
+    chosen = tuple(a for i, a in enumerate(args) if a != "--why" and (i == 0 or args[i - 1] != "--why"))
+    record(chosen or tuple(RUNS), reason)

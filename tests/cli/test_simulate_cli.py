@@ -41,6 +41,17 @@ def test_simulate_writes_csv_summary_and_figures(tmp_path):
     assert fig.stat().st_size > 10_000 and fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_simulate_on_the_raw_path_runs_through_the_supervisor_and_prints_its_fault(tmp_path):
+    """The raw path runs the core's ``simulate_sampled``: without torque (mode none) the knee swings into
+    hyperextension, the supervisor latches ROM_PAST and the summary says so; the CSV holds the run."""
+    out = tmp_path / "raw.csv"
+    proc = run_cli("--raw-path", "--mode", "none", "--duration", "1", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "SAFETY FAULT (zero torque from then on)" in proc.stdout and "knee ROM_PAST" in proc.stdout, proc.stdout
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape[0] == 1001 and np.all(data[:, CSV_COLUMNS.index("tau1_Nm")] == 0.0)
+
+
 def test_simulate_continuous_paper_gains(tmp_path):
     out = tmp_path / "paper.csv"
     proc = run_cli("--gains", "paper", "--duration", "2", "--out", str(out), cwd=tmp_path)

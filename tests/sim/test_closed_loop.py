@@ -128,7 +128,11 @@ def test_known_model_exact_frame_tracks_closely(leg, path):
 
 
 def test_no_assistance_falls_away(leg, path):
-    """Mode 'none' commands zero torque: the unassisted leg swings down under gravity and leaves the tunnel."""
+    """Mode 'none' commands zero torque: the unassisted leg swings down under gravity, its knee straightens
+    into hyperextension (the passive leg has no end stop) and the supervisor latches ROM_PAST there."""
     r = simulate_sampled(leg, path, FieldGains(), np.radians(START_POSES_DEG[0]), 3.0, mode="none")
     assert np.all(r.tau == 0.0)
-    assert np.max(np.abs(r.d)) > FieldGains().tunnel_half_width
+    assert r.fault is not None and "knee ROM_PAST" in r.fault, r.fault
+    assert np.min(r.q[:, 1]) < -math.radians(5.0)
+    assert np.max(np.abs(r.q[-1] - r.q[0])) > math.radians(20.0)
+    assert np.all(np.isnan(r.d[r.t > 0.2]))  # no law ran after the fault

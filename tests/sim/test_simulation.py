@@ -14,6 +14,7 @@ from exoffc_core import (
     simulate_continuous,
     simulate_sampled,
 )
+from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.plant_kernels import joint_acceleration, rk4_period
 
 
@@ -44,9 +45,14 @@ def test_rk4_substeps_match_a_tight_reference_integration(leg):
 
 @pytest.mark.slow
 def test_sampled_and_continuous_agree_for_soft_gains(leg, path):
-    """The two kinds simulate the same closed loop: for the default (soft) gains they agree closely."""
+    """The two kinds simulate the same closed loop: for the default (soft) gains they agree closely. The
+    continuous kind has no supervisor: its torque-rate limit, which engages in the first 4 ms of the
+    sampled run from rest (0 → 24 N·m), is opened here, and no limit engages."""
     q0 = np.radians([175.0, 25.0])
-    sampled = simulate_sampled(leg, path, FieldGains(), q0, 2.0, mode="known", rate_hz=2000.0, torque_limit=None)
+    open_rate = SafetyLimits(torque_rate_limit=(1e7, 1e7))
+    sampled = simulate_sampled(leg, path, FieldGains(), q0, 2.0, mode="known", rate_hz=2000.0, safety_limits=open_rate)
+    np.testing.assert_array_equal(sampled.tau, sampled.tau_cmd)
+    assert sampled.fault is None
     cont = simulate_continuous(
         leg, path, FieldGains(), q0, 2.0, mode="known", rtol=1e-8, atol=1e-10, output_rate_hz=100
     )

@@ -1,4 +1,4 @@
-"""The tick's torque (``runtime.supervised_law``): the law through the supervisor, or zero torque checked."""
+"""The tick's torque (``safety.supervised_law``): the law through the supervisor, or zero torque checked."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.plant import PlantState
-from exoffc_core.runtime.supervised_law import supervised_torque
 from exoffc_core.safety.supervise import Fault, SafetyLimits
+from exoffc_core.safety.supervised_law import supervised_torque
 from exoffc_core.safety.supervisor import LoopSupervisor
 
 T = 0.001
