@@ -11,11 +11,8 @@ the plant's ``capabilities``, never which plant it has.
 
 from __future__ import annotations
 
-import atexit
 import logging
 import queue
-import threading
-import weakref
 
 import numpy as np
 
@@ -29,14 +26,14 @@ from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.loop_commands import apply, arm_block, prepare
+from exoffc_core.runtime.loop_lifecycle import LoopLifecycle
 from exoffc_core.runtime.loop_report import loop_settings, loop_status
-from exoffc_core.runtime.loop_thread import LoopThread
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.runtime.telemetry import ROW_WIDTH, Telemetry, TelemetryRing
-from exoffc_core.runtime.tick_row import ArcLengthUnwrap, faulted_row, pack_row, tick_flags
+from exoffc_core.runtime.tick_row import ArcLengthUnwrap, pack_row, tick_flags
 from exoffc_core.runtime.timing import LoopTiming
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
 from exoffc_core.safety.supervised_law import supervised_torque
@@ -45,16 +42,9 @@ from exoffc_core.safety.supervisor import LoopSupervisor
 log = logging.getLogger(__name__)
 STATUS_EVERY = 200
 """Ticks between refreshes of the device part of ``status`` (link meters, why Arm would be refused)."""
-_LIVE_LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
 
 
-@atexit.register
-def _stop_all_loops() -> None:
-    for loop in list(_LIVE_LOOPS):
-        loop.stop()
-
-
-class ControlLoop:
+class ControlLoop(LoopLifecycle):
     """Controller + plant at a fixed rate, commands in, telemetry out.
 
     Args:
@@ -129,7 +119,7 @@ class ControlLoop:
         self._logged_fault: str | None = None
         self._closed = False
         self._queue: queue.SimpleQueue[PendingCommand] = queue.SimpleQueue()
-        self._thread: LoopThread | None = None
+        self._thread = None
         self.arc_length = ArcLengthUnwrap()
         self._row = np.zeros(ROW_WIDTH)
         self.device_link: dict | None = None
@@ -139,7 +129,7 @@ class ControlLoop:
         self.true_theta = plant.true_parameters()
         """The plant's true parameters a (what the known-model mode applies), None on hardware."""
         self._refresh_device_view()
-        _LIVE_LOOPS.add(self)
+        self.keep_alive_until_exit()
 
     # -- the client side ----------------------------------------------------------------------
     def submit(self, command: C.Command) -> PendingCommand:
@@ -177,82 +167,6 @@ class ControlLoop:
             start = int(args[0]) if args else 0
             return list(self.cycles.completed[start:])
         raise InvalidParameter(f"unknown query {name!r}")
-
-    # -- lifecycle ----------------------------------------------------------------------------
-    def start(self) -> None:
-        """Run on a background thread (``loop_thread.LoopThread``) until ``stop``."""
-        if self.dead or self._closed:
-            raise RuntimeError("this loop ended (exception or close); build a new one")
-        if self._thread is not None:
-            raise RuntimeError("the loop is already running")
-        self._thread = LoopThread(self.step, lambda: self.period / self.speed_factor, self.clock, self.timing,
-                                  self._die, self._zero_torque, self.realtime_priority)  # fmt: skip
-        self._thread.start()
-
-    def stop(self) -> None:
-        """Stop the thread (if any) and command zero torque. Idempotent."""
-        thread = self._thread
-        if thread is not None and not thread.stop(timeout=5.0):
-            log.error("the control loop thread did not stop within 5 s")
-            return  # it still owns the plant; it sends zero torque itself when it ends
-        self._thread = None
-        self._zero_torque()
-        if self.recorder is not None:
-            self.log_event("loop_stopped", "loop", "")
-            rec, self.recorder = self.recorder, None
-            rec.stop()
-
-    def close(self) -> None:
-        """Stop, then close the plant (frees its resources: a socket, for hardware). Idempotent."""
-        self.stop()
-        if not self._closed:
-            self._closed = True
-            self.plant.close()
-        _LIVE_LOOPS.discard(self)
-
-    def __enter__(self) -> ControlLoop:
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    @property
-    def running(self) -> bool:
-        return self._thread is not None and self._thread.alive
-
-    def run_for(self, duration: float) -> None:
-        """Run ticks synchronously, as fast as the clock allows, for ``duration`` [s] of loop time.
-
-        An exception inside a tick latches a fault, sends zero torque and is raised again.
-        """
-        try:
-            for _ in range(round(duration * self.rate_hz)):
-                self.step()
-        except Exception as exc:
-            self._die(exc)
-            raise
-
-    def _die(self, exc: BaseException) -> None:
-        """After an exception in a tick: latch the fault, zero torque, and say so in the telemetry and the log."""
-        self.fault = f"exception in the control loop: {type(exc).__name__}: {exc}"
-        self.dead = True
-        self._zero_torque()
-        try:
-            self.ring.write(faulted_row(self._row))
-            self.log_event("fault", "loop", self.fault)
-        except Exception:
-            log.exception("could not publish the fault")
-        if self.recorder is not None:
-            rec, self.recorder = self.recorder, None
-            threading.Thread(target=rec.stop, name="exoffc-recording-stop").start()
-
-    def _zero_torque(self) -> None:
-        try:
-            self.plant.enable = False  # the device disables, too
-            self.plant.apply(np.zeros(2))
-        except Exception:
-            log.exception("could not command zero torque")
 
     # -- one tick -----------------------------------------------------------------------------
     def step(self) -> None:

@@ -115,9 +115,12 @@ def test_the_link_opens_a_session_and_reports_the_device(free):
     assert link.check_limits(q_min, q_max, tl) == ""
     assert "knee" in link.check_limits(q_min, (q_max[0], math.radians(130.0)), tl)
     drive(link, 50, (1.0, 2.0))
+    # Fresh once a state frame has come within the watchdog time (a scheduler pause on a busy machine may
+    # leave one reading stale: the link then says so, which is right, and the next frame clears it).
+    assert until(lambda: not link.link_status()["stale"], step=link.read)
     status = link.link_status()
     json.dumps(status, allow_nan=False)  # JSON-friendly: NaN became None
-    assert status["mode"] == "free-running" and status["session_id"] == link.session_id and not status["stale"]
+    assert status["mode"] == "free-running" and status["session_id"] == link.session_id
     assert status["device"]["joint_order"] == ["hip", "knee"] and status["device"]["torque_limit_Nm"] == [100.0, 100.0]
     assert "CALIBRATED" in status["status_bits"] and set(status["status_bits"]) <= set(hp.STATUS_NAMES.values())
     assert status["counters"]["accepted"] > 0 and status["quality"]["accepted"] > 0
