@@ -14,12 +14,12 @@ import logging
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 from pydantic import ValidationError
 
 from exoffc_core.cli import main as core_cli
+from exoffc_core.cli.startup import announce_start
 from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import ExoffcError, InvalidParameter
 
@@ -100,17 +100,13 @@ def serve(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
-    # The loop process compiles its kernels (numba) before its first tick, or loads them from numba's cache:
-    # 4–5 s on a machine's first start (or after an update) here, under half a second afterwards.
-    print("exoffc serve: starting the control loop (a first start on this machine compiles it: a few seconds)",
-          flush=True)  # fmt: skip
-    started = time.monotonic()
+    # The loop process compiles its kernels (numba) before its first tick, or loads them from numba's cache.
     try:
-        client = ProcessClient(config)
+        with announce_start("exoffc serve", sys.stdout):
+            client = ProcessClient(config)
     except ExoffcError as exc:  # LinkError: the device did not answer
         print(f"exoffc serve: error: {'udp://' + hardware if hardware else 'the control loop'}: {exc}", file=sys.stderr)
         return 1
-    print(f"exoffc serve: control loop ready in {time.monotonic() - started:.1f} s", flush=True)
     dashboard = None
     try:
         dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=config.path_choice().speed_group,

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from exoffc_core.cli.startup import announce_start
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.anthropometry import Anthropometry
@@ -156,7 +157,8 @@ def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientM
         gains=gains, patient=patient, q0=(float(q0[0]), float(q0[1])), mode=args.mode, rate_hz=args.rate_hz,
         history_seconds=args.duration + 1.0, torque_limit=args.torque_limit, speed_group=args.speed_group,
     )  # fmt: skip
-    loop = build_loop(cfg, clock=FakeClock())
+    with announce_start("exoffc simulate", sys.stderr):
+        loop = build_loop(cfg, clock=FakeClock())
     loop.controller.exact_frame = not args.omega_zero
     loop.run_for(args.duration)
     loop.step()

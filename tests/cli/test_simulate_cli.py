@@ -103,3 +103,22 @@ def test_patient_options_are_refused_where_they_would_be_ignored(tmp_path):
         "--gains", "paper", "--effort-pct", "50", "--duration", "0.1", "--out", str(tmp_path / "x.csv"), cwd=tmp_path
     )
     assert proc.returncode == 2 and "patient options need the sampled kind" in proc.stderr
+
+
+@pytest.mark.slow
+def test_simulate_on_a_cold_cache_says_it_compiles_and_how_long_it_took(tmp_path):
+    """An empty numba cache (a machine's first run): the loop compiles before its first tick, and stderr says
+    so (then every 2 s that it still does), and how long it took; the summary on stdout is unchanged."""
+    import os
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    proc = subprocess.run([sys.executable, "-m", "exoffc_core.cli.main", "simulate", "--duration", "0.5",
+                           "--out", str(tmp_path / "run.csv")], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=600, env=env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "exoffc simulate: starting the control loop" in proc.stderr
+    ready = float(proc.stderr.split("control loop ready in ")[1].split(" s")[0])
+    ticks = proc.stderr.count("still compiling the control loop")
+    assert ticks == int(ready // 2.0) or ticks == int(ready // 2.0) - 1, proc.stderr  # one line per 2 s waited
+    assert "final |d|" in proc.stdout and "starting" not in proc.stdout
+    print(f"\ncold compile of the loop: {ready:.1f} s")
