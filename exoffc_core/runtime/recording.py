@@ -31,7 +31,7 @@ from typing import Any, Self
 import numpy as np
 
 from exoffc_core.errors import ExoffcError
-from exoffc_core.runtime.telemetry import FIELDS, ROW_WIDTH, column
+from exoffc_core.runtime.telemetry import FIELDS, OFFSETS, ROW_WIDTH, column
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,7 @@ HEADER: tuple[str, ...] = tuple(n if w == 1 else f"{n}_{i}" for n, w in FIELDS f
 """CSV column names, one per float of a telemetry row."""
 _BATCH = 32  # rows formatted per GIL hold (~30 µs each with repr)
 _NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+_FIELD = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
 
 
 class RecordingError(ExoffcError):
@@ -289,7 +290,12 @@ class Recording:
     events: list
     """Event log: dicts with t [s] (loop clock), kind, sender, detail; in recording order."""
     meta: dict
-    """The rest of the sidecar: format, version, fields, rows, dropped_rows, started_wall, stopped_wall ..."""
+    """The rest of the sidecar: format, version, fields, rows, dropped_rows, started_wall, stopped_wall ...,
+    and what reading it in this version's layout did: ``missing_fields`` (this version's fields the file
+    lacks: NaN in ``rows``) and ``extra_fields`` (the file's fields this version does not know: ``extra``)."""
+    extra: dict = dataclasses.field(default_factory=dict)
+    """The file's fields this version's telemetry does not have (or has at another width), by name:
+    shape (N,) or (N, w), read-only. Nothing the file holds is lost on reading."""
 
     def column(self, name: str) -> np.ndarray:
         """One telemetry field over the recording: shape (N,) for scalars, (N, w) for vectors."""
@@ -304,9 +310,13 @@ def load_recording(csv_path: str | Path) -> Recording:
     A recording whose sidecar has no ``stopped_wall`` (still running, or interrupted) loads the
     complete lines written so far; a finished one must hold exactly ``rows`` lines.
 
+    The file is read by its own sidecar's field list, then put in this version's layout
+    (``telemetry.FIELDS``): a recording made before a change of the telemetry still loads, a field it
+    lacks reading as NaN, a field it has that this version does not know kept in ``extra``.
+
     Raises:
-        RecordingError: missing file or sidecar, malformed sidecar, other format or version,
-            telemetry layout or CSV header different from this version's ``FIELDS``, bad rows.
+        RecordingError: missing file or sidecar, malformed sidecar (its fields too), other format or
+            version, a CSV header that differs from the sidecar's fields, bad rows.
     """
     csv_path = Path(csv_path)
     sidecar = csv_path.with_suffix(".json")
@@ -325,24 +335,22 @@ def load_recording(csv_path: str | Path) -> Recording:
         raise RecordingError(
             f"recording {str(csv_path)!r} has version {meta.get('version')!r}; this exoffc reads version {VERSION}"
         )
-    fields = [[n, w] for n, w in FIELDS]
-    if meta.get("fields") != fields:
-        raise RecordingError(
-            f"recording {str(csv_path)!r} was made with another telemetry layout (sidecar fields differ from "
-            f"telemetry.FIELDS); read it with the exoffc version that wrote it"
-        )
+    own = _own_layout(meta.get("fields"), sidecar)
+    own_header = [n if w == 1 else f"{n}_{i}" for n, w in own for i in range(w)]
+    width = len(own_header)
     for key in ("settings", "events", "rows"):
         if key not in meta:
             raise RecordingError(f"sidecar {str(sidecar)!r} lacks {key!r}")
     with open(csv_path, encoding="utf-8", newline="") as fh:
         header = fh.readline().rstrip("\r\n").split(",")
-        if header != list(HEADER):
-            bad = next((i for i, (a, b) in enumerate(zip(header, HEADER)) if a != b), min(len(header), len(HEADER)))
+        if header != own_header:
+            bad = next((i for i, (a, b) in enumerate(zip(header, own_header)) if a != b),
+                       min(len(header), width))  # fmt: skip
             got = header[bad] if bad < len(header) else "<end of line>"
-            want = HEADER[bad] if bad < len(HEADER) else "<end of line>"
+            want = own_header[bad] if bad < width else "<end of line>"
             raise RecordingError(
-                f"CSV header of {str(csv_path)!r} does not match telemetry.FIELDS: column {bad} is {got!r}, "
-                f"expected {want!r} ({len(header)} columns, expected {ROW_WIDTH})"
+                f"CSV header of {str(csv_path)!r} does not match its sidecar's fields: column {bad} is {got!r}, "
+                f"expected {want!r} ({len(header)} columns, expected {width})"
             )
         lines = fh.read().split("\n")
     finished = meta.get("stopped_wall") is not None
@@ -350,15 +358,55 @@ def load_recording(csv_path: str | Path) -> Recording:
     if lines and (lines[-1] == "" or not finished):
         lines.pop()
     try:
-        rows = np.loadtxt(lines, delimiter=",", ndmin=2) if lines else np.empty((0, ROW_WIDTH))
+        stored = np.loadtxt(lines, delimiter=",", ndmin=2) if lines else np.empty((0, width))
     except ValueError as exc:
         raise RecordingError(f"bad row in {str(csv_path)!r}: {exc}") from exc
-    if rows.shape[1] != ROW_WIDTH:
-        raise RecordingError(f"rows of {str(csv_path)!r} have {rows.shape[1]} values, expected {ROW_WIDTH}")
-    if finished and rows.shape[0] != meta["rows"]:
+    if stored.shape[1] != width:
+        raise RecordingError(f"rows of {str(csv_path)!r} have {stored.shape[1]} values, expected {width}")
+    if finished and stored.shape[0] != meta["rows"]:
         raise RecordingError(
-            f"{str(csv_path)!r} holds {rows.shape[0]} rows but its sidecar says {meta['rows']}; the file is truncated"
+            f"{str(csv_path)!r} holds {stored.shape[0]} rows but its sidecar says {meta['rows']}; the file is truncated"
         )
+    rows, missing, extra = _to_this_layout(stored, own)
+    meta["missing_fields"], meta["extra_fields"] = missing, sorted(extra)
     rows.setflags(write=False)
+    for v in extra.values():
+        v.setflags(write=False)
     settings, events = meta.pop("settings"), meta.pop("events")
-    return Recording(rows=rows, settings=settings, events=events, meta=meta)
+    return Recording(rows=rows, settings=settings, events=events, meta=meta, extra=extra)
+
+
+def _own_layout(fields: Any, sidecar: Path) -> list[tuple[str, int]]:
+    # The recording's own telemetry layout, as its sidecar states it: [[name, width], ...].
+    ok = isinstance(fields, list) and len(fields) > 0
+    out: list[tuple[str, int]] = []
+    for item in fields if ok else ():
+        if not (isinstance(item, list) and len(item) == 2 and isinstance(item[0], str) and type(item[1]) is int
+                and item[1] >= 1 and _FIELD.match(item[0])):  # fmt: skip
+            ok = False
+            break
+        out.append((item[0], item[1]))
+    if not ok or len({n for n, _ in out}) != len(out):
+        raise RecordingError(f"sidecar {str(sidecar)!r} has no valid 'fields' (a list of [name, width], names unique)")
+    return out
+
+
+def _to_this_layout(stored: np.ndarray, own: list[tuple[str, int]]) -> tuple[np.ndarray, list[str], dict]:
+    # Rows in this version's layout: each field the file has, copied; each it lacks (or has at another width),
+    # NaN; the file's fields this version does not know are returned apart, by name.
+    at, i = {}, 0
+    for name, w in own:
+        at[name] = (i, w)
+        i += w
+    rows = np.full((stored.shape[0], ROW_WIDTH), np.nan)
+    missing = []
+    for name, w in FIELDS:
+        hit = at.get(name)
+        if hit is None or hit[1] != w:
+            missing.append(name)
+            continue
+        rows[:, OFFSETS[name]] = stored[:, hit[0] : hit[0] + w]
+    known = {n: w for n, w in FIELDS}
+    extra = {n: stored[:, j : j + w].reshape(-1) if w == 1 else stored[:, j : j + w].copy()
+             for n, (j, w) in at.items() if known.get(n) != w}  # fmt: skip
+    return rows, missing, extra

@@ -11,7 +11,7 @@ import pytest
 
 from exoffc_core.errors import ExoffcError
 from exoffc_core.runtime.recording import HEADER, Recorder, RecordingError, load_recording
-from exoffc_core.runtime.telemetry import FIELDS, OFFSETS, ROW_WIDTH
+from exoffc_core.runtime.telemetry import FIELDS, OFFSETS, ROW_WIDTH, column
 
 SETTINGS = {"rate_hz": 1000, "gains": {"tunnel_half_width": 0.02, "K_ft": 5.0}, "patient": "passive", "list": [1, 2]}
 
@@ -290,10 +290,46 @@ def test_wrong_version_raises(tmp_path: Path) -> None:
         load_recording(csv_path)
 
 
-def test_sidecar_fields_mismatch_raises(tmp_path: Path) -> None:
+def test_a_recording_of_another_telemetry_layout_loads_by_its_own_fields(tmp_path: Path) -> None:
+    """A recording made before a telemetry change: fields in another order, one this version has that it lacks
+    (NaN), one it has that this version does not know (kept apart), one at another width (both)."""
+    rows = make_rows(20, seed=3)
+    csv_path = recorded(tmp_path, rows=rows)
+    current = [[n, w] for n, w in FIELDS]
+    old = [f for f in current if f[0] not in ("compensation", "q")]  # an older version without these two
+    old = old[::-1] + [["legacy_gain", 1], ["q", 3]]  # reordered, an unknown field, q at another width
+    legacy = np.linspace(0.0, 1.0, 20)
+    q3 = np.column_stack([rows[:, OFFSETS["q"]], np.arange(20.0)])
+    parts = {n: rows[:, OFFSETS[n]].reshape(20, w) for n, w in FIELDS}
+    stored = np.hstack([parts[n] for n, _ in old[:-2]] + [legacy[:, None], q3])
+    header = [n if w == 1 else f"{n}_{i}" for n, w in old for i in range(w)]
+    csv_path.write_text(",".join(header) + "\n" + "\n".join(",".join(repr(float(x)) for x in r) for r in stored)
+                        + "\n")  # fmt: skip
+    edit_sidecar(csv_path, fields=old)
+    rec = load_recording(csv_path)
+    assert rec.meta["missing_fields"] == ["q", "compensation"] and rec.meta["extra_fields"] == ["legacy_gain", "q"]
+    assert np.all(np.isnan(rec.column("q"))) and np.all(np.isnan(rec.column("compensation")))
+    for name, _ in FIELDS:
+        if name not in ("q", "compensation"):
+            np.testing.assert_array_equal(rec.column(name), column(rows, name), err_msg=name)
+    np.testing.assert_array_equal(rec.extra["legacy_gain"], legacy)
+    np.testing.assert_array_equal(rec.extra["q"], q3)
+    assert not rec.extra["q"].flags.writeable and not rec.rows.flags.writeable
+
+
+@pytest.mark.parametrize("fields", [[], "q", [["q", 0]], [["q", 2], ["q", 2]], [["1q", 2]], [["q", 2.0]],
+                                    [["q", True]]])  # fmt: skip
+def test_sidecar_fields_that_are_not_a_layout_raise(tmp_path: Path, fields) -> None:
+    csv_path = recorded(tmp_path)
+    edit_sidecar(csv_path, fields=fields)
+    with pytest.raises(RecordingError, match="no valid 'fields'"):
+        load_recording(csv_path)
+
+
+def test_sidecar_fields_that_do_not_match_the_csv_raise(tmp_path: Path) -> None:
     csv_path = recorded(tmp_path)
     edit_sidecar(csv_path, fields=[[n, w] for n, w in FIELDS][:-1])
-    with pytest.raises(RecordingError, match="another telemetry layout"):
+    with pytest.raises(RecordingError, match="does not match its sidecar's fields"):
         load_recording(csv_path)
 
 
@@ -318,7 +354,7 @@ def test_csv_header_mismatch_raises(tmp_path: Path, header: tuple[str, ...], mes
     csv_path = recorded(tmp_path)
     lines = csv_path.read_text().split("\n")
     csv_path.write_text("\n".join([",".join(header), *lines[1:]]))
-    with pytest.raises(RecordingError, match=f"does not match telemetry.FIELDS: {message}"):
+    with pytest.raises(RecordingError, match=f"does not match its sidecar's fields: {message}"):
         load_recording(csv_path)
 
 
