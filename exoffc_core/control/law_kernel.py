@@ -209,16 +209,13 @@ def adaptation_rate(Y, p_t, p_n, a_hat, ad, scale, out):
         out[:] = 0.0
         return False
     shrink = 1.0 - ad.dead_zone / norm if ad.dead_zone > 0.0 else 1.0
-    g = np.empty(8)
-    for j in range(8):
-        g[j] = Y[0, j] * p_t + Y[1, j] * p_n  # Yᵀ p
-    for j in range(8):
+    for j in range(8):  # (P Yᵀ p)_j, with (Yᵀ p)_m = Y[0, m] p_t + Y[1, m] p_n formed as needed (no allocation)
         if ad.diagonal:
-            pg = ad.P[j, j] * g[j]
+            pg = ad.P[j, j] * (Y[0, j] * p_t + Y[1, j] * p_n)
         else:
             pg = 0.0
             for m in range(8):
-                pg += ad.P[j, m] * g[m]
+                pg += ad.P[j, m] * (Y[0, m] * p_t + Y[1, m] * p_n)
         out[j] = scale * (-pg * shrink)
     project_to_box(a_hat, out, ad, out)
     return True
