@@ -15,7 +15,8 @@ import numpy as np
 from exoffc_core.batch import kernels as batch_kernels
 from exoffc_core.batch.path import BatchPaths, BatchProjection
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.control.law_kernel import LawSwitches, law_gains
+from exoffc_core.control.law import ControlSettings
+from exoffc_core.control.law_kernel import law_gains
 
 
 class BatchLawOutput(NamedTuple):
@@ -30,11 +31,6 @@ class BatchLawOutput(NamedTuple):
     """Tangential foot speed [m/s], shape (N,)."""
     v_n: np.ndarray
     """Normal foot speed ḋ [m/s], shape (N,)."""
-
-
-def adaptive_switches(max_phase_step: float = 0.01, exact_frame: bool = True) -> LawSwitches:
-    """The law's switches in mode "adaptive" at levels 1, no ramp (``ControlSettings(path, gains).switches()``)."""
-    return LawSwitches(True, True, True, bool(exact_frame), 1.0, 1.0, 1.0, float(max_phase_step))
 
 
 def control_law_batch(
@@ -66,7 +62,10 @@ def control_law_batch(
         max_phase_step: Bound on |Δσ| per sample [m].
         exact_frame: Exact rotating-frame term (True) or the paper's Ω = 0.
     """
-    switches = adaptive_switches(max_phase_step, exact_frame)
+    # The single-leg settings' own rule (mode "adaptive", levels 1, no ramp): the same switches, not a copy.
+    switches, _ = ControlSettings(
+        paths.paths[0], gains, exact_frame=exact_frame, max_phase_step=max_phase_step
+    ).switches()
     tau, a_dot, proj, v = batch_kernels.law(q, qd, s_prev, a_hat, l1, l2, paths.kernel_tables, not first,
                                             law_gains(gains), switches)  # fmt: skip
     return BatchLawOutput(tau, a_dot, BatchProjection(*proj), v[0], v[1])

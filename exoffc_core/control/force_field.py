@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.control.law_kernel import field_force, field_record
+from exoffc_core.control.law_kernel import field_force, law_gains
 
 
 def force_field(d: float, v_m: np.ndarray, gains: FieldGains) -> np.ndarray:
@@ -24,7 +24,7 @@ def force_field(d: float, v_m: np.ndarray, gains: FieldGains) -> np.ndarray:
     Returns:
         F_total [N], shape (2,): (F_t, F_n), as the control law computes it (``law_kernel.field_force``).
     """
-    return np.array(field_force(float(d), float(v_m[0]), float(v_m[1]), field_record(gains)))
+    return np.array(field_force(float(d), float(v_m[0]), float(v_m[1]), law_gains(gains).field))
 
 
 def field_energy(d: float, gains: FieldGains) -> float:

@@ -228,7 +228,12 @@ def path_regressors(l1, l2, q1, q2, w1, w2, tx, ty, c, omega, beta, W, Y):
     gravity regressor alone), Y (2, 8) zero where β = 0 (J⁻¹ is not formed there)."""
     c1, s1 = math.cos(q1), math.sin(q1)
     c12, s12 = math.cos(q1 + q2), math.sin(q1 + q2)
-    c2, s2 = math.cos(q2), math.sin(q2)
+    _regressors_at(l1, l2, c1, s1, math.cos(q2), math.sin(q2), c12, s12, w1, w2, tx, ty, c, omega, beta, W, Y)
+
+
+@njit
+def _regressors_at(l1, l2, c1, s1, c2, s2, c12, s12, w1, w2, tx, ty, c, omega, beta, W, Y):
+    # ``path_regressors`` with the pose's cosines and sines given (the law has them already).
     J00, J01 = l1 * c1 + l2 * c12, l2 * c12
     J10, J11 = -l1 * s1 - l2 * s12, -l2 * s12
     nx, ny = ty, -tx
@@ -314,7 +319,7 @@ def leg_law(q1, q2, w1, w2, l1, l2, a_hat, s0, track, table, field, adaptation, 
     # The regressors at the reference rates, faded by β near the knee singularity (J⁻¹ unbounded there).
     beta = singularity_fade(q2)
     c = field.free_speed
-    path_regressors(l1, l2, q1, q2, w1, w2, tx, ty, c, omega, beta, W, Y)
+    _regressors_at(l1, l2, c1, s1, math.cos(q2), math.sin(q2), c12, s12, w1, w2, tx, ty, c, omega, beta, W, Y)
 
     # τ = W â + Jᵀ R F_total; F = Y â + F_total.
     tau0, tau1 = tau_f0, tau_f1
