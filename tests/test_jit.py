@@ -51,7 +51,7 @@ def test_the_project_kernels_carry_the_stamp() -> None:
     from exoffc_core.model import path_kernels
     from exoffc_core.sim import plant_kernels
 
-    for f in (law_kernel.leg_law, path_kernels.evaluate, plant_kernels.rk4_period, kernels._kernels["law", True]):
+    for f in (law_kernel.leg_law, path_kernels.evaluate, plant_kernels.rk4_period, kernels._kernels["step", True]):
         assert f._cache._cache_file._source_stamp[1] == jit.STAMP
 
 

@@ -3,13 +3,12 @@
 - ``plant`` (``_plant_legs``): one control period of the plant, each leg ``sim.plant_kernels.leg_period``
   (the patient's torque, then RK4 with ``joint_acceleration``): the plant's one implementation, which
   the single-leg ``SimulatedLeg`` calls too; ``rk4`` and ``patient`` are its two halves alone.
-- ``law`` (``_law_legs``): ``control.law_kernel.leg_law`` for each leg (the projection, the field, the
-  regressor and the adaptation rate): the law's one implementation, which the single-leg
-  ``control_law`` calls too.
+- ``step`` (``_step_legs``): ``safety.supervised_step_kernel.supervised_step`` for each leg (the law, the
+  supervisor's core on its command, â's step): the one implementation the single-leg loops call too.
 
 Legs are independent (``prange``: the legs are shared between the cores; nothing mixes legs, so a
-leg's numbers do not depend on N or on the number of threads). ``safety.supervise`` (its own compiled
-loop over legs) and the loop's bookkeeping run once per tick on (N, 2) arrays. The functions called
+leg's numbers do not depend on N or on the number of threads). The loop's bookkeeping runs once per tick
+on (N, 2) arrays. The functions called
 here are inlined from other files: ``exoffc_core.jit`` stamps every cached kernel with all of the
 project's compiled sources, so an edit of any of them recompiles these.
 
@@ -33,8 +32,8 @@ import numba
 import numpy as np
 from numba import prange
 
-from exoffc_core.control.law_kernel import leg_law
 from exoffc_core.jit import njit as _njit
+from exoffc_core.safety.supervised_step_kernel import supervised_step
 from exoffc_core.sim.plant_kernels import leg_period, leg_row, patient_torque, rk4_period
 
 PARALLEL_MIN_LEGS = int(os.environ.get("EXOFFC_BATCH_PARALLEL_MIN_LEGS", "1000"))
@@ -82,17 +81,28 @@ def _rk4_legs(theta, l1, q, qd, tau, period, substeps, q_out, qd_out):
         q_out[i, 0], q_out[i, 1], qd_out[i, 0], qd_out[i, 1] = y
 
 
-def _law_legs(q, qd, s_prev, a_hat, l1, l2, coef, knots, seg_base, knot_base, n_seg, seg_h, length, track, field,
-              adaptation, switches, W, Y, tau_out, a_dot_out, proj_out, v_out):  # fmt: skip
-    # ``law_kernel.leg_law`` for each leg, on its rows of the stacked path table (no ramp: no blend).
+def _step_legs(q, qd, ok, s, a_hat, l1, l2, coef, knots, seg_base, knot_base, n_seg, seg_h, length, track, field,
+               adaptation, switches, dt, t, armed, arm_time, latched, last_tau, q_min, q_max, velocity, band_lo,
+               band_hi, tau_limit, rate, timeout, ramp_s, bits, W, Y, a_dot, joint, target, tau_out, faults_out,
+               latched_out, saturated_out, adapt_out, ramp_out, armed_out, age_out, d_out, cmd_out):  # fmt: skip
+    # ``supervised_step_kernel.supervised_step`` for each leg, on its rows of the stacked path table (no ramp:
+    # no blend; no STOP or device): the law where ``ok``, the supervisor, â's step in place; σ moves where the
+    # law ran.
     for i in prange(q.shape[0]):
         table = (coef, knots, seg_base[i], knot_base[i], n_seg, seg_h[i], length[i])
-        r = leg_law(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], l1[i], l2[i], a_hat[i], s_prev[i], track, table, field,
-                    adaptation, switches, field, W[i], Y[i], a_dot_out[i])  # fmt: skip
-        tau_out[i, 0], tau_out[i, 1] = r.tau_hip, r.tau_knee
-        proj_out[0, i], proj_out[1, i], proj_out[2, i], proj_out[3, i] = r.s, r.px, r.py, r.tx
-        proj_out[4, i], proj_out[5, i], proj_out[6, i], proj_out[7, i] = r.ty, r.d, r.kappa, r.speed
-        v_out[0, i], v_out[1, i] = r.v_t, r.v_n
+        r, v = supervised_step(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], ok[i], l1[i], l2[i], a_hat[i], a_hat[i], s[i],
+                               track, table, field, adaptation, switches, field, dt, t, t, armed[i], arm_time[i],
+                               latched[i], last_tau[i, 0], last_tau[i, 1], False, False, False, q_min, q_max, velocity,
+                               band_lo, band_hi, tau_limit, rate, timeout, ramp_s, bits, W[i], Y[i], a_dot[i],
+                               joint[i], target[i])  # fmt: skip
+        tau_out[i, 0], tau_out[i, 1], faults_out[i], latched_out[i] = v[0], v[1], v[2], v[3]
+        saturated_out[i], adapt_out[i], ramp_out[i], armed_out[i], age_out[i] = v[4], v[5], v[6], v[7], v[8]
+        if ok[i]:
+            s[i] = r.s
+            cmd_out[i, 0], cmd_out[i, 1] = r.tau_hip, r.tau_knee
+        else:
+            cmd_out[i, 0] = cmd_out[i, 1] = 0.0
+        d_out[i] = r.d
 
 
 def _patient_legs(t, q, qd, patients, out):
@@ -119,7 +129,7 @@ def _renamed(fn, suffix: str):
     return types.FunctionType(code, fn.__globals__, code.co_name, fn.__defaults__, fn.__closure__)
 
 
-_SOURCES = {"rk4": _rk4_legs, "law": _law_legs, "patient": _patient_legs, "plant": _plant_legs}
+_SOURCES = {"rk4": _rk4_legs, "step": _step_legs, "patient": _patient_legs, "plant": _plant_legs}
 
 
 def _make(cache: bool) -> dict[tuple[str, bool], Any]:
@@ -210,18 +220,31 @@ def as_float64(x: object) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=np.float64)
 
 
-def law(q, qd, s_prev, a_hat, l1, l2, tables, track, gains, switches):
-    """``law_kernel.leg_law`` for N legs. ``tables``: ``BatchPaths.kernel_tables``; ``track``: Newton from
-    ``s_prev`` (False: the frame at it, the first tick); ``gains``, ``switches``: the law's records. Returns
-    (τ (N, 2), â̇ (N, 8), projection rows (8, N): σ, P_d x, P_d y, t̂ x, t̂ y, d, κ, |C'|, (v_t, v_n) rows (2, N))."""
+def step(q, qd, ok, s, a_hat, l1, l2, tables, track, gains, switches, dt, t, sup, limits, timeout, ramp_s, bits):
+    """``supervised_step_kernel.supervised_step`` for N legs. ``ok``: the legs whose law runs (N,) bool; ``s``
+    (N,) and ``a_hat`` (N, 8) are updated in place; ``tables``: ``BatchPaths.kernel_tables``; ``track``: Newton
+    from ``s`` (False: the frame at it, the first tick); ``gains``, ``switches``: the law's records; ``sup``: the
+    supervisor's state (armed, arm time, latched, last τ as arrays); ``limits``: ``SafetyLimits``' arrays.
+
+    Returns the supervisor's core outputs as flat arrays (τ (N, 2), faults, latched, saturated, adapt, ramp,
+    armed, per-joint bits (N, 2), τ before the rate limit (N, 2), age), d (N,) (NaN where the law did not run)
+    and the law's command τ_cmd (N, 2) (0 there).
+    """
     n = q.shape[0]
     coef, knots, seg_base, knot_base, n_seg, seg_h, length = tables
-    tau, a_dot, proj, v = np.empty((n, 2)), np.empty((n, 8)), np.empty((8, n)), np.empty((2, n))
-    W, Y = np.empty((n, 2, 8)), np.empty((n, 2, 8))
-    _call("law", n, as_float64(q), as_float64(qd), as_float64(s_prev), as_float64(a_hat), as_float64(l1),
-          as_float64(l2), coef, knots, seg_base, knot_base, int(n_seg), seg_h, length, bool(track), gains.field,
-          gains.adaptation, switches, W, Y, tau, a_dot, proj, v)  # fmt: skip
-    return tau, a_dot, proj, v
+    W, Y, a_dot = np.empty((n, 2, 8)), np.empty((n, 2, 8)), np.empty((n, 8))
+    joint, target, tau = np.empty((n, 2), np.int64), np.empty((n, 2)), np.empty((n, 2))
+    faults, latched = np.empty(n, np.int64), np.empty(n, np.int64)
+    saturated, adapt, armed = np.empty(n, bool), np.empty(n, bool), np.empty(n, bool)
+    ramp, age, d, cmd = np.empty(n), np.empty(n), np.empty(n), np.empty((n, 2))
+    armed_in, arm_time, latched_in, last_tau = sup
+    L = limits
+    _call("step", n, as_float64(q), as_float64(qd), ok, s, a_hat, as_float64(l1), as_float64(l2), coef, knots,
+          seg_base, knot_base, int(n_seg), seg_h, length, bool(track), gains.field, gains.adaptation, switches,
+          float(dt), float(t), armed_in, arm_time, latched_in, last_tau, L.q_min, L.q_max, L.velocity, L.band_lo,
+          L.band_hi, L.tau, L.rate, float(timeout), float(ramp_s), bits, W, Y, a_dot, joint, target, tau, faults,
+          latched, saturated, adapt, ramp, armed, age, d, cmd)  # fmt: skip
+    return (tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age), d, cmd
 
 
 def patient(t, q, qd, patients):

@@ -1,12 +1,11 @@
 """The sampled-data closed loop for N simulated legs at once, N a leading array axis.
 
-Per tick, for all legs together and in the single-leg loop's order (``control_loop.ControlLoop.step``):
-sensors (ideal encoders) → q̇ estimate (``BatchVelocity``) → control law (``batch.law``) → the
-one safety supervisor ``safety.supervise`` on arrays of shape (N, 2) → adaptation step where the
-supervisor allows it (explicit Euler, box by clipping, as ``AdaptiveFFC.step``) → plant
-(``batch_plant.plant_period``: the patient's torque, then RK4, ``substeps`` per period). There is no
-Python loop over legs in a tick (the law and the plant run in ``batch.kernels``' compiled loops over
-legs, each leg the single-leg loop's compiled functions); what is per leg (building each path, the
+Per tick, for all legs together and in the single-leg loop's order (``runtime.loop.ControlLoop.step``):
+sensors (ideal encoders) → q̇ estimate (``BatchVelocity``) → the supervised law step (``batch.step``: the
+control law, the safety supervisor's core on its command, â's step where it allows it, for each leg the
+single-leg loop's compiled ``supervised_step``) → plant (``batch_plant.plant_period``: the patient's
+torque, then RK4, ``substeps`` per period). There is no Python loop over legs in a tick (the step and the
+plant run in ``batch.kernels``' compiled loops over legs); what is per leg (building each path, the
 global projection of the start pose) is done once, when the ``LegBatch`` is built.
 
 Scope of this first version: what ``build_loop(LoopConfig(...))`` runs for a simulated leg with
@@ -26,16 +25,16 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from exoffc_core.batch.law import control_law_batch
 from exoffc_core.batch.metrics import BatchCycles, CycleAccumulator
 from exoffc_core.batch.path import BatchPaths
 from exoffc_core.batch.plant import BatchPatient, BatchVelocity, plant_period
+from exoffc_core.batch.step import supervised_step_batch
 from exoffc_core.control.gains import FieldGains, check_sampled
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.leg_model import parameter_vector
 from exoffc_core.model.path_choice import PathChoice, build_path
-from exoffc_core.safety.supervise import ARM_RAMP_S, LATCHING, REPORTED, SafetyLimits, SupervisorState, supervise
+from exoffc_core.safety.supervise import ARM_RAMP_S, LATCHING, REPORTED, SafetyLimits, SupervisorState
 from exoffc_core.sim.patient import PatientModel
 
 DEFAULT_Q0 = (2.9670597283903604, 0.4363323129985824)
@@ -215,9 +214,6 @@ def run_batch(
         raise InvalidParameter(f"window must be a time > 0 s (or None: the whole run), got {window!r}")
     T, n = batch.period, len(batch)
     ticks = round(duration * batch.rate_hz)
-    box = batch.gains.adaptation
-    lower = None if box.lower_bound is None else np.asarray(box.lower_bound, dtype=float)
-    upper = None if box.upper_bound is None else np.asarray(box.upper_bound, dtype=float)
     limits = batch.safety
     L = batch.paths.length
     q, qd_true = batch.q_start.copy(), np.zeros((n, 2))
@@ -243,24 +239,12 @@ def run_batch(
         qd = velocity.update(q_meas)
         ok = np.asarray(state.armed) & (np.asarray(state.latched) == 0)
         ok &= np.isfinite(q_meas).all(axis=1) & np.isfinite(qd).all(axis=1)
-        # Legs the controller does not serve this tick get a harmless pose, so no NaN is computed.
-        q_law = np.where(ok[:, None], q_meas, batch.q_start)
-        qd_law = np.where(ok[:, None], qd, 0.0)
         # Every leg is served at tick 0 (armed, finite start pose): it starts from its global projection.
-        out = control_law_batch(q_law, qd_law, s, a_hat, batch.l1, batch.l2, batch.paths, batch.gains, k == 0,
-                                batch.max_phase_step)  # fmt: skip
-        tau_cmd = np.where(ok[:, None], out.tau, 0.0)
-        verdict = supervise(q_meas, qd, tau_cmd, t, t, state, limits, T)
+        verdict, d = supervised_step_batch(q_meas, qd, ok, s, a_hat, batch.l1, batch.l2, batch.paths, batch.gains,
+                                           k == 0, t, state, limits, T, batch.max_phase_step)  # fmt: skip
         state = verdict.state
-        adapt = ok & np.asarray(verdict.adapt_allowed)
-        stepped = a_hat + T * out.a_hat_dot
-        if lower is not None and upper is not None:
-            stepped = np.clip(stepped, lower, upper)
-        a_hat = np.where(adapt[:, None], stepped, a_hat)
-        s_new = out.projection.s
-        s = np.where(ok, s_new, s)
+        s_new = s
         tau = np.asarray(verdict.tau)
-        d = np.where(ok, out.projection.d, np.nan)
 
         step = np.mod(s_new - s_prev + 0.5 * L, L) - 0.5 * L
         s_unwrapped = np.where(ok, np.where(np.isnan(s_unwrapped), s_new, s_unwrapped + step), s_unwrapped)

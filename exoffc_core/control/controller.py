@@ -9,12 +9,12 @@ limited, while frozen, and in the non-adaptive modes.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains, check_sampled
 from exoffc_core.control.law import CONTROL_MODES, ControlOutput, ControlSettings, Mode, compile_law, control_law
+from exoffc_core.control.law_kernel import euler_step, law_gains
 from exoffc_core.control.ramp import GainRamp, LevelRamp
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
@@ -185,39 +185,47 @@ class AdaptiveFFC:
         """Restart adaptation from ``a_hat0`` (default: the initial estimate)."""
         self._a_hat = self._a_hat0.copy() if a_hat0 is None else _vector8(a_hat0, "a_hat0")
 
-    def step(
-        self,
-        q: np.ndarray,
-        qd: np.ndarray,
-        dt: float,
-        output_scale: float = 1.0,
-        gate: Callable[[np.ndarray], tuple[np.ndarray, bool]] | None = None,
-    ) -> np.ndarray:
+    def step(self, q: np.ndarray, qd: np.ndarray, dt: float, output_scale: float = 1.0) -> np.ndarray:
         """Torque for this sample [N·m], shape (2,); then σ, â and any ramps advance by ``dt`` [s].
 
         ``output_scale`` in [0, 1] scales the torque sent (the arming ramp); below 1, adaptation
-        holds, as it does while the torque is limited. A non-finite state gives zero torque and
-        leaves σ and â untouched.
-
-        ``gate``, if given, stands between the control law and the actuators (the control loop
-        passes the safety supervisor): it gets the law's torque and returns the torque to send and
-        whether adaptation may advance this sample; it replaces ``torque_limit`` and
-        ``output_scale``. Adaptation then follows the gate's verdict on this same sample.
+        holds, as it does while ``torque_limit`` limits the torque. A non-finite state gives zero
+        torque and leaves σ and â untouched. (The control loops run the law through the safety
+        supervisor instead: ``safety.supervised_law``, with ``begin_sample`` and ``end_sample``.)
         """
-        if self._checked_rate != dt:
-            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
-                raise InvalidParameter(f"dt must be a finite positive sample period [s], got {dt!r}")
-            check_sampled(self.gains, 1.0 / dt)
-            self._checked_rate = dt
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            self.check_period(dt)
             # Fail closed and say so: no output for this sample, the caller sees ``last is None``.
             self.saturated = False
             self.last = None
             self.rejected_samples += 1
             return np.zeros(2)
-        # Ramps move first, so this sample uses (and its telemetry shows) the values it acted with.
+        settings = self.begin_sample(dt, adapt=output_scale >= 1.0)
+        out = control_law(q, qd, self._s, self._in_use(), settings)
+        tau = out.tau * output_scale if output_scale < 1.0 else out.tau
+        limit = self.torque_limit
+        limited = limit is not None and bool(np.any(np.abs(tau) > limit))
+        if limit is not None and limited:
+            tau = np.clip(tau, -limit, limit)
+        if not limited:
+            euler_step(self._a_hat, out.a_hat_dot, dt, law_gains(self.gains).adaptation)
+        self.end_sample(out, adapted=not limited)
+        return tau
+
+    def check_period(self, dt: float) -> None:
+        """Raise unless ``dt`` is a finite positive sample period the gain set is stable at (checked once per value)."""
+        if self._checked_rate != dt:
+            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+                raise InvalidParameter(f"dt must be a finite positive sample period [s], got {dt!r}")
+            check_sampled(self.gains, 1.0 / dt)
+            self._checked_rate = dt
+
+    def begin_sample(self, dt: float, adapt: bool = True) -> ControlSettings:
+        """The settings of a sample of ``dt`` [s] whose law runs: the ramps move first, so the sample uses (and
+        its telemetry shows) the values it acted with. ``adapt`` False holds â for the sample."""
+        self.check_period(dt)
         self._assistance.advance(dt)
         self._compensation.advance(dt)
         ramp = self._ramp
@@ -226,39 +234,34 @@ class AdaptiveFFC:
             if ramp.done:
                 ramp = self._ramp = None
         blending = ramp is not None and ramp.blends_forces
-        settings = ControlSettings(
+        return ControlSettings(
             self.path,
             self.effective_gains,
             self.mode,
             self.exact_frame,
             field_scale=self.assistance,
             compensation_scale=self.compensation_level,
-            adapt=not self.frozen and output_scale >= 1.0,
+            adapt=not self.frozen and adapt,
             max_phase_step=self.max_phase_step,
             blend_from=ramp.start if blending else None,  # type: ignore[union-attr]  # blending implies a ramp
             blend=ramp.alpha if blending else 1.0,  # type: ignore[union-attr]  # blending implies a ramp
         )
-        out = control_law(q, qd, self._s, self._in_use(), settings)
-        self.last = out
-        if gate is not None:
-            tau, adapt = gate(out.tau)
-            self.saturated = not adapt  # held: a limit engaged, the arming ramp, a fault
-        else:
-            tau = out.tau * output_scale if output_scale < 1.0 else out.tau
-            self.saturated = False
-            if self.torque_limit is not None and np.any(np.abs(tau) > self.torque_limit):
-                tau = np.clip(tau, -self.torque_limit, self.torque_limit)
-                self.saturated = True
-        if not self.saturated:
-            self._a_hat = self._clip_to_bounds(self._a_hat + dt * out.a_hat_dot)
-        self._s = out.projection.s
-        return tau
 
-    def _clip_to_bounds(self, a: np.ndarray) -> np.ndarray:
-        ad = self.gains.adaptation
-        if ad.lower_bound is None or ad.upper_bound is None:
-            return a
-        return np.clip(a, ad.lower_bound, ad.upper_bound)
+    def end_sample(self, out: ControlOutput, adapted: bool) -> None:
+        """Close a sample whose law gave ``out``: σ moves on; ``adapted`` says whether â was stepped (else the
+        torque was held back by a limit, the arming ramp or a fault: ``saturated``)."""
+        self.last = out
+        self.saturated = not adapted
+        self._s = out.projection.s
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The estimate â itself (not a copy), which the sampled loops step in place; shape (8,)."""
+        return self._a_hat
+
+    def law_parameters(self) -> np.ndarray:
+        """The parameters the law applies (not a copy): the true a in "known" mode, else â."""
+        return self._in_use()
 
 
 def _vector8(v: np.ndarray, name: str) -> np.ndarray:

@@ -175,10 +175,7 @@ def control_law(
         The torque, â̇, projection and the intermediate task-space quantities.
     """
     path = settings.path
-    if s_guess is None:
-        s0, track = path.project(kinematics.foot_position(path.l1, path.l2, q)).s, False
-    else:
-        s0, track = float(s_guess), True
+    s0, track = start_phase(path, q, s_guess)
     a = np.asarray(a_hat, dtype=float)
     if not (a.flags.c_contiguous and a.flags.writeable):  # one compiled signature: writable, contiguous
         a = a.copy()
@@ -187,6 +184,19 @@ def control_law(
     switches, blend_from = settings.switches()
     r = K.leg_law(float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), path.l1, path.l2, a, s0, track,
                   path.spline_table, gains.field, gains.adaptation, switches, blend_from, W, Y, a_dot)  # fmt: skip
+    return law_output(r, path, Y, a_dot)
+
+
+def start_phase(path: GaitPath, q: np.ndarray, s_guess: float | None) -> tuple[float, bool]:
+    """The phase the law continues from and whether it tracks from it (a Newton step), for a guess or none
+    (None: the global projection of the foot, the start of a run, taken as it is)."""
+    if s_guess is None:
+        return path.project(kinematics.foot_position(path.l1, path.l2, q)).s, False
+    return float(s_guess), True
+
+
+def law_output(r: K.LawResult, path: GaitPath, Y: np.ndarray, a_dot: np.ndarray) -> ControlOutput:
+    """The ``ControlOutput`` of one evaluation of the compiled law (its result ``r``, its Y and â̇ arrays)."""
     projection = PathProjection(
         point=np.array([r.px, r.py]), s=r.s, phase=path.gait_phase(r.s), t=np.array([r.tx, r.ty]),
         n=np.array([r.ty, -r.tx]), d=r.d, kappa=r.kappa, speed=r.speed,

@@ -10,7 +10,8 @@ each against an independent derivation):
 - ``field_force``: the tunnel field F_total (Eq. 16–17);
 - ``singularity_fade`` and ``knee_guard`` (the knee singularity, see ``control.law``);
 - the reference rates q̇_r = J⁻¹ c t̂, q̈_r = J⁻¹ (ω c n̂ − J̇ q̇_r), 2×2 solves written out;
-- ``adaptation_rate``: â̇ = −P Yᵀ p (Eq. 33) with the dead zone, the error gate and the box.
+- ``adaptation_rate``: â̇ = −P Yᵀ p (Eq. 33) with the dead zone, the error gate and the box;
+  ``euler_step``: â's sampled step, clipped to the box.
 
 Gains arrive as records (``LawGains``, ``FieldRecord``, ``AdaptationRecord``: NamedTuples numba
 compiles as structs) built once per gain set by ``law_gains``; what changes per tick (the levels,
@@ -219,6 +220,16 @@ def adaptation_rate(Y, p_t, p_n, a_hat, ad, scale, out):
         out[j] = scale * (-pg * shrink)
     project_to_box(a_hat, out, ad, out)
     return True
+
+
+@njit
+def euler_step(a_hat, a_dot, dt, ad):
+    """â ← â + dt â̇ in place, clipped to the box of ``ad`` (``AdaptationRecord``) when it has one."""
+    for j in range(8):
+        x = a_hat[j] + dt * a_dot[j]
+        if ad.box:
+            x = ad.upper[j] if x > ad.upper[j] else (ad.lower[j] if x < ad.lower[j] else x)
+        a_hat[j] = x
 
 
 @njit

@@ -324,7 +324,7 @@ def _new_state(armed: Any, arm_time: Any, latched: Any, tau: np.ndarray, faults:
     return s
 
 
-_BITS = np.array([int(Fault[name]) for name in BITS], dtype=np.int64)
+CORE_BITS = np.array([int(Fault[name]) for name in BITS], dtype=np.int64)
 """The Fault values the compiled core sets, in its order (``supervise_kernel.BITS``)."""
 _FAULTS: dict[int, Fault] = {}
 
@@ -396,7 +396,6 @@ def supervise(
     t = np.asarray(t, dtype=float)
     last_tau = state.last_tau
     latched_in = np.asarray(state.latched, dtype=np.int64)
-    last_faults = np.asarray(state.last_faults, dtype=np.int64)
     timeout = limits.watchdog_timeout(period)
 
     # What the kernel writes, per leg (flat); reshaped to the batch's shape below.
@@ -417,43 +416,29 @@ def supervise(
                    _per_leg(latched_in, j, batch, m), _per_joint(last_tau, batch, m),
                    _per_leg(stop_requested, b, batch, m), _per_leg(device_stop, b, batch, m),
                    _per_leg(device_fault, b, batch, m), L.q_min, L.q_max, L.velocity, L.band_lo, L.band_hi, L.tau,
-                   L.rate, float(timeout), float(period), ARM_RAMP_S, _BITS,
+                   L.rate, float(timeout), float(period), ARM_RAMP_S, CORE_BITS,
                    tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age)  # fmt: skip
+    return verdict_of(q, qd, tau_cmd, t, state, limits, period, tau, faults, latched, saturated, adapt, ramp, armed,
+                      joint, target, age)  # fmt: skip
+
+
+def verdict_of(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float | np.ndarray, state: SupervisorState,
+               limits: SafetyLimits, period: float, tau: np.ndarray, faults: np.ndarray, latched: np.ndarray,
+               saturated: np.ndarray, adapt: np.ndarray, ramp: np.ndarray, armed: np.ndarray, joint: np.ndarray,
+               target: np.ndarray, age: np.ndarray) -> Verdict:  # fmt: skip
+    """The verdict from what the compiled core wrote for M legs (flat: (M, 2) and (M,) arrays), in the batch's
+    shape (that of q without its last axis), with the events of the faults that rose."""
+    batch = np.shape(q)[:-1]
     tau = tau.reshape(*batch, 2)
     tau.setflags(write=False)
     faults, latched, saturated, adapt, ramp, armed = (x.reshape(batch) for x in (faults, latched, saturated, adapt,
                                                                                    ramp, armed))  # fmt: skip
-
-    new = faults & ~(last_faults | latched_in)
+    latched_in = np.asarray(state.latched, dtype=np.int64)
+    new = faults & ~(np.asarray(state.last_faults, dtype=np.int64) | latched_in)
     events: tuple[FaultEvent, ...] = ()
     if new.any():
-        joint, target, age = joint.reshape(*batch, 2), target.reshape(*batch, 2), age.reshape(batch)
-
-        def hit(fault: Fault | int) -> np.ndarray:
-            return (joint & int(fault)) != 0
-
-        per_joint = {
-            Fault.NONFINITE_STATE: (hit(Fault.NONFINITE_STATE), np.where(hit(BAD_Q), q, qd), None, "q or qd"),
-            Fault.NONFINITE_COMMAND: (hit(Fault.NONFINITE_COMMAND), tau_cmd, None, "tau_cmd"),
-            Fault.ROM_PAST: (hit(Fault.ROM_PAST), q, np.where(hit(PAST_LOW), L.q_min, L.q_max), "q [rad]"),
-            Fault.VELOCITY: (hit(Fault.VELOCITY), qd, L.velocity, "qd [rad/s]"),
-            Fault.ROM_NEAR: (hit(Fault.ROM_NEAR), q, np.where(hit(BAND_LOW), L.q_min, L.q_max), "q [rad]"),
-            Fault.TORQUE_LIMIT: (hit(Fault.TORQUE_LIMIT), tau_cmd, L.tau, "tau_cmd [N·m]"),
-            Fault.RATE_LIMIT: (
-                hit(Fault.RATE_LIMIT),
-                (target - last_tau) / period,
-                L.rate,
-                "requested dtau/dt [N·m/s]",
-            ),
-        }
-        per_leg = {
-            Fault.WATCHDOG: (age, timeout, "t - last_valid_state_t [s]"),
-            Fault.STOP: (1.0, None, "stop_requested"),
-            Fault.DEVICE_STOP: (1.0, None, "device_stop"),
-            Fault.DEVICE_FAULT: (1.0, None, "device_fault"),
-        }
-        events = _events(new, t, per_joint, per_leg)
-
+        events = fault_events(new, np.asarray(t, dtype=float), q, qd, tau_cmd, limits, period, state.last_tau,
+                              joint.reshape(*batch, 2), target.reshape(*batch, 2), age.reshape(batch))  # fmt: skip
     if tau.ndim == 1:
         return Verdict(tau, _fault(faults), _fault(latched), bool(saturated), bool(adapt), float(ramp),
                        _new_state(armed, state.arm_time, latched, tau, faults), events)  # fmt: skip
@@ -461,6 +446,58 @@ def supervise(
         tau, _frozen(faults, np.int64), _frozen(latched, np.int64), _frozen(saturated, bool), _frozen(adapt, bool),
         _frozen(ramp, float), _new_state(armed, state.arm_time, latched, tau, faults), events,
     )  # fmt: skip
+
+
+def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray,
+                 limits: SafetyLimits, period: float, last_tau: np.ndarray, joint: np.ndarray, target: np.ndarray,
+                 age: np.ndarray) -> tuple[FaultEvent, ...]:  # fmt: skip
+    """The events of the faults that rose this tick (``new``: their bits per leg), from the compiled core's
+    per-joint bits ``joint``, its torque before the rate limit ``target`` and the state's age ``age``."""
+    L = limits._arrays
+    timeout = limits.watchdog_timeout(period)
+
+    def hit(fault: Fault | int) -> np.ndarray:
+        return (joint & int(fault)) != 0
+
+    per_joint = {
+        Fault.NONFINITE_STATE: (hit(Fault.NONFINITE_STATE), np.where(hit(BAD_Q), q, qd), None, "q or qd"),
+        Fault.NONFINITE_COMMAND: (hit(Fault.NONFINITE_COMMAND), tau_cmd, None, "tau_cmd"),
+        Fault.ROM_PAST: (hit(Fault.ROM_PAST), q, np.where(hit(PAST_LOW), L.q_min, L.q_max), "q [rad]"),
+        Fault.VELOCITY: (hit(Fault.VELOCITY), qd, L.velocity, "qd [rad/s]"),
+        Fault.ROM_NEAR: (hit(Fault.ROM_NEAR), q, np.where(hit(BAND_LOW), L.q_min, L.q_max), "q [rad]"),
+        Fault.TORQUE_LIMIT: (hit(Fault.TORQUE_LIMIT), tau_cmd, L.tau, "tau_cmd [N·m]"),
+        Fault.RATE_LIMIT: (
+            hit(Fault.RATE_LIMIT),
+            (target - last_tau) / period,
+            L.rate,
+            "requested dtau/dt [N·m/s]",
+        ),
+    }
+    per_leg = {
+        Fault.WATCHDOG: (age, timeout, "t - last_valid_state_t [s]"),
+        Fault.STOP: (1.0, None, "stop_requested"),
+        Fault.DEVICE_STOP: (1.0, None, "device_stop"),
+        Fault.DEVICE_FAULT: (1.0, None, "device_fault"),
+    }
+    return _events(new, t, per_joint, per_leg)
+
+
+def leg_verdict(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float, state: SupervisorState,
+                limits: SafetyLimits, period: float, core: tuple, joint: np.ndarray,
+                target: np.ndarray) -> Verdict:  # fmt: skip
+    """``supervise``'s verdict for one leg from what its compiled core (``supervise_kernel.supervise_leg``)
+    returned (``core``) and wrote (``joint``, ``target``), for a caller that ran the core itself."""
+    tau0, tau1, faults, latched, saturated, adapt, ramp, armed, age = core
+    tau = np.array((tau0, tau1))
+    tau.setflags(write=False)
+    new = int(faults) & ~(int(state.last_faults) | int(state.latched))
+    events: tuple[FaultEvent, ...] = ()
+    if new:
+        events = fault_events(np.asarray(new, dtype=np.int64), np.asarray(t, dtype=float), np.asarray(q, dtype=float),
+                              np.asarray(qd, dtype=float), np.asarray(tau_cmd, dtype=float), limits, period,
+                              state.last_tau, joint, target, np.asarray(age, dtype=float))  # fmt: skip
+    return Verdict(tau, _fault(faults), _fault(latched), bool(saturated), bool(adapt), float(ramp),
+                   _new_state(armed, state.arm_time, latched, tau, faults), events)  # fmt: skip
 
 
 def _events(new: np.ndarray, t: np.ndarray, per_joint: dict, per_leg: dict) -> tuple[FaultEvent, ...]:

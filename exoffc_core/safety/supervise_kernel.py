@@ -1,4 +1,5 @@
-"""The per-leg arithmetic of ``supervise``, compiled: checks 1–7 of its docstring, one leg at a time.
+"""The per-leg arithmetic of ``supervise``, compiled: checks 1–7 of its docstring, one leg at a time
+(``supervise_leg``; ``supervise_legs`` runs it over legs, and the supervised law step calls it for its leg).
 
 ``supervise`` stays the one supervisor (validation, the verdict, the fault events around this
 core); this is its inner loop over legs, so one leg and a batch run the same compiled code. The
@@ -26,83 +27,104 @@ BAD_Q, PAST_LOW, BAND_LOW = 1 << 40, 1 << 41, 1 << 42
 
 
 @njit
+def supervise_leg(q0, q1, w0, w1, c0, c1, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop, device_stop,
+                  device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, period, ramp_s,
+                  bits, joint_out, target_out):  # fmt: skip
+    """One leg (angles q, rates w, command c per joint): ``supervise``'s steps 1–7.
+
+    Writes the per-joint bits into ``joint_out`` (2,) and the torque before the rate limit into
+    ``target_out`` (2,); returns (τ0, τ1, faults, latched, saturated, adapt allowed, ramp, armed, age).
+    """
+    nonfinite_state, nonfinite_command, torque_limit, rate_limit = bits[0], bits[1], bits[2], bits[3]
+    rom_near, rom_past, too_fast, watchdog = bits[4], bits[5], bits[6], bits[7]
+    stop_bit, device_stop_bit, device_fault_bit = bits[8], bits[9], bits[10]
+    # 1. Faults that latch whatever the arming.
+    first = 0
+    for j in range(2):
+        qj, wj, cj = (q0, w0, c0) if j == 0 else (q1, w1, c1)
+        jb = 0
+        if not math.isfinite(qj):
+            jb |= nonfinite_state | BAD_Q
+        if not math.isfinite(wj):
+            jb |= nonfinite_state
+        if not math.isfinite(cj):
+            jb |= nonfinite_command
+        joint_out[j] = jb
+        first |= jb & (nonfinite_state | nonfinite_command)
+    age = t - t_valid if (math.isfinite(t) and math.isfinite(t_valid)) else math.nan
+    if not (age <= timeout):
+        first |= watchdog
+    if stop:
+        first |= stop_bit
+    if device_stop:
+        first |= device_stop_bit
+    if device_fault:
+        first |= device_fault_bit
+    # 2. Disarmed or latched: zero.
+    armed = armed_in and ((latched_in | first) == 0)
+    # 3. Protective stops.
+    second = 0
+    for j in range(2):
+        qj, wj = (q0, w0) if j == 0 else (q1, w1)
+        past_lo, past_hi = qj < q_min[j], qj > q_max[j]
+        if (past_lo or past_hi) and armed:
+            joint_out[j] |= rom_past | (PAST_LOW if past_lo else 0)
+            second |= rom_past
+        if abs(wj) > velocity[j] and armed:
+            joint_out[j] |= too_fast
+            second |= too_fast
+    latched = latched_in | first | second
+    armed = armed and second == 0
+    # 4–7. Limits on the torque of an active leg.
+    ramp = min(max((t - arm_time) / ramp_s, 0.0), 1.0)
+    reported = 0
+    tau0 = tau1 = 0.0
+    for j in range(2):
+        qj, c, last = (q0, c0, last0) if j == 0 else (q1, c1, last1)
+        lim = tau_limit[j]
+        in_lo, in_hi = qj < band_lo[j], qj > band_hi[j]
+        out_cmd = (in_lo and c < 0.0) or (in_hi and c > 0.0)
+        x = 0.0 if out_cmd else c
+        over = abs(x) > lim
+        x = min(max(x, -lim), lim)
+        target = x * ramp
+        target_out[j] = target
+        step = rate[j] * period
+        y = min(max(target, last - step), last + step)
+        over_after = abs(y) > lim
+        rate_hit = y != target
+        y = min(max(y, -lim), lim)
+        out_after = (in_lo and y < 0.0) or (in_hi and y > 0.0)
+        rate_hit = rate_hit and not (over_after or out_after) and armed
+        sent = 0.0 if (out_after or not armed) else y
+        if j == 0:
+            tau0 = sent
+        else:
+            tau1 = sent
+        jb = BAND_LOW if in_lo else 0
+        if (out_cmd or out_after) and armed:
+            jb |= rom_near
+        if (over or over_after) and armed:
+            jb |= torque_limit
+        if rate_hit:
+            jb |= rate_limit
+        joint_out[j] |= jb
+        reported |= jb & (rom_near | torque_limit | rate_limit)
+    faults = first | second | reported
+    return (tau0, tau1, faults, latched, reported != 0, armed and reported == 0 and ramp >= 1.0,
+            ramp if armed else 0.0, armed, age)  # fmt: skip
+
+
+@njit
 def supervise_legs(q, qd, tau_cmd, t, t_valid, armed_in, arm_time, latched_in, last_tau, stop, device_stop,
                    device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, period, ramp_s,
                    bits, tau_out, faults_out, latched_out, saturated_out, adapt_out, ramp_out, armed_out, joint_out,
                    target_out, age_out):  # fmt: skip
-    """Legs i of (M, 2) / (M,) arrays: the torque to send and the faults (``supervise``'s steps 1–7)."""
-    nonfinite_state, nonfinite_command, torque_limit, rate_limit = bits[0], bits[1], bits[2], bits[3]
-    rom_near, rom_past, too_fast, watchdog = bits[4], bits[5], bits[6], bits[7]
-    stop_bit, device_stop_bit, device_fault_bit = bits[8], bits[9], bits[10]
+    """Legs i of (M, 2) / (M,) arrays: ``supervise_leg`` for each."""
     for i in range(q.shape[0]):
-        # 1. Faults that latch whatever the arming.
-        first = 0
-        for j in range(2):
-            jb = 0
-            if not math.isfinite(q[i, j]):
-                jb |= nonfinite_state | BAD_Q
-            if not math.isfinite(qd[i, j]):
-                jb |= nonfinite_state
-            if not math.isfinite(tau_cmd[i, j]):
-                jb |= nonfinite_command
-            joint_out[i, j] = jb
-            first |= jb & (nonfinite_state | nonfinite_command)
-        age = t[i] - t_valid[i] if (math.isfinite(t[i]) and math.isfinite(t_valid[i])) else math.nan
-        age_out[i] = age
-        if not (age <= timeout):
-            first |= watchdog
-        if stop[i]:
-            first |= stop_bit
-        if device_stop[i]:
-            first |= device_stop_bit
-        if device_fault[i]:
-            first |= device_fault_bit
-        # 2. Disarmed or latched: zero.
-        armed = armed_in[i] and ((latched_in[i] | first) == 0)
-        # 3. Protective stops.
-        second = 0
-        for j in range(2):
-            past_lo, past_hi = q[i, j] < q_min[j], q[i, j] > q_max[j]
-            if (past_lo or past_hi) and armed:
-                joint_out[i, j] |= rom_past | (PAST_LOW if past_lo else 0)
-                second |= rom_past
-            if abs(qd[i, j]) > velocity[j] and armed:
-                joint_out[i, j] |= too_fast
-                second |= too_fast
-        latched = latched_in[i] | first | second
-        armed = armed and second == 0
-        # 4–7. Limits on the torque of an active leg.
-        ramp = min(max((t[i] - arm_time[i]) / ramp_s, 0.0), 1.0)
-        reported = 0
-        for j in range(2):
-            lim, c, last = tau_limit[j], tau_cmd[i, j], last_tau[i, j]
-            in_lo, in_hi = q[i, j] < band_lo[j], q[i, j] > band_hi[j]
-            out_cmd = (in_lo and c < 0.0) or (in_hi and c > 0.0)
-            x = 0.0 if out_cmd else c
-            over = abs(x) > lim
-            x = min(max(x, -lim), lim)
-            target = x * ramp
-            target_out[i, j] = target
-            step = rate[j] * period
-            y = min(max(target, last - step), last + step)
-            over_after = abs(y) > lim
-            rate_hit = y != target
-            y = min(max(y, -lim), lim)
-            out_after = (in_lo and y < 0.0) or (in_hi and y > 0.0)
-            rate_hit = rate_hit and not (over_after or out_after) and armed
-            tau_out[i, j] = 0.0 if (out_after or not armed) else y
-            jb = BAND_LOW if in_lo else 0
-            if (out_cmd or out_after) and armed:
-                jb |= rom_near
-            if (over or over_after) and armed:
-                jb |= torque_limit
-            if rate_hit:
-                jb |= rate_limit
-            joint_out[i, j] |= jb
-            reported |= jb & (rom_near | torque_limit | rate_limit)
-        faults_out[i] = first | second | reported
-        latched_out[i] = latched
-        saturated_out[i] = reported != 0
-        ramp_out[i] = ramp if armed else 0.0
-        adapt_out[i] = armed and reported == 0 and ramp >= 1.0
-        armed_out[i] = armed
+        r = supervise_leg(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], tau_cmd[i, 0], tau_cmd[i, 1], t[i], t_valid[i],
+                          armed_in[i], arm_time[i], latched_in[i], last_tau[i, 0], last_tau[i, 1], stop[i],
+                          device_stop[i], device_fault[i], q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate,
+                          timeout, period, ramp_s, bits, joint_out[i], target_out[i])  # fmt: skip
+        tau_out[i, 0], tau_out[i, 1], faults_out[i], latched_out[i] = r[0], r[1], r[2], r[3]
+        saturated_out[i], adapt_out[i], ramp_out[i], armed_out[i], age_out[i] = r[4], r[5], r[6], r[7], r[8]

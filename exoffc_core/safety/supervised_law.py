@@ -1,14 +1,26 @@
-"""One tick's torque: the control law, gated by the safety supervisor (the step no setting bypasses)."""
+"""One tick's torque: the control law, gated by the safety supervisor (the step no setting bypasses).
+
+The arithmetic is one compiled call (``supervised_step_kernel.supervised_step``: the law, the
+supervisor's core on its command, â's step); this module prepares its inputs from the controller and
+the supervisor and hands each its part of the result.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
-from exoffc_core.control.law import ControlOutput
+from exoffc_core.control.law import ControlOutput, law_output, start_phase
+from exoffc_core.control.law_kernel import LawSwitches, law_gains
 from exoffc_core.plant import PlantState
-from exoffc_core.safety.supervise import Verdict
+from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, Verdict, leg_verdict
+from exoffc_core.safety.supervised_step_kernel import supervised_step
 from exoffc_core.safety.supervisor import LoopSupervisor
+
+_IDLE = LawSwitches(False, False, False, True, 1.0, 1.0, 1.0, 0.01)
+"""The switches passed on a tick whose law does not run."""
 
 
 def supervised_torque(controller: AdaptiveFFC, supervisor: LoopSupervisor, state: PlantState, qd: np.ndarray,
@@ -17,11 +29,11 @@ def supervised_torque(controller: AdaptiveFFC, supervisor: LoopSupervisor, state
     """The supervisor's verdict on this tick's torque, and the law's output when the law ran.
 
     The law runs when ``run_law`` (the loop is not paused), the supervisor is armed and the state
-    is finite; the supervisor then checks its command before the adaptation integrates (``gate``:
-    a refused tick does not adapt). Otherwise the supervisor checks zero torque, so its watchdog
-    and range checks run every tick, armed or not. The device's stop and fault bits count only
-    while armed: disarmed they block Arm instead (``loop_commands.arm_block``), so a device that
-    clears its latch on the host's enable-low frame is not latched again by its reply.
+    is finite; the supervisor then checks its command before â's step (a tick whose torque a limit
+    changed does not adapt). Otherwise the supervisor checks zero torque, so its watchdog and range
+    checks run every tick, armed or not. The device's stop and fault bits count only while armed:
+    disarmed they block Arm instead (``loop_commands.arm_block``), so a device that clears its
+    latch on the host's enable-low frame is not latched again by its reply.
 
     Args:
         controller: The law (it keeps its output in ``controller.last``).
@@ -34,17 +46,38 @@ def supervised_torque(controller: AdaptiveFFC, supervisor: LoopSupervisor, state
         run_law: False to hold the law (paused).
     """
     q = state.q
+    q1, q2, w1, w2 = float(q[0]), float(q[1]), float(qd[0]), float(qd[1])
     armed = supervisor.armed
     device_stop, device_fault = armed and state.device_stop, armed and state.device_fault
-    verdict: Verdict | None = None
-    if armed and run_law and bool(np.all(np.isfinite(q))) and bool(np.all(np.isfinite(qd))):
-
-        def gate(tau_cmd: np.ndarray) -> tuple[np.ndarray, bool]:
-            nonlocal verdict
-            verdict = supervisor.check(q, qd, tau_cmd, t_safe, last_valid_t, device_stop, device_fault)
-            return verdict.tau, bool(verdict.adapt_allowed)
-
-        controller.step(q, qd, period, gate=gate)
-        if verdict is not None:
-            return verdict, controller.last
-    return supervisor.check(q, qd, np.zeros(2), t_safe, last_valid_t, device_stop, device_fault), None
+    law = armed and run_law and all(math.isfinite(x) for x in (q1, q2, w1, w2))
+    path = controller.path
+    if law:
+        settings = controller.begin_sample(period)
+        s0, track = start_phase(path, q, controller.s)
+        switches, blend_from = settings.switches()
+        gains = law_gains(settings.gains)
+    else:  # the law's inputs are not read (records of the same types: one compiled signature)
+        s0, track = 0.0, False
+        gains = law_gains(controller.gains)
+        switches, blend_from = _IDLE, gains.field
+    sup, limits = supervisor.state, supervisor.limits
+    L = limits._arrays
+    W, Y, a_dot = np.empty((2, 8)), np.empty((2, 8)), np.empty(8)
+    joint, target = np.empty(2, np.int64), np.empty(2)
+    last_tau = sup.last_tau
+    a_hat = controller.estimate
+    r, core = supervised_step(
+        q1, q2, w1, w2, law, path.l1, path.l2, controller.law_parameters(), a_hat, s0, track, path.spline_table,
+        gains.field, gains.adaptation, switches, blend_from,
+        float(period), float(t_safe), float(last_valid_t), bool(sup.armed), float(sup.arm_time), int(sup.latched),
+        float(last_tau[0]), float(last_tau[1]), supervisor.stop_requested, bool(device_stop), bool(device_fault),
+        L.q_min, L.q_max, L.velocity, L.band_lo, L.band_hi, L.tau, L.rate, float(limits.watchdog_timeout(period)),
+        ARM_RAMP_S, CORE_BITS, W, Y, a_dot, joint, target,
+    )  # fmt: skip
+    tau_cmd = np.array((r.tau_hip, r.tau_knee) if law else (0.0, 0.0))
+    verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target))
+    if not law:
+        return verdict, None
+    out = law_output(r, path, Y, a_dot)
+    controller.end_sample(out, adapted=bool(verdict.adapt_allowed))
+    return verdict, out

@@ -102,6 +102,16 @@ class LoopSupervisor:
             q, qd, tau_cmd, t, last_valid_state_t, self.state, self.limits, self.period,
             stop_requested=self._stop_request, device_stop=device_stop, device_fault=device_fault,
         )  # fmt: skip
+        return self.take(v)
+
+    @property
+    def stop_requested(self) -> bool:
+        """A STOP waits for this tick's verdict."""
+        return self._stop_request
+
+    def take(self, v: Verdict) -> Verdict:
+        """Keep this tick's verdict (``check``'s, or one the supervised law step reached with the same compiled
+        core): the new state, the fault log, the cause; a STOP request is then spent."""
         self._stop_request = False
         self.state, self.last = v.state, v
         if v.events:

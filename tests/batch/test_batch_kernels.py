@@ -3,9 +3,9 @@
 - The plant: each leg of the batched kernels is ``plant_kernels``' single-leg function, bit for bit
   (the plant's one implementation); the patient's torque also against an evaluation written here
   with scipy's splines (``DesiredGait.pose``) and ``leg_model.inverse_dynamics``.
-- The law: each leg of the batched law is the single-leg ``control_law``, bit for bit (the law's one
-  implementation, ``law_kernel.leg_law``; tests/control/test_law.py checks it against independent
-  derivations).
+- The supervised law step: each leg of the batched step is the single-leg ``supervised_torque`` (its own
+  controller and supervisor), bit for bit (the one implementation, ``supervised_step_kernel``; the law is
+  checked against independent derivations in tests/control/test_law.py, the supervisor in tests/safety).
 - Serial and parallel kernels bit for bit.
 """
 
@@ -19,14 +19,18 @@ import pytest
 pytest.importorskip("numba")
 
 from exoffc_core.batch import kernels as batch_kernels
-from exoffc_core.batch.law import control_law_batch
 from exoffc_core.batch.loop import LegBatch, run_batch
 from exoffc_core.batch.plant import plant_period, rk4_steps
+from exoffc_core.batch.step import supervised_step_batch
+from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import AdaptationGains, FieldGains
-from exoffc_core.control.law import ControlSettings, control_law
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import LegModel, inverse_dynamics, parameter_vector
+from exoffc_core.plant import PlantState
+from exoffc_core.safety.supervise import ARM_RAMP_S, Fault, SafetyLimits, SupervisorState
+from exoffc_core.safety.supervised_law import supervised_torque
+from exoffc_core.safety.supervisor import LoopSupervisor
 from exoffc_core.sim import plant_kernels
 from exoffc_core.sim.patient import DesiredGait, PatientModel
 from exoffc_core.sim.plant_kernels import joint_acceleration, leg_row, rk4_period
@@ -97,41 +101,67 @@ def gain_variants():
     full_p[0, 1] = full_p[1, 0] = 0.1
     full_p[4, 6] = full_p[6, 4] = -0.2
     other = AdaptationGains(gain=tuple(map(tuple, full_p)), error_gate=1.5)  # no box, no dead zone, full P
-    return {"default": FieldGains(), "gate_full_P_cubic": FieldGains().replace(adaptation=other, normal_exponent=3)}
+    return {
+        "default": FieldGains(),
+        "gate_full_P_cubic": FieldGains().replace(adaptation=other, normal_exponent=3, normal_scale=0.01),
+    }
 
 
 @pytest.mark.parametrize("gains", list(gain_variants()), ids=str)
-@pytest.mark.parametrize("first", [True, False])
-def test_the_batched_law_is_the_single_leg_law_leg_by_leg(mode, two_paths, gains, first):
-    """On the first tick from each leg's global projection (no Newton step), after it tracking from
-    any phase (wrapping both ways); knees across the singularity fade and the guard; â on the box."""
+def test_the_batched_step_is_the_single_leg_step_leg_by_leg(mode, two_paths, gains):
+    """Two ticks: the first from each leg's global projection (no Newton step), the second tracking from the
+    phase it found; knees across the singularity fade and the guard; â on the box; low limits, so that the
+    supervisor limits the torque of some legs (and holds their adaptation); a few legs disarmed or latched.
+    Each leg of the batch against its own single-leg controller and supervisor (``supervised_torque``)."""
     rng = np.random.default_rng(3)
     paths = two_paths.select(np.arange(N) % 2)
     g = gain_variants()[gains]
     l1 = np.array([p.l1 for p in paths.paths])
     l2 = np.array([p.l2 for p in paths.paths])
-    q = np.column_stack([rng.uniform(math.radians(150), math.radians(200), N), rng.uniform(0.0, 1.2, N)])
-    q[:10, 1] = np.radians(np.linspace(0.0, 8.0, 10))  # β between 0 and 1, β = 0, the knee guard
-    qd = rng.uniform(-3.0, 3.0, (N, 2))
-    if first:
-        s_prev = np.array([p.project(foot_position(p.l1, p.l2, qi)).s for p, qi in zip(paths.paths, q)])
-    else:
-        s_prev = rng.uniform(-0.1, 1.1, N) * paths.length
+    limits = SafetyLimits(torque_limit=(20.0, 8.0), torque_rate_limit=(4000.0, 2000.0))
     a_hat = rng.uniform(-1.0, 1.0, (N, 8)) * 3.0
     box = g.adaptation
     if box.lower_bound is not None:
         a_hat[:20] = np.where(rng.random((20, 8)) < 0.5, box.lower_bound, box.upper_bound)  # on the box
-    got = control_law_batch(q, qd, s_prev, a_hat, l1, l2, paths, g, first)
+    armed = np.ones(N, bool)
+    armed[20:25] = False
+    latched = np.zeros(N, np.int64)
+    latched[25:30] = int(Fault.VELOCITY)
+    state = SupervisorState(armed=armed, arm_time=np.full(N, -ARM_RAMP_S), last_tau=np.zeros((N, 2)), latched=latched)
+    singles = []
     for i in range(N):
-        want = control_law(q[i], qd[i], None if first else s_prev[i], a_hat[i], ControlSettings(paths.paths[i], g))
-        np.testing.assert_array_equal(got.tau[i], want.tau, err_msg=f"leg {i}")
-        np.testing.assert_array_equal(got.a_hat_dot[i], want.a_hat_dot, err_msg=f"leg {i}")
-        pr = want.projection
-        mine = [getattr(got.projection, name)[i] for name in got.projection._fields]
-        assert mine == [pr.s, *pr.point, *pr.t, pr.d, pr.kappa, pr.speed], f"leg {i}"
-        assert (got.v_t[i], got.v_n[i]) == tuple(want.v_m), f"leg {i}"
-    assert np.any(got.a_hat_dot != 0.0) and np.any(got.a_hat_dot == 0.0)
-    assert np.any(got.tau != 0.0)
+        ctrl = AdaptiveFFC(paths.paths[i], gains=g, a_hat0=a_hat[i])
+        sup = LoopSupervisor(limits, 1e-3, -ARM_RAMP_S if armed[i] else None)
+        sup.state = SupervisorState(armed=bool(armed[i]), arm_time=-ARM_RAMP_S, last_tau=np.zeros(2),
+                                    latched=int(latched[i]))  # fmt: skip
+        singles.append((ctrl, sup))
+    s = None
+    held = 0
+    for tick in range(2):
+        t = tick * 1e-3
+        q = np.column_stack([rng.uniform(math.radians(150), math.radians(200), N), rng.uniform(0.0, 1.2, N)])
+        q[:10, 1] = np.radians(np.linspace(0.0, 8.0, 10))  # β between 0 and 1, β = 0, the knee guard
+        qd = rng.uniform(-3.0, 3.0, (N, 2))
+        if s is None:
+            s = np.array([p.project(foot_position(p.l1, p.l2, qi)).s for p, qi in zip(paths.paths, q)])
+        ok = np.asarray(state.armed) & (np.asarray(state.latched) == 0)
+        verdict, d = supervised_step_batch(q, qd, ok, s, a_hat, l1, l2, paths, g, tick == 0, t, state, limits, 1e-3)
+        state = verdict.state
+        for i, (ctrl, sup) in enumerate(singles):
+            want, out = supervised_torque(
+                ctrl, sup, PlantState(t=t, q=q[i], tau_measured=np.zeros(2)), qd[i], 1e-3, t, t, True
+            )
+            np.testing.assert_array_equal(verdict.tau[i], want.tau, err_msg=f"leg {i}")
+            assert int(verdict.faults[i]) == int(want.faults) and int(verdict.latched[i]) == int(want.latched)
+            assert bool(verdict.adapt_allowed[i]) == bool(want.adapt_allowed), f"leg {i}"
+            np.testing.assert_array_equal(a_hat[i], ctrl.a_hat, err_msg=f"leg {i}")
+            if out is None:
+                assert not ok[i] and math.isnan(d[i])
+            else:
+                assert ok[i] and (s[i], d[i]) == (out.projection.s, out.projection.d), f"leg {i}"
+            held += bool(ok[i]) and not bool(want.adapt_allowed)
+    assert np.any(np.asarray(verdict.faults) & int(Fault.TORQUE_LIMIT)), "the limits engaged"
+    assert held > 10 and np.count_nonzero(~ok) >= 10
 
 
 def reference_patient_torque(model: PatientModel, gait: DesiredGait, cycle: float, phase0: float, t, q, qd):

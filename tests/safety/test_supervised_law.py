@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.law import ControlSettings, control_law
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.plant import PlantState
-from exoffc_core.safety.supervise import Fault, SafetyLimits
+from exoffc_core.safety.supervise import Fault, SafetyLimits, supervise
 from exoffc_core.safety.supervised_law import supervised_torque
 from exoffc_core.safety.supervisor import LoopSupervisor
 
@@ -79,3 +80,40 @@ def test_a_stale_state_trips_the_watchdog_whether_the_law_runs_or_not(path):
         ctrl, sup = parts(path)
         verdict, _ = supervised_torque(ctrl, sup, on_path(path), np.zeros(2), T, 1.0, 0.0, run_law=run_law)
         assert Fault.WATCHDOG in Fault(int(verdict.latched)) and np.all(verdict.tau == 0.0)
+
+
+def test_the_compiled_step_is_the_law_then_the_supervisor_then_the_euler_step(path):
+    """The one compiled call (``supervised_step_kernel``) against its parts called one by one from Python: the
+    law (``control_law``), the supervisor (``supervise``) on its command, then â + T â̇ clipped to the box where
+    the verdict allows adaptation. 300 ticks of a leg moving at randomly wandering rates under a torque limit and the
+    default rate limit (both engage: adaptation holds on those ticks), bit for bit."""
+    rng = np.random.default_rng(12)
+    limits = SafetyLimits(torque_limit=(100.0, 50.0))
+    ctrl = AdaptiveFFC(path)
+    sup = LoopSupervisor(limits, T, armed_at=-1.0)
+    a_ref, s_ref, state_ref = ctrl.a_hat, None, sup.state
+    box = ctrl.gains.adaptation
+    held = moved = 0
+    q, qd = np.asarray(on_path(path).q), np.zeros(2)
+    for k in range(300):
+        t = k * T
+        qd = qd + rng.normal(0.0, 0.05, 2)
+        q = q + T * qd
+        verdict, out = supervised_torque(ctrl, sup, PlantState(t, q.copy(), np.zeros(2)), qd, T, t, t, True)
+        ref_out = control_law(q, qd, s_ref, a_ref, ControlSettings(path, ctrl.gains))
+        ref = supervise(q, qd, ref_out.tau, t, t, state_ref, limits, T)
+        if ref.adapt_allowed:
+            stepped = np.clip(a_ref + T * ref_out.a_hat_dot, box.lower_bound, box.upper_bound)
+            moved += bool(np.any(stepped != a_ref))
+            a_ref = stepped
+        else:
+            held += 1
+        s_ref, state_ref = ref_out.projection.s, ref.state
+        assert out is not None
+        np.testing.assert_array_equal(out.tau, ref_out.tau, err_msg=f"tick {k}")
+        np.testing.assert_array_equal(out.a_hat_dot, ref_out.a_hat_dot, err_msg=f"tick {k}")
+        np.testing.assert_array_equal(verdict.tau, ref.tau, err_msg=f"tick {k}")
+        assert (int(verdict.faults), int(verdict.latched)) == (int(ref.faults), int(ref.latched)), f"tick {k}"
+        np.testing.assert_array_equal(ctrl.a_hat, a_ref, err_msg=f"tick {k}")
+        assert ctrl.s == s_ref
+    assert 10 < held < 290 and moved > 10, (held, moved)

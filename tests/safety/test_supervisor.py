@@ -7,7 +7,6 @@ controller output). The real UDP link is in tests/runtime/test_loop_hardware.py.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import threading
@@ -16,7 +15,6 @@ import numpy as np
 import pytest
 from stand_ins import HardwareStandIn
 
-from exoffc_core.control import controller as controller_module
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.runtime import commands as C
@@ -163,20 +161,19 @@ def test_adaptation_holds_on_every_tick_a_limit_engages_and_while_disarmed():
 
 @pytest.mark.slow
 def test_a_fuzzed_controller_output_never_gets_past_the_limits(monkeypatch):
-    """Random torques (huge, tiny, NaN, ±inf) from the control law, on a leg near its joint limits."""
+    """Random torques (huge, tiny, NaN, ±inf) from the control law, on a leg near its joint limits: the law is
+    given random parameters (τ = W â + Jᵀ R F: a huge â gives a huge τ, a NaN or infinite one a non-finite τ)."""
     rng = np.random.default_rng(6)
-    real_law = controller_module.control_law
 
-    def fuzzed_law(*args, **kw):
-        out = real_law(*args, **kw)
+    def fuzzed_parameters(self):
         kind = rng.integers(5)
-        tau = [rng.normal(0, 30, 2), rng.normal(0, 3000, 2), rng.uniform(-1e9, 1e9, 2),
-               np.array([math.nan, 1.0]), np.array([rng.choice([np.inf, -np.inf]), 0.0])][kind]  # fmt: skip
+        a = [rng.normal(0, 3, 8), rng.normal(0, 300, 8), rng.uniform(-1e8, 1e8, 8),
+             np.r_[math.nan, np.ones(7)], np.r_[rng.choice([np.inf, -np.inf]), np.zeros(7)]][kind]  # fmt: skip
         if kind >= 3 and rng.random() < 0.997:  # non-finite about once a second: long armed stretches between
-            tau = rng.normal(0, 50, 2)
-        return dataclasses.replace(out, tau=tau)
+            a = rng.normal(0, 5, 8)
+        return a
 
-    monkeypatch.setattr(controller_module, "control_law", fuzzed_law)
+    monkeypatch.setattr(AdaptiveFFC, "law_parameters", fuzzed_parameters)
     lim = SafetyLimits()
     plant = HardwareStandIn()
     loop = ControlLoop(plant, AdaptiveFFC(GaitPath.normative()), clock=plant.clock, safety_limits=lim)

@@ -1,0 +1,63 @@
+"""One leg's supervised law step, compiled: the control law, the safety supervisor on its command, then
+the estimate's Euler step, in one call (the tick's arithmetic between the sensors and the actuators).
+
+``supervised_step`` is the one implementation of that sequence: the single-leg loops call it for their
+leg (``safety.supervised_law``) and the batched loop for each of its legs (``batch.kernels``):
+
+1. if ``run_law`` (armed, not paused, a finite state): ``control.law_kernel.leg_law`` gives τ_cmd, â̇ and
+   the task-space quantities; else τ_cmd = 0 and the law is not evaluated (its result reads NaN);
+2. ``supervise_kernel.supervise_leg`` judges τ_cmd (steps 1–7 of ``safety.supervise``), armed or not;
+3. where the law ran and the supervisor allows adaptation (nothing limited, the arming ramp done),
+   â ← â + T â̇, clipped to the gain set's box (explicit Euler, Eq. 33; the box as a projection by
+   clipping), in place in ``a_hat``.
+
+The law reads ``a_law`` (â itself, or in mode "known" the true a, which never adapts) before step 3
+writes ``a_hat``; they may be the same array.
+"""
+
+from __future__ import annotations
+
+import math
+
+from exoffc_core.control.law_kernel import LawResult, euler_step, leg_law
+from exoffc_core.jit import njit
+from exoffc_core.safety.supervise_kernel import supervise_leg
+
+_NAN = math.nan
+
+
+@njit
+def supervised_step(q1, q2, w1, w2, run_law, l1, l2, a_law, a_hat, s0, track, table, field, adaptation, switches,
+                    blend_from, dt, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop, device_stop,
+                    device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, ramp_s, bits,
+                    W, Y, a_dot, joint_out, target_out):  # fmt: skip
+    """The law, the supervisor and â's step for one leg (module docstring).
+
+    Args:
+        q1, q2, w1, w2: Joint angles [rad] and rates [rad/s] as measured.
+        run_law: Evaluate the law (else the supervisor judges zero torque).
+        l1 … blend_from: ``leg_law``'s arguments (``a_law`` is its ``a_hat``).
+        a_hat: (8,) in/out: the estimate, stepped in place where adaptation is allowed.
+        dt: Tick period T [s] (the supervisor's period too).
+        t … bits: ``supervise_leg``'s arguments (the supervisor's state, limits and bits).
+        W, Y, a_dot: (2, 8), (2, 8), (8,) out: the law's regressors and â̇ (untouched without the law).
+        joint_out, target_out: (2,) out: the supervisor's per-joint bits and its torque before the rate limit.
+
+    Returns:
+        (``LawResult`` (NaN when the law did not run), the supervisor's tuple: τ0, τ1, faults, latched,
+        saturated, adapt allowed, ramp, armed, age).
+    """
+    if run_law:
+        r = leg_law(q1, q2, w1, w2, l1, l2, a_law, s0, track, table, field, adaptation, switches, blend_from, W, Y,
+                    a_dot)  # fmt: skip
+        c0, c1 = r.tau_hip, r.tau_knee
+    else:
+        n = _NAN
+        r = LawResult(n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n)
+        c0 = c1 = 0.0
+    v = supervise_leg(q1, q2, w1, w2, c0, c1, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
+                      device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, dt,
+                      ramp_s, bits, joint_out, target_out)  # fmt: skip
+    if run_law and v[5]:
+        euler_step(a_hat, a_dot, dt, adaptation)
+    return r, v
