@@ -52,3 +52,19 @@ def _stamped(dispatcher, cache: bool):
         index = dispatcher._cache._cache_file
         index._source_stamp = (index._source_stamp, STAMP)
     return dispatcher
+
+
+def entry_point(dispatcher, args: tuple):
+    """The compiled entry of ``dispatcher`` for the numba types of ``args`` (compiled or loaded from the cache now).
+
+    Calling it skips numba's per-call dispatch on the arguments' types, which costs more than the work of a
+    small kernel with many arguments (a tick's step: about 26 µs through the dispatcher, 7 µs through the
+    entry). Only for a caller that passes arguments of exactly these types on every call (it builds them
+    itself): the entry unboxes them as these types without checking.
+    """
+    return dispatcher.compile(signature_of(args))
+
+
+def signature_of(args: tuple) -> tuple:
+    """The numba types of ``args`` (what ``entry_point`` compiled for; a test compares the two)."""
+    return tuple(numba.typeof(a) for a in args)

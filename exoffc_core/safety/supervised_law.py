@@ -14,6 +14,7 @@ import numpy as np
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.law import ControlOutput, law_output, start_phase
 from exoffc_core.control.law_kernel import LawSwitches, law_gains
+from exoffc_core.jit import entry_point
 from exoffc_core.plant import PlantState
 from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, Verdict, leg_verdict
 from exoffc_core.safety.supervised_step_kernel import supervised_step
@@ -21,6 +22,17 @@ from exoffc_core.safety.supervisor import LoopSupervisor
 
 _IDLE = LawSwitches(False, False, False, True, 1.0, 1.0, 1.0, 0.01)
 """The switches passed on a tick whose law does not run."""
+_ENTRY: list = []
+
+
+def _step(args: tuple):
+    # ``supervised_step``'s compiled entry for the argument types this module passes (``jit.entry_point``:
+    # the per-call type dispatch costs more than the step). Every argument is built here with its type fixed
+    # (floats, bools, ints, float64 arrays, the law's records); tests/safety/test_supervised_law.py checks
+    # that every kind of tick passes exactly this signature.
+    if not _ENTRY:
+        _ENTRY.append(entry_point(supervised_step, args))
+    return _ENTRY[0]
 
 
 def supervised_torque(controller: AdaptiveFFC, supervisor: LoopSupervisor, state: PlantState, qd: np.ndarray,
@@ -66,14 +78,15 @@ def supervised_torque(controller: AdaptiveFFC, supervisor: LoopSupervisor, state
     joint, target = np.empty(2, np.int64), np.empty(2)
     last_tau = sup.last_tau
     a_hat = controller.estimate
-    r, core = supervised_step(
+    args = (
         q1, q2, w1, w2, law, path.l1, path.l2, controller.law_parameters(), a_hat, s0, track, path.spline_table,
-        gains.field, gains.adaptation, switches, blend_from,
-        float(period), float(t_safe), float(last_valid_t), bool(sup.armed), float(sup.arm_time), int(sup.latched),
-        float(last_tau[0]), float(last_tau[1]), supervisor.stop_requested, bool(device_stop), bool(device_fault),
-        L.q_min, L.q_max, L.velocity, L.band_lo, L.band_hi, L.tau, L.rate, float(limits.watchdog_timeout(period)),
-        ARM_RAMP_S, CORE_BITS, W, Y, a_dot, joint, target,
+        gains.field, gains.adaptation, switches, blend_from, float(period), float(t_safe), float(last_valid_t),
+        bool(sup.armed), float(sup.arm_time), int(sup.latched), float(last_tau[0]), float(last_tau[1]),
+        supervisor.stop_requested, bool(device_stop), bool(device_fault), L.q_min, L.q_max, L.velocity, L.band_lo,
+        L.band_hi, L.tau, L.rate, float(limits.watchdog_timeout(period)), ARM_RAMP_S, CORE_BITS, W, Y, a_dot, joint,
+        target,
     )  # fmt: skip
+    r, core = _step(args)(*args)
     tau_cmd = np.array((r.tau_hip, r.tau_knee) if law else (0.0, 0.0))
     verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target))
     if not law:

@@ -7,11 +7,14 @@ import pytest
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.law import ControlSettings, control_law
+from exoffc_core.jit import signature_of
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.plant import PlantState
+from exoffc_core.safety import supervised_law
 from exoffc_core.safety.supervise import Fault, SafetyLimits, supervise
 from exoffc_core.safety.supervised_law import supervised_torque
+from exoffc_core.safety.supervised_step_kernel import supervised_step
 from exoffc_core.safety.supervisor import LoopSupervisor
 
 T = 0.001
@@ -117,3 +120,34 @@ def test_the_compiled_step_is_the_law_then_the_supervisor_then_the_euler_step(pa
         np.testing.assert_array_equal(ctrl.a_hat, a_ref, err_msg=f"tick {k}")
         assert ctrl.s == s_ref
     assert 10 < held < 290 and moved > 10, (held, moved)
+
+
+def test_every_kind_of_tick_passes_the_one_signature_the_compiled_entry_takes(path, monkeypatch):
+    """The step is called through its compiled entry for one signature (``jit.entry_point``), which unboxes its
+    arguments unchecked: every kind of tick must build arguments of exactly those types."""
+    seen = set()
+    real = supervised_law._step
+
+    def spy(args):
+        seen.add(signature_of(args))
+        return real(args)
+
+    monkeypatch.setattr(supervised_law, "_step", spy)
+    ctrl, sup = parts(path)
+    state, qd = on_path(path, (0.0, 0.01)), np.zeros(2)
+    nan = np.array([np.nan, 0.0])
+    theta = np.linspace(0.1, 0.8, 8)
+    acts = [
+        ("law", lambda: None), ("paused", lambda: None), ("nan", lambda: None),
+        ("known", lambda: ctrl.set_mode("known", theta)), ("field only", lambda: ctrl.set_mode("field_only")),
+        ("none", lambda: ctrl.set_mode("none")), ("adaptive", lambda: ctrl.set_mode("adaptive")),
+        ("ramp of n", lambda: ctrl.ramp_gains(ctrl.gains.replace(normal_exponent=3, normal_scale=0.01), 0.5)),
+        ("levels", lambda: (ctrl.ramp_assistance(0.5, 0.5), ctrl.ramp_compensation(0.0, 0.5))),
+        ("frozen", ctrl.freeze), ("stop", sup.request_stop), ("disarmed", sup.disarm),
+    ]  # fmt: skip
+    for k, (name, act) in enumerate(acts):
+        act()
+        for _ in range(3):
+            supervised_torque(ctrl, sup, state, nan if name == "nan" else qd, T, k * T, k * T, name != "paused")
+    assert len(seen) == 1, seen
+    assert next(iter(seen)) in supervised_step.overloads
