@@ -9,6 +9,7 @@ function under an equal stamp and recompiles it under another (in fresh processe
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -21,7 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_stamp_covers_every_file_with_compiled_code() -> None:
-    users = {p for p in (ROOT / "exoffc_core").rglob("*.py") if "exoffc_core.jit import" in p.read_text()}
+    # A module that compiles imports ``njit``; one that only calls compiled code through ``entry_point`` does not.
+    compiles = re.compile(r"from exoffc_core\.jit import [^\n]*\bnjit\b")
+    users = {p for p in (ROOT / "exoffc_core").rglob("*.py") if compiles.search(p.read_text())}
     assert users, "no module compiles anything?"
     assert users <= set(jit.COMPILED_SOURCES), sorted(str(p) for p in users - set(jit.COMPILED_SOURCES))
     names = {p.name for p in jit.COMPILED_SOURCES}

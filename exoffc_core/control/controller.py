@@ -13,8 +13,16 @@ import math
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains, check_sampled
-from exoffc_core.control.law import CONTROL_MODES, ControlOutput, ControlSettings, Mode, compile_law, control_law
-from exoffc_core.control.law_kernel import euler_step, law_gains
+from exoffc_core.control.law import (
+    CONTROL_MODES,
+    ControlOutput,
+    ControlSettings,
+    Mode,
+    compile_law,
+    control_law,
+    law_output,
+)
+from exoffc_core.control.law_kernel import LawResult, euler_step, law_gains
 from exoffc_core.control.ramp import GainRamp, LevelRamp
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
@@ -76,8 +84,8 @@ class AdaptiveFFC:
         self._ramp: GainRamp | None = None
         self.saturated = False
         """True when the last torque was limited (adaptation held for that sample)."""
-        self.last: ControlOutput | None = None
-        """The last control-law output (τ before the limit in ``last.tau``); None after a rejected sample."""
+        self._last: ControlOutput | None = None
+        self._last_parts: tuple | None = None
         self.rejected_samples = 0
         """Samples refused for a non-finite state (zero torque was returned for each)."""
         compile_law(path, self.gains)  # here, not in the first tick
@@ -199,7 +207,7 @@ class AdaptiveFFC:
             self.check_period(dt)
             # Fail closed and say so: no output for this sample, the caller sees ``last is None``.
             self.saturated = False
-            self.last = None
+            self._last, self._last_parts = None, None
             self.rejected_samples += 1
             return np.zeros(2)
         settings = self.begin_sample(dt, adapt=output_scale >= 1.0)
@@ -250,9 +258,23 @@ class AdaptiveFFC:
     def end_sample(self, out: ControlOutput, adapted: bool) -> None:
         """Close a sample whose law gave ``out``: σ moves on; ``adapted`` says whether â was stepped (else the
         torque was held back by a limit, the arming ramp or a fault: ``saturated``)."""
-        self.last = out
+        self._last, self._last_parts = out, None
         self.saturated = not adapted
         self._s = out.projection.s
+
+    def end_compiled_sample(self, result: LawResult, Y: np.ndarray, a_dot: np.ndarray, adapted: bool) -> None:
+        """``end_sample`` for a sample the compiled law computed (``law_kernel.LawResult``, its Y and â̇): its
+        ``ControlOutput`` is built only when ``last`` is read."""
+        self._last, self._last_parts = None, (result, Y, a_dot)
+        self.saturated = not adapted
+        self._s = result.s
+
+    @property
+    def last(self) -> ControlOutput | None:
+        """The last control-law output (τ before the limit in ``last.tau``); None after a rejected sample."""
+        if self._last is None and self._last_parts is not None:
+            self._last = law_output(self._last_parts[0], self.path, *self._last_parts[1:])
+        return self._last
 
     @property
     def estimate(self) -> np.ndarray:

@@ -45,7 +45,8 @@ class VelocityEstimator:
         """Feed one sample of angles [rad]; returns the rate estimate [rad/s], shape (2,)."""
         q = np.asarray(q, dtype=float)
         if self._q is not None:
-            raw = np.array([math.remainder(q[0] - self._q[0], 2 * math.pi), q[1] - self._q[1]]) / self.period
-            self._qd = self._qd + self.alpha * (raw - self._qd)
+            p, a, qd = self.period, self.alpha, self._qd
+            raw0, raw1 = math.remainder(q[0] - self._q[0], 2 * math.pi) / p, (q[1] - self._q[1]) / p
+            self._qd = np.array((qd[0] + a * (raw0 - qd[0]), qd[1] + a * (raw1 - qd[1])))
         self._q = q.copy()
         return self._qd.copy()

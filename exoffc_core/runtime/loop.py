@@ -18,7 +18,7 @@ import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
-from exoffc_core.control.law import ControlOutput
+from exoffc_core.control.law_kernel import LawResult
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant, PlantState
 from exoffc_core.realtime import check_fifo_priority
@@ -36,7 +36,7 @@ from exoffc_core.runtime.telemetry import ROW_WIDTH, Telemetry, TelemetryRing
 from exoffc_core.runtime.tick_row import ArcLengthUnwrap, pack_row, tick_flags
 from exoffc_core.runtime.timing import LoopTiming
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
-from exoffc_core.safety.supervised_law import supervised_torque
+from exoffc_core.safety.supervised_law import supervised_step_of
 from exoffc_core.safety.supervisor import LoopSupervisor
 
 log = logging.getLogger(__name__)
@@ -190,7 +190,7 @@ class ControlLoop(LoopLifecycle):
         # One reading of the fault per tick: another thread (the process relay) may latch it meanwhile.
         if self.fault is not None and int(sup.state.latched) == 0:
             sup.disarm()
-        verdict, out = supervised_torque(self.controller, sup, state, qd, self.period, t_safe,
+        verdict, out = supervised_step_of(self.controller, sup, state, qd, self.period, t_safe,
                                          self.freshness.last_valid(t_safe), run_law=not self.paused)  # fmt: skip
         tau = np.array(verdict.tau)
         if int(verdict.latched) and self.fault is None:
@@ -212,11 +212,11 @@ class ControlLoop(LoopLifecycle):
         self._view_key = (self.armed, self.fault)
         self.device_link, self.arm_refusal = self.plant.link_status(), "" if self.armed else self.arm_block()
 
-    def _publish(self, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: ControlOutput | None,
+    def _publish(self, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: LawResult | None,
                  v: Verdict, wall0: float, faulted: bool) -> None:  # fmt: skip
         ctrl = self.controller
         if out is not None:
-            self.arc_length.update(out.projection.s, ctrl.path.length)
+            self.arc_length.update(out.s, ctrl.path.length)
         flags = tick_flags(
             paused=self.paused, frozen=ctrl.frozen, saturated=bool(v.saturated), faulted=faulted,
             pushing=self.plant.pushing, stop=self.stop_latched, armed=self.supervisor.armed, ramping=ctrl.ramping,

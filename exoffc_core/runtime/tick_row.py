@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
-from exoffc_core.control.law import CONTROL_MODES, ControlOutput
+from exoffc_core.control.law import CONTROL_MODES
+from exoffc_core.control.law_kernel import LawResult
 from exoffc_core.model.kinematics import foot_position
 from exoffc_core.plant import PlantState
 from exoffc_core.runtime.telemetry import (
@@ -69,34 +70,51 @@ def tick_flags(*, paused: bool, frozen: bool, saturated: bool, faulted: bool, pu
     return flags
 
 
+_AT = {name: sl.start for name, sl in OFFSETS.items()}
+"""Each field's first column (pack_row writes scalars: faster than slices of small arrays)."""
+_MODE_INDEX = {mode: float(i) for i, mode in enumerate(CONTROL_MODES)}
+
+
 def pack_row(
-    row: np.ndarray, *, tick: int, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: ControlOutput | None,
+    row: np.ndarray, *, tick: int, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: LawResult | None,
     s_unwrapped: float | None, controller: AdaptiveFFC, true_theta: np.ndarray | None, arm_scale: float,
     faults: int, latched: int, flags: int, period: float, period_error: float, overruns: int, compute: float,
     achieved_speed: float,
 ) -> None:  # fmt: skip
-    """Fill ``row`` (``telemetry.ROW_WIDTH``) with one tick. Without a controller output (paused, faulted) the
-    path quantities are NaN rather than repeated, and the foot is computed from the measured q."""
-    o, ctrl = OFFSETS, controller
+    """Fill ``row`` (``telemetry.ROW_WIDTH``) with one tick; ``out`` is the compiled law's result. Without a
+    controller output (paused, faulted) the path quantities are NaN rather than repeated, and the foot is
+    computed from the measured q."""
+    o, ctrl = _AT, controller
+    q = state.q
     row[o["t"]] = state.t
     row[o["tick"]] = tick
-    row[o["q"]] = state.q
-    row[o["qd"]] = qd
+    row[o["q"]], row[o["q"] + 1] = q[0], q[1]
+    row[o["qd"]], row[o["qd"] + 1] = qd[0], qd[1]
     if out is not None:
-        pr = out.projection
-        row[o["foot"]], row[o["p_d"]], row[o["t_hat"]], row[o["n_hat"]] = out.foot, pr.point, pr.t, pr.n
-        row[o["d"]], row[o["s"]], row[o["gait_phase"]] = pr.d, s_unwrapped, pr.phase
-        row[o["v_m"]], row[o["F_total"]], row[o["F"]], row[o["tau_cmd"]] = out.v_m, out.F_total, out.F, out.tau
+        r = out
+        row[o["foot"]], row[o["foot"] + 1] = r.foot_x, r.foot_y
+        row[o["p_d"]], row[o["p_d"] + 1] = r.px, r.py
+        row[o["t_hat"]], row[o["t_hat"] + 1] = r.tx, r.ty
+        row[o["n_hat"]], row[o["n_hat"] + 1] = r.ty, -r.tx
+        row[o["d"]], row[o["s"]], row[o["gait_phase"]] = r.d, s_unwrapped, ctrl.path.gait_phase(r.s)
+        row[o["v_m"]], row[o["v_m"] + 1] = r.v_t, r.v_n
+        row[o["F_total"]], row[o["F_total"] + 1] = r.field_t, r.field_n
+        row[o["F"]], row[o["F"] + 1] = r.force_t, r.force_n
+        row[o["tau_cmd"]], row[o["tau_cmd"] + 1] = r.tau_hip, r.tau_knee
     else:
         for name in _NO_OUTPUT:
-            row[o[name]] = np.nan
-        row[o["foot"]] = foot_position(ctrl.path.l1, ctrl.path.l2, state.q)
-        row[o["tau_cmd"]] = 0.0
-    row[o["tau"]] = tau
-    row[o["tau_patient"]] = state.tau_patient if state.tau_patient is not None else 0.0
-    row[o["a_hat"]] = ctrl.a_hat
-    row[o["a_true"]] = true_theta if true_theta is not None else np.nan
-    row[o["mode"]] = CONTROL_MODES.index(ctrl.mode)
+            row[OFFSETS[name]] = np.nan
+        row[OFFSETS["foot"]] = foot_position(ctrl.path.l1, ctrl.path.l2, q)
+        row[OFFSETS["tau_cmd"]] = 0.0
+    row[o["tau"]], row[o["tau"] + 1] = tau[0], tau[1]
+    tau_p = state.tau_patient
+    if tau_p is None:
+        row[o["tau_patient"]] = row[o["tau_patient"] + 1] = 0.0
+    else:
+        row[o["tau_patient"]], row[o["tau_patient"] + 1] = tau_p[0], tau_p[1]
+    row[OFFSETS["a_hat"]] = ctrl.law_parameters()  # what ``a_hat`` reports: the true a in mode "known"
+    row[OFFSETS["a_true"]] = true_theta if true_theta is not None else np.nan
+    row[o["mode"]] = _MODE_INDEX[ctrl.mode]
     row[o["assistance"]] = ctrl.assistance
     row[o["tunnel_half_width"]] = ctrl.effective_gains.tunnel_half_width
     row[o["compensation"]] = ctrl.compensation_level

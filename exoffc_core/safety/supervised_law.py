@@ -12,8 +12,8 @@ import math
 import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
-from exoffc_core.control.law import ControlOutput, law_output, start_phase
-from exoffc_core.control.law_kernel import LawSwitches, law_gains
+from exoffc_core.control.law import ControlOutput, start_phase
+from exoffc_core.control.law_kernel import LawResult, LawSwitches, law_gains
 from exoffc_core.jit import entry_point
 from exoffc_core.plant import PlantState
 from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, Verdict, leg_verdict
@@ -38,7 +38,16 @@ def _step(args: tuple):
 def supervised_torque(controller: AdaptiveFFC, supervisor: LoopSupervisor, state: PlantState, qd: np.ndarray,
                       period: float, t_safe: float, last_valid_t: float,
                       run_law: bool) -> tuple[Verdict, ControlOutput | None]:  # fmt: skip
-    """The supervisor's verdict on this tick's torque, and the law's output when the law ran.
+    """The supervisor's verdict on this tick's torque, and the law's output when the law ran
+    (``supervised_step_of``, its result as a ``ControlOutput``)."""
+    verdict, result = supervised_step_of(controller, supervisor, state, qd, period, t_safe, last_valid_t, run_law)
+    return verdict, None if result is None else controller.last
+
+
+def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, state: PlantState, qd: np.ndarray,
+                       period: float, t_safe: float, last_valid_t: float,
+                       run_law: bool) -> tuple[Verdict, LawResult | None]:  # fmt: skip
+    """The supervisor's verdict on this tick's torque, and the compiled law's result when the law ran.
 
     The law runs when ``run_law`` (the loop is not paused), the supervisor is armed and the state
     is finite; the supervisor then checks its command before â's step (a tick whose torque a limit
@@ -91,6 +100,5 @@ def supervised_torque(controller: AdaptiveFFC, supervisor: LoopSupervisor, state
     verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target))
     if not law:
         return verdict, None
-    out = law_output(r, path, Y, a_dot)
-    controller.end_sample(out, adapted=bool(verdict.adapt_allowed))
-    return verdict, out
+    controller.end_compiled_sample(r, Y, a_dot, adapted=bool(verdict.adapt_allowed))
+    return verdict, r

@@ -26,6 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from scipy.interpolate import CubicSpline
 
+from exoffc_core.jit import entry_point
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import inverse_kinematics
@@ -134,6 +135,18 @@ def gait_table(path: GaitPath) -> tuple[np.ndarray, np.ndarray]:
     return DesiredGait(path, np.zeros(8)).spline_table()
 
 
+_ENTRY: list = []
+
+
+def _patient_torque_entry(args: tuple):
+    # ``patient_torque``'s compiled entry for the types ``SimulatedPatient.torque`` passes (an int, floats and a
+    # ``PatientArrays`` of one leg, built by ``patient_arrays``): ``jit.entry_point`` skips numba's per-call
+    # type dispatch, which on a record of 19 fields costs more than the torque.
+    if not _ENTRY:
+        _ENTRY.append(entry_point(patient_torque, args))
+    return _ENTRY[0]
+
+
 class SimulatedPatient:
     """A patient with a gait clock, acting on the leg through ``torque`` and seen through ``measure``.
 
@@ -183,7 +196,8 @@ class SimulatedPatient:
 
     def torque(self, k: int, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The patient's joint torque [N·m] during control sample k (time t [s]), shape (2,) (``plant_kernels``)."""
-        tau = np.array(patient_torque(0, float(t), float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), self.arrays))
+        args = (0, float(t), float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), self.arrays)
+        tau = np.array(_patient_torque_entry(args)(*args))
         if self.model.torque_noise > 0.0:
             tau += self.model.torque_noise * self._noise(1, k)
         return tau

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Protocol, cast
 
 import numpy as np
@@ -131,30 +132,41 @@ class SimulatedLeg(NoDevice):
         if self._closed:
             raise RuntimeError("the simulated leg is closed")
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (2,) or not np.all(np.isfinite(tau)):
+        if tau.shape != (2,) or not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
             raise ValueError(f"tau must be 2 finite torques [N·m], got {tau!r}")
         self._tau = tau.copy()
-        self._tau_p = self.patient.torque(self._k, self.t, self._q, self._qd)
-        total = tau + self._tau_p
+        q, qd = self._q, self._qd
+        self._tau_p = tau_p = self.patient.torque(self._k, self.t, q, qd)
+        t1, t2 = float(tau[0]) + float(tau_p[0]), float(tau[1]) + float(tau_p[1])
         leg = self.patient.leg
         if self.pushing:
-            total = total + jacobian(leg.l1, leg.l2, self._q).T @ self._push[0]
-        q, qd, a = self._q, self._qd, self.patient.theta_tuple
-        y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], total[0], total[1], self.period, self.substeps)
-        self._q, self._qd = np.array(y[:2]), np.array(y[2:])
+            push = jacobian(leg.l1, leg.l2, q).T @ self._push[0]
+            t1, t2 = t1 + float(push[0]), t2 + float(push[1])
+        y = rk4_period(self.patient.theta_tuple, leg.l1, q[0], q[1], qd[0], qd[1], t1, t2, self.period, self.substeps)
         if self.end_stops is not None:
-            self._stop_at_the_ends(*self.end_stops)
+            y = _stopped_at_the_ends(y, *self.end_stops)
+        self._q, self._qd = np.array(y[:2]), np.array(y[2:])
         self._k += 1
         self.t = self._k * self.period
-
-    def _stop_at_the_ends(self, q_min: np.ndarray, q_max: np.ndarray) -> None:
-        low, high = self._q < q_min, self._q > q_max
-        self._q = np.clip(self._q, q_min, q_max)
-        self._qd = np.where((low & (self._qd < 0.0)) | (high & (self._qd > 0.0)), 0.0, self._qd)
 
     def close(self) -> None:
         self._tau = np.zeros(2)
         self._closed = True
+
+
+def _stopped_at_the_ends(y: tuple, q_min: np.ndarray, q_max: np.ndarray) -> tuple:
+    # (q1, q2, q̇1, q̇2) with a joint past an end stop put on it, its outward velocity lost.
+    x = list(y)
+    for j in range(2):
+        if x[j] < q_min[j]:
+            x[j] = float(q_min[j])
+            if x[j + 2] < 0.0:
+                x[j + 2] = 0.0
+        elif x[j] > q_max[j]:
+            x[j] = float(q_max[j])
+            if x[j + 2] > 0.0:
+                x[j + 2] = 0.0
+    return tuple(x)
 
 
 def _validated_stops(end_stops: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -9,9 +9,11 @@ import pytest
 from pydantic import ValidationError
 
 from exoffc_core import LegModel, LegParams
+from exoffc_core.jit import signature_of
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import inverse_dynamics
+from exoffc_core.sim import patient as patient_module
 from exoffc_core.sim.patient import DesiredGait, PatientModel, SimulatedPatient
 
 T = 1e-3
@@ -423,3 +425,30 @@ def test_anthropometry_validation_names_the_field(field, value):
 def test_patient_model_uses_its_anthropometry():
     body = Anthropometry(body_mass=82.0, height=1.80, sex="female")
     assert PatientModel(anthropometry=body).leg_params() == body.leg_params()
+
+
+def test_every_patient_passes_the_one_signature_of_the_compiled_torque_entry(path, monkeypatch):
+    """The torque is computed through the compiled entry of one signature (``jit.entry_point``), which unboxes
+    its arguments unchecked: patients passive or walking, weak, spastic, trembling, noisy, of another cycle
+    must all build arguments of exactly those types, and give the dispatcher's own result."""
+    seen = set()
+    real = patient_module._patient_torque_entry
+
+    def spy(args):
+        seen.add(signature_of(args))
+        got = real(args)(*args)
+        assert got == patient_module.patient_torque(*args)  # the entry computes what the dispatcher does
+        return real(args)
+
+    monkeypatch.setattr(patient_module, "_patient_torque_entry", spy)
+    kinds = [
+        {}, {"effort": 0.6}, {"effort": 0.5, "knee_flexion_strength": 0.3, "hip_flexion_strength": 0.5},
+        {"spasticity": (2.0, 3.0)}, {"tremor_amplitude": 1.0}, {"torque_noise": 0.5, "effort": 0.2},
+        {"passive_damping": 1.0, "cycle_time": 1.6},
+    ]  # fmt: skip
+    q, qd = np.radians([170.0, 25.0]), np.array([0.3, -0.5])
+    for settings in kinds:
+        sim = patient(path, **settings)
+        for k in range(3):
+            sim.torque(k, k * T, q, qd)
+    assert len(seen) == 1, seen
