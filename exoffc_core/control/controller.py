@@ -85,6 +85,7 @@ class AdaptiveFFC:
         self.saturated = False
         """True when the last torque was limited (adaptation held for that sample)."""
         self._last: ControlOutput | None = None
+        self._settings: tuple[tuple, ControlSettings] | None = None
         self._last_parts: tuple | None = None
         self.rejected_samples = 0
         """Samples refused for a non-finite state (zero torque was returned for each)."""
@@ -242,7 +243,12 @@ class AdaptiveFFC:
             if ramp.done:
                 ramp = self._ramp = None
         blending = ramp is not None and ramp.blends_forces
-        return ControlSettings(
+        # The gains by identity: the cached settings hold them, so no other object can have their id meanwhile.
+        key = (id(self.gains), self.mode, self.exact_frame, self.assistance, self.compensation_level,
+               not self.frozen and adapt, self.max_phase_step, ramp)  # fmt: skip
+        if ramp is None and self._settings is not None and self._settings[0] == key:
+            return self._settings[1]  # nothing changed since the last sample: the same settings
+        settings = ControlSettings(
             self.path,
             self.effective_gains,
             self.mode,
@@ -254,6 +260,8 @@ class AdaptiveFFC:
             blend_from=ramp.start if blending else None,  # type: ignore[union-attr]  # blending implies a ramp
             blend=ramp.alpha if blending else 1.0,  # type: ignore[union-attr]  # blending implies a ramp
         )
+        self._settings = (key, settings)
+        return settings
 
     def end_sample(self, out: ControlOutput, adapted: bool) -> None:
         """Close a sample whose law gave ``out``: σ moves on; ``adapted`` says whether â was stepped (else the

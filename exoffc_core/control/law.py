@@ -51,6 +51,10 @@ singularity_fade = K.singularity_fade
 knee_guard = K.knee_guard
 
 
+_SWITCHES: dict[int, tuple] = {}
+"""``ControlSettings.switches`` of the settings last asked (a loop asks the same settings every tick)."""
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class ControlSettings:
     """Everything the control law needs besides the state: the path, the gains and the mode."""
@@ -82,6 +86,9 @@ class ControlSettings:
     def switches(self) -> tuple[K.LawSwitches, K.FieldRecord]:
         """What the compiled law reads of these settings besides the gains: the switches, and the field
         a ramp blends from (the gains' own when none)."""
+        hit = _SWITCHES.get(id(self))
+        if hit is not None and hit[0] is self:
+            return hit[1]
         compensate = self.mode in ("adaptive", "known") and self.compensation_scale > 0.0
         learning = (
             self.mode == "adaptive"
@@ -94,6 +101,9 @@ class ControlSettings:
         switches = K.LawSwitches(self.mode != "none", compensate, learning, self.exact_frame, float(self.field_scale),
                                  float(self.compensation_scale), float(self.blend) if blending else 1.0,
                                  float(self.max_phase_step))  # fmt: skip
+        if len(_SWITCHES) > 32:
+            _SWITCHES.clear()
+        _SWITCHES[id(self)] = (self, (switches, old))
         return switches, old
 
 
