@@ -36,7 +36,7 @@ from exoffc_core.runtime.telemetry import ROW_WIDTH, Telemetry, TelemetryRing
 from exoffc_core.runtime.tick_row import ArcLengthUnwrap, pack_row, tick_flags
 from exoffc_core.runtime.timing import LoopTiming
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
-from exoffc_core.safety.supervised_law import supervised_step_of
+from exoffc_core.safety.supervised_law import compile_step, supervised_step_of
 from exoffc_core.safety.supervisor import LoopSupervisor
 
 log = logging.getLogger(__name__)
@@ -113,6 +113,7 @@ class ControlLoop(LoopLifecycle):
         # The simulated leg starts armed (ramp done); hardware starts disarmed: an operator arms it.
         self.supervisor = LoopSupervisor(limits, self.period, -ARM_RAMP_S if caps.simulated_patient else None)
         """Torque reaches the plant only while armed; any fault disarms, and only ``Arm`` re-arms."""
+        compile_step(controller, self.supervisor, self.period)  # here, not in the first tick
         self.freshness = StateFreshness(plant, self.clock)
         self.dead = False
         """True once an exception ended the loop: it will not tick again."""

@@ -13,7 +13,7 @@ import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.law import ControlOutput, start_phase
-from exoffc_core.control.law_kernel import LawResult, LawSwitches, law_gains
+from exoffc_core.control.law_kernel import FieldRecord, LawGains, LawResult, LawSwitches, law_gains
 from exoffc_core.jit import entry_point
 from exoffc_core.plant import PlantState
 from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, Verdict, leg_verdict
@@ -23,6 +23,31 @@ from exoffc_core.safety.supervisor import LoopSupervisor
 _IDLE = LawSwitches(False, False, False, True, 1.0, 1.0, 1.0, 0.01)
 """The switches passed on a tick whose law does not run."""
 _ENTRY: list = []
+
+
+def _arguments(q1: float, q2: float, w1: float, w2: float, law: bool, controller: AdaptiveFFC, s0: float,
+               track: bool, gains: LawGains, switches: LawSwitches, blend_from: FieldRecord, period: float,
+               t_safe: float, last_valid_t: float, supervisor: LoopSupervisor, device_stop: bool,
+               device_fault: bool, *buffers: np.ndarray) -> tuple:  # fmt: skip
+    # ``supervised_step``'s arguments, each of the one type its compiled entry takes.
+    path, sup, limits = controller.path, supervisor.state, supervisor.limits
+    L, last_tau = limits._arrays, sup.last_tau
+    return (
+        q1, q2, w1, w2, law, path.l1, path.l2, controller.law_parameters(), controller.estimate, s0, track,
+        path.spline_table, gains.field, gains.adaptation, switches, blend_from, float(period), float(t_safe),
+        float(last_valid_t), bool(sup.armed), float(sup.arm_time), int(sup.latched), float(last_tau[0]),
+        float(last_tau[1]), supervisor.stop_requested, device_stop, device_fault, L.q_min, L.q_max, L.velocity,
+        L.band_lo, L.band_hi, L.tau, L.rate, float(limits.watchdog_timeout(period)), ARM_RAMP_S, CORE_BITS, *buffers,
+    )  # fmt: skip
+
+
+def compile_step(controller: AdaptiveFFC, supervisor: LoopSupervisor, period: float) -> None:
+    """Compile the step (or load it from numba's cache) for the argument types every tick passes, before any
+    tick: its entry is made for a tick whose law does not run; nothing is computed, nothing changes."""
+    gains = law_gains(controller.gains)
+    buffers = (np.empty((2, 8)), np.empty((2, 8)), np.empty(8), np.empty(2, np.int64), np.empty(2))
+    _step(_arguments(0.0, 0.0, 0.0, 0.0, False, controller, 0.0, False, gains, _IDLE, gains.field, period, 0.0,
+                     0.0, supervisor, False, False, *buffers))  # fmt: skip
 
 
 def _step(args: tuple):
@@ -81,20 +106,12 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
         s0, track = 0.0, False
         gains = law_gains(controller.gains)
         switches, blend_from = _IDLE, gains.field
-    sup, limits = supervisor.state, supervisor.limits
-    L = limits._arrays
     W, Y, a_dot = np.empty((2, 8)), np.empty((2, 8)), np.empty(8)
     joint, target = np.empty(2, np.int64), np.empty(2)
-    last_tau = sup.last_tau
-    a_hat = controller.estimate
-    args = (
-        q1, q2, w1, w2, law, path.l1, path.l2, controller.law_parameters(), a_hat, s0, track, path.spline_table,
-        gains.field, gains.adaptation, switches, blend_from, float(period), float(t_safe), float(last_valid_t),
-        bool(sup.armed), float(sup.arm_time), int(sup.latched), float(last_tau[0]), float(last_tau[1]),
-        supervisor.stop_requested, bool(device_stop), bool(device_fault), L.q_min, L.q_max, L.velocity, L.band_lo,
-        L.band_hi, L.tau, L.rate, float(limits.watchdog_timeout(period)), ARM_RAMP_S, CORE_BITS, W, Y, a_dot, joint,
-        target,
-    )  # fmt: skip
+    args = _arguments(q1, q2, w1, w2, law, controller, s0, track, gains, switches, blend_from, period, t_safe,
+                      last_valid_t, supervisor, bool(device_stop), bool(device_fault), W, Y, a_dot, joint,
+                      target)  # fmt: skip
+    sup, limits = supervisor.state, supervisor.limits
     r, core = _step(args)(*args)
     tau_cmd = np.array((r.tau_hip, r.tau_knee) if law else (0.0, 0.0))
     verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target))

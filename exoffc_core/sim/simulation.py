@@ -28,7 +28,7 @@ from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import LegModel, forward_dynamics
 from exoffc_core.plant import PlantState
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits
-from exoffc_core.safety.supervised_law import supervised_torque
+from exoffc_core.safety.supervised_law import compile_step, supervised_torque
 from exoffc_core.safety.supervisor import LoopSupervisor
 from exoffc_core.sim.plant_kernels import rk4_period
 from exoffc_core.sim.results import SimulationResult
@@ -140,6 +140,7 @@ def simulate_sampled(
     )  # fmt: skip
     T = 1.0 / rate_hz
     supervisor = LoopSupervisor(safety_limits if safety_limits is not None else SafetyLimits(), T, -ARM_RAMP_S)
+    compile_step(ctrl, supervisor, T)
     a = tuple(float(x) for x in leg.theta)
     n = round(duration * rate_hz) + 1
     q = np.asarray(q0, dtype=float).copy()

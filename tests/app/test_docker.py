@@ -513,7 +513,7 @@ def test_the_image_build_compiles_the_loop_into_numba_s_cache(replay):
     package = next(Path(replay.env["VIRTUAL_ENV"]).glob("lib/python3.*/site-packages/exoffc_core"))
     cached = [p.name for p in package.glob("*/__pycache__/*.nbi")]
     kernels = ("law_kernel.leg_law", "path_kernels.newton", "plant_kernels.rk4_period", "plant_kernels.patient_torque",
-               "supervise_kernel.supervise_legs")  # fmt: skip
+               "supervise_kernel.supervise_legs", "supervised_step_kernel.supervised_step")  # fmt: skip
     for kernel in kernels:
         assert any(n.startswith(kernel + "-") for n in cached), (kernel, cached)
 
