@@ -567,10 +567,13 @@ def test_killed_emulator_process_is_stale_within_the_timeout():
         for (p, _), port in zip(procs, ports):
             link = HardwareLink("127.0.0.1", port)
             drive(link, 100)
-            assert not link.stale()
+            checked = time.monotonic()
+            assert not link.stale(checked)
             p.kill()
             t_kill = time.monotonic()
-            prev, worst_step = t_kill, 0.0
+            # The polling steps count from the last check that found the link fresh: a busy machine may
+            # hold this process between that check and the kill for a good part of the timeout.
+            prev, worst_step = checked, 0.0
             deadline = t_kill + 1.0
             while True:
                 link.apply(np.zeros(2))  # the loop's tick: never raises, however dead the device
