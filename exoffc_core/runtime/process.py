@@ -209,6 +209,10 @@ def _ring_on(shm: shared_memory.SharedMemory, window_rows: int) -> TelemetryRing
     return TelemetryRing(window_rows, buffer=rows, counter=counter)
 
 
+RELAY_WAIT_S = 0.1
+"""[s] the longest the loop process's relay thread waits in one poll of the pipe."""
+
+
 def relay(loop: ControlLoop, conn, timeout: float) -> str:
     """Pass at most one message from the client to the loop; "ok", "stop", or "lost" (pipe closed).
 
@@ -264,7 +268,9 @@ def _serve(config: LoopConfig, shm_name: str, conn) -> None:
     loop.start()
     conn.send(("ready", None))
     try:
-        while (status := relay(loop, conn, 0.0005)) == "ok":
+        # The relay sleeps in poll until a message or the pipe's end arrives (poll returns at once for
+        # either); a short timeout would only wake this thread, and take the GIL from the loop's, for nothing.
+        while (status := relay(loop, conn, RELAY_WAIT_S)) == "ok":
             pass
         if status == "lost":
             time.sleep(config.orphan_grace)
