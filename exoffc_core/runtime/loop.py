@@ -175,11 +175,8 @@ class ControlLoop(LoopLifecycle):
         wall0 = self.clock.now()
         if self.tick_count == 0:
             self.plant.heartbeat()  # a fresh state for the first tick, however long ago the link opened
-        while True:
-            try:
-                pending = self._queue.get_nowait()
-            except queue.Empty:
-                break
+        while not self._queue.empty():  # this thread is its only reader: what empty() saw is still there
+            pending = self._queue.get_nowait()
             pending.resolve(apply(self, pending))
         if self.fault != self._logged_fault:
             self.log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")

@@ -118,13 +118,14 @@ class SimulatedLeg(NoDevice):
         return self._k < self._push[1]
 
     def read(self) -> PlantState:
+        # The state's arrays are replaced every period, never changed in place: the reading holds them (frozen).
         return PlantState(
             t=self.t,
             q=self.patient.measure(self._k, self._q),
-            tau_measured=self._tau.copy(),
-            q_true=self._q.copy(),
-            qd_true=self._qd.copy(),
-            tau_patient=self._tau_p.copy(),
+            tau_measured=self._tau,
+            q_true=self._q,
+            qd_true=self._qd,
+            tau_patient=self._tau_p,
         )
 
     def apply(self, tau: np.ndarray) -> None:
