@@ -567,8 +567,13 @@ def test_killed_emulator_process_is_stale_within_the_timeout():
         for (p, _), port in zip(procs, ports):
             link = HardwareLink("127.0.0.1", port)
             drive(link, 100)
-            checked = time.monotonic()
-            assert not link.stale(checked)
+            for _ in range(100):  # fresh right before the kill: a busy machine can hold this process past the timeout
+                checked = time.monotonic()
+                if not link.stale(checked):
+                    break
+                drive(link, 5)
+            else:
+                pytest.fail("the link was never fresh before the kill")
             p.kill()
             t_kill = time.monotonic()
             # The polling steps count from the last check that found the link fresh: a busy machine may
