@@ -64,7 +64,7 @@ def supervised_step_batch(
     sup = (c(state.armed, dtype=bool), c(state.arm_time, dtype=float), c(state.latched, dtype=np.int64),
            c(state.last_tau, dtype=float))  # fmt: skip
     core, d, tau_cmd = batch_kernels.step(q, qd, c(ok, dtype=bool), s, a_hat, l1, l2, paths.kernel_tables, not first,
-                                          law_gains(gains), switches, period, t, sup, limits._arrays,
+                                          law_gains(gains), switches, period, t, sup, limits.arrays,
                                           limits.watchdog_timeout(period), ARM_RAMP_S, CORE_BITS)  # fmt: skip
     tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age = core
     return verdict_of(

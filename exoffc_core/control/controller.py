@@ -94,10 +94,11 @@ class AdaptiveFFC:
     @property
     def a_hat(self) -> np.ndarray:
         """Current estimate â, shape (8,) (a copy)."""
-        return self._in_use().copy()
+        return self.law_parameters().copy()
 
-    def _in_use(self) -> np.ndarray:
-        """The parameters the law applies: the true a in "known" mode (``set_mode`` requires them), else â."""
+    def law_parameters(self) -> np.ndarray:
+        """The parameters the law applies (not a copy): the true a in "known" mode (``set_mode`` requires them),
+        else â."""
         if self.mode == "known":
             assert self._true_theta is not None, "set_mode('known') requires the true parameters"
             return self._true_theta
@@ -200,7 +201,7 @@ class AdaptiveFFC:
         ``output_scale`` in [0, 1] scales the torque sent (the arming ramp); below 1, adaptation
         holds, as it does while ``torque_limit`` limits the torque. A non-finite state gives zero
         torque and leaves σ and â untouched. (The control loops run the law through the safety
-        supervisor instead: ``safety.supervised_law``, with ``begin_sample`` and ``end_sample``.)
+        supervisor instead: ``safety.supervised_law``, with ``begin_sample`` and ``end_compiled_sample``.)
         """
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
@@ -212,7 +213,7 @@ class AdaptiveFFC:
             self.rejected_samples += 1
             return np.zeros(2)
         settings = self.begin_sample(dt, adapt=output_scale >= 1.0)
-        out = control_law(q, qd, self._s, self._in_use(), settings)
+        out = control_law(q, qd, self._s, self.law_parameters(), settings)
         tau = out.tau * output_scale if output_scale < 1.0 else out.tau
         limit = self.torque_limit
         limited = limit is not None and bool(np.any(np.abs(tau) > limit))
@@ -245,7 +246,7 @@ class AdaptiveFFC:
         blending = ramp is not None and ramp.blends_forces
         # The gains by identity: the cached settings hold them, so no other object can have their id meanwhile.
         key = (id(self.gains), self.mode, self.exact_frame, self.assistance, self.compensation_level,
-               not self.frozen and adapt, self.max_phase_step, ramp)  # fmt: skip
+               not self.frozen and adapt, self.max_phase_step)  # fmt: skip
         if ramp is None and self._settings is not None and self._settings[0] == key:
             return self._settings[1]  # nothing changed since the last sample: the same settings
         settings = ControlSettings(
@@ -288,10 +289,6 @@ class AdaptiveFFC:
     def estimate(self) -> np.ndarray:
         """The estimate â itself (not a copy), which the sampled loops step in place; shape (8,)."""
         return self._a_hat
-
-    def law_parameters(self) -> np.ndarray:
-        """The parameters the law applies (not a copy): the true a in "known" mode, else â."""
-        return self._in_use()
 
 
 def _vector8(v: np.ndarray, name: str) -> np.ndarray:

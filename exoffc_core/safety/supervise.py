@@ -164,6 +164,12 @@ class SafetyLimits(BaseModel):
         """A validated copy with some fields changed."""
         return SafetyLimits(**{**self.model_dump(), **change})
 
+    @property
+    def arrays(self) -> _Arrays:
+        """The limits as the compiled core reads them: read-only float64 arrays (hip, knee) of the torque and
+        rate limits, q_min, q_max, the ROM band's edges and the velocity limit."""
+        return self._arrays
+
     def watchdog_timeout(self, period: float) -> float:
         """[s] max(3 T, ``watchdog_min_s``) for a loop period T [s]: longer without a valid state frame is a fault."""
         return max(WATCHDOG_PERIODS * period, self.watchdog_min_s)
@@ -389,7 +395,7 @@ def supervise(
     Returns:
         The verdict, with the new state to pass to the next tick.
     """
-    L = limits._arrays
+    L = limits.arrays
     q, qd, tau_cmd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float), np.asarray(tau_cmd, dtype=float)
     batch = q.shape[:-1]
     m = math.prod(batch)
@@ -440,8 +446,7 @@ def verdict_of(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float | np
         events = fault_events(new, np.asarray(t, dtype=float), q, qd, tau_cmd, limits, period, state.last_tau,
                               joint.reshape(*batch, 2), target.reshape(*batch, 2), age.reshape(batch))  # fmt: skip
     if tau.ndim == 1:
-        return Verdict(tau, _fault(faults), _fault(latched), bool(saturated), bool(adapt), float(ramp),
-                       _new_state(armed, state.arm_time, latched, tau, faults), events)  # fmt: skip
+        return _one_leg(tau, faults, latched, saturated, adapt, ramp, armed, state, events)
     return Verdict(
         tau, _frozen(faults, np.int64), _frozen(latched, np.int64), _frozen(saturated, bool), _frozen(adapt, bool),
         _frozen(ramp, float), _new_state(armed, state.arm_time, latched, tau, faults), events,
@@ -453,7 +458,7 @@ def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, 
                  age: np.ndarray) -> tuple[FaultEvent, ...]:  # fmt: skip
     """The events of the faults that rose this tick (``new``: their bits per leg), from the compiled core's
     per-joint bits ``joint``, its torque before the rate limit ``target`` and the state's age ``age``."""
-    L = limits._arrays
+    L = limits.arrays
     timeout = limits.watchdog_timeout(period)
 
     def hit(fault: Fault | int) -> np.ndarray:
@@ -482,7 +487,7 @@ def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, 
     return _events(new, t, per_joint, per_leg)
 
 
-def leg_verdict(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float, state: SupervisorState,
+def leg_verdict(q: np.ndarray, qd: np.ndarray, tau_cmd: tuple[float, float], t: float, state: SupervisorState,
                 limits: SafetyLimits, period: float, core: tuple, joint: np.ndarray,
                 target: np.ndarray) -> Verdict:  # fmt: skip
     """``supervise``'s verdict for one leg from what its compiled core (``supervise_kernel.supervise_leg``)
@@ -496,6 +501,12 @@ def leg_verdict(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float, st
         events = fault_events(np.asarray(new, dtype=np.int64), np.asarray(t, dtype=float), np.asarray(q, dtype=float),
                               np.asarray(qd, dtype=float), np.asarray(tau_cmd, dtype=float), limits, period,
                               state.last_tau, joint, target, np.asarray(age, dtype=float))  # fmt: skip
+    return _one_leg(tau, faults, latched, saturated, adapt, ramp, armed, state, events)
+
+
+def _one_leg(tau: np.ndarray, faults: Any, latched: Any, saturated: Any, adapt: Any, ramp: Any, armed: Any,
+             state: SupervisorState, events: tuple[FaultEvent, ...]) -> Verdict:  # fmt: skip
+    # One leg's verdict: Python scalars, the Fault values, the next state.
     return Verdict(tau, _fault(faults), _fault(latched), bool(saturated), bool(adapt), float(ramp),
                    _new_state(armed, state.arm_time, latched, tau, faults), events)  # fmt: skip
 

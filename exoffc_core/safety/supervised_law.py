@@ -31,7 +31,7 @@ def _arguments(q1: float, q2: float, w1: float, w2: float, law: bool, controller
                device_fault: bool, *buffers: np.ndarray) -> tuple:  # fmt: skip
     # ``supervised_step``'s arguments, each of the one type its compiled entry takes.
     path, sup, limits = controller.path, supervisor.state, supervisor.limits
-    L, last_tau = limits._arrays, sup.last_tau
+    L, last_tau = limits.arrays, sup.last_tau
     return (
         q1, q2, w1, w2, law, path.l1, path.l2, controller.law_parameters(), controller.estimate, s0, track,
         path.spline_table, gains.field, gains.adaptation, switches, blend_from, float(period), float(t_safe),
@@ -113,7 +113,7 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
                       target)  # fmt: skip
     sup, limits = supervisor.state, supervisor.limits
     r, core = _step(args)(*args)
-    tau_cmd = np.array((r.tau_hip, r.tau_knee) if law else (0.0, 0.0))
+    tau_cmd = (r.tau_hip, r.tau_knee) if law else (0.0, 0.0)  # an array only for a fault's event
     verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target))
     if not law:
         return verdict, None
