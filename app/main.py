@@ -11,6 +11,7 @@ import argparse
 import dataclasses
 import ipaddress
 import logging
+import math
 import signal
 import sys
 import threading
@@ -18,6 +19,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from exoffc_app.rates import FRAME_HZ
 from exoffc_core.cli import main as core_cli
 from exoffc_core.cli.startup import announce_start
 from exoffc_core.control.gains import check_sampled
@@ -51,6 +53,9 @@ def _add_serve(sub) -> None:
     s.add_argument("--studies-dir", default=None, metavar="DIR",
                    help="directory of population studies (`exoffc sweep --out DIR/NAME`) for the Studies tab "
                         "(default: the current directory)")  # fmt: skip
+    s.add_argument("--scene-hz", type=float, default=FRAME_HZ, metavar="HZ",
+                   help=f"how often the 3D scene moves [Hz] (default {FRAME_HZ:g}; 5-10 on a computer without a "
+                        "graphics card, where the browser draws it in software)")  # fmt: skip
     s.add_argument("--allow-remote", action="store_true",
                    help="allow binding an address other than loopback (the dashboard has no login)")  # fmt: skip
 
@@ -74,6 +79,10 @@ def serve(args: argparse.Namespace) -> int:
         hardware = None if args.hardware is None else parse_address(args.hardware)
     except InvalidParameter as exc:
         print(f"exoffc serve: error: --hardware: {exc}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.scene_hz) and 0.0 < args.scene_hz <= FRAME_HZ):
+        print(f"exoffc serve: error: --scene-hz {args.scene_hz:g}: it must be > 0 and at most {FRAME_HZ:g}",
+              file=sys.stderr)  # fmt: skip
         return 2
     if args.studies_dir is not None and not Path(args.studies_dir).is_dir():
         print(f"exoffc serve: error: --studies-dir {args.studies_dir}: not a directory", file=sys.stderr)
@@ -111,7 +120,7 @@ def serve(args: argparse.Namespace) -> int:
     try:
         dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=config.path_choice().speed_group,
                               store=store, preset_name=args.preset, preset=preset,
-                              studies_dir=args.studies_dir)  # fmt: skip
+                              studies_dir=args.studies_dir, frame_hz=FRAME_HZ, scene_hz=args.scene_hz)  # fmt: skip
         print(f"exoffc dashboard: {dashboard.url}  (Ctrl-C to stop)", flush=True)
         while not done.wait(0.5):
             # The dashboard's client: a rebuilt session (another source, leg or path) has a new one.

@@ -1,6 +1,7 @@
 """The dashboard: a viser server in this process, the control loop in its own, a frame thread between.
 
-The frame thread reads the loop's telemetry at ``frame_hz`` (30 Hz) and moves the shared scene;
+The frame thread reads the loop's telemetry at ``frame_hz`` (30 Hz) and moves the shared scene at
+``scene_hz`` (the frame rate unless lowered, and at once when the loop's state changes);
 at the lower rates of ``REFRESH_HZ``, whatever the scene rate, it refreshes the loop status, the
 status text and estimates (5 Hz, and at once when the loop's state changes), the plots (5 Hz), the
 per-cycle metrics and the link status (1 Hz) of every connected browser. With no browser connected it
@@ -29,9 +30,10 @@ from exoffc_app.panels.client_panel import ClientPanel
 from exoffc_app.panels.hardware_panel import HardwarePanel
 from exoffc_app.panels.preset_panel import PresetPanel
 from exoffc_app.panels.study_panel import StudyPanel
+from exoffc_app.rates import FRAME_HZ, REFRESH_HZ
 from exoffc_app.views.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
 from exoffc_app.views.scene import SceneView
-from exoffc_core.errors import ExoffcError
+from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.presets.schema import (
@@ -53,10 +55,6 @@ from exoffc_core.runtime.telemetry import (
 
 log = logging.getLogger(__name__)
 
-REFRESH_HZ = {"trace": 10.0, "status": 5.0, "text": 5.0, "plots": 5.0, "tabs": 1.0}
-"""How often the frame thread refreshes each part [Hz]: the foot's trace in the scene, the loop status,
-the banner and estimates text, the plots, and the tabs (metrics, gait plot, presets, hardware, studies).
-Text is slow to lay out in a browser: more than a few updates a second only costs the page."""
 CAMERA_POSITION = (0.12, -1.7, -0.45)
 CAMERA_LOOK_AT = (0.12, 0.0, -0.45)
 """The camera on −y looking along +y: the sagittal plane faces it, walking goes to the right."""
@@ -85,18 +83,28 @@ class Dashboard:
         host: Address to bind (127.0.0.1 unless the operator asked otherwise).
         port: Port (0: any free port; read ``port`` after).
         speed_group: Normative speed group of the loop's path (for the scene and the gait plot).
-        frame_hz: Scene update rate [Hz].
+        frame_hz: Rate of the frame thread [Hz]: the highest rate anything in the pages is updated at.
+        scene_hz: Rate the 3D scene moves at [Hz] (default: ``frame_hz``). A computer without a graphics
+            card renders the scene in software, and each change of it costs the browser a quarter of a
+            second of frames (viser's settle window): there a lower rate keeps the page responsive.
         studies_dir: Where the Studies tab looks for studies (``exoffc sweep --out``; default: the current directory).
     """
 
     def __init__(self, client: LoopClient, host: str = "127.0.0.1", port: int = 8080,
-                 speed_group: str = "Free", frame_hz: float = 30.0, rate_hz: float = 1000.0,
+                 speed_group: str = "Free", frame_hz: float = FRAME_HZ, rate_hz: float = 1000.0,
                  store: PresetStore | None = None, preset_name: str = "default", preset: Preset | None = None,
-                 studies_dir: str | Path | None = None) -> None:  # fmt: skip
+                 studies_dir: str | Path | None = None, scene_hz: float | None = None) -> None:  # fmt: skip
+        scene_hz = frame_hz if scene_hz is None else scene_hz
+        if not (np.isfinite(frame_hz) and frame_hz > 0.0 and np.isfinite(scene_hz) and 0.0 < scene_hz <= frame_hz):
+            raise InvalidParameter(f"scene rate {scene_hz} Hz: it must be > 0 and at most the frame rate {frame_hz} Hz")
         self.client, self.frame_hz, self.rate_hz, self.speed_group = client, frame_hz, rate_hz, speed_group
-        self._every = {name: max(1, round(frame_hz / hz)) for name, hz in REFRESH_HZ.items()}
-        """Frames between refreshes of each kind (``REFRESH_HZ``), whatever the scene rate."""
+        self.scene_hz = scene_hz
+        self._every = {name: max(1, round(frame_hz / hz)) for name, hz in {**REFRESH_HZ, "scene": scene_hz}.items()}
+        """Frames between refreshes of each kind (``REFRESH_HZ``, and the scene at ``scene_hz``)."""
         self._shown_flags: int | None = None
+        self._scene_flags: int | None = None
+        self._trace_frame = -(10**9)
+        """The frame the foot's trace was last read at."""
         self.store = store if store is not None else PresetStore()
         preset = preset if preset is not None else self.store.load(preset_name)
         self.loops = LoopProcesses()
@@ -224,12 +232,16 @@ class Dashboard:
         k = self.frames
         self.frames += 1
         every = self._every
-        trace = None
-        if k % every["trace"] == 0:
-            cycle_time = self.path.length / max(self.session.status.gains.free_speed, 0.05)
-            h = self.client.history(min(cycle_time, 10.0), stride=10)
-            trace = column(h, "foot") if len(h) else None
-        self.scene.update(t, trace)
+        # The scene at its own rate, but a change of state (a fault's colour) at once.
+        if k % every["scene"] == 0 or int(t.flags) != self._scene_flags:
+            self._scene_flags = int(t.flags)
+            trace = None
+            if k - self._trace_frame >= every["trace"]:
+                self._trace_frame = k
+                cycle_time = self.path.length / max(self.session.status.gains.free_speed, 0.05)
+                h = self.client.history(min(cycle_time, 10.0), stride=10)
+                trace = column(h, "foot") if len(h) else None
+            self.scene.update(t, trace)
         if k % every["status"] == 0:
             self.session.refresh()
         with self._clients_lock:

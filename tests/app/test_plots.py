@@ -7,6 +7,7 @@ computed here from those signals, not by the functions under test.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -388,5 +389,55 @@ def test_the_dashboard_draws_nothing_while_no_browser_is_connected() -> None:
         dashboard._disconnect(browser)
         dashboard.frame()
         assert dashboard.frames == 1 and dashboard.scene.update.call_count == 1
+    finally:
+        client.close()
+
+
+def test_the_scene_moves_at_its_own_rate_and_at_once_on_a_change_of_state() -> None:
+    """Dashboard(frame_hz=10, scene_hz=2): the scene moves every 5th frame while the status keeps its 5 Hz;
+    a change of the loop's flags (here a pause) moves it on the very next frame; a scene rate that is not
+    positive or exceeds the frame rate is refused."""
+    from unittest import mock
+
+    from exoffc_app.server import Dashboard
+    from exoffc_core.errors import InvalidParameter
+    from exoffc_core.runtime.clock import FakeClock
+    from exoffc_core.runtime.process import InThreadClient, LoopConfig, build_loop
+    from exoffc_core.runtime.telemetry import FLAG_PAUSED, OFFSETS, Telemetry
+
+    loop = build_loop(LoopConfig(history_seconds=1.0), clock=FakeClock())
+    loop.run_for(0.05)
+    client = InThreadClient(loop, start=False)
+    for bad in (0.0, -1.0, float("nan"), 10.5):
+        with pytest.raises(InvalidParameter, match="scene rate"):
+            Dashboard(client, port=0, frame_hz=10.0, scene_hz=bad)
+    dashboard = Dashboard(client, port=0, frame_hz=10.0, scene_hz=2.0)
+    dashboard.close()  # its own frame thread stopped: frames are driven here
+    try:
+        dashboard.scene.update = mock.MagicMock()
+        dashboard.session.refresh = mock.MagicMock()
+        browser = mock.MagicMock()
+        browser.client_id = 3
+        dashboard._connect(browser)
+        # The panels are built on a stand-in of viser's client: only the scene's and the status's calls are counted.
+        plots = mock.MagicMock(window_s=10.0)
+        dashboard.browsers[3] = dataclasses.replace(dashboard.browsers[3], plots=plots)
+        for _ in range(20):
+            dashboard.frame()
+        assert dashboard.frames == 20
+        assert dashboard.scene.update.call_count == 4  # 2 Hz of 10 Hz frames
+        assert dashboard.session.refresh.call_count == 10  # the status at its 5 Hz, whatever the scene's rate
+        dashboard.frame()  # frame 20: a scene frame
+        assert dashboard.scene.update.call_count == 5
+        # The loop pauses right after it: the scene shows it on the next frame, not 5 frames later.
+        row = np.array(client.latest().row)
+        assert not int(row[OFFSETS["flags"]][0]) & FLAG_PAUSED
+        row[OFFSETS["flags"]] = float(int(row[OFFSETS["flags"]][0]) | FLAG_PAUSED)
+        with mock.patch.object(client, "latest", return_value=Telemetry(row)):
+            dashboard.frame()  # frame 21: not a scene frame, but the state changed
+            assert dashboard.scene.update.call_count == 6
+            assert int(dashboard.scene.update.call_args.args[0].flags) & FLAG_PAUSED
+            dashboard.frame()  # frame 22: the same state, not a scene frame
+            assert dashboard.scene.update.call_count == 6
     finally:
         client.close()

@@ -24,12 +24,17 @@ from exoffc_core.runtime.telemetry import FLAG_STOP, column
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]  # fmt: skip
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        "--webgl-antialiasing-mode=none"]  # fmt: skip
+"""Chromium's switches for these tests: headless, software rendering, nothing fetched from outside, and
+WebGL without multisampling (a third of each frame's cost in software: 232 → 158 ms, measured)."""
 SCREENSHOTS = Path(__file__).resolve().parents[2] / "build" / "screenshots"
 SHIPPED = Path(__file__).resolve().parents[2] / "presets"
-SCENE_HZ = 10.0
-"""The dashboard's scene rate in these tests: each page renders in software (SwiftShader) on the same
-two cores as the loop, and at the default 30 Hz two pages starve the browser's input handling."""
+FRAME_HZ, SCENE_HZ = 10.0, 2.0
+"""The dashboard's rates in these tests: the pages' text and plots at their usual rates (``REFRESH_HZ``),
+the 3D scene at 2 Hz. Each page renders in software (SwiftShader) on the same two cores as the loop, and
+viser renders continuously for 0.25 s after each change of the scene: at 10 Hz that is without pause,
+and every action of a test then waited 0.1-0.3 s for the page; at 2 Hz, under 10 ms (median)."""
 LABELS = (
     "Speed factor [× real time]", "Mode", "Field assistance level [%]", "Model compensation level [%]",
     "Tunnel half-width D_t [cm]", "Tangential push K_ft [N]", "Tangential damping K_dt [N·s/m]",
@@ -62,7 +67,8 @@ def session(tmp_path_factory):
     for f in SHIPPED.glob("*.json"):
         shutil.copy(f, store_dir / f.name)
     client = ProcessClient(LoopConfig(history_seconds=20.0))
-    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir), frame_hz=SCENE_HZ)
+    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir),
+                          frame_hz=FRAME_HZ, scene_hz=SCENE_HZ)  # fmt: skip
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
@@ -313,6 +319,7 @@ def test_the_viewer_takes_control_explicitly(session) -> None:
 def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> None:
     """Save as, change a gain, reload the page, load the preset: the saved values are back, in the loop and the page."""
     page = session["pages"]["viewer"]  # holds control since the previous test
+    session["pages"].pop("holder").context.close()  # one page renders from here on (two cores)
     store: PresetStore = session["dashboard"].store
     click_tab(page, "Presets")
     type_into(page, "New preset name", "browser-test")

@@ -28,6 +28,7 @@ from playwright.sync_api import TimeoutError as PlaywrightTimeout
 from test_dashboard_browser import (
     ARGS,
     CHROMIUM,
+    FRAME_HZ,
     SCENE_HZ,
     SCREENSHOTS,
     SHIPPED,
@@ -106,7 +107,8 @@ def rig(tmp_path_factory):
     port = free_port(socket.SOCK_DGRAM)
     emulator = start_emulator(port)
     client = ProcessClient(LoopConfig(history_seconds=10.0))
-    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir), frame_hz=SCENE_HZ)
+    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir),
+                          frame_hz=FRAME_HZ, scene_hz=SCENE_HZ)  # fmt: skip
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)

@@ -15,7 +15,18 @@ import shutil
 
 import pytest
 from playwright.sync_api import Page, expect, sync_playwright
-from test_dashboard_browser import ARGS, CHROMIUM, SCREENSHOTS, SHIPPED, click_tab, gui_input, open_page, wait_until
+from test_dashboard_browser import (
+    ARGS,
+    CHROMIUM,
+    FRAME_HZ,
+    SCENE_HZ,
+    SCREENSHOTS,
+    SHIPPED,
+    click_tab,
+    gui_input,
+    open_page,
+    wait_until,
+)
 
 from exoffc_app.server import Dashboard
 from exoffc_core.control.gains import FieldGains
@@ -70,7 +81,8 @@ def session(tmp_path_factory):
     for f in SHIPPED.glob("*.json"):
         shutil.copy(f, store_dir / f.name)
     client = ProcessClient(LoopConfig(history_seconds=20.0))
-    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir), studies_dir=studies)
+    dashboard = Dashboard(client, host="127.0.0.1", port=0, store=PresetStore(store_dir), studies_dir=studies,
+                          frame_hz=FRAME_HZ, scene_hz=SCENE_HZ)  # fmt: skip
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
