@@ -550,6 +550,7 @@ TRIALS = 10
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # milliseconds on the wall clock: it runs in CI's quiet run, not beside the xdist workers
 def test_killed_emulator_process_is_stale_within_the_timeout():
     """Emulator processes (spawn), each driven, then SIGKILLed: time from kill to stale()."""
     ctx = mp.get_context("spawn")
