@@ -10,8 +10,6 @@ safety limits so that TORQUE_LIMIT and RATE_LIMIT engage; one leg starts past it
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -207,14 +205,17 @@ def test_unsupported_patients_and_bad_input_raise():
         run_batch(LegBatch((PatientModel(),)), 0.01, window=0.0)
 
 
-def test_timing_smoke(batch):
-    """Leg-steps per second over 0.2 s of loop time (printed, not asserted: ``pytest -s`` shows it)."""
-    lines = []
-    for n in (1, 100, 1000):
-        legs = np.arange(n) % N_LEGS
-        b = batch.select(legs)
-        t0 = time.perf_counter()
-        run_batch(b, 0.2, record_every=50)
-        wall = time.perf_counter() - t0
-        lines.append(f"N = {n:5d}: {n * 200 / wall:12,.0f} leg-steps/s ({wall:.2f} s for 200 ticks)")
-    print(f"\nbatched loop, RK4 × {batch.substeps} substeps, Newton ≤ 6 iterations per tick\n" + "\n".join(lines))
+def test_legs_do_not_interact_whatever_the_batch_around_them(batch):
+    """Each leg of a 100-leg batch (the twenty, each five times, shuffled) gets bit for bit what it gets in
+    the twenty-leg batch, over 0.2 s: no leg reads another's state, gains or patient, whatever its index
+    (and whether the batch runs serially or in parallel, which the batch's size decides). The speed of the
+    batch is measured in ``benchmarks/bench_batch.py``, not here."""
+    alone = run_batch(batch, 0.2, record_every=50)
+    legs = np.random.default_rng(3).permutation(np.arange(100) % N_LEGS)
+    mixed = run_batch(batch.select(legs), 0.2, record_every=50)
+    assert mixed.q.shape == (len(alone.t), 100, 2) and len(alone.t) == 4
+    for name in ("q", "tau", "d", "a_hat"):
+        np.testing.assert_array_equal(getattr(mixed, name), getattr(alone, name)[:, legs], err_msg=name)
+    for name in ("faults_seen", "latched", "saturated_ticks", "peak_tau"):
+        np.testing.assert_array_equal(getattr(mixed, name), getattr(alone, name)[legs], err_msg=name)
+    assert np.any(alone.latched != 0) and np.any(alone.saturated_ticks > 0), "legs that differ in what they hit"

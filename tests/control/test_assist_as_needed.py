@@ -39,8 +39,12 @@ def test_robot_work_falls_monotonically_with_effort(field_on_runs, record_proper
     assert all(b < a for a, b in zip(robot, robot[1:])), robot
     assert robot[-1] <= 0.25 * robot[0]
     assert all(b > a for a, b in zip(patient, patient[1:])), patient
+    assert patient[0] == pytest.approx(0.0, abs=1e-9), "a patient at 0 % effort is passive: no positive work"
+    # The robot's share of the positive work (1 at 0 % effort, by the line above) falls with every step of
+    # effort, to under 30 % at full effort.
     ratio = [np.mean([c.assistance_ratio for c in field_on_runs[e]]) for e in EFFORTS]
-    assert ratio[0] == pytest.approx(1.0) and ratio[-1] < 0.3
+    record_property("assistance_ratio", [round(x, 3) for x in ratio])
+    assert all(b < a for a, b in zip(ratio, ratio[1:])) and ratio[-1] < 0.3, ratio
 
 
 def test_healthy_patient_walks_the_path_without_the_robot():

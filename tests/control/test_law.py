@@ -650,8 +650,13 @@ def test_sampled_run_leaves_the_singular_start(sampled_from_singular):
     assert res.q[0, 1] == pytest.approx(2.0 * DEG)
     early = res.t <= 1.0
     assert np.any(res.q[early, 1] > 6.0 * DEG)
+    # Tracking in millimetres over the last 2 s (the tunnel is ±5 cm: staying inside it says little).
+    # docs/simulate.md: 1.9–2.2 mm steady from the paper's start; from this singular start the transient is
+    # longer (measured over 6–8 s: RMS 2.55 mm, peak 5.07 mm).
     late = res.t >= res.t[-1] - 2.0
-    assert np.abs(res.d[late]).max() < FieldGains().tunnel_half_width
+    assert np.count_nonzero(late) == 2001
+    rms, peak = np.sqrt(np.mean(res.d[late] ** 2)), np.abs(res.d[late]).max()
+    assert rms < 3.5e-3 and peak < 8e-3, f"RMS |d| {1e3 * rms:.2f} mm, peak {1e3 * peak:.2f} mm over the last 2 s"
 
 
 def test_sampled_run_does_not_hyperextend_the_knee(sampled_from_singular):

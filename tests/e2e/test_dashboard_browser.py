@@ -260,12 +260,17 @@ def test_a_second_browser_sees_the_same_state_and_cannot_change_gains(session) -
     box = gui_input(viewer, "Tunnel half-width D_t [cm]")
     expect(box).to_have_value(re.compile(r"^2\.5"), timeout=10_000)
     expect(box).to_be_disabled()
-    # An attempt anyway (the input re-enabled by hand in the page): nothing changes anywhere else.
+    # An attempt anyway (the input re-enabled by hand in the page): the edit reaches the server, which
+    # refuses it and says so in this page; the page shows the loop's value again; nothing changes anywhere.
     box.evaluate("e => { e.disabled = false; e.removeAttribute('disabled'); }")
     box.fill("4")
     box.press("Enter")
-    time.sleep(1.0)
-    assert status(session).gains.tunnel_half_width == pytest.approx(0.025), "the loop's value is unchanged"
+    expect(viewer.get_by_text("read-only: take control to change settings").first).to_be_visible(timeout=10_000)
+    expect(box).to_have_value(re.compile(r"^2\.5"), timeout=10_000)
+    deadline = time.monotonic() + 2.0  # well past the loop's answer to any command (milliseconds)
+    while time.monotonic() < deadline:
+        assert status(session).gains.tunnel_half_width == pytest.approx(0.025), "the loop's value is unchanged"
+        time.sleep(0.1)
     click_tab(holder, "Assistance")
     expect(gui_input(holder, "Tunnel half-width D_t [cm]")).to_have_value(re.compile(r"^2\.5"))
 

@@ -553,7 +553,9 @@ def test_path_hash_is_stable_and_tells_paths_apart(path):
     """The same choice hashes the same every time (a fresh build too); groups, legs and scalings hash differently."""
     h = path_hash(built())
     assert len(h) == 64 and all(c in "0123456789abcdef" for c in h)
-    assert path_hash(built()) == h and path_hash(path) == h  # the session's GaitPath.normative(), built apart
+    fresh = build_path(PathChoice(), L1, L2)  # not the cached object: built again from the gait data
+    assert fresh is not built() and path_hash(fresh) == h
+    assert path is not built() and path_hash(path) == h  # the session's GaitPath.normative(), built apart
     assert len({h, path_hash(built("Slow")), path_hash(built("Fast"))}) == 3
     assert path_hash(built("Slow", 1.0, 0.46, 0.42)) != path_hash(built("Slow"))
     assert path_hash(built(scaling=0.8)) != h

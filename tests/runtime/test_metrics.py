@@ -72,7 +72,8 @@ def test_alternating_d_around_the_tunnel_edge() -> None:
     # Per cycle of 8 rows: 2 just outside (±(D_t + ε)), 4 just inside (±(D_t − ε)), 2 at exactly ±D_t (inside).
     pattern = [D_t + eps, -(D_t - eps), D_t - eps, -D_t, -(D_t + eps), D_t - eps, -(D_t - eps), D_t]
     rows = [make_row(i, d=pattern[i % N], tunnel_half_width=D_t) for i in range(2 * N + 1)]
-    cycles, _ = run(rows)
+    cycles, at = run(rows)
+    assert at == [N, 2 * N], "two cycles complete (the checks below run on each)"
     expected_rms = math.sqrt((2 * (D_t + eps) ** 2 + 4 * (D_t - eps) ** 2 + 2 * D_t**2) / 8)
     for m in cycles:
         assert m.fraction_in_tunnel == 6 / 8
@@ -89,7 +90,8 @@ def test_tunnel_uses_the_half_width_of_each_tick() -> None:
 
 def test_positive_work_counts_only_positive_power() -> None:
     tau, qd, tau_patient = (10.0, -5.0), (2.0, 3.0), (1.0, 4.0)
-    cycles, _ = run([make_row(i, tau=tau, qd=qd, tau_patient=tau_patient) for i in range(3 * N + 1)])
+    cycles, at = run([make_row(i, tau=tau, qd=qd, tau_patient=tau_patient) for i in range(3 * N + 1)])
+    assert at == [N, 2 * N, 3 * N], "three cycles complete (the checks below run on each)"
     for m in cycles:
         assert m.robot_positive_work == pytest.approx((10.0 * 2.0 * DT * N, 0.0))  # knee power −15 W → 0
         assert m.patient_positive_work == pytest.approx((1.0 * 2.0 * DT * N, 4.0 * 3.0 * DT * N))

@@ -102,10 +102,19 @@ def test_non_finite_state_gives_zero_torque_and_keeps_state(path):
     assert ctrl.s == s_before
 
 
-def test_adaptive_step_learns(path):
-    """â moves off zero once the foot walks (and only in adaptive mode)."""
+def test_adaptation_brings_tracking_to_millimetres_where_the_field_alone_stays_near_a_centimetre(path):
+    """The default set, 6 s from rest (a cycle takes 2.8 s): over the last 2 s the adaptive loop tracks to
+    RMS |d| < 3 mm (docs/simulate.md: 1.9–2.2 mm from the second cycle on; 1.91 mm measured here), the
+    field alone stays above 6 mm (8.6 mm steady; 9.62 mm measured), and â never leaves zero without
+    adaptation. A broken or missing adaptation (â frozen, a wrong sign) fails the first bound."""
     leg = LegModel()
-    r = simulate_sampled(leg, path, FieldGains(), np.radians([170.0, 25.0]), 2.0)
-    assert np.linalg.norm(r.a_hat[-1]) > 1.0
-    r2 = simulate_sampled(leg, path, FieldGains(), np.radians([170.0, 25.0]), 0.5, mode="field_only")
-    assert np.all(r2.a_hat == 0.0)
+    q0 = np.radians([170.0, 25.0])
+    adaptive = simulate_sampled(leg, path, FieldGains(), q0, 6.0)
+    field_only = simulate_sampled(leg, path, FieldGains(), q0, 6.0, mode="field_only")
+    late = adaptive.t >= 4.0
+    assert np.count_nonzero(late) == 2001 and np.array_equal(adaptive.t, field_only.t)
+    rms_adaptive = np.sqrt(np.mean(adaptive.d[late] ** 2))
+    rms_field = np.sqrt(np.mean(field_only.d[late] ** 2))
+    assert rms_adaptive < 3e-3, f"adaptive RMS |d| {1e3 * rms_adaptive:.2f} mm"
+    assert rms_field > 6e-3, f"field-only RMS |d| {1e3 * rms_field:.2f} mm"
+    assert np.all(field_only.a_hat == 0.0)
