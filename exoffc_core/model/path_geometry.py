@@ -260,10 +260,15 @@ def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray
     reach = near_d[:, 0] + half + 1e-12  # every vertex that can matter lies within this
     segs = np.concatenate([near, (near - 1) % len(a)], axis=1)
     out = np.min(_point_segment_distance(points[:, None, :], a[segs], ab[segs]), axis=1)
-    for i in np.flatnonzero((near_d[:, -1] <= reach) & (k < len(a))):  # more vertices within reach than k
-        within = np.asarray(tree.query_ball_point(points[i], reach[i]), dtype=np.int64)
-        s_i = np.unique(np.concatenate([within, (within - 1) % len(a)]))
-        out[i] = np.min(_point_segment_distance(points[i], a[s_i], ab[s_i]))
+    crowded = np.flatnonzero((near_d[:, -1] <= reach) & (k < len(a)))  # more vertices within reach than k
+    if crowded.size:  # every segment that ends at a vertex within reach, for all these points at once
+        within = tree.query_ball_point(points[crowded], reach[crowded])
+        vertex = np.concatenate([np.asarray(w, dtype=np.int64) for w in within])
+        owner = np.repeat(np.arange(crowded.size), [len(w) for w in within])
+        owner, seg = np.concatenate([owner, owner]), np.concatenate([vertex, (vertex - 1) % len(a)])
+        nearest = np.full(crowded.size, np.inf)
+        np.minimum.at(nearest, owner, _point_segment_distance(points[crowded][owner], a[seg], ab[seg]))
+        out[crowded] = nearest
     return out
 
 
