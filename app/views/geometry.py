@@ -8,6 +8,7 @@ No viser here, so each piece is tested directly. The sagittal plane of frame 0 (
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -60,8 +61,14 @@ class PathDrawing:
     path) the nearest path point is another one, so the region |d| ≤ D_t ends there."""
 
     @classmethod
-    def of(cls, path: GaitPath, n: int = 400, max_reach: float = 0.5) -> PathDrawing:
-        s = np.linspace(0.0, path.length, n, endpoint=False)
+    def of(cls, path: GaitPath, max_turn: float = math.radians(3.0), max_step: float = 0.02,
+           max_reach: float = 0.5) -> PathDrawing:  # fmt: skip
+        """Samples placed by need: the path turns by at most ``max_turn`` [rad] and runs at most ``max_step``
+        [m] between two of them. The default path (1.42 m, |κ| up to 49 1/m at heel strike, 6.9 rad of
+        turning) takes about 190 points: finer in the turns than 400 uniform ones (10° a segment there),
+        and the browser draws every line of the path and tunnel as a few triangles per segment, which
+        cost a software-rendering page most of its frame."""
+        s = drawing_samples(path, max_turn, max_step)
         pts, nrm = [], []
         for si in s:
             pr = path.project(path.point(si))
@@ -72,6 +79,17 @@ class PathDrawing:
             [[_reach(path, p, sign * nv, max_reach) for sign in (1.0, -1.0)] for p, nv in zip(points, normals)]
         )
         return cls(points, normals, reach)
+
+
+def drawing_samples(path: GaitPath, max_turn: float, max_step: float, resolution: int = 4096) -> np.ndarray:
+    """Arc lengths σ_i [m] of the fewest evenly weighted samples with ∫|κ| dσ ≤ ``max_turn`` and Δσ ≤
+    ``max_step`` between neighbours: σ_i equally spaced in W(σ) = ∫ max(|κ|/max_turn, 1/max_step) dσ,
+    with κ sampled at ``resolution`` points (σ_0 = 0)."""
+    s = np.linspace(0.0, path.length, resolution + 1)
+    need = np.maximum(np.abs([path.curvature(x) for x in s]) / max_turn, 1.0 / max_step)
+    weight = np.concatenate([[0.0], np.cumsum(0.5 * (need[1:] + need[:-1]) * np.diff(s))])
+    n = max(3, math.ceil(weight[-1]))
+    return np.interp(np.arange(n) * (weight[-1] / n), weight, s)
 
 
 def _reach(path: GaitPath, point: np.ndarray, direction: np.ndarray, limit: float, tol: float = 2e-4) -> float:

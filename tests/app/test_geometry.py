@@ -113,12 +113,31 @@ def test_thigh_and_shank_poses_reach_the_knee_and_the_foot() -> None:
 # -- path and tunnel ----------------------------------------------------------------------------
 def test_path_drawing_lies_on_the_path_with_unit_normals(path: GaitPath, drawing: PathDrawing) -> None:
     """Each drawn point is on the path (d = 0), each normal unit and n̂ = (t_y, −t_x) of the projection."""
-    assert drawing.points.shape == drawing.normals.shape == (400, 2)
+    assert drawing.points.shape == drawing.normals.shape == (len(drawing.points), 2)
     np.testing.assert_allclose(np.linalg.norm(drawing.normals, axis=1), 1.0, atol=1e-12)
     for p, n in zip(drawing.points[::7], drawing.normals[::7]):
         pr = path.project(p)
         assert abs(pr.d) < 1e-9
         np.testing.assert_allclose(n, normal_from_tangent(pr.t), atol=1e-9)
+
+
+@pytest.mark.parametrize(("max_turn_deg", "max_step"), [(3.0, 0.02), (1.0, 0.05), (10.0, 0.005)])
+def test_path_drawing_turns_and_steps_no_more_than_asked_with_few_points(
+    path: GaitPath, max_turn_deg: float, max_step: float
+) -> None:
+    """Between neighbouring drawn points (the last to the first too) the tangent turns by at most
+    ``max_turn`` and the chord is at most ``max_step`` (1 % slack for the κ grid), and the count is within
+    2 % of the fewest that can: ∫|κ| dσ / max_turn + L / max_step bounds it from above, their max from below."""
+    drawing = PathDrawing.of(path, max_turn=math.radians(max_turn_deg), max_step=max_step)
+    n = len(drawing.points)
+    heading = np.arctan2(-drawing.normals[:, 0], drawing.normals[:, 1])  # n̂ = (t_y, −t_x)
+    turn = np.abs((np.roll(heading, -1) - heading + np.pi) % (2 * np.pi) - np.pi)
+    chord = np.linalg.norm(np.roll(drawing.points, -1, axis=0) - drawing.points, axis=1)
+    assert turn.max() <= 1.01 * math.radians(max_turn_deg) and chord.max() <= 1.01 * max_step
+    s = np.linspace(0.0, path.length, 20_001)
+    total_turn = float(np.sum(np.abs([path.curvature(x) for x in s[:-1]])) * (s[1] - s[0]))
+    by_turn, by_step = total_turn / math.radians(max_turn_deg), path.length / max_step
+    assert 0.98 * max(by_turn, by_step) <= n <= 1.02 * (by_turn + by_step), (n, by_turn, by_step)
 
 
 @pytest.mark.parametrize("half_width", [0.005, 0.01, 0.02])
