@@ -224,7 +224,10 @@ def test_tunnel_half_width_typed_in_the_browser_reaches_the_loop_and_the_scene(s
     np.testing.assert_allclose(d_in[full_in], 0.025, atol=0.001)
     np.testing.assert_allclose(d_out[full_out], -0.025, atol=0.001)
     assert np.all(np.abs(np.concatenate([d_in, d_out])) <= 0.026)
-    assert full_in.mean() > 0.8 and full_out.all()
+    # By arc length (the drawn points crowd into the turns), most of the inner wall is at the full width
+    # (95 % on the default path) and all of the outer.
+    run = np.linalg.norm(np.roll(drawing.points, -1, axis=0) - drawing.points, axis=1)
+    assert run[full_in].sum() > 0.9 * run.sum() and full_out.all()
 
 
 def test_pause_stops_and_start_resumes_the_displayed_session_time(session) -> None:
