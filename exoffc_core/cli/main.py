@@ -279,15 +279,14 @@ def plot_figures(result: SimulationResult, path: GaitPath, out: Path) -> None:
 def presets_command(args: argparse.Namespace) -> int:
     """``exoffc presets list | show NAME | validate FILE``."""
     from exoffc_core.presets.schema import PresetError, dump_preset, parse_preset
-    from exoffc_core.presets.store import PresetStore
+    from exoffc_core.presets.store import PresetStore, read_user_file
 
     try:
         if args.action == "validate":
             if not args.target:
                 raise PresetError("validate needs a FILE")
             path = Path(args.target)
-            with open(path, "rb") as f:
-                preset = parse_preset(f.read(1 << 20), str(path))
+            preset = parse_preset(read_user_file(path, str(path)), str(path))
             print(
                 f"{path}: valid preset (schema {preset.schema_version}) for {preset.patient_id} ({preset.display_name})"
             )

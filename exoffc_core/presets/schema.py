@@ -23,6 +23,7 @@ from exoffc_core.hardware.device_limits import DEVICE_RANGE_DEG, DEVICE_TORQUE_L
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.sim.patient import PatientModel
+from exoffc_core.user_files import UnreadableFile, parse_json
 
 SCHEMA_VERSION = 2
 """Version written today. Version 1 (the first layout, flat field gains, no learned block) migrates."""
@@ -178,10 +179,11 @@ def parse_preset(text: str | bytes, source: str = "preset") -> Preset:
     if len(text) > MAX_FILE_BYTES:
         raise PresetError(f"{source}: {len(text)} bytes is larger than the {MAX_FILE_BYTES} allowed")
     try:
-        # NaN and Infinity tokens parse to floats here and are refused by validation, naming the field.
-        data = json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as exc:
-        raise PresetError(f"{source}: not valid JSON: {exc}") from None
+        # Bounded nesting, duplicate keys refused; NaN and Infinity tokens parse to floats here and are
+        # refused by validation, naming the field.
+        data = parse_json(text, source)
+    except UnreadableFile as exc:
+        raise PresetError(str(exc)) from None
     if not isinstance(data, dict):
         raise PresetError(f"{source}: a preset is a JSON object, got {type(data).__name__}")
     try:

@@ -31,12 +31,15 @@ from exoffc_core.presets.schema import (
     dump_preset,
     parse_preset,
 )
+from exoffc_core.user_files import UnreadableFile, parse_json, read_regular_file
 
 NAME_PATTERN = re.compile(r"^[a-z0-9][a-z0-9_-]{0,62}$")
 """Lower-case letters, digits, '-' and '_', starting with a letter or digit, at most 63 characters."""
 ALIASES = {"paper": "paper-fig6"}
 """The core's gain-set names and the shipped presets share one namespace: ``paper`` is ``paper-fig6``."""
 SUFFIX = ".json"
+MAX_HISTORY_BYTES = 64 * 1024 * 1024
+"""A change log larger than this is refused (one line per changed field per save: years of sessions)."""
 RESERVED_SUFFIXES = (".history", ".previous")
 
 
@@ -88,23 +91,19 @@ class PresetStore:
         path = self.path_of(name)
         if path.is_symlink() and path.resolve().parent != self._root:
             raise PresetError(f"preset {name!r} is a symlink out of the preset directory")
-        try:
-            with open(path, "rb") as f:
-                data = f.read(MAX_FILE_BYTES + 1)
-        except FileNotFoundError:
-            raise PresetError(f"no preset {name!r} in {self.directory}") from None
-        except OSError as exc:
-            raise PresetError(f"preset {name!r} cannot be read: {exc}") from None
-        return parse_preset(data, f"preset {name!r}")
+        if not path.exists() and not path.is_symlink():
+            raise PresetError(f"no preset {name!r} in {self.directory}")
+        return parse_preset(read_user_file(path, f"preset {name!r}"), f"preset {name!r}")
 
     def history(self, name: str) -> list[dict]:
         """The change log of ``name``, oldest first (empty if never saved here)."""
         path = self.path_of(name, ".history.jsonl")
         if not path.exists():
             return []
+        text = read_user_file(path, f"the history of {name!r}", MAX_HISTORY_BYTES).decode("utf-8", "replace")
         try:
-            return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-        except (OSError, ValueError) as exc:
+            return [parse_json(line, f"the history of {name!r}") for line in text.splitlines() if line.strip()]
+        except ValueError as exc:
             raise PresetError(f"the history of {name!r} cannot be read: {exc}") from None
 
     # -- writing -------------------------------------------------------------------------------
@@ -161,7 +160,8 @@ class PresetStore:
         previous = self.path_of(name, ".previous.json")
         if not previous.exists():
             raise PresetError(f"preset {name!r} has no earlier saved version to revert to")
-        old = parse_preset(previous.read_bytes(), f"the previous version of {name!r}")
+        what = f"the previous version of {name!r}"
+        old = parse_preset(read_user_file(previous, what), what)
         return self.save(name, old, who=f"{who} (revert)", must_exist=True)
 
     # -- mechanics -----------------------------------------------------------------------------
@@ -208,3 +208,11 @@ class PresetStore:
 
 def _before_rename(tmp: str, path: Path) -> None:
     """Hook between writing the temporary file and renaming it (tests inject a crash here)."""
+
+
+def read_user_file(path: Path, what: str, max_bytes: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes`` (never blocking on a FIFO); ``PresetError`` otherwise."""
+    try:
+        return read_regular_file(path, max_bytes)
+    except UnreadableFile as exc:
+        raise PresetError(f"{what}: {str(exc).removeprefix(f'{path}: ')} ({path})") from None
