@@ -26,13 +26,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
-from pydantic import ValidationError
-
 from exoffc_app.logic.session import Outcome, Session
 from exoffc_core.errors import ExoffcError
 from exoffc_core.runtime.process import LoopConfig
 from exoffc_core.studies.population import VirtualPatient, sample_patient
-from exoffc_core.studies.report import read_rows
+from exoffc_core.studies.report import read_rows, read_spec
 from exoffc_core.studies.sweep import GainSet, SweepSpec
 
 log = logging.getLogger(__name__)
@@ -143,8 +141,8 @@ class StudyReplay:
         if cached is not None and cached[0] == stamp:
             return StudyLoad(Outcome(True), cached[1])
         try:
-            spec = SweepSpec.model_validate_json(spec_path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, ValidationError) as exc:
+            spec = read_spec(spec_path)
+        except ValueError as exc:
             return StudyLoad(Outcome(False, f"study {name!r}: {SPEC_FILE} is not a valid study: {_first_line(exc)}"))
         try:
             rows = _index_rows(read_rows(rows_real), spec)
@@ -328,8 +326,9 @@ def _float(text: object) -> float:
 # -- reading --------------------------------------------------------------------------------------
 def _valid_spec(path: Path) -> bool:
     try:
-        SweepSpec.model_validate_json(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValidationError):
+        read_spec(path)
+    except ValueError as exc:
+        log.warning("study listing: skipped %s: %s", path, _first_line(exc))
         return False
     return True
 

@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import ExoffcError
 from exoffc_core.studies.population import PopulationSpec
-from exoffc_core.studies.report import check_new_directory, summarize, summary_table, write_study
+from exoffc_core.studies.report import check_new_directory, read_spec, summarize, summary_table, write_study
 from exoffc_core.studies.runner import Progress, run_sweep
 from exoffc_core.studies.sweep import VARIABLE_GAINS, SweepSpec, gain_grid
 
@@ -92,7 +92,7 @@ def build_spec(args: argparse.Namespace) -> SweepSpec:
             raise ExoffcError(
                 f"--spec gives the whole study; drop {', '.join('--' + g.replace('_', '-') for g in given)}"
             )
-        return SweepSpec.model_validate_json(args.spec.read_text(encoding="utf-8"))
+        return read_spec(args.spec)
     if args.preset is not None and args.gains is not None:
         raise ExoffcError("--preset and --gains both give the base gains: use one")
     extra = {}

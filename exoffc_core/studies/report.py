@@ -21,6 +21,12 @@ import numpy as np
 
 from exoffc_core.errors import ExoffcError
 from exoffc_core.studies.sweep import SweepSpec
+from exoffc_core.user_files import UnreadableFile, parse_json, read_regular_file
+
+MAX_SPEC_BYTES = 1 << 20
+"""A ``sweep.json`` larger than this is refused unread (a spec is a few kB: the population is drawn from a seed)."""
+MAX_ROWS_BYTES = 256 << 20
+"""A ``rows.csv`` larger than this is refused unread (about 200 000 rows)."""
 
 SUMMARY_COLUMNS = (
     ("gain_set", "gain set"),
@@ -131,6 +137,20 @@ def write_study(out_dir: str | Path, spec: SweepSpec, rows: Sequence[dict], summ
 
 
 def read_rows(path: str | Path) -> list[dict[str, str]]:
-    """The rows of a ``rows.csv`` as strings (as written)."""
-    with open(path, newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
+    """The rows of a ``rows.csv`` as strings (as written); ``ValueError`` naming the file and the line for one
+    that is not a regular file, larger than ``MAX_ROWS_BYTES``, not UTF-8, or not well-formed CSV (a field
+    over csv's 128 KiB limit among them)."""
+    text = read_regular_file(path, MAX_ROWS_BYTES).decode("utf-8")
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    try:
+        return list(reader)
+    except csv.Error as exc:
+        raise UnreadableFile(f"{path}: after line {reader.line_num}: {exc}") from None
+
+
+def read_spec(path: str | Path) -> SweepSpec:
+    """The ``SweepSpec`` of a ``sweep.json``; ``ValueError`` (a pydantic ``ValidationError`` among them) for one
+    that is not a regular file, larger than ``MAX_SPEC_BYTES``, nested too deep, naming a key twice or invalid."""
+    data = read_regular_file(path, MAX_SPEC_BYTES)
+    parse_json(data, str(path))  # nesting and duplicate keys, before pydantic reads it
+    return SweepSpec.model_validate_json(data)

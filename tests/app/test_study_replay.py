@@ -15,6 +15,7 @@ import dataclasses
 import math
 import os
 import shutil
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -310,3 +311,48 @@ def test_serve_takes_a_studies_dir_and_refuses_one_that_is_not_a_directory(tmp_p
     args = parser().parse_args(["serve", "--studies-dir", str(tmp_path / "missing")])
     assert serve(args) == 2
     assert "--studies-dir" in capsys.readouterr().err
+
+
+# -- files that are not what they claim (a FIFO, a huge field, a huge spec, a key twice) ---------------
+def within(call, seconds: float = 60.0):
+    """``call()``'s result, or AssertionError if it still runs after ``seconds`` (a blocked read fails, not hangs)."""
+    box: dict = {}
+    th = threading.Thread(target=lambda: box.setdefault("value", call()), daemon=True)
+    th.start()
+    th.join(seconds)
+    assert not th.is_alive(), "the call blocked"
+    return box["value"]
+
+
+def _fifo_instead(path: Path) -> None:
+    path.unlink()
+    os.mkfifo(path)
+
+
+@pytest.mark.parametrize("damage, says", [
+    (lambda d: _fifo_instead(d / "rows.csv"), "not a regular file (a FIFO)"),
+    (lambda d: (d / "rows.csv").write_text("patient,gain_set,notes\n0,x," + "y" * 200_000 + "\n"),
+     "after line 1: field larger than field limit"),
+    (lambda d: _fifo_instead(d / "sweep.json"), "not a regular file (a FIFO)"),
+    (lambda d: (d / "sweep.json").write_text((d / "sweep.json").read_text() + " " * (2 << 20)),
+     "larger than the 1048576 bytes allowed"),
+    (lambda d: (d / "sweep.json").write_text((d / "sweep.json").read_text().replace("{", '{"seed": 1, "seed": 2, ', 1)),
+     "the key 'seed' appears twice"),
+])  # fmt: skip
+def test_a_fifo_a_huge_field_a_huge_spec_or_a_key_twice_is_refused_at_once_with_the_reason(
+    rig: Rig, damage, says: str
+) -> None:
+    """A rows.csv field over csv's 128 KiB limit raised an uncaught csv.Error; a FIFO hung the reader; a 100 MB
+    sweep.json was read whole on every listing (every browser connect); a key given twice was taken silently."""
+    damage(rig.root / "alpha")
+    loaded = within(lambda: rig.replay.load("alpha"))
+    assert not loaded.outcome.ok and says in loaded.outcome.message, loaded.outcome.message
+    assert rig.restarts == []
+
+
+def test_the_listing_skips_a_study_whose_spec_is_a_fifo_or_too_large_and_lists_the_rest(rig: Rig, made: Path) -> None:
+    for name in ("fifo", "huge"):
+        shutil.copytree(made, rig.root / name)
+    _fifo_instead(rig.root / "fifo" / "sweep.json")
+    (rig.root / "huge" / "sweep.json").write_text((made / "sweep.json").read_text() + " " * (100 << 20))
+    assert within(rig.replay.studies) == ["alpha"]
