@@ -23,7 +23,7 @@ of floats, not numpy arrays: immutable, hashable and comparable with ``==``, whi
 
 Non-finite numbers. A state frame with NaN or ±inf in q, q̇ or tau_measured *decodes*. The CRC
 shows these are the bytes the device sent, so this is a sensor fault the device reports, not a
-link fault. The consumer must treat it as a fault (the supervisor's SENSOR_NOT_FINITE: zero
+link fault. The consumer must treat it as a fault (the supervisor's NONFINITE_STATE: zero
 torque), and it sees it in the same tick. Rejecting the frame would instead keep the last good
 sample in use until the watchdog fires (10 ms at 1 kHz), and would make a sensor fault look
 like a lost datagram in the rejection counts. A command's torque, in contrast, must be finite
@@ -167,7 +167,8 @@ class CommandFrame:
     seq: int
     """Host sequence number, uint32, +1 per frame sent (commands and heartbeats), wrapping."""
     host_time_us: int
-    """Host monotonic clock when sent [µs], uint64; unrelated to the device's clock."""
+    """Host monotonic clock when sent [µs], uint64, > 0 (0 is the echo's "none yet"); unrelated to the device's
+    clock."""
     tau: tuple[float, float] = (0.0, 0.0)
     """Torque command by device channel [N·m], device frame, finite. Applied only while enabled."""
     enable: bool = False
@@ -181,6 +182,8 @@ class CommandFrame:
         object.__setattr__(self, "session_id", check_session(self.session_id))
         object.__setattr__(self, "seq", check_uint("seq", self.seq, 32))
         object.__setattr__(self, "host_time_us", check_uint("host_time_us [µs]", self.host_time_us, 64))
+        if self.host_time_us == 0:
+            raise ProtocolError("value", "host_time_us must be > 0 (0 is the state frame's echo for none yet)")
         object.__setattr__(self, "tau", check_pair("tau [N·m]", self.tau, finite=True))
         for name in ("enable", "stop", "heartbeat"):
             check_flag(name, getattr(self, name))

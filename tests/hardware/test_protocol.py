@@ -143,6 +143,7 @@ def flip(buf: bytes, bit: int) -> bytes:
 u32 = st.integers(0, M32 - 1)
 sessions = st.integers(1, M32 - 1)
 u64 = st.integers(0, 2**64 - 1)
+host_times = st.integers(1, 2**64 - 1)  # a command's host_time_us is > 0 (0 is the echo's "none yet")
 any_pair = st.tuples(st.floats(), st.floats())  # NaN and ±inf included: a state frame carries them
 finite = st.floats(allow_nan=False, allow_infinity=False)
 finite_pair = st.tuples(finite, finite)
@@ -153,9 +154,9 @@ states = st.builds(
     faults=st.integers(0, 0xFFFF).map(lambda b: b & hp.FAULT_MASK),
 )  # fmt: skip
 commands = st.one_of(
-    st.builds(CommandFrame, session_id=sessions, seq=u32, host_time_us=u64, tau=finite_pair, enable=st.booleans(),
-              stop=st.booleans()),
-    st.builds(hp.heartbeat_frame, sessions, u32, u64, stop=st.booleans()),
+    st.builds(CommandFrame, session_id=sessions, seq=u32, host_time_us=host_times, tau=finite_pair,
+              enable=st.booleans(), stop=st.booleans()),
+    st.builds(hp.heartbeat_frame, sessions, u32, host_times, stop=st.booleans()),
 )  # fmt: skip
 rates = st.floats(1e-3, 1e6)
 hellos = st.builds(dc.HelloFrame, sessions, u64, rates)
@@ -459,9 +460,9 @@ def test_bad_state_field_raises(kwargs) -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"seq": M32}, {"session_id": 0}, {"session_id": -1}, {"host_time_us": -1}, {"tau": (math.nan, 0.0)},
-     {"tau": (0.0, math.inf)}, {"tau": 1.0}, {"enable": 1}, {"stop": None}, {"heartbeat": "yes"},
-     {"heartbeat": True, "tau": (1.0, 0.0)}, {"heartbeat": True, "enable": True}],
+    [{"seq": M32}, {"session_id": 0}, {"session_id": -1}, {"host_time_us": -1}, {"host_time_us": 0},
+     {"tau": (math.nan, 0.0)}, {"tau": (0.0, math.inf)}, {"tau": 1.0}, {"enable": 1}, {"stop": None},
+     {"heartbeat": "yes"}, {"heartbeat": True, "tau": (1.0, 0.0)}, {"heartbeat": True, "enable": True}],
 )  # fmt: skip
 def test_bad_command_field_raises(kwargs) -> None:
     with pytest.raises(ProtocolError) as e:
@@ -506,7 +507,7 @@ def _random_command(rng: random.Random) -> CommandFrame:
             rng.randrange(1, M32), rng.getrandbits(32), rng.getrandbits(64), stop=rng.random() < 0.5
         )
     tau = (rng.uniform(-100, 100), rng.choice([rng.uniform(-100, 100), -0.0, 0.0]))
-    return CommandFrame(rng.randrange(1, M32), rng.getrandbits(32), rng.getrandbits(64), tau, rng.random() < 0.5,
+    return CommandFrame(rng.randrange(1, M32), rng.getrandbits(32), rng.getrandbits(64) or 1, tau, rng.random() < 0.5,
                         rng.random() < 0.5)  # fmt: skip
 
 
@@ -800,3 +801,16 @@ def test_reject_reason_is_the_receivers_rule_in_order(frame, expected):
     assert hp.reject_reason(session, seq, t_us, expected_session=7, last_seq=None, last_time_us=None) == (
         "session" if session != 7 else None
     ), "before any baseline only the session is checked"
+
+
+def test_a_command_stamped_at_host_time_zero_is_refused_by_the_decoder() -> None:
+    """The table gives a command's host_time_us as > 0 (0 is the state frame's echo for "none yet"); a
+    well-sealed frame with 0 there decoded. Now it is a "value" rejection, for commands and heartbeats."""
+    for frame in (EXAMPLE_COMMAND, hp.heartbeat_frame(SESSION, 78, 1_000_010_123)):
+        data = bytearray(hp.encode_command(frame))
+        data[16:24] = bytes(8)
+        with pytest.raises(ProtocolError) as e:
+            hp.decode_command(reseal(data))
+        assert e.value.reason == "value" and "host_time_us must be > 0" in str(e.value)
+        data[16:24] = (1).to_bytes(8, "little")
+        assert hp.decode_command(reseal(data)).host_time_us == 1
