@@ -606,3 +606,30 @@ def test_killed_emulator_process_is_stale_within_the_timeout():
             if p.is_alive():
                 p.kill()
             p.join(5.0)
+
+
+def test_a_command_with_the_session_id_from_another_address_is_ignored_by_the_device(free):
+    """After HELLO the device takes commands only from the host that sent it: a frame with the right session id,
+    a fresh seq and time and torque enabled, sent from another socket, is counted as foreign, is not taken as a
+    command, gets no reply and moves no drive; the host's own commands still work."""
+    link = link_to(free)
+    drive(link, 20)
+    accepted = free.counters["command"]
+    rogue = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rogue.bind(("127.0.0.1", 0))
+    rogue.settimeout(0.5)
+    try:
+        seq = 2**31  # no relation to the host's seq: the address is checked before seq and time
+        for k in range(5):
+            cmd = hp.CommandFrame(free.session_id, seq + k, time.monotonic_ns() // 1000, (9.0, 9.0), enable=True)
+            rogue.sendto(hp.encode_command(cmd), ("127.0.0.1", free.port))
+        assert until(lambda: free.counters["foreign"] == 5)
+        assert free.counters["command"] == accepted, "none of them was taken as a command"
+        assert 9.0 not in free.applied_tau
+        with pytest.raises(TimeoutError):  # nothing comes back to the other address
+            rogue.recvfrom(2048)
+    finally:
+        rogue.close()
+    drive(link, 20, (2.0, 0.0))
+    assert until(lambda: free.counters["command"] > accepted + 10) and free.counters["foreign"] == 5
+    link.close()

@@ -307,6 +307,11 @@ class Emulator:
         except hp.ProtocolError as exc:
             self.counters[exc.reason] += 1
             return
+        if cmd.session_id == self.session_id and addr != self.host_addr:
+            # The session's id from another address: only the host whose HELLO opened the session commands
+            # (a new HELLO from another address opens a new session). No reply, no watchdog feed.
+            self.counters["foreign"] += 1
+            return
         reason = hp.reject_reason(
             cmd.session_id, cmd.seq, cmd.host_time_us, self.session_id, self._last_seq, self._last_host_us
         )
