@@ -614,7 +614,12 @@ def test_a_command_with_the_session_id_from_another_address_is_ignored_by_the_de
     command, gets no reply and moves no drive; the host's own commands still work."""
     link = link_to(free)
     drive(link, 20)
-    accepted = free.counters["command"]
+    # The host's last commands may still be in the device's socket: count once the count holds for 0.2 s.
+    accepted, since = -1, time.monotonic()
+    while time.monotonic() - since < 0.2:
+        if free.counters["command"] != accepted:
+            accepted, since = free.counters["command"], time.monotonic()
+        time.sleep(0.01)
     rogue = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rogue.bind(("127.0.0.1", 0))
     rogue.settimeout(0.5)
