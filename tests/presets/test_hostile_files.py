@@ -4,6 +4,7 @@ goes on past it (real files, a real FIFO, the real command line)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -49,18 +50,9 @@ def fifo_store(tmp_path: Path):
     fifo = store.directory / "pipe.json"
     os.mkfifo(fifo)
     yield store, fifo
-    # Unblock any reader still waiting on it (a failing test), so the worker thread ends.
-    fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK) if _has_reader(fifo) else None
-    if fd is not None:
-        os.close(fd)
-
-
-def _has_reader(fifo: Path) -> bool:
-    try:
+    # A reader still blocked on it (a failing test) returns once a writer opens and closes the FIFO.
+    with contextlib.suppress(OSError):  # ENXIO: no reader is waiting
         os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
-        return True
-    except OSError:
-        return False
 
 
 def test_a_fifo_under_a_preset_name_is_refused_at_once_and_left_in_place(fifo_store) -> None:
