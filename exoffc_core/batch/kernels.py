@@ -3,6 +3,7 @@
 - ``plant`` (``_plant_legs``): one control period of the plant, each leg ``sim.plant_kernels.leg_period``
   (the patient's torque, then RK4 with ``joint_acceleration``): the plant's one implementation, which
   the single-leg ``SimulatedLeg`` calls too; ``rk4`` and ``patient`` are its two halves alone.
+- ``rate`` (``_rate_legs``): the q̇ estimator's step, each leg ``control.velocity_kernel.estimate_rate``.
 - ``step`` (``_step_legs``): ``safety.supervised_step_kernel.supervised_step`` for each leg (the law, the
   supervisor's core on its command, â's step): the one implementation the single-leg loops call too.
 
@@ -32,6 +33,7 @@ import numba
 import numpy as np
 from numba import prange
 
+from exoffc_core.control.velocity_kernel import estimate_rate
 from exoffc_core.jit import njit as _njit
 from exoffc_core.safety.supervised_step_kernel import supervised_step
 from exoffc_core.sim.plant_kernels import leg_period, leg_row, patient_torque, rk4_period
@@ -105,6 +107,12 @@ def _step_legs(q, qd, ok, s, a_hat, l1, l2, coef, knots, seg_base, knot_base, n_
         d_out[i] = r.d
 
 
+def _rate_legs(state, q, period, alpha, out):
+    # ``velocity_kernel.estimate_rate`` for each leg (its row of the (N, RATE_STATE) state, in place).
+    for i in prange(q.shape[0]):
+        out[i, 0], out[i, 1] = estimate_rate(state[i], q[i, 0], q[i, 1], period, alpha)
+
+
 def _patient_legs(t, q, qd, patients, out):
     for i in prange(q.shape[0]):
         out[i, 0], out[i, 1] = patient_torque(i, t, q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], patients)
@@ -129,7 +137,7 @@ def _renamed(fn, suffix: str):
     return types.FunctionType(code, fn.__globals__, code.co_name, fn.__defaults__, fn.__closure__)
 
 
-_SOURCES = {"rk4": _rk4_legs, "step": _step_legs, "patient": _patient_legs, "plant": _plant_legs}
+_SOURCES = {"rk4": _rk4_legs, "step": _step_legs, "patient": _patient_legs, "plant": _plant_legs, "rate": _rate_legs}
 
 
 def _make(cache: bool) -> dict[tuple[str, bool], Any]:
@@ -245,6 +253,15 @@ def step(q, qd, ok, s, a_hat, l1, l2, tables, track, gains, switches, dt, t, sup
           L.band_hi, L.tau, L.rate, float(timeout), float(ramp_s), bits, W, Y, a_dot, joint, target, tau, faults,
           latched, saturated, adapt, ramp, armed, age, d, cmd)  # fmt: skip
     return (tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age), d, cmd
+
+
+def rate(state, q, period, alpha):
+    """The q̇ estimates [rad/s] of N legs (``velocity_kernel.estimate_rate`` per leg, ``state`` (N, RATE_STATE) in
+    place), shape (N, 2)."""
+    n = q.shape[0]
+    out = np.empty((n, 2))
+    _call("rate", n, state, as_float64(q), float(period), float(alpha), out)
+    return out
 
 
 def patient(t, q, qd, patients):

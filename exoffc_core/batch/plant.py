@@ -4,19 +4,18 @@ The plant is ``sim.plant_kernels``, the one implementation the single-leg loop r
 as a loop over legs (``batch.kernels``): ``rk4_steps`` is ``plant_kernels.rk4_period`` for every
 leg, ``plant_period`` is one control period (the patient's torque at its start, held, then RK4:
 ``SimulatedLeg.apply``). ``BatchPatient`` holds the patients as ``PatientArrays``.
-``BatchVelocity`` is ``velocity.VelocityEstimator`` per leg: backward difference (hip angle
-difference wrapped to (−π, π]) through a first-order low-pass.
+``BatchVelocity`` is ``velocity.VelocityEstimator`` per leg (``velocity_kernel.estimate_rate``).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from exoffc_core.batch import kernels as batch_kernels
 from exoffc_core.control.velocity import VelocityEstimator
+from exoffc_core.control.velocity_kernel import RATE_STATE
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.sim.patient import PatientModel, gait_table
 from exoffc_core.sim.plant_kernels import patient_arrays
@@ -64,7 +63,7 @@ def plant_period(
 
 
 class BatchVelocity:
-    """``VelocityEstimator`` for N legs (the same α and the same first sample: q̇ = 0).
+    """``VelocityEstimator`` for N legs (the same α, the same first sample: q̇ = 0, the same compiled step).
 
     Args:
         n_legs: N.
@@ -75,20 +74,12 @@ class BatchVelocity:
     def __init__(self, n_legs: int, period: float, cutoff_hz: float = 200.0) -> None:
         self.alpha = VelocityEstimator(period, cutoff_hz).alpha  # validates, and one formula for α
         self.period = period
-        self._q: np.ndarray | None = None
-        self._qd = np.zeros((n_legs, 2))
+        self.state = np.zeros((n_legs, RATE_STATE))
+        """Each leg's estimator state (``velocity_kernel``), one row per leg."""
 
     def update(self, q: np.ndarray) -> np.ndarray:
         """Feed one sample of angles [rad], shape (N, 2); returns the rate estimates [rad/s], shape (N, 2)."""
-        if self._q is not None:
-            dq = q - self._q
-            # math.remainder(x, 2π) is x itself for |x| ≤ π (every sample of a running leg).
-            hip = dq[:, 0]
-            wrapped = np.where(np.abs(hip) <= math.pi, hip, hip - 2 * math.pi * np.round(hip / (2 * math.pi)))
-            raw = np.stack([wrapped, dq[:, 1]], axis=-1) / self.period
-            self._qd = self._qd + self.alpha * (raw - self._qd)
-        self._q = q.copy()
-        return self._qd.copy()
+        return batch_kernels.rate(self.state, q, self.period, self.alpha)
 
 
 class BatchPatient:

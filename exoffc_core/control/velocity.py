@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from exoffc_core.control.velocity_kernel import RATE_STATE, estimate_rate, reset_rate
 from exoffc_core.errors import InvalidParameter
 
 
@@ -38,15 +39,15 @@ class VelocityEstimator:
 
     def reset(self, q: np.ndarray | None = None, qd: np.ndarray | None = None) -> None:
         """Forget the past; start from angles q [rad] and rate qd [rad/s] (default zero)."""
-        self._q = None if q is None else np.asarray(q, dtype=float).copy()
-        self._qd = np.zeros(2) if qd is None else np.asarray(qd, dtype=float).copy()
+        self.state = np.zeros(RATE_STATE)
+        """The compiled estimator's state (``velocity_kernel``): last q, the estimate, whether a q is held."""
+        if q is not None:
+            q = np.asarray(q, dtype=float)
+            reset_rate(self.state, float(q[0]), float(q[1]), True)
+        if qd is not None:
+            self.state[2:4] = np.asarray(qd, dtype=float)
 
     def update(self, q: np.ndarray) -> np.ndarray:
-        """Feed one sample of angles [rad]; returns the rate estimate [rad/s], shape (2,)."""
+        """Feed one sample of angles [rad]; returns the rate estimate [rad/s], shape (2,) (``velocity_kernel``)."""
         q = np.asarray(q, dtype=float)
-        if self._q is not None:
-            p, a, qd = self.period, self.alpha, self._qd
-            raw0, raw1 = math.remainder(q[0] - self._q[0], 2 * math.pi) / p, (q[1] - self._q[1]) / p
-            self._qd = np.array((qd[0] + a * (raw0 - qd[0]), qd[1] + a * (raw1 - qd[1])))
-        self._q = q.copy()
-        return self._qd.copy()
+        return np.array(estimate_rate(self.state, float(q[0]), float(q[1]), self.period, self.alpha))
