@@ -10,14 +10,15 @@ import math
 
 import numpy as np
 
+from exoffc_core.model.kinematics_kernel import foot_xy, jacobian_entries
+
 
 def foot_position(l1: float, l2: float, q: np.ndarray) -> np.ndarray:
     """Foot (distal end of the shank) in frame 0 [m], shape (2,).
 
     x = l1 sin q1 + l2 sin(q1+q2),  y = l1 cos q1 + l2 cos(q1+q2).
     """
-    q1, q12 = q[0], q[0] + q[1]
-    return np.array([l1 * math.sin(q1) + l2 * math.sin(q12), l1 * math.cos(q1) + l2 * math.cos(q12)])
+    return np.array(foot_xy(float(l1), float(l2), float(q[0]), float(q[1])))
 
 
 def knee_position(l1: float, q: np.ndarray) -> np.ndarray:
@@ -27,9 +28,8 @@ def knee_position(l1: float, q: np.ndarray) -> np.ndarray:
 
 def jacobian(l1: float, l2: float, q: np.ndarray) -> np.ndarray:
     """J = ∂x/∂q [m/rad], shape (2, 2); det J = −l1 l2 sin q2."""
-    c1, s1 = math.cos(q[0]), math.sin(q[0])
-    c12, s12 = math.cos(q[0] + q[1]), math.sin(q[0] + q[1])
-    return np.array([[l1 * c1 + l2 * c12, l2 * c12], [-l1 * s1 - l2 * s12, -l2 * s12]])
+    j00, j01, j10, j11 = jacobian_entries(float(l1), float(l2), float(q[0]), float(q[1]))
+    return np.array([[j00, j01], [j10, j11]])
 
 
 def jacobian_dot(l1: float, l2: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:

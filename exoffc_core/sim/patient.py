@@ -31,6 +31,7 @@ from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.leg_model import LegModel, LegParams, inverse_dynamics
+from exoffc_core.sim.leg_kernel import measured_angle
 from exoffc_core.sim.plant_kernels import patient_arrays, patient_torque
 
 GAIT_SAMPLES = 1024
@@ -195,20 +196,35 @@ class SimulatedPatient:
         return block[i]
 
     def torque(self, k: int, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """The patient's joint torque [N·m] during control sample k (time t [s]), shape (2,) (``plant_kernels``)."""
+        """The patient's joint torque [N·m] during control sample k (time t [s]), shape (2,) (``plant_kernels``),
+        its torque noise included."""
         args = (0, float(t), float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), self.arrays)
-        tau = np.array(_patient_torque_entry(args)(*args))
-        if self.model.torque_noise > 0.0:
-            tau += self.model.torque_noise * self._noise(1, k)
-        return tau
+        tau = _patient_torque_entry(args)(*args)
+        n0, n1 = self.torque_noise(k)
+        return np.array((tau[0] + n0, tau[1] + n1))
+
+    def torque_noise(self, k: int) -> tuple[float, float]:
+        """The torque noise of control sample k [N·m] (zero without)."""
+        if self.model.torque_noise <= 0.0:
+            return 0.0, 0.0
+        n = self.model.torque_noise * self._noise(1, k)
+        return float(n[0]), float(n[1])
+
+    @property
+    def encoder_resolution(self) -> float:
+        """One encoder count [rad] (0: ideal encoders)."""
+        counts = self.model.encoder_counts
+        return 0.0 if counts is None else 2 * math.pi / counts
+
+    def sensor_noise(self, k: int) -> tuple[float, float]:
+        """This sample's standard-normal draws of the angle noise (zero without)."""
+        if self.model.sensor_noise <= 0.0:
+            return 0.0, 0.0
+        n = self._noise(2, k)
+        return float(n[0]), float(n[1])
 
     def measure(self, k: int, q: np.ndarray) -> np.ndarray:
-        """What the encoders report for true angles q [rad] at sample k: noise, then quantization."""
-        m = self.model
-        out = np.asarray(q, dtype=float).copy()
-        if m.sensor_noise > 0.0:
-            out = out + m.sensor_noise * self._noise(2, k)
-        if m.encoder_counts is not None:
-            res = 2 * math.pi / m.encoder_counts
-            out = np.round(out / res) * res
-        return out
+        """What the encoders report for true angles q [rad] at sample k: noise, then quantization
+        (``leg_kernel.measured_angle``)."""
+        n, res, sn = self.sensor_noise(k), self.encoder_resolution, self.model.sensor_noise
+        return np.array([measured_angle(float(q[j]), n[j], sn, res) for j in range(2)])

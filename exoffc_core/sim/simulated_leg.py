@@ -11,11 +11,11 @@ from typing import Protocol, cast
 import numpy as np
 
 from exoffc_core.conventions import direction
+from exoffc_core.jit import entry_point
 from exoffc_core.model.gait_path import GaitPath
-from exoffc_core.model.kinematics import jacobian
 from exoffc_core.plant import NoDevice, Plant, PlantCapabilities, PlantState
+from exoffc_core.sim.leg_kernel import LEG_STATE, advance_leg
 from exoffc_core.sim.patient import PatientModel, SimulatedPatient
-from exoffc_core.sim.plant_kernels import rk4_period
 
 
 class SimulatedLeg(NoDevice):
@@ -47,23 +47,43 @@ class SimulatedLeg(NoDevice):
     ) -> None:
         self.path = path
         self.end_stops = None if end_stops is None else _validated_stops(end_stops)
+        self._stops = self.end_stops or (np.zeros(2), np.zeros(2))
         self.period = 1.0 / rate_hz
         self.substeps = substeps
         self._default_cycle = default_cycle_time
         self._closed = False
-        self._push = (np.zeros(2), 0)
-        self._k = 0
+        self.x = np.zeros(LEG_STATE)
+        """The leg's state (``leg_kernel``): true q, q̇, the torques of the last period, the push's force."""
+        self.counter = np.zeros(2, np.int64)
+        """The control sample k (t = k T) and the sample at which the push ends."""
         self.patient: SimulatedPatient = self.prepare_patient(patient or PatientModel())
         self.reset(np.radians([170.0, 25.0]) if q0 is None else np.asarray(q0, dtype=float))
+        self._entry: list = []
         self._compile()
 
     def _compile(self) -> None:
-        # The compiled plant (sim.plant_kernels) compiles, or loads from numba's cache, on its first call:
-        # here, before any tick, with the argument types every tick passes. The state is untouched.
-        q, qd = self._q, self._qd
-        self.patient.torque(self._k, self.t, q, qd)
-        rk4_period(self.patient.theta_tuple, self.patient.leg.l1, q[0], q[1], qd[0], qd[1], 0.0, 0.0, self.period,
-                   self.substeps)  # fmt: skip
+        # The compiled period (sim.leg_kernel) compiles, or loads from numba's cache, here, before any tick, with
+        # the argument types every tick passes; it runs on a copy, so the state is untouched.
+        x, counter = self.x, self.counter
+        self.x, self.counter = x.copy(), counter.copy()
+        self._advance(0.0, 0.0)
+        self.read()
+        self.x, self.counter = x, counter
+
+    def advance_arguments(self, tau0: float, tau1: float) -> tuple:
+        """``leg_kernel.advance_leg``'s arguments for holding (τ0, τ1) [N·m] over the next period (each of the one
+        type its compiled entry takes); the loop's compiled tick passes the same."""
+        p = self.patient
+        n0, n1 = p.torque_noise(int(self.counter[0]))
+        stops = self._stops
+        return (self.x, self.counter, tau0, tau1, n0, n1, p.arrays, p.theta_tuple, p.leg.l1, p.leg.l2, self.period,
+                self.substeps, self.end_stops is not None, stops[0], stops[1])  # fmt: skip
+
+    def _advance(self, tau0: float, tau1: float) -> None:
+        args = self.advance_arguments(tau0, tau1)
+        if not self._entry:
+            self._entry.append(entry_point(advance_leg, args))
+        self._entry[0](*args)
 
     def prepare_patient(self, patient: PatientModel) -> SimulatedPatient:
         """Build (slowly: its desired gait) the simulated patient for ``set_patient``; touches no state."""
@@ -84,6 +104,11 @@ class SimulatedLeg(NoDevice):
         self.patient.start_phase = (start - self.t / self.patient.cycle_time) % 1.0
 
     @property
+    def t(self) -> float:
+        """Simulated time [s]: k T."""
+        return int(self.counter[0]) * self.period
+
+    @property
     def theta(self) -> np.ndarray:
         """The true parameter vector a of this leg."""
         return self.patient.leg.theta
@@ -99,75 +124,48 @@ class SimulatedLeg(NoDevice):
         q = np.asarray(q, dtype=float)
         if q.shape != (2,) or not np.all(np.isfinite(q)):
             raise ValueError(f"q must be two finite joint angles [rad], got {q!r}")
-        self.t = 0.0
-        self._k = 0
-        self._q = np.asarray(q, dtype=float).copy()
-        self._qd = np.zeros(2)
-        self._tau = np.zeros(2)
-        self._tau_p = np.zeros(2)
-        self._push = (np.zeros(2), 0)
-        self.patient.start_phase = self.path.project(self.patient.leg.foot(self._q)).phase
+        self.x[:] = 0.0
+        self.x[0:2] = q
+        self.counter[:] = 0
+        self.patient.start_phase = self.path.project(self.patient.leg.foot(q)).phase
 
     def push(self, force: float, angle: float, duration: float) -> None:
         """An external force [N] at the foot along ``angle`` [rad] (clockwise from +y) for ``duration`` [s]."""
         # Counted in control samples: comparing floating-point times would add a tick now and then.
-        self._push = (force * direction(angle), self._k + round(duration / self.period))
+        self.x[8:10] = force * direction(angle)
+        self.counter[1] = self.counter[0] + round(duration / self.period)
 
     @property
     def pushing(self) -> bool:
-        return self._k < self._push[1]
+        return bool(self.counter[0] < self.counter[1])
 
     def read(self) -> PlantState:
-        # The state's arrays are replaced every period, never changed in place: the reading holds them (frozen).
+        x = self.x
         return PlantState(
             t=self.t,
-            q=self.patient.measure(self._k, self._q),
-            tau_measured=self._tau,
-            q_true=self._q,
-            qd_true=self._qd,
-            tau_patient=self._tau_p,
+            q=self.patient.measure(int(self.counter[0]), x[0:2]),
+            tau_measured=x[4:6].copy(),
+            q_true=x[0:2].copy(),
+            qd_true=x[2:4].copy(),
+            tau_patient=x[6:8].copy(),
         )
 
     def apply(self, tau: np.ndarray) -> None:
-        """Hold τ for one period and advance the simulation by it."""
+        """Hold τ for one period and advance the simulation by it (``leg_kernel.advance_leg``)."""
         if self._closed:
             raise RuntimeError("the simulated leg is closed")
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (2,) or not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
             raise ValueError(f"tau must be 2 finite torques [N·m], got {tau!r}")
-        self._tau = tau.copy()
-        q, qd = self._q, self._qd
-        self._tau_p = tau_p = self.patient.torque(self._k, self.t, q, qd)
-        t1, t2 = float(tau[0]) + float(tau_p[0]), float(tau[1]) + float(tau_p[1])
-        leg = self.patient.leg
-        if self.pushing:
-            push = jacobian(leg.l1, leg.l2, q).T @ self._push[0]
-            t1, t2 = t1 + float(push[0]), t2 + float(push[1])
-        y = rk4_period(self.patient.theta_tuple, leg.l1, q[0], q[1], qd[0], qd[1], t1, t2, self.period, self.substeps)
-        if self.end_stops is not None:
-            y = _stopped_at_the_ends(y, *self.end_stops)
-        self._q, self._qd = np.array(y[:2]), np.array(y[2:])
-        self._k += 1
-        self.t = self._k * self.period
+        self._advance(float(tau[0]), float(tau[1]))
 
     def close(self) -> None:
-        self._tau = np.zeros(2)
+        self.x[4:6] = 0.0
         self._closed = True
 
-
-def _stopped_at_the_ends(y: tuple, q_min: np.ndarray, q_max: np.ndarray) -> tuple:
-    # (q1, q2, q̇1, q̇2) with a joint past an end stop put on it, its outward velocity lost.
-    x = list(y)
-    for j in range(2):
-        if x[j] < q_min[j]:
-            x[j] = float(q_min[j])
-            if x[j + 2] < 0.0:
-                x[j + 2] = 0.0
-        elif x[j] > q_max[j]:
-            x[j] = float(q_max[j])
-            if x[j + 2] > 0.0:
-                x[j + 2] = 0.0
-    return tuple(x)
+    @property
+    def closed(self) -> bool:
+        return self._closed
 
 
 def _validated_stops(end_stops: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

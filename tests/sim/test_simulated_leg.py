@@ -448,15 +448,16 @@ def test_the_compiled_plant_is_ready_before_the_first_tick():
 import numpy as np
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.sim.patient import PatientModel
-from exoffc_core.sim.plant_kernels import patient_torque, rk4_period
+from exoffc_core.sim.leg_kernel import advance_leg, measured_angle
 from exoffc_core.sim.simulated_leg import SimulatedLeg
 def sigs():
-    return (len(rk4_period.signatures), len(patient_torque.signatures))
+    return (len(advance_leg.signatures), len(measured_angle.signatures))
 print(sigs())
 leg = SimulatedLeg(GaitPath.normative(), PatientModel(effort=0.5))
 print(sigs())
 for k in range(5):
     leg.apply(np.array([3.0, -2.0]) * k)
+    leg.read()
 leg.push(20.0, 0.3, 0.01)
 leg.apply(np.zeros(2))
 print(sigs())
