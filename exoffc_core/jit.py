@@ -22,8 +22,10 @@ COMPILED_SOURCES: tuple[Path, ...] = (
     PACKAGE / "jit.py",
     *sorted(p for p in PACKAGE.rglob("*_kernel*.py")),
     PACKAGE / "batch" / "kernels.py",
+    PACKAGE / "runtime" / "telemetry.py",
 )
-"""The files holding the project's compiled code: this one, every ``*_kernel*.py`` and the batch kernels."""
+"""The files holding the project's compiled code: this one, every ``*_kernel*.py`` and the batch kernels, and the
+telemetry row's layout, which the loop's compiled tick writes."""
 
 
 def source_stamp(files: tuple[Path, ...] = COMPILED_SOURCES) -> str:

@@ -271,18 +271,23 @@ class AdaptiveFFC:
         self.saturated = not adapted
         self._s = out.projection.s
 
-    def end_compiled_sample(self, result: LawResult, Y: np.ndarray, a_dot: np.ndarray, adapted: bool) -> None:
-        """``end_sample`` for a sample the compiled law computed (``law_kernel.LawResult``, its Y and â̇): its
-        ``ControlOutput`` is built only when ``last`` is read."""
+    def end_compiled_sample(self, result: LawResult | np.ndarray, Y: np.ndarray, a_dot: np.ndarray,
+                            adapted: bool) -> None:  # fmt: skip
+        """``end_sample`` for a sample the compiled law computed (``law_kernel.LawResult``, or its fields as floats,
+        its Y and â̇): its ``ControlOutput`` is built only when ``last`` is read (from these arrays as they are
+        then: a loop that reuses them for its next law sample shows that one)."""
         self._last, self._last_parts = None, (result, Y, a_dot)
         self.saturated = not adapted
-        self._s = result.s
+        self._s = float(result[2])  # LawResult.s
 
     @property
     def last(self) -> ControlOutput | None:
         """The last control-law output (τ before the limit in ``last.tau``); None after a rejected sample."""
         if self._last is None and self._last_parts is not None:
-            self._last = law_output(self._last_parts[0], self.path, *self._last_parts[1:])
+            result, Y, a_dot = self._last_parts
+            if not isinstance(result, LawResult):
+                result, Y, a_dot = LawResult(*(float(x) for x in result)), Y.copy(), a_dot.copy()
+            self._last = law_output(result, self.path, Y, a_dot)
         return self._last
 
     @property

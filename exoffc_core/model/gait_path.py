@@ -107,7 +107,8 @@ class GaitPath:
         """The spline as ``path_kernels`` reads it: (coef, knots, segment base, knot base, segments, h, L)."""
         phase_offset = np.append(np.asarray(gait_phase) - knots[:-1] / self.length, gait_phase[0])
         self._phase = CubicSpline(knots, phase_offset, bc_type="periodic")
-        self._phase_list = [tuple(map(float, row)) for row in self._phase.c.T]
+        self.phase_table = (self._knot_table, np.ascontiguousarray(self._phase.c.T), self._n_seg, self._h, self.length)
+        """The gait phase as ``path_kernels.gait_phase_at`` reads it: (knots, phase coefficients, segments, h, L)."""
         self._table = pts
         self._table_s = knots[:-1]
 
@@ -195,10 +196,6 @@ class GaitPath:
         return self._h
 
     # -- evaluation ---------------------------------------------------------------------------
-    def _segment(self, s: float) -> tuple[int, float]:
-        """Spline segment index and offset into it for σ (wrapped)."""
-        return path_kernels.locate(self._knot_table, 0, self._n_seg, self._h, self.length, float(s))
-
     def _eval(self, s: float) -> tuple[float, float, float, float, float, float]:
         """C, C', C'' at σ (wrapped), as six floats."""
         return path_kernels.evaluate(*self.spline_table, float(s))
@@ -210,9 +207,7 @@ class GaitPath:
 
     def gait_phase(self, s: float) -> float:
         """Gait phase at σ, in [0, 1)."""
-        i, u = self._segment(s)
-        c0, c1, c2, c3 = self._phase_list[i]
-        return (((c0 * u + c1) * u + c2) * u + c3 + (float(self._knot_table[i]) + u) / self.length) % 1.0
+        return path_kernels.gait_phase_at(*self.phase_table, float(s))
 
     def s_at_phase(self, phase: float) -> float:
         """σ [m] of the path point at gait phase ``phase`` (inverse of ``gait_phase``)."""

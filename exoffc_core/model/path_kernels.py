@@ -41,6 +41,15 @@ def locate(knots, knot_base, n, h, length, s):
 
 
 @njit
+def gait_phase_at(knots, phase_coef, n, h, length, s):
+    """The gait phase in [0, 1) at σ: the phase spline's cubic (``phase_coef`` (segments, 4), highest power first)
+    plus σ / L, mod 1."""
+    i, u = locate(knots, 0, n, h, length, s)
+    c0, c1, c2, c3 = phase_coef[i, 0], phase_coef[i, 1], phase_coef[i, 2], phase_coef[i, 3]
+    return (((c0 * u + c1) * u + c2) * u + c3 + (knots[i] + u) / length) % 1.0
+
+
+@njit
 def evaluate(coef, knots, seg_base, knot_base, n, h, length, s):
     """C, C', C'' at σ (wrapped): (x, y, x', y', x'', y'')."""
     i, u = locate(knots, knot_base, n, h, length, s)

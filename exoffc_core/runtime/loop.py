@@ -2,7 +2,9 @@
 
 Each tick, in order: apply queued commands whole (tick boundary) → read the sensors → q̇ (the
 device's, or estimated) → control law → safety supervisor (``safety.supervisor``, the one step
-no setting bypasses) → actuators → publish telemetry (ring), metrics and recording. It runs on a
+no setting bypasses) → actuators → publish telemetry (ring), metrics and recording. From the
+sensors to the telemetry row a tick is one compiled call (``tick_kernel.loop_tick``, through
+``tick_call.TickCall``), the simulated leg's read and period included. It runs on a
 background thread with deadline scheduling on a monotonic clock (``start``/``stop`` or a
 ``with`` block), or synchronously as fast as possible (``run_for``) with any clock. On stop, on
 an exception inside the loop and at interpreter exit the last torque sent is zero. The loop asks
@@ -18,9 +20,8 @@ import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
-from exoffc_core.control.law_kernel import LawResult
 from exoffc_core.errors import InvalidParameter
-from exoffc_core.plant import Plant, PlantState
+from exoffc_core.plant import Plant
 from exoffc_core.realtime import check_fifo_priority
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
@@ -32,11 +33,13 @@ from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
-from exoffc_core.runtime.telemetry import ROW_WIDTH, Telemetry, TelemetryRing
-from exoffc_core.runtime.tick_row import ArcLengthUnwrap, pack_row, tick_flags
+from exoffc_core.runtime.telemetry import Telemetry, TelemetryRing
+from exoffc_core.runtime.tick_call import TickCall, tick_events
+from exoffc_core.runtime.tick_kernel import COMPUTE
+from exoffc_core.runtime.tick_row import ArcLengthUnwrap
 from exoffc_core.runtime.timing import LoopTiming
-from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, Verdict, fault_names
-from exoffc_core.safety.supervised_law import compile_step, supervised_step_of
+from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, fault_names
+from exoffc_core.safety.supervise_kernel import LAST_TAU0, LAST_TAU1, LATCHED
 from exoffc_core.safety.supervisor import LoopSupervisor
 
 log = logging.getLogger(__name__)
@@ -113,7 +116,6 @@ class ControlLoop(LoopLifecycle):
         # The simulated leg starts armed (ramp done); hardware starts disarmed: an operator arms it.
         self.supervisor = LoopSupervisor(limits, self.period, -ARM_RAMP_S if caps.simulated_patient else None)
         """Torque reaches the plant only while armed; any fault disarms, and only ``Arm`` re-arms."""
-        compile_step(controller, self.supervisor, self.period)  # here, not in the first tick
         self.freshness = StateFreshness(plant, self.clock)
         self.dead = False
         """True once an exception ended the loop: it will not tick again."""
@@ -122,13 +124,14 @@ class ControlLoop(LoopLifecycle):
         self._queue: queue.SimpleQueue[PendingCommand] = queue.SimpleQueue()
         self._thread = None
         self.arc_length = ArcLengthUnwrap()
-        self._row = np.zeros(ROW_WIDTH)
         self.device_link: dict | None = None
         """The link's meters as of the last refresh (None without a device)."""
         self.arm_refusal = ""
         """Why Arm would be refused, as of the last refresh ("" while armed or when it would be taken)."""
         self.true_theta = plant.true_parameters()
         """The plant's true parameters a (what the known-model mode applies), None on hardware."""
+        self._tick = TickCall(self)
+        self._tick.compile()  # here, not in the first tick
         self._refresh_device_view()
         self.keep_alive_until_exit()
 
@@ -171,7 +174,7 @@ class ControlLoop(LoopLifecycle):
 
     # -- one tick -----------------------------------------------------------------------------
     def step(self) -> None:
-        """One tick: commands, sensors, controller, limits, actuators, telemetry."""
+        """One tick: commands, sensors, controller, limits, actuators, telemetry (``tick_kernel.loop_tick``)."""
         wall0 = self.clock.now()
         if self.tick_count == 0:
             self.plant.heartbeat()  # a fresh state for the first tick, however long ago the link opened
@@ -181,26 +184,45 @@ class ControlLoop(LoopLifecycle):
         if self.fault != self._logged_fault:
             self.log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
             self._logged_fault = self.fault
-        state = self.plant.read()
-        qd = self.velocity.update(state.q, state.qd)
-        sup, plant = self.supervisor, self.plant
+        sup, plant, tick = self.supervisor, self.plant, self._tick
+        if tick.simulated:
+            if plant.closed:  # type: ignore[attr-defined]
+                raise RuntimeError("the simulated leg is closed")
+            state, t = None, plant.t  # type: ignore[attr-defined]
+        else:
+            state = plant.read()
+            t = state.t
         t_safe = self.safety_time()
         # One reading of the fault per tick: another thread (the process relay) may latch it meanwhile.
-        if self.fault is not None and int(sup.state.latched) == 0:
+        if self.fault is not None and sup.values[LATCHED] == 0.0:
             sup.disarm()
-        verdict, out = supervised_step_of(self.controller, sup, state, qd, self.period, t_safe,
-                                         self.freshness.last_valid(t_safe), run_law=not self.paused)  # fmt: skip
-        tau = np.array(verdict.tau)
-        if int(verdict.latched) and self.fault is None:
-            self.fault = sup.cause or f"safety fault: {fault_names(int(verdict.latched))}"
-        faulted = self.fault is not None
-        plant.enable = sup.armed
-        plant.stop = self.stop_latched
-        # Paused, the simulated leg stands still (its time stops, armed or not: an operator can
-        # hold it, reset its pose and arm); hardware gets the supervisor's torque every tick.
-        if not (self.paused and plant.capabilities.simulated_patient):
-            plant.apply(tau)
-        self._publish(state, qd, tau, out, verdict, wall0, faulted)
+        period = self.timing.tick(wall0, t)
+        ring = self.ring
+        slot = ring.next_slot()
+        law, risen, adapted = tick(state, not self.paused, t_safe, self.freshness.last_valid(t_safe), slot, period,
+                                   period - self.period / self.speed_factor)  # fmt: skip
+        if risen:
+            sup.record(tick_events(risen, t_safe, tick.event_in, sup, self.period, tick.joint, tick.target))
+        else:
+            sup.record(())
+        if law:
+            self.controller.end_compiled_sample(tick.law_out, tick.Y, tick.a_dot, adapted=bool(adapted))
+        if sup.values[LATCHED] != 0.0 and self.fault is None:
+            self.fault = sup.cause or f"safety fault: {fault_names(int(sup.values[LATCHED]))}"
+        if not tick.simulated:
+            plant.enable = sup.armed
+            plant.stop = self.stop_latched
+            # Paused, a simulated plant stands still (its time stops, armed or not: an operator can hold it,
+            # reset its pose and arm); hardware gets the supervisor's torque every tick.
+            if not (self.paused and plant.capabilities.simulated_patient):
+                plant.apply(np.array(sup.values[LAST_TAU0 : LAST_TAU1 + 1]))
+        buffer = ring.buffer
+        buffer[slot, COMPUTE] = self.clock.now() - wall0
+        ring.publish()
+        if law:
+            self.cycles.update(buffer[slot], self.period)
+        if self.recorder is not None:
+            self.recorder.record(buffer[slot])
         self.tick_count += 1
         if self.tick_count % STATUS_EVERY == 1 or self._view_key != (self.armed, self.fault):
             self._refresh_device_view()
@@ -209,31 +231,6 @@ class ControlLoop(LoopLifecycle):
         """The device part of ``status``, on the loop's thread (the link's socket belongs to it)."""
         self._view_key = (self.armed, self.fault)
         self.device_link, self.arm_refusal = self.plant.link_status(), "" if self.armed else self.arm_block()
-
-    def _publish(self, state: PlantState, qd: np.ndarray, tau: np.ndarray, out: LawResult | None,
-                 v: Verdict, wall0: float, faulted: bool) -> None:  # fmt: skip
-        ctrl = self.controller
-        if out is not None:
-            self.arc_length.update(out.s, ctrl.path.length)
-        flags = tick_flags(
-            paused=self.paused, frozen=ctrl.frozen, saturated=bool(v.saturated), faulted=faulted,
-            pushing=self.plant.pushing, stop=self.stop_latched, armed=self.supervisor.armed, ramping=ctrl.ramping,
-        )  # fmt: skip
-        wall1 = self.clock.now()
-        period = self.timing.tick(wall0, state.t)
-        row = self._row
-        pack_row(
-            row, tick=self.tick_count, state=state, qd=qd, tau=tau, out=out, s_unwrapped=self.arc_length.total,
-            controller=ctrl, true_theta=self.true_theta, arm_scale=self.arm_scale,
-            faults=int(v.faults), latched=int(self.supervisor.state.latched), flags=flags,
-            period=period, period_error=period - self.period / self.speed_factor, overruns=self.timing.overruns,
-            compute=wall1 - wall0, achieved_speed=self.timing.achieved_speed,
-        )  # fmt: skip
-        self.ring.write(row)
-        if out is not None:
-            self.cycles.update(row, self.period)
-        if self.recorder is not None:
-            self.recorder.record(row)
 
     def settings(self) -> dict:
         """What a recording's sidecar keeps of this session's settings (JSON-friendly)."""

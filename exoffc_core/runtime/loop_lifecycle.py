@@ -44,7 +44,6 @@ class LoopLifecycle:
     dead: bool
     _closed: bool
     _thread: LoopThread | None
-    _row: np.ndarray
 
     def step(self) -> None:
         raise NotImplementedError
@@ -117,7 +116,9 @@ class LoopLifecycle:
         self.dead = True
         self._zero_torque()
         try:
-            self.ring.write(faulted_row(self._row))
+            last = self.ring.last_row()
+            if last is not None:
+                self.ring.write(faulted_row(last))
             self.log_event("fault", "loop", self.fault)
         except Exception:
             log.exception("could not publish the fault")

@@ -129,6 +129,24 @@ class TelemetryRing:
         self._buf[n % self.capacity] = row
         self._count[0] = n + 1
 
+    @property
+    def buffer(self) -> np.ndarray:
+        """The slots, shape (capacity, ROW_WIDTH): the writer fills ``buffer[next_slot()]`` and then ``publish``es."""
+        return self._buf
+
+    def next_slot(self) -> int:
+        """The slot the next row goes to (writer only; readers see it once ``publish`` counts it)."""
+        return int(self._count[0]) % self.capacity
+
+    def publish(self) -> None:
+        """Count the row written into ``next_slot()``: readers see it from now on (writer only)."""
+        self._count[0] += 1
+
+    def last_row(self) -> np.ndarray | None:
+        """The newest row as the writer left it (writer only; None before the first), a copy."""
+        n = int(self._count[0])
+        return None if n == 0 else self._buf[(n - 1) % self.capacity].copy()
+
     def latest(self) -> Telemetry | None:
         """The newest complete snapshot, or None before the first tick."""
         for _ in range(100):

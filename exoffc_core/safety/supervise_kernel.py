@@ -24,6 +24,22 @@ BITS = ("NONFINITE_STATE", "NONFINITE_COMMAND", "TORQUE_LIMIT", "RATE_LIMIT", "R
 """The ``Fault`` members whose values ``bits`` holds, in this order."""
 BAD_Q, PAST_LOW, BAND_LOW = 1 << 40, 1 << 41, 1 << 42
 """Details in the per-joint bits (above every ``Fault`` bit)."""
+ARMED, ARM_TIME, LATCHED, LAST_FAULTS, LAST_TAU0, LAST_TAU1, RAMP = range(7)
+"""One leg's supervisor state between ticks as floats (``LoopSupervisor.values``): armed (1.0 / 0.0), the arm
+time [s], the latched faults and the last tick's faults (``Fault`` bits, exact in a float), the torque sent
+last tick [N·m] and the arming ramp it was sent with."""
+LEG_STATE = 7
+
+
+@njit
+def keep_leg(values, v):
+    """Keep one leg's verdict ``v`` (``supervise_leg``'s tuple) as its new state in ``values`` (``LEG_STATE``);
+    returns the faults that rose this tick (``Fault`` bits neither latched nor present the tick before)."""
+    risen = v[2] & ~(int(values[LAST_FAULTS]) | int(values[LATCHED]))
+    values[ARMED] = 1.0 if v[7] else 0.0
+    values[LATCHED], values[LAST_FAULTS] = v[3], v[2]
+    values[LAST_TAU0], values[LAST_TAU1], values[RAMP] = v[0], v[1], v[6]
+    return risen
 
 
 @njit

@@ -19,6 +19,7 @@ from exoffc_core.safety.supervise import (
     ARM_RAMP_S,
     LATCHING,
     Fault,
+    FaultEvent,
     LimitsChange,
     SafetyLimits,
     SupervisorState,
@@ -30,6 +31,16 @@ from exoffc_core.safety.supervise import (
     reset,
     set_limits,
     supervise,
+)
+from exoffc_core.safety.supervise_kernel import (
+    ARM_TIME,
+    ARMED,
+    LAST_FAULTS,
+    LAST_TAU0,
+    LAST_TAU1,
+    LATCHED,
+    LEG_STATE,
+    RAMP,
 )
 
 
@@ -71,6 +82,9 @@ class LoopSupervisor:
     def __init__(self, limits: SafetyLimits, period: float, armed_at: float | None = None) -> None:
         self.limits = limits
         self.period = period
+        self.values = np.zeros(LEG_STATE)
+        """The state between ticks as floats (``supervise_kernel.LEG_STATE``): what the loop's compiled tick
+        updates in place; ``state`` reads and writes it as a ``SupervisorState``."""
         self.state = (
             SupervisorState.initial()
             if armed_at is None
@@ -79,7 +93,6 @@ class LoopSupervisor:
         self.log = FaultLog()
         self.cause: str | None = None
         """The first latching fault since the last reset, as text (None: none)."""
-        self.last: Verdict | None = None
         self._stop_request = False
         # The compiled core (supervise_kernel) compiles, or loads from numba's cache, on its first call: here,
         # before any tick. A disarmed leg at rest; the verdict is discarded.
@@ -105,6 +118,20 @@ class LoopSupervisor:
         return self.take(v)
 
     @property
+    def state(self) -> SupervisorState:
+        """The state between ticks (built from ``values`` on each read)."""
+        v = self.values
+        return SupervisorState(armed=bool(v[ARMED]), arm_time=float(v[ARM_TIME]), latched=Fault(int(v[LATCHED])),
+                               last_tau=v[LAST_TAU0:LAST_TAU1 + 1].copy(),
+                               last_faults=Fault(int(v[LAST_FAULTS])))  # fmt: skip
+
+    @state.setter
+    def state(self, s: SupervisorState) -> None:
+        v = self.values
+        v[ARMED], v[ARM_TIME], v[LATCHED] = float(bool(s.armed)), float(s.arm_time), int(s.latched)
+        v[LAST_FAULTS], v[LAST_TAU0], v[LAST_TAU1] = int(s.last_faults), s.last_tau[0], s.last_tau[1]
+
+    @property
     def stop_requested(self) -> bool:
         """A STOP waits for this tick's verdict."""
         return self._stop_request
@@ -112,15 +139,21 @@ class LoopSupervisor:
     def take(self, v: Verdict) -> Verdict:
         """Keep this tick's verdict (``check``'s, or one the supervised law step reached with the same compiled
         core): the new state, the fault log, the cause; a STOP request is then spent."""
+        self.state = v.state
+        self.values[RAMP] = float(v.ramp)
+        self.record(v.events)
+        return v
+
+    def record(self, events: tuple[FaultEvent, ...]) -> None:
+        """The tick's fault events to the log (the first latching one since the reset is the ``cause``); a STOP
+        request is then spent (the tick that saw it has latched it)."""
         self._stop_request = False
-        self.state, self.last = v.state, v
-        if v.events:
-            self.log.record(v.events)
+        if events:
+            self.log.record(events)
             if self.cause is None:
-                first = next((e for e in v.events if e.cause in LATCHING), None)
+                first = next((e for e in events if e.cause in LATCHING), None)
                 if first is not None:
                     self.cause = str(first)
-        return v
 
     # -- operators' acts (at a tick boundary) ------------------------------------------------------
     def request_stop(self) -> None:
@@ -150,20 +183,21 @@ class LoopSupervisor:
     @property
     def armed(self) -> bool:
         """Armed and nothing latched: torque may reach the actuators."""
-        return bool(self.state.armed) and int(self.state.latched) == 0
+        v = self.values
+        return v[ARMED] != 0.0 and v[LATCHED] == 0.0
 
     @property
     def latched(self) -> Fault:
-        return Fault(int(self.state.latched))
+        return Fault(int(self.values[LATCHED]))
 
     @property
     def ramp(self) -> float:
         """The arming ramp factor of the last tick, in [0, 1] (0 when no torque was allowed)."""
-        return 0.0 if self.last is None else float(self.last.ramp)
+        return float(self.values[RAMP])
 
     def status(self, arm_block: str = "") -> SafetyStatus:
         """Latched and current faults, the limits in force, the log's counts; ``arm_block`` is the loop's."""
-        faults_now = 0 if self.last is None else int(self.last.faults)
+        faults_now = int(self.values[LAST_FAULTS])
         return SafetyStatus(
             latched=fault_names(int(self.state.latched)),
             faults_now=fault_names(faults_now),

@@ -797,19 +797,19 @@ def test_the_compiled_law_is_ready_before_the_first_tick():
     script = """
 from exoffc_core.control.law_kernel import leg_law
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.safety.supervised_step_kernel import supervised_step
+from exoffc_core.runtime.tick_kernel import loop_tick
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
-print(len(leg_law.signatures), len(supervised_step.signatures))
+print(len(leg_law.signatures), len(loop_tick.signatures))
 loop = build_loop(LoopConfig(history_seconds=1.0), clock=FakeClock())
-print(len(leg_law.signatures), len(supervised_step.signatures))
+print(len(leg_law.signatures), len(loop_tick.signatures))
 loop.run_for(0.2)
 loop.submit(C.SetMode(mode="field_only"))
 loop.run_for(0.05)
 loop.submit(C.SetGains(gains=FieldGains().replace(normal_exponent=3)))
 loop.run_for(0.3)
-print(len(leg_law.signatures), len(supervised_step.signatures), loop.controller.last is not None)
+print(len(leg_law.signatures), len(loop_tick.signatures), loop.controller.last is not None)
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True)
     assert out.stdout.split("\n")[:3] == ["0 0", "1 1", "1 1 True"], out.stdout + out.stderr

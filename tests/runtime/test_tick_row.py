@@ -1,20 +1,11 @@
-"""The pure packing of one tick (``runtime.tick_row``): σ unwrapping across the path's end, the flag bits."""
+"""σ unwrapped across the path's end (``runtime.tick_row.ArcLengthUnwrap``, the compiled tick's
+``tick_kernel.unwrap_phase``)."""
 
 from __future__ import annotations
 
 import pytest
 
-from exoffc_core.runtime.telemetry import (
-    FLAG_DISARMED,
-    FLAG_FAULT,
-    FLAG_FROZEN,
-    FLAG_PAUSED,
-    FLAG_PUSHING,
-    FLAG_RAMPING,
-    FLAG_SATURATED,
-    FLAG_STOP,
-)
-from exoffc_core.runtime.tick_row import tick_flags, unwrap
+from exoffc_core.runtime.tick_row import ArcLengthUnwrap
 
 L = 1.42
 
@@ -25,25 +16,18 @@ L = 1.42
 )
 def test_sigma_keeps_counting_across_the_end_of_the_path(previous, s, step):
     """Crossing σ = L forwards adds the short way round, never −L (and backwards subtracts it)."""
-    assert unwrap(10.0, previous, s, L) == pytest.approx(10.0 + step, abs=1e-12)
+    u = ArcLengthUnwrap()
+    u.update(10.0 + previous, L)  # a total of 10 + previous held, previous σ wrapped below
+    u.state[0], u.state[1] = 10.0, previous
+    assert u.update(s, L) == pytest.approx(10.0 + step, abs=1e-12)
 
 
 def test_a_whole_cycle_of_small_steps_adds_one_path_length():
-    total, previous = 0.0, 0.0
+    u = ArcLengthUnwrap()
+    assert u.total is None
+    u.update(0.0, L)
     for k in range(1, 1001):
-        s = (k * L / 1000) % L
-        total, previous = unwrap(total, previous, s, L), s
+        total = u.update((k * L / 1000) % L, L)
     assert total == pytest.approx(L, rel=1e-9)
-
-
-def test_each_condition_sets_its_own_flag_and_only_it():
-    off = {"paused": False, "frozen": False, "saturated": False, "faulted": False, "pushing": False,
-           "stop": False, "armed": True, "ramping": False}  # fmt: skip
-    assert tick_flags(**off) == 0
-    for name, bit in (("paused", FLAG_PAUSED), ("frozen", FLAG_FROZEN), ("saturated", FLAG_SATURATED),
-                      ("faulted", FLAG_FAULT), ("pushing", FLAG_PUSHING), ("stop", FLAG_STOP),
-                      ("ramping", FLAG_RAMPING)):  # fmt: skip
-        assert tick_flags(**{**off, name: True}) == bit, name
-    assert tick_flags(**{**off, "armed": False}) == FLAG_DISARMED
-    bits = [FLAG_PAUSED, FLAG_FROZEN, FLAG_SATURATED, FLAG_FAULT, FLAG_PUSHING, FLAG_STOP, FLAG_RAMPING, FLAG_DISARMED]
-    assert len(set(bits)) == len(bits) and all(b & (b - 1) == 0 for b in bits), "distinct single bits"
+    u.restart()
+    assert u.total is None and u.update(0.7, L) == 0.7, "after a restart the count starts at σ itself"

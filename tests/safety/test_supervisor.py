@@ -194,8 +194,10 @@ def test_a_fuzzed_controller_output_never_gets_past_the_limits(monkeypatch):
     sent = np.array(plant.sent)
     assert np.all(np.isfinite(sent)) and np.all(np.abs(sent) <= np.array(lim.torque_limit))
     step = np.abs(np.diff(sent, axis=0))
-    to_zero = np.all(sent[1:] == 0.0, axis=1)  # stopping for a fault is immediate
-    assert np.all(step[~to_zero] <= np.array(lim.torque_rate_limit) * loop.period + 1e-9)
+    to_zero = sent[1:] == 0.0  # stopping for a fault, or a joint's outward torque at its limit band, is immediate
+    assert np.all(
+        step[~to_zero] <= np.broadcast_to(np.array(lim.torque_rate_limit) * loop.period + 1e-9, step.shape)[~to_zero]
+    )
     h = loop.history()
     q, tau = column(h, "q"), column(h, "tau")
     outward = ((q < np.array(lim.q_min) + lim.rom_margin) & (tau < 0)) | (
