@@ -184,7 +184,7 @@ class LoopSupervisor:
     def armed(self) -> bool:
         """Armed and nothing latched: torque may reach the actuators."""
         v = self.values
-        return v[ARMED] != 0.0 and v[LATCHED] == 0.0
+        return bool(v[ARMED] != 0.0 and v[LATCHED] == 0.0)
 
     @property
     def latched(self) -> Fault:
