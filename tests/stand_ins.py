@@ -38,6 +38,8 @@ class HardwareStandIn:
         self.rebaselined = 0
         self.q = np.radians([170.0, 25.0])
         """The angles the next state reports [rad] (a test may set NaN)."""
+        self.tau_measured = np.zeros(2)
+        """The torque the next state reports [N·m] (a test may set NaN)."""
         self.device_stop = False
         self.device_fault = False
         self.state = PlantState(0.0, np.array(self.q), np.zeros(2))
@@ -50,7 +52,7 @@ class HardwareStandIn:
             raise OSError("sensor bus error (injected)")
         if not self.silent:
             self.last_valid_time = self.clock.now()
-            self.state = PlantState(self.t, np.array(self.q, dtype=float), np.zeros(2),
+            self.state = PlantState(self.t, np.array(self.q, dtype=float), np.array(self.tau_measured, dtype=float),
                                      device_stop=self.device_stop, device_fault=self.device_fault)  # fmt: skip
         return self.state
 

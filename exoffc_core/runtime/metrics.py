@@ -29,6 +29,18 @@ import threading
 import numpy as np
 
 from exoffc_core.errors import InvalidParameter
+from exoffc_core.runtime.metrics_kernel import (
+    IN_TUNNEL,
+    PATIENT0,
+    PATIENT1,
+    PEAK,
+    ROBOT0,
+    ROBOT1,
+    SAMPLES,
+    SUM_D2,
+    SUMS,
+    accumulate,
+)
 from exoffc_core.runtime.telemetry import OFFSETS, ROW_WIDTH
 
 MAX_COMPLETED = 10_000
@@ -36,11 +48,6 @@ MAX_COMPLETED = 10_000
 
 _T = OFFSETS["t"].start
 _S = OFFSETS["s"].start
-_D = OFFSETS["d"].start
-_DT = OFFSETS["tunnel_half_width"].start
-_TAU = OFFSETS["tau"].start
-_QD = OFFSETS["qd"].start
-_TAU_P = OFFSETS["tau_patient"].start
 _A_HAT = OFFSETS["a_hat"].start
 _A_TRUE = OFFSETS["a_true"].start
 _N_A = OFFSETS["a_hat"].stop - OFFSETS["a_hat"].start
@@ -139,12 +146,7 @@ class CycleTracker:
 
     def _begin(self, t: float) -> None:
         self._t_start = t
-        self._n = 0
-        self._sum_d2 = 0.0
-        self._peak = 0.0
-        self._n_in = 0
-        self._w_robot0 = self._w_robot1 = 0.0
-        self._w_patient0 = self._w_patient1 = 0.0
+        self._sums = np.zeros(SUMS)
 
     def update(self, row: np.ndarray, dt: float) -> CycleMetrics | None:
         """Add one telemetry row.
@@ -177,29 +179,7 @@ class CycleTracker:
         return done
 
     def _accumulate(self, row: np.ndarray, dt: float) -> None:
-        d = row.item(_D)
-        ad = abs(d)
-        self._n += 1
-        self._sum_d2 += d * d
-        if ad > self._peak or math.isnan(ad):  # NaN sticks: a cycle with a NaN d has no peak
-            self._peak = ad
-        if ad <= row.item(_DT):
-            self._n_in += 1
-        qd0 = row.item(_QD)
-        qd1 = row.item(_QD + 1)
-        p = row.item(_TAU) * qd0
-        if p > 0.0:
-            self._w_robot0 += p * dt
-        p = row.item(_TAU + 1) * qd1
-        if p > 0.0:
-            self._w_robot1 += p * dt
-        p = row.item(_TAU_P) * qd0
-        if p > 0.0:
-            self._w_patient0 += p * dt
-        p = row.item(_TAU_P + 1) * qd1
-        if p > 0.0:
-            self._w_patient1 += p * dt
-        np.copyto(self._last, row)
+        accumulate(self._sums, self._last, row, dt)
 
     def _finish(self, t_next: float) -> CycleMetrics:
         last = self._last
@@ -211,19 +191,22 @@ class CycleTracker:
             a2 += a * a
         err = math.sqrt(e2)
         norm_a = math.sqrt(a2)
-        robot = self._w_robot0 + self._w_robot1
-        patient = self._w_patient0 + self._w_patient1
+        u = self._sums
+        n = int(u[SAMPLES])
+        w_robot, w_patient = (float(u[ROBOT0]), float(u[ROBOT1])), (float(u[PATIENT0]), float(u[PATIENT1]))
+        robot = w_robot[0] + w_robot[1]
+        patient = w_patient[0] + w_patient[1]
         total = robot + patient
         m = CycleMetrics(
             cycle=self._next_index + self._k,
             t_start=self._t_start,
             duration=t_next - self._t_start,
-            samples=self._n,
-            rms_abs_d=math.sqrt(self._sum_d2 / self._n),
-            peak_abs_d=self._peak,
-            fraction_in_tunnel=self._n_in / self._n,
-            robot_positive_work=(self._w_robot0, self._w_robot1),
-            patient_positive_work=(self._w_patient0, self._w_patient1),
+            samples=n,
+            rms_abs_d=math.sqrt(float(u[SUM_D2]) / n),
+            peak_abs_d=float(u[PEAK]),
+            fraction_in_tunnel=float(u[IN_TUNNEL]) / n,
+            robot_positive_work=w_robot,
+            patient_positive_work=w_patient,
             assistance_ratio=robot / total if total > 0.0 else math.nan,
             a_hat_error=err,
             a_hat_error_relative=err / norm_a if norm_a > 0.0 else math.nan,

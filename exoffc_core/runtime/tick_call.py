@@ -195,4 +195,4 @@ def tick_events(risen: int, t: float, event_in: np.ndarray, supervisor: LoopSupe
     e = event_in
     return fault_events(np.asarray(risen, dtype=np.int64), np.asarray(t, dtype=float), e[0:2].copy(), e[2:4].copy(),
                         e[4:6].copy(), supervisor.limits, period, e[6:8].copy(), joint.copy(), target.copy(),
-                        np.asarray(e[8], dtype=float))  # fmt: skip
+                        np.asarray(e[8], dtype=float), tau_measured=e[9:11].copy())  # fmt: skip

@@ -83,8 +83,8 @@ simulated patient's τ_p1, τ_p2 (0 for a real one) [N·m]."""
 ROW_SETTINGS = 8
 """Floats of ``settings``: mode index, assistance, D_t [m], compensation, period [s], period error [s], overruns,
 achieved speed factor."""
-EVENT_IN = 9
-"""Floats of ``event_in``: q1, q2, q̇1, q̇2, τ_cmd 1, 2, last τ 1, 2, the state's age [s]."""
+EVENT_IN = 11
+"""Floats of ``event_in``: q1, q2, q̇1, q̇2, τ_cmd 1, 2, last τ 1, 2, the state's age [s], measured τ 1, 2."""
 LAW_OUT = 23
 """Floats of ``law_out``: ``law_kernel.LawResult``'s fields in order."""
 
@@ -117,17 +117,17 @@ def loop_tick(simulate, advance, law_wanted, sensor, rate, alpha, l1, l2, a_law,
         q0 = measured_angle(leg_x[0], draw0, sensor_noise, resolution)
         q1 = measured_angle(leg_x[1], draw1, sensor_noise, resolution)
         has_qd, dq0, dq1 = False, math.nan, math.nan
-        tp0, tp1 = leg_x[6], leg_x[7]
+        m0, m1, tp0, tp1 = leg_x[4], leg_x[5], leg_x[6], leg_x[7]
     else:
         t, q0, q1 = sensor[0], sensor[1], sensor[2]
         has_qd, dq0, dq1 = sensor[3] != 0.0, sensor[4], sensor[5]
-        tp0, tp1 = sensor[8], sensor[9]
+        m0, m1, tp0, tp1 = sensor[6], sensor[7], sensor[8], sensor[9]
     # 2. q̇.
     w0, w1 = joint_rate(rate, q0, q1, has_qd, dq0, dq1, dt, alpha)
     # 3. The law, the supervisor, â's step.
     law = law_wanted and math.isfinite(q0) and math.isfinite(q1) and math.isfinite(w0) and math.isfinite(w1)
     last0, last1 = sup[LAST_TAU0], sup[LAST_TAU1]
-    r, v = supervised_step(q0, q1, w0, w1, law, l1, l2, a_law, a_hat, s0, track, table, field, adaptation,
+    r, v = supervised_step(q0, q1, w0, w1, m0, m1, law, l1, l2, a_law, a_hat, s0, track, table, field, adaptation,
                            switches, blend_from, dt, t_safe, t_valid, sup[0] != 0.0, sup[1], int(sup[2]), last0,
                            last1, stop, device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi,
                            tau_limit, rate_limit, timeout, ramp_s, bits, W, Y, a_dot, joint, target)  # fmt: skip
@@ -136,6 +136,7 @@ def loop_tick(simulate, advance, law_wanted, sensor, rate, alpha, l1, l2, a_law,
     c0, c1 = (r.tau_hip, r.tau_knee) if law else (0.0, 0.0)
     event_in[0], event_in[1], event_in[2], event_in[3] = q0, q1, w0, w1
     event_in[4], event_in[5], event_in[6], event_in[7], event_in[8] = c0, c1, last0, last1, v[8]
+    event_in[9], event_in[10] = m0, m1
     if law:
         for i in range(LAW_OUT):
             law_out[i] = r[i]

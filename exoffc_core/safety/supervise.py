@@ -38,7 +38,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from exoffc_core.errors import InvalidParameter
-from exoffc_core.safety.supervise_kernel import BAD_Q, BAND_LOW, BITS, PAST_LOW, supervise_legs
+from exoffc_core.safety.supervise_kernel import BAD_Q, BAD_TAU, BAND_LOW, BITS, PAST_LOW, supervise_legs
 
 ARM_RAMP_S = 0.5
 """[s] arming ramps the torque in from zero over this time; adaptation is held until it ends."""
@@ -376,6 +376,7 @@ def supervise(
     stop_requested: bool | np.ndarray = False,
     device_stop: bool | np.ndarray = False,
     device_fault: bool | np.ndarray = False,
+    tau_measured: np.ndarray | None = None,
 ) -> Verdict:
     """The torque to send this tick and the faults found (module docstring for the order of checks).
 
@@ -391,6 +392,8 @@ def supervise(
         stop_requested: STOP from a dashboard client or the CLI.
         device_stop: The device's own stop bit.
         device_fault: The device reports a fault.
+        tau_measured: The torque the actuators report [N·m], shape (..., 2) (None: what was sent last tick);
+            not finite, it is a sensor fault (NONFINITE_STATE), as a non-finite q or q̇ is.
 
     Returns:
         The verdict, with the new state to pass to the next tick.
@@ -401,6 +404,7 @@ def supervise(
     m = math.prod(batch)
     t = np.asarray(t, dtype=float)
     last_tau = state.last_tau
+    measured = np.broadcast_to(last_tau, q.shape) if tau_measured is None else np.asarray(tau_measured, dtype=float)
     latched_in = np.asarray(state.latched, dtype=np.int64)
     timeout = limits.watchdog_timeout(period)
 
@@ -417,6 +421,7 @@ def supervise(
     age: np.ndarray = np.empty(m)
     f, b, j = float, bool, np.int64
     supervise_legs(_per_joint(q, batch, m), _per_joint(qd, batch, m), _per_joint(tau_cmd, batch, m),
+                   _per_joint(measured, batch, m),
                    _per_leg(t, f, batch, m), _per_leg(last_valid_state_t, f, batch, m),
                    _per_leg(state.armed, b, batch, m), _per_leg(state.arm_time, f, batch, m),
                    _per_leg(latched_in, j, batch, m), _per_joint(last_tau, batch, m),
@@ -425,15 +430,16 @@ def supervise(
                    L.rate, float(timeout), float(period), ARM_RAMP_S, CORE_BITS,
                    tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age)  # fmt: skip
     return verdict_of(q, qd, tau_cmd, t, state, limits, period, tau, faults, latched, saturated, adapt, ramp, armed,
-                      joint, target, age)  # fmt: skip
+                      joint, target, age, tau_measured=measured)  # fmt: skip
 
 
 def verdict_of(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float | np.ndarray, state: SupervisorState,
                limits: SafetyLimits, period: float, tau: np.ndarray, faults: np.ndarray, latched: np.ndarray,
                saturated: np.ndarray, adapt: np.ndarray, ramp: np.ndarray, armed: np.ndarray, joint: np.ndarray,
-               target: np.ndarray, age: np.ndarray) -> Verdict:  # fmt: skip
+               target: np.ndarray, age: np.ndarray, tau_measured: np.ndarray | None = None) -> Verdict:  # fmt: skip
     """The verdict from what the compiled core wrote for M legs (flat: (M, 2) and (M,) arrays), in the batch's
-    shape (that of q without its last axis), with the events of the faults that rose."""
+    shape (that of q without its last axis), with the events of the faults that rose (``tau_measured``: the
+    torque the actuators reported, for a sensor fault's event; None: the torque sent last tick)."""
     batch = np.shape(q)[:-1]
     tau = tau.reshape(*batch, 2)
     tau.setflags(write=False)
@@ -444,7 +450,8 @@ def verdict_of(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float | np
     events: tuple[FaultEvent, ...] = ()
     if new.any():
         events = fault_events(new, np.asarray(t, dtype=float), q, qd, tau_cmd, limits, period, state.last_tau,
-                              joint.reshape(*batch, 2), target.reshape(*batch, 2), age.reshape(batch))  # fmt: skip
+                              joint.reshape(*batch, 2), target.reshape(*batch, 2), age.reshape(batch),
+                              tau_measured=tau_measured)  # fmt: skip
     if tau.ndim == 1:
         return _one_leg(tau, faults, latched, saturated, adapt, ramp, armed, state, events)
     return Verdict(
@@ -455,9 +462,10 @@ def verdict_of(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float | np
 
 def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray,
                  limits: SafetyLimits, period: float, last_tau: np.ndarray, joint: np.ndarray, target: np.ndarray,
-                 age: np.ndarray) -> tuple[FaultEvent, ...]:  # fmt: skip
+                 age: np.ndarray, tau_measured: np.ndarray | None = None) -> tuple[FaultEvent, ...]:  # fmt: skip
     """The events of the faults that rose this tick (``new``: their bits per leg), from the compiled core's
-    per-joint bits ``joint``, its torque before the rate limit ``target`` and the state's age ``age``."""
+    per-joint bits ``joint``, its torque before the rate limit ``target``, the state's age ``age`` and the
+    measured torque ``tau_measured`` (None: the torque sent last tick)."""
     L = limits.arrays
     timeout = limits.watchdog_timeout(period)
 
@@ -465,7 +473,12 @@ def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, 
         return (joint & int(fault)) != 0
 
     per_joint = {
-        Fault.NONFINITE_STATE: (hit(Fault.NONFINITE_STATE), np.where(hit(BAD_Q), q, qd), None, "q or qd"),
+        Fault.NONFINITE_STATE: (
+            hit(Fault.NONFINITE_STATE),
+            np.where(hit(BAD_Q), q, np.where(hit(BAD_TAU), last_tau if tau_measured is None else tau_measured, qd)),
+            None,
+            "q, qd or tau_measured",
+        ),
         Fault.NONFINITE_COMMAND: (hit(Fault.NONFINITE_COMMAND), tau_cmd, None, "tau_cmd"),
         Fault.ROM_PAST: (hit(Fault.ROM_PAST), q, np.where(hit(PAST_LOW), L.q_min, L.q_max), "q [rad]"),
         Fault.VELOCITY: (hit(Fault.VELOCITY), qd, L.velocity, "qd [rad/s]"),
@@ -489,7 +502,7 @@ def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, 
 
 def leg_verdict(q: np.ndarray, qd: np.ndarray, tau_cmd: tuple[float, float], t: float, state: SupervisorState,
                 limits: SafetyLimits, period: float, core: tuple, joint: np.ndarray,
-                target: np.ndarray) -> Verdict:  # fmt: skip
+                target: np.ndarray, tau_measured: np.ndarray | None = None) -> Verdict:  # fmt: skip
     """``supervise``'s verdict for one leg from what its compiled core (``supervise_kernel.supervise_leg``)
     returned (``core``) and wrote (``joint``, ``target``), for a caller that ran the core itself."""
     tau0, tau1, faults, latched, saturated, adapt, ramp, armed, age = core
@@ -500,7 +513,8 @@ def leg_verdict(q: np.ndarray, qd: np.ndarray, tau_cmd: tuple[float, float], t: 
     if new:
         events = fault_events(np.asarray(new, dtype=np.int64), np.asarray(t, dtype=float), np.asarray(q, dtype=float),
                               np.asarray(qd, dtype=float), np.asarray(tau_cmd, dtype=float), limits, period,
-                              state.last_tau, joint, target, np.asarray(age, dtype=float))  # fmt: skip
+                              state.last_tau, joint, target, np.asarray(age, dtype=float),
+                              tau_measured=tau_measured)  # fmt: skip
     return _one_leg(tau, faults, latched, saturated, adapt, ramp, armed, state, events)
 
 

@@ -8,8 +8,10 @@ cache would keep a global's old value after an edit of another file.
 
 Besides the verdict, each joint gets ``joint`` bits: the per-joint faults (the ``Fault`` values of
 NONFINITE_STATE, NONFINITE_COMMAND, ROM_PAST, VELOCITY, ROM_NEAR, TORQUE_LIMIT, RATE_LIMIT) and
-three details the fault log reports (``BAD_Q``: q itself is not finite; ``PAST_LOW``: past q_min
-rather than q_max; ``BAND_LOW``: in the band by q_min). NaN compares False, so every "ok" test
+four details the fault log reports (``BAD_Q``: q itself is not finite; ``BAD_TAU``: the torque the
+actuator reports is not; ``PAST_LOW``: past q_min rather than q_max; ``BAND_LOW``: in the band by
+q_min). A measured torque that is not finite is a sensor fault (NONFINITE_STATE), as a non-finite
+angle or rate is. NaN compares False, so every "ok" test
 fails closed, as in ``supervise``.
 """
 
@@ -22,7 +24,7 @@ from exoffc_core.jit import njit
 BITS = ("NONFINITE_STATE", "NONFINITE_COMMAND", "TORQUE_LIMIT", "RATE_LIMIT", "ROM_NEAR", "ROM_PAST", "VELOCITY",
         "WATCHDOG", "STOP", "DEVICE_STOP", "DEVICE_FAULT")  # fmt: skip
 """The ``Fault`` members whose values ``bits`` holds, in this order."""
-BAD_Q, PAST_LOW, BAND_LOW = 1 << 40, 1 << 41, 1 << 42
+BAD_Q, PAST_LOW, BAND_LOW, BAD_TAU = 1 << 40, 1 << 41, 1 << 42, 1 << 43
 """Details in the per-joint bits (above every ``Fault`` bit)."""
 ARMED, ARM_TIME, LATCHED, LAST_FAULTS, LAST_TAU0, LAST_TAU1, RAMP = range(7)
 """One leg's supervisor state between ticks as floats (``LoopSupervisor.values``): armed (1.0 / 0.0), the arm
@@ -43,10 +45,10 @@ def keep_leg(values, v):
 
 
 @njit
-def supervise_leg(q0, q1, w0, w1, c0, c1, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop, device_stop,
-                  device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, period, ramp_s,
-                  bits, joint_out, target_out):  # fmt: skip
-    """One leg (angles q, rates w, command c per joint): ``supervise``'s steps 1–7.
+def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
+                  device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, period,
+                  ramp_s, bits, joint_out, target_out):  # fmt: skip
+    """One leg (angles q, rates w, command c, measured torque m per joint): ``supervise``'s steps 1–7.
 
     Writes the per-joint bits into ``joint_out`` (2,) and the torque before the rate limit into
     ``target_out`` (2,); returns (τ0, τ1, faults, latched, saturated, adapt allowed, ramp, armed, age).
@@ -57,12 +59,14 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, t, t_valid, armed_in, arm_time, latche
     # 1. Faults that latch whatever the arming.
     first = 0
     for j in range(2):
-        qj, wj, cj = (q0, w0, c0) if j == 0 else (q1, w1, c1)
+        qj, wj, cj, mj = (q0, w0, c0, m0) if j == 0 else (q1, w1, c1, m1)
         jb = 0
         if not math.isfinite(qj):
             jb |= nonfinite_state | BAD_Q
         if not math.isfinite(wj):
             jb |= nonfinite_state
+        if not math.isfinite(mj):
+            jb |= nonfinite_state | BAD_TAU
         if not math.isfinite(cj):
             jb |= nonfinite_command
         joint_out[j] = jb
@@ -132,13 +136,14 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, t, t_valid, armed_in, arm_time, latche
 
 
 @njit
-def supervise_legs(q, qd, tau_cmd, t, t_valid, armed_in, arm_time, latched_in, last_tau, stop, device_stop,
-                   device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, period, ramp_s,
-                   bits, tau_out, faults_out, latched_out, saturated_out, adapt_out, ramp_out, armed_out, joint_out,
-                   target_out, age_out):  # fmt: skip
+def supervise_legs(q, qd, tau_cmd, tau_measured, t, t_valid, armed_in, arm_time, latched_in, last_tau, stop,
+                   device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
+                   period, ramp_s, bits, tau_out, faults_out, latched_out, saturated_out, adapt_out, ramp_out,
+                   armed_out, joint_out, target_out, age_out):  # fmt: skip
     """Legs i of (M, 2) / (M,) arrays: ``supervise_leg`` for each."""
     for i in range(q.shape[0]):
-        r = supervise_leg(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], tau_cmd[i, 0], tau_cmd[i, 1], t[i], t_valid[i],
+        r = supervise_leg(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], tau_cmd[i, 0], tau_cmd[i, 1], tau_measured[i, 0],
+                          tau_measured[i, 1], t[i], t_valid[i],
                           armed_in[i], arm_time[i], latched_in[i], last_tau[i, 0], last_tau[i, 1], stop[i],
                           device_stop[i], device_fault[i], q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate,
                           timeout, period, ramp_s, bits, joint_out[i], target_out[i])  # fmt: skip

@@ -25,15 +25,15 @@ _IDLE = LawSwitches(False, False, False, True, 1.0, 1.0, 1.0, 0.01)
 _ENTRY: list = []
 
 
-def _arguments(q1: float, q2: float, w1: float, w2: float, law: bool, controller: AdaptiveFFC, s0: float,
-               track: bool, gains: LawGains, switches: LawSwitches, blend_from: FieldRecord, period: float,
-               t_safe: float, last_valid_t: float, supervisor: LoopSupervisor, device_stop: bool,
-               device_fault: bool, *buffers: np.ndarray) -> tuple:  # fmt: skip
+def _arguments(q1: float, q2: float, w1: float, w2: float, m1: float, m2: float, law: bool, controller: AdaptiveFFC,
+               s0: float, track: bool, gains: LawGains, switches: LawSwitches, blend_from: FieldRecord, period: float,
+               t_safe: float, last_valid_t: float, supervisor: LoopSupervisor, device_stop: bool, device_fault: bool,
+               *buffers: np.ndarray) -> tuple:  # fmt: skip
     # ``supervised_step``'s arguments, each of the one type its compiled entry takes.
     path, sup, limits = controller.path, supervisor.state, supervisor.limits
     L, last_tau = limits.arrays, sup.last_tau
     return (
-        q1, q2, w1, w2, law, path.l1, path.l2, controller.law_parameters(), controller.estimate, s0, track,
+        q1, q2, w1, w2, m1, m2, law, path.l1, path.l2, controller.law_parameters(), controller.estimate, s0, track,
         path.spline_table, gains.field, gains.adaptation, switches, blend_from, float(period), float(t_safe),
         float(last_valid_t), bool(sup.armed), float(sup.arm_time), int(sup.latched), float(last_tau[0]),
         float(last_tau[1]), supervisor.stop_requested, device_stop, device_fault, L.q_min, L.q_max, L.velocity,
@@ -46,8 +46,8 @@ def compile_step(controller: AdaptiveFFC, supervisor: LoopSupervisor, period: fl
     tick: its entry is made for a tick whose law does not run; nothing is computed, nothing changes."""
     gains = law_gains(controller.gains)
     buffers = (np.empty((2, 8)), np.empty((2, 8)), np.empty(8), np.empty(2, np.int64), np.empty(2))
-    _step(_arguments(0.0, 0.0, 0.0, 0.0, False, controller, 0.0, False, gains, _IDLE, gains.field, period, 0.0,
-                     0.0, supervisor, False, False, *buffers))  # fmt: skip
+    _step(_arguments(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, controller, 0.0, False, gains, _IDLE, gains.field, period,
+                     0.0, 0.0, supervisor, False, False, *buffers))  # fmt: skip
 
 
 def _step(args: tuple):
@@ -108,13 +108,16 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
         switches, blend_from = _IDLE, gains.field
     W, Y, a_dot = np.empty((2, 8)), np.empty((2, 8)), np.empty(8)
     joint, target = np.empty(2, np.int64), np.empty(2)
-    args = _arguments(q1, q2, w1, w2, law, controller, s0, track, gains, switches, blend_from, period, t_safe,
+    m = state.tau_measured
+    m1, m2 = float(m[0]), float(m[1])
+    args = _arguments(q1, q2, w1, w2, m1, m2, law, controller, s0, track, gains, switches, blend_from, period, t_safe,
                       last_valid_t, supervisor, bool(device_stop), bool(device_fault), W, Y, a_dot, joint,
                       target)  # fmt: skip
     sup, limits = supervisor.state, supervisor.limits
     r, core = _step(args)(*args)
     tau_cmd = (r.tau_hip, r.tau_knee) if law else (0.0, 0.0)  # an array only for a fault's event
-    verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target))
+    verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target,
+                                          tau_measured=m))  # fmt: skip
     if not law:
         return verdict, None
     controller.end_compiled_sample(r, Y, a_dot, adapted=bool(verdict.adapt_allowed))

@@ -27,14 +27,15 @@ _NAN = math.nan
 
 
 @njit
-def supervised_step(q1, q2, w1, w2, run_law, l1, l2, a_law, a_hat, s0, track, table, field, adaptation, switches,
-                    blend_from, dt, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop, device_stop,
-                    device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, ramp_s, bits,
-                    W, Y, a_dot, joint_out, target_out):  # fmt: skip
+def supervised_step(q1, q2, w1, w2, m1, m2, run_law, l1, l2, a_law, a_hat, s0, track, table, field, adaptation,
+                    switches, blend_from, dt, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
+                    device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
+                    ramp_s, bits, W, Y, a_dot, joint_out, target_out):  # fmt: skip
     """The law, the supervisor and â's step for one leg (module docstring).
 
     Args:
         q1, q2, w1, w2: Joint angles [rad] and rates [rad/s] as measured.
+        m1, m2: The torques the actuators report [N·m] (the supervisor judges them finite).
         run_law: Evaluate the law (else the supervisor judges zero torque).
         l1 … blend_from: ``leg_law``'s arguments (``a_law`` is its ``a_hat``).
         a_hat: (8,) in/out: the estimate, stepped in place where adaptation is allowed.
@@ -55,7 +56,7 @@ def supervised_step(q1, q2, w1, w2, run_law, l1, l2, a_law, a_hat, s0, track, ta
         n = _NAN
         r = LawResult(n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n)
         c0 = c1 = 0.0
-    v = supervise_leg(q1, q2, w1, w2, c0, c1, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
+    v = supervise_leg(q1, q2, w1, w2, c0, c1, m1, m2, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
                       device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, dt,
                       ramp_s, bits, joint_out, target_out)  # fmt: skip
     if run_law and v[5]:

@@ -210,6 +210,8 @@ FAULTS = [
     ("freeze=true", lambda s, n: n.get("duplicate", 0) > 5, "WATCHDOG"),
     ("silent=true", lambda s, n: s["stale"], "WATCHDOG"),
     ("nan=true", lambda s, n: "ENCODER" in s["fault_bits"], "NONFINITE_STATE"),
+    # NaN measured torque with no fault bit: frames keep coming and are taken (no link error), the host latches.
+    ("nan_torque=true", lambda s, n: frames(n) > 100 and "ENCODER" not in s["fault_bits"], "NONFINITE_STATE"),
 ]
 
 

@@ -523,3 +523,21 @@ def test_limits_compare_and_hash_by_their_fields():
     a, b, c = SafetyLimits(), SafetyLimits(), SafetyLimits(torque_limit=(50.0, 50.0))
     assert a == b and a != c and hash(a) == hash(b) and len({a, b, c}) == 2
     assert a.replace(torque_limit=(50.0, 50.0)) == c
+
+
+def test_a_non_finite_measured_torque_latches_a_sensor_fault_in_its_own_leg_only():
+    """``tau_measured`` NaN or ±inf (a torque sensor that cannot be read) is NONFINITE_STATE, as a NaN angle is:
+    zero torque in that tick, latched, an event naming the measured torque; the other legs of a batch go on."""
+    q, qd, cmd = np.tile(Q_MID, (3, 1)), np.zeros((3, 2)), np.tile(CMD, (3, 1))
+    state = SupervisorState(armed=np.ones(3, bool), arm_time=np.full(3, -10.0), last_tau=np.tile(CMD, (3, 1)),
+                            latched=np.zeros(3, np.int64), last_faults=np.zeros(3, np.int64))  # fmt: skip
+    measured = np.array([[math.nan, 1.0], [2.0, -math.inf], [5.0, -5.0]])
+    v = supervise(q, qd, cmd, 1.0, 1.0, state, LIM, T, tau_measured=measured)
+    np.testing.assert_array_equal(v.tau, [[0.0, 0.0], [0.0, 0.0], CMD])
+    assert [int(x) for x in v.latched] == [int(Fault.NONFINITE_STATE)] * 2 + [0]
+    events = [(e.leg, e.joint, e.quantity) for e in v.events]
+    assert events == [((0,), 0, "q, qd or tau_measured"), ((1,), 1, "q, qd or tau_measured")]
+    assert math.isnan(v.events[0].value) and v.events[1].value == -math.inf
+    one = supervise(Q_MID, QD0, CMD, 1.0, 1.0, running(), LIM, T, tau_measured=np.array([1.0, math.inf]))
+    assert one.latched == Fault.NONFINITE_STATE and np.all(one.tau == 0.0)
+    assert tick(running(), tau_measured=np.array([1e9, -1e9])).latched == Fault.NONE, "finite: no sensor fault"

@@ -88,6 +88,35 @@ def test_nan_from_a_sensor_gives_zero_torque_in_that_tick_and_the_loop_runs_on()
     assert loop.armed and np.all(np.isfinite(column(loop.history(0.6), "qd"))), "q̇ restarts cleanly after the gap"
 
 
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("joint", [0, 1])
+def test_a_measured_torque_that_is_not_finite_is_a_sensor_fault_with_zero_torque_at_once(bad, joint):
+    """A state frame whose measured torque is NaN or ±inf (the device cannot read its torque sensor) latches
+    NONFINITE_STATE in that very tick: zero torque to the device from it on, an event naming the measured torque,
+    and the loop ticks on. Before, the supervisor never saw the measured torque and torque kept flowing."""
+    loop, plant = armed_hardware()
+    loop.run_for(0.05)
+    assert loop.armed and np.any(plant.sent[-1] != 0.0), "torque flows before the bad frame"
+    plant.tau_measured = np.where(np.arange(2) == joint, bad, 3.0)
+    loop.step()
+    np.testing.assert_array_equal(plant.sent[-1], [0.0, 0.0])
+    assert int(loop.latest().latched) & Fault.NONFINITE_STATE and "NONFINITE_STATE" in loop.fault
+    events = [e for e in loop.supervisor.log.recent() if e["cause"] == "NONFINITE_STATE"]
+    assert [(e["joint"], e["quantity"]) for e in events] == [(("hip", "knee")[joint], "q, qd or tau_measured")]
+    assert events[0]["value"] is None and str(bad) in events[0]["text"], "the non-finite reading, in words"
+    plant.tau_measured = np.zeros(2)
+    loop.run_for(0.2)
+    assert not loop.dead and np.all(np.array(plant.sent[-200:]) == 0.0), "latched: zero until reset and Arm"
+
+
+def test_a_finite_measured_torque_raises_no_fault():
+    """The check is on finiteness only: a large but finite reading (a saturated sensor) is no sensor fault."""
+    loop, plant = armed_hardware()
+    plant.tau_measured = np.array([1e6, -1e6])
+    loop.run_for(0.2)
+    assert loop.armed and loop.fault is None and int(loop.latest().latched) == 0
+
+
 @pytest.mark.parametrize(("bit", "fault"), [("device_stop", Fault.DEVICE_STOP), ("device_fault", Fault.DEVICE_FAULT)])
 def test_the_devices_stop_and_fault_bits_latch_while_armed_and_block_arming(bit, fault):
     loop, plant = armed_hardware()

@@ -159,7 +159,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="hip,knee [N·m] (default 100,100)")  # fmt: skip
     for name in ("drop-pct", "delay-s", "duplicate-pct", "reorder-pct", "corrupt-pct", "wrong-session-pct"):
         p.add_argument(f"--{name}", type=float, default=0.0)
-    for name in ("freeze", "silent", "nan", "stop-button"):
+    for name in ("freeze", "silent", "nan", "nan-torque", "stop-button"):
         p.add_argument(f"--{name}", action="store_true")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--effort", type=float, default=None,
@@ -184,7 +184,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         faults = FaultInjection(
             drop_pct=a.drop_pct, delay_s=a.delay_s, duplicate_pct=a.duplicate_pct, reorder_pct=a.reorder_pct,
             corrupt_pct=a.corrupt_pct, wrong_session_pct=a.wrong_session_pct, freeze=a.freeze, silent=a.silent,
-            nan=a.nan, stop_button=a.stop_button, seed=a.seed,
+            nan=a.nan, nan_torque=a.nan_torque, stop_button=a.stop_button, seed=a.seed,
         )  # fmt: skip
         signs = tuple(int(s) for s in a.signs)
         if signs != a.signs:

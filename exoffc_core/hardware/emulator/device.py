@@ -370,8 +370,9 @@ class Emulator:
         status |= hp.STATUS_STOP_LATCHED if self.latched else 0
         status |= hp.STATUS_STOP_BUTTON if self.faults.stop_button else 0
         faults = self.fault_bits | (hp.FAULT_ENCODER if self.faults.nan else 0)
+        tau = (math.nan, math.nan) if self.faults.nan_torque else self.applied_tau
         frame = hp.StateFrame(
-            self.session_id or 1, self._seq, self.device_time_us(), q, qd, self.applied_tau,
+            self.session_id or 1, self._seq, self.device_time_us(), q, qd, tau,
             self._echo[0], self._echo[1], status, faults,
         )  # fmt: skip
         self._seq = hp.seq_next(self._seq)

@@ -2,7 +2,7 @@
 
 The host link sees them as a real network or device would produce them: lost, late, doubled,
 reordered, corrupted, frozen or foreign-session frames, a silent or dead device, an encoder
-fault (NaN) or a pressed stop button.
+fault (NaN), a torque sensor failing silently (NaN) or a pressed stop button.
 """
 
 from __future__ import annotations
@@ -51,6 +51,9 @@ class FaultInjection(BaseModel):
     """Stop the emulator: its thread ends and its socket closes."""
     nan: bool = False
     """Send NaN for q (an encoder fault: FAULT_ENCODER set, zero torque, latched)."""
+    nan_torque: bool = False
+    """Send NaN for tau_measured with no fault bit (a torque sensor that fails silently: only the host's judgement
+    of the state catches it, NONFINITE_STATE)."""
     stop_button: bool = False
     """The device's stop button is pressed (STATUS_STOP_BUTTON, zero torque, latched)."""
     seed: int | None = None

@@ -1,0 +1,49 @@
+"""A cycle's running sums, compiled: what ``metrics.CycleTracker`` adds for each telemetry row.
+
+``accumulate`` is the one implementation of the per-row arithmetic of the cycle metrics
+(``metrics`` module docstring); ``CycleTracker`` calls it for every row and reads the sums when a
+cycle ends. The sums, ``SUMS`` floats: samples, Σ d², peak |d| (NaN sticks: a cycle with a NaN d
+has no peak), samples inside the tunnel, the robot's positive work at hip and knee and the
+patient's [J] (Σ max(τ q̇, 0) dt per joint).
+"""
+
+from __future__ import annotations
+
+import math
+
+from exoffc_core.jit import njit
+from exoffc_core.runtime.telemetry import OFFSETS
+
+SAMPLES, SUM_D2, PEAK, IN_TUNNEL, ROBOT0, ROBOT1, PATIENT0, PATIENT1 = range(8)
+SUMS = 8
+"""Floats of a cycle's sums (the names above are their positions)."""
+_D, _DT, _QD = OFFSETS["d"].start, OFFSETS["tunnel_half_width"].start, OFFSETS["qd"].start
+_TAU, _TAU_P = OFFSETS["tau"].start, OFFSETS["tau_patient"].start
+
+
+@njit
+def accumulate(sums, last, row, dt):
+    """Add one telemetry ``row`` standing for ``dt`` [s] to ``sums``, in place; ``last`` becomes a copy of it."""
+    d = row[_D]
+    ad = abs(d)
+    sums[SAMPLES] += 1.0
+    sums[SUM_D2] += d * d
+    if ad > sums[PEAK] or math.isnan(ad):
+        sums[PEAK] = ad
+    if ad <= row[_DT]:
+        sums[IN_TUNNEL] += 1.0
+    qd0, qd1 = row[_QD], row[_QD + 1]
+    p = row[_TAU] * qd0
+    if p > 0.0:
+        sums[ROBOT0] += p * dt
+    p = row[_TAU + 1] * qd1
+    if p > 0.0:
+        sums[ROBOT1] += p * dt
+    p = row[_TAU_P] * qd0
+    if p > 0.0:
+        sums[PATIENT0] += p * dt
+    p = row[_TAU_P + 1] * qd1
+    if p > 0.0:
+        sums[PATIENT1] += p * dt
+    for i in range(row.shape[0]):
+        last[i] = row[i]
