@@ -93,14 +93,15 @@ def _step_legs(q, qd, ok, s, a_hat, l1, l2, coef, knots, seg_base, knot_base, n_
     for i in prange(q.shape[0]):
         table = (coef, knots, seg_base[i], knot_base[i], n_seg, seg_h[i], length[i])
         # The leg's measured torque is what its plant holds: the torque sent last tick.
-        r, v = supervised_step(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], last_tau[i, 0], last_tau[i, 1], ok[i], l1[i],
-                               l2[i], a_hat[i], a_hat[i], s[i], track, table, field, adaptation, switches, field, dt, t,
-                               t, armed[i], arm_time[i], latched[i], last_tau[i, 0], last_tau[i, 1], False, False,
-                               False, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, ramp_s, bits,
-                               W[i], Y[i], a_dot[i], joint[i], target[i])  # fmt: skip
+        r, v, ran = supervised_step(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], last_tau[i, 0], last_tau[i, 1], ok[i], l1[i],
+                                    l2[i], a_hat[i], a_hat[i], s[i], track, table, field, adaptation, switches, field,
+                                    dt, t, t, armed[i], arm_time[i], latched[i], last_tau[i, 0], last_tau[i, 1], False,
+                                    False, False, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
+                                    ramp_s, bits, W[i], Y[i], a_dot[i], joint[i], target[i])  # fmt: skip
         tau_out[i, 0], tau_out[i, 1], faults_out[i], latched_out[i] = v[0], v[1], v[2], v[3]
         saturated_out[i], adapt_out[i], ramp_out[i], armed_out[i], age_out[i] = v[4], v[5], v[6], v[7], v[8]
-        if ok[i]:
+        ok[i] = ran  # the law ran: the state passed its judgement too
+        if ran:
             s[i] = r.s
             cmd_out[i, 0], cmd_out[i, 1] = r.tau_hip, r.tau_knee
         else:

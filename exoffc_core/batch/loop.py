@@ -237,8 +237,7 @@ def run_batch(
         t = k * T
         q_meas = q  # ideal encoders
         qd = velocity.update(q_meas)
-        ok = np.asarray(state.armed) & (np.asarray(state.latched) == 0)
-        ok &= np.isfinite(q_meas).all(axis=1) & np.isfinite(qd).all(axis=1)
+        ok = np.asarray(state.armed) & (np.asarray(state.latched) == 0)  # the law's own judgement of the state follows
         # Every leg is served at tick 0 (armed, finite start pose): it starts from its global projection.
         verdict, d = supervised_step_batch(q_meas, qd, ok, s, a_hat, batch.l1, batch.l2, batch.paths, batch.gains,
                                            k == 0, t, state, limits, T, batch.max_phase_step)  # fmt: skip

@@ -40,7 +40,8 @@ def supervised_step_batch(
 
     Args:
         q, qd: Joint angles [rad] and rates [rad/s] as measured, shape (N, 2).
-        ok: Legs whose law runs (armed, nothing latched, a finite state), shape (N,) bool.
+        ok: Legs whose law may run (armed, nothing latched), shape (N,) bool; on return, the legs whose law ran
+            (their state passed the judgement of ``supervised_step_kernel.admits_law`` too).
         s: Phase σ [m] of each leg, shape (N,), moved in place where the law ran; on the ``first`` tick the
             phase of the global projection itself (no Newton step is taken from it).
         a_hat: Estimates â, shape (N, 8), stepped in place where adaptation is allowed.
@@ -63,10 +64,12 @@ def supervised_step_batch(
     c = np.ascontiguousarray
     sup = (c(state.armed, dtype=bool), c(state.arm_time, dtype=float), c(state.latched, dtype=np.int64),
            c(state.last_tau, dtype=float))  # fmt: skip
-    core, d, tau_cmd = batch_kernels.step(q, qd, c(ok, dtype=bool), s, a_hat, l1, l2, paths.kernel_tables, not first,
+    ran = c(ok, dtype=bool).copy()
+    core, d, tau_cmd = batch_kernels.step(q, qd, ran, s, a_hat, l1, l2, paths.kernel_tables, not first,
                                           law_gains(gains), switches, period, t, sup, limits.arrays,
                                           limits.watchdog_timeout(period), ARM_RAMP_S, CORE_BITS)  # fmt: skip
     tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age = core
+    ok[...] = ran
     return verdict_of(
         q,
         qd,

@@ -8,8 +8,9 @@ call (no Python between the parts of a tick); the loop prepares its inputs and r
    (t, q1, q2, whether it measured q̇, q̇1, q̇2, the measured τ1, τ2).
 2. **q̇**: ``velocity_kernel.joint_rate`` on the loop's estimator state ``rate``.
 3. **The supervised law step** (``safety.supervised_step_kernel.supervised_step``): the law where the loop
-   wants it (armed, not paused) and the state is finite, the supervisor on its command, â's step; the
-   supervisor's new state is kept in ``sup`` (``supervise_kernel.keep_leg``).
+   wants it (armed, not paused) and the state passes its judgement (finite, in range: ``admits_law``), the
+   supervisor on its command, â's step; the supervisor's new state is kept in ``sup``
+   (``supervise_kernel.keep_leg``).
 4. **Plant.** A simulated plant that is not paused holds the supervisor's torque for one period
    (``leg_kernel.advance_leg``); a device gets it from the loop after this call.
 5. **Telemetry**: the tick's row, written into ``ring[slot]`` (``telemetry.FIELDS``); the loop writes the
@@ -125,12 +126,12 @@ def loop_tick(simulate, advance, law_wanted, sensor, rate, alpha, l1, l2, a_law,
     # 2. q̇.
     w0, w1 = joint_rate(rate, q0, q1, has_qd, dq0, dq1, dt, alpha)
     # 3. The law, the supervisor, â's step.
-    law = law_wanted and math.isfinite(q0) and math.isfinite(q1) and math.isfinite(w0) and math.isfinite(w1)
     last0, last1 = sup[LAST_TAU0], sup[LAST_TAU1]
-    r, v = supervised_step(q0, q1, w0, w1, m0, m1, law, l1, l2, a_law, a_hat, s0, track, table, field, adaptation,
-                           switches, blend_from, dt, t_safe, t_valid, sup[0] != 0.0, sup[1], int(sup[2]), last0,
-                           last1, stop, device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi,
-                           tau_limit, rate_limit, timeout, ramp_s, bits, W, Y, a_dot, joint, target)  # fmt: skip
+    r, v, law = supervised_step(q0, q1, w0, w1, m0, m1, law_wanted, l1, l2, a_law, a_hat, s0, track, table, field,
+                                adaptation, switches, blend_from, dt, t_safe, t_valid, sup[0] != 0.0, sup[1],
+                                int(sup[2]), last0, last1, stop, device_stop, device_fault, q_min, q_max, velocity,
+                                band_lo, band_hi, tau_limit, rate_limit, timeout, ramp_s, bits, W, Y, a_dot, joint,
+                                target)  # fmt: skip
     risen = keep_leg(sup, v)
     tau0, tau1 = v[0], v[1]
     c0, c1 = (r.tau_hip, r.tau_knee) if law else (0.0, 0.0)

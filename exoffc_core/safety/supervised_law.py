@@ -7,8 +7,6 @@ the supervisor and hands each its part of the result.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
@@ -75,11 +73,12 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
     """The supervisor's verdict on this tick's torque, and the compiled law's result when the law ran.
 
     The law runs when ``run_law`` (the loop is not paused), the supervisor is armed and the state
-    is finite; the supervisor then checks its command before â's step (a tick whose torque a limit
-    changed does not adapt). Otherwise the supervisor checks zero torque, so its watchdog and range
-    checks run every tick, armed or not. The device's stop and fault bits count only while armed:
-    disarmed they block Arm instead (``loop_commands.arm_block``), so a device that clears its
-    latch on the host's enable-low frame is not latched again by its reply.
+    passes its judgement (finite, in range: ``supervised_step_kernel.admits_law``); the supervisor
+    then checks its command before â's step (a tick whose torque a limit changed does not adapt).
+    Otherwise the supervisor checks zero torque, so its watchdog and range checks run every tick,
+    armed or not. The device's stop and fault bits count only while armed: disarmed they block Arm
+    instead (``loop_commands.arm_block``), so a device that clears its latch on the host's
+    enable-low frame is not latched again by its reply.
 
     Args:
         controller: The law (it keeps its output in ``controller.last``).
@@ -95,7 +94,7 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
     q1, q2, w1, w2 = float(q[0]), float(q[1]), float(qd[0]), float(qd[1])
     armed = supervisor.armed
     device_stop, device_fault = armed and state.device_stop, armed and state.device_fault
-    law = armed and run_law and all(math.isfinite(x) for x in (q1, q2, w1, w2))
+    law = armed and run_law  # wanted; the compiled step judges the state before it runs the law (admits_law)
     path = controller.path
     if law:
         settings = controller.begin_sample(period)
@@ -114,7 +113,7 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
                       last_valid_t, supervisor, bool(device_stop), bool(device_fault), W, Y, a_dot, joint,
                       target)  # fmt: skip
     sup, limits = supervisor.state, supervisor.limits
-    r, core = _step(args)(*args)
+    r, core, law = _step(args)(*args)
     tau_cmd = (r.tau_hip, r.tau_knee) if law else (0.0, 0.0)  # an array only for a fault's event
     verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target,
                                           tau_measured=m))  # fmt: skip

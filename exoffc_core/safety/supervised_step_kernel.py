@@ -4,8 +4,11 @@ the estimate's Euler step, in one call (the tick's arithmetic between the sensor
 ``supervised_step`` is the one implementation of that sequence: the single-leg loops call it for their
 leg (``safety.supervised_law``) and the batched loop for each of its legs (``batch.kernels``):
 
-1. if ``run_law`` (armed, not paused, a finite state): ``control.law_kernel.leg_law`` gives τ_cmd, â̇ and
-   the task-space quantities; else τ_cmd = 0 and the law is not evaluated (its result reads NaN);
+1. the state is judged before anything computes with it: the law runs only if ``run_law`` (armed, not
+   paused) and the state is one the supervisor lets torque through, finite and inside the range of motion
+   and the velocity limit (``admits_law``; outside, the supervisor latches ROM_PAST, VELOCITY or
+   NONFINITE_STATE this tick whatever the command). Then ``control.law_kernel.leg_law`` gives τ_cmd, â̇
+   and the task-space quantities; else τ_cmd = 0 and the law is not evaluated (its result reads NaN);
 2. ``supervise_kernel.supervise_leg`` judges τ_cmd (steps 1–7 of ``safety.supervise``), armed or not;
 3. where the law ran and the supervisor allows adaptation (nothing limited, the arming ramp done),
    â ← â + T â̇, clipped to the gain set's box (explicit Euler, Eq. 33; the box as a projection by
@@ -24,6 +27,14 @@ from exoffc_core.jit import njit
 from exoffc_core.safety.supervise_kernel import supervise_leg
 
 _NAN = math.nan
+
+
+@njit
+def admits_law(q1, q2, w1, w2, q_min, q_max, velocity):
+    """Whether the law may compute with this state: every number finite, q inside [q_min, q_max] and |q̇| within the
+    velocity limit per joint (NaN compares False: fails closed)."""
+    return (q_min[0] <= q1 <= q_max[0] and q_min[1] <= q2 <= q_max[1] and abs(w1) <= velocity[0]
+            and abs(w2) <= velocity[1])  # fmt: skip
 
 
 @njit
@@ -46,9 +57,10 @@ def supervised_step(q1, q2, w1, w2, m1, m2, run_law, l1, l2, a_law, a_hat, s0, t
 
     Returns:
         (``LawResult`` (NaN when the law did not run), the supervisor's tuple: τ0, τ1, faults, latched,
-        saturated, adapt allowed, ramp, armed, age).
+        saturated, adapt allowed, ramp, armed, age; whether the law ran).
     """
-    if run_law:
+    law = run_law and admits_law(q1, q2, w1, w2, q_min, q_max, velocity)
+    if law:
         r = leg_law(q1, q2, w1, w2, l1, l2, a_law, s0, track, table, field, adaptation, switches, blend_from, W, Y,
                     a_dot)  # fmt: skip
         c0, c1 = r.tau_hip, r.tau_knee
@@ -59,6 +71,6 @@ def supervised_step(q1, q2, w1, w2, m1, m2, run_law, l1, l2, a_law, a_hat, s0, t
     v = supervise_leg(q1, q2, w1, w2, c0, c1, m1, m2, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
                       device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, dt,
                       ramp_s, bits, joint_out, target_out)  # fmt: skip
-    if run_law and v[5]:
+    if law and v[5]:
         euler_step(a_hat, a_dot, dt, adaptation)
-    return r, v
+    return r, v, law

@@ -19,7 +19,9 @@ Record (only when the law changes on purpose, saying so in the commit)::
     .venv/bin/python tests/batch/golden.py                      # every run
     .venv/bin/python tests/batch/golden.py sampled --why "..."  # some runs; the manifest says why
 
-It writes ``tests/batch/golden/<name>.npz`` and ``MANIFEST.json`` (the commit, versions and sizes).
+It writes ``tests/batch/golden/<name>.npz`` and ``MANIFEST.json`` (the commit, versions and sizes). A change of
+behaviour that moves a few elements on purpose replaces only those, keeping the original recording elsewhere;
+the manifest's ``edits`` lists them and why.
 """
 
 from __future__ import annotations
@@ -111,7 +113,7 @@ def record(names: tuple[str, ...] = tuple(RUNS), why: str = "") -> None:
     old = json.loads(path.read_text()) if path.exists() and set(names) != set(RUNS) else {}
     manifest: dict = {"recorded_at_commit": old.get("recorded_at_commit", commit), "python": platform.python_version(),
                       "numpy": np.__version__, "machine": platform.machine(), "runs": old.get("runs", {}),
-                      "rerecorded": old.get("rerecorded", {})}  # fmt: skip
+                      "rerecorded": old.get("rerecorded", {}), "edits": old.get("edits", [])}  # fmt: skip
     for name in names:
         arrays = RUNS[name]()
         np.savez_compressed(GOLDEN / f"{name}.npz", **arrays)

@@ -109,6 +109,29 @@ def test_a_measured_torque_that_is_not_finite_is_a_sensor_fault_with_zero_torque
     assert not loop.dead and np.all(np.array(plant.sent[-200:]) == 0.0), "latched: zero until reset and Arm"
 
 
+@pytest.mark.parametrize(
+    ("q", "fault"),
+    [((1e308, 0.4), Fault.NONFINITE_STATE), ((math.pi, -1e300), Fault.ROM_PAST),
+     ((math.radians(300.0), 0.4), Fault.ROM_PAST)],
+)  # fmt: skip
+def test_a_state_outside_the_range_is_judged_before_the_law_computes_with_it(q, fault):
+    """An absurd but finite angle (1e308, whose estimated q̇ is inf: a sensor fault) or one merely past the range:
+    the law does not run on it (no command, no NaN from the law's trigonometry), the supervisor latches the fault
+    with zero torque in that tick, and the loop ticks on. Before, the law computed with such a state (1e308 gave
+    a non-finite command, latched as NONFINITE_COMMAND: the law's fault, not the sensor's)."""
+    loop, plant = armed_hardware()
+    last = loop.controller.last
+    plant.q = np.array(q)
+    loop.step()
+    t = loop.latest()
+    np.testing.assert_array_equal(plant.sent[-1], [0.0, 0.0])
+    assert int(t.latched) & fault and not int(t.latched) & Fault.NONFINITE_COMMAND, loop.fault
+    np.testing.assert_array_equal(t.tau_cmd, [0.0, 0.0])
+    assert math.isnan(t.d) and loop.controller.last is last, "the law did not run on that state"
+    loop.run_for(0.1)
+    assert not loop.dead and np.all(column(loop.history(0.1), "tau") == 0.0)
+
+
 def test_a_finite_measured_torque_raises_no_fault():
     """The check is on finiteness only: a large but finite reading (a saturated sensor) is no sensor fault."""
     loop, plant = armed_hardware()
