@@ -61,18 +61,28 @@ class TickCall:
         self.law_out = np.full(LAW_OUT, math.nan)
         self.W, self.Y, self.a_dot = np.zeros((2, 8)), np.zeros((2, 8)), np.zeros(8)
         self.joint, self.target = np.zeros(2, np.int64), np.zeros(2)
-        self._key: tuple = (None,)
+        self._key: tuple = (None,) * 9
         self._settings: ControlSettings | None = None
         self.args: list = []
         self.simulated = isinstance(loop.plant, SimulatedLeg)
         """The plant is a ``SimulatedLeg``: the tick reads and advances it itself."""
 
     def _constant_key(self) -> tuple:
+        # The objects the kept arguments come from (compared by identity each tick).
         loop = self.loop
         c = loop.controller
         patient = loop.plant.patient if self.simulated else None
         return (c.path, c.law_parameters(), c.estimate, loop.supervisor.limits, patient, loop.true_theta,
                 loop.ring.buffer, loop.velocity.state, loop.arc_length.state)  # fmt: skip
+
+    def _changed(self) -> bool:
+        # ``_constant_key() != self._key`` by identity, without building the tuple (this runs every tick).
+        k, loop = self._key, self.loop
+        c = loop.controller
+        return (c.law_parameters() is not k[1] or c.estimate is not k[2] or loop.supervisor.limits is not k[3]
+                or c.path is not k[0] or (self.simulated and loop.plant.patient is not k[4])
+                or loop.true_theta is not k[5] or loop.ring.buffer is not k[6] or loop.velocity.state is not k[7]
+                or loop.arc_length.state is not k[8])  # fmt: skip
 
     def _build(self, key: tuple) -> None:
         loop = self.loop
@@ -121,9 +131,8 @@ class TickCall:
                  period: float, period_error: float) -> tuple:  # fmt: skip
         """One tick: ``state`` is the device's reading (None: the simulated leg, read by the tick itself)."""
         loop = self.loop
-        key = self._constant_key()
-        if any(new is not old for new, old in zip(key, self._key)):
-            self._build(key)
+        if self._changed():
+            self._build(self._constant_key())
         a, c, sup = self.args, loop.controller, loop.supervisor
         armed = sup.armed
         law_wanted = armed and run_law
