@@ -638,3 +638,18 @@ def test_a_command_with_the_session_id_from_another_address_is_ignored_by_the_de
     drive(link, 20, (2.0, 0.0))
     assert until(lambda: free.counters["command"] > accepted + 10) and free.counters["foreign"] == 5
     link.close()
+
+
+def test_a_lockstep_heartbeat_reply_reports_the_torque_the_drive_produces_then_none():
+    """A heartbeat keeps the link alive without torque: the lockstep device's drive is off while it answers, so
+    the measured torque in its reply is zero, not the last command's (which a host reading tau_measured would
+    take for torque still flowing). The command's own reply reports the torque it applied."""
+    with Emulator(port=0, lockstep=True, command_timeout=1.0) as e:
+        link = link_to(e, timeout=0.2)
+        link.enable = True
+        link.apply(np.array([6.0, -3.0]))
+        applied = link.read().tau_measured
+        np.testing.assert_allclose(applied, [6.0, -3.0], atol=1e-12)
+        assert link.heartbeat(), "the heartbeat got its reply"
+        np.testing.assert_array_equal(link.read().tau_measured, [0.0, 0.0])
+        link.close()

@@ -334,6 +334,7 @@ class Emulator:
             return  # the next tick applies it
         if cmd.heartbeat:
             self._hb_us += 1
+            self.applied_tau = (0.0, 0.0)  # a heartbeat keeps the link alive with the drive off: no torque now
         else:
             self.applied_tau = self._held
             self.leg.apply(np.array(self.mapping.to_formulation(self.applied_tau, offset=False)))
