@@ -653,3 +653,30 @@ def test_a_lockstep_heartbeat_reply_reports_the_torque_the_drive_produces_then_n
         assert link.heartbeat(), "the heartbeat got its reply"
         np.testing.assert_array_equal(link.read().tau_measured, [0.0, 0.0])
         link.close()
+
+
+@pytest.mark.parametrize("tau", [(150.0, 0.0), (0.0, -1e6), (100.000001, 0.0)])
+def test_a_command_over_the_devices_torque_limit_is_never_applied_and_latches_a_fault(tau):
+    """The device enforces its CONFIG's torque limit (100 N·m here), as the protocol document says: a command over
+    it is not applied (not even clipped), FAULT_OVERCURRENT latches with zero torque, and only a fresh enable edge
+    with every cause gone brings torque back. Before, the emulator applied 150 and 1e6 N·m with no fault bit."""
+    with Emulator(port=0, lockstep=True, command_timeout=1.0, torque_limit=(100.0, 100.0)) as e:
+        link = link_to(e, timeout=0.2)
+        link.enable = True
+        link.apply(np.array([99.0, -99.0]))
+        np.testing.assert_allclose(link.read().tau_measured, [99.0, -99.0])
+        link.apply(np.array(tau))
+        st = link.read()
+        np.testing.assert_array_equal(st.tau_measured, [0.0, 0.0])
+        assert st.faults & hp.FAULT_OVERCURRENT and st.status & hp.STATUS_STOP_LATCHED and st.device_fault
+        assert max(abs(t) for t in e.applied_tau) <= 100.0 and e.counters["over_torque"] == 1
+        link.apply(np.array([10.0, 0.0]))
+        np.testing.assert_array_equal(link.read().tau_measured, [0.0, 0.0], err_msg="latched: enable must go low first")
+        link.enable = False
+        link.apply(np.zeros(2))
+        link.enable = True
+        link.apply(np.array([10.0, 0.0]))
+        st = link.read()
+        np.testing.assert_allclose(st.tau_measured, [10.0, 0.0])
+        assert st.faults == 0 and not st.status & hp.STATUS_STOP_LATCHED
+        link.close()

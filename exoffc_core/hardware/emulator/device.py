@@ -328,6 +328,13 @@ class Emulator:
             self.latched = False  # every cause is gone: the enable edge's low half
             self.fault_bits = 0
         self.enabled = (not cmd.heartbeat) and cmd.enable and not cmd.stop and not self.latched
+        limit = self.mapping.torque_limit
+        if self.enabled and not all(abs(cmd.tau[c]) <= limit[c] for c in range(2)):
+            # More than the drive may be asked for (its CONFIG's torque_limit): never applied, never clipped
+            # silently; the overcurrent fault latches (zero torque until a fresh enable edge).
+            self.fault_bits |= hp.FAULT_OVERCURRENT
+            self.latched, self.enabled = True, False
+            self.counters["over_torque"] += 1
         self._causes()
         self._held = cmd.tau if self.enabled else (0.0, 0.0)
         if not self.lockstep:
