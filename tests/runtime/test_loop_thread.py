@@ -17,16 +17,26 @@ from exoffc_core.runtime.timing import LoopTiming
 
 
 class StallingClock(FakeClock):
-    """A fake clock on which one tick, the ``stall_at``-th sleep, takes ``stall`` seconds (a host stall)."""
+    """A fake clock on which one tick, the ``stall_at``-th sleep, takes ``stall`` seconds (a host stall).
 
-    def __init__(self, stall_at: int, stall: float) -> None:
+    With ``hold_at``, the loop's thread is held (for real) at its first sleep past that time until ``release``:
+    a fake clock runs as fast as the machine, so without it the test's own polling decides how far the loop
+    runs, and the window the test reads may no longer hold the stall (a fast tick or a busy machine)."""
+
+    def __init__(self, stall_at: int, stall: float, hold_at: float | None = None) -> None:
         super().__init__()
-        self.sleeps, self.stall_at, self.stall = 0, stall_at, stall
+        self.sleeps, self.stall_at, self.stall, self.hold_at = 0, stall_at, stall, hold_at
+        self._released = threading.Event()
+
+    def release(self) -> None:
+        self._released.set()
 
     def sleep_until(self, t: float) -> None:
         self.sleeps += 1
         if self.sleeps == self.stall_at:
             self.t += self.stall
+        if self.hold_at is not None and self.t >= self.hold_at:
+            self._released.wait(60.0)
         super().sleep_until(t)
 
 
@@ -36,6 +46,8 @@ def run_thread_until(loop: ControlLoop, clock: FakeClock, t: float) -> None:
         deadline = time.monotonic() + 60.0
         while clock.now() < t and time.monotonic() < deadline:
             time.sleep(0.01)
+        if isinstance(clock, StallingClock):
+            clock.release()
     assert clock.now() >= t, "the loop thread did not advance the clock"
 
 
@@ -55,10 +67,11 @@ def test_the_thread_ticks_every_period_over_the_speed_factor_and_reports_the_spe
 def test_a_stall_longer_than_a_period_counts_one_overrun_and_no_catch_up_burst():
     """A 50 ms host stall: one overrun; the schedule restarts from the stall's end with one tick at once,
     not the 49 missed ones in a burst, then a tick per period again."""
-    clock = StallingClock(stall_at=500, stall=0.05)
+    clock = StallingClock(stall_at=500, stall=0.05, hold_at=1.5)
     loop = build_loop(LoopConfig(history_seconds=5.0), clock=clock)
     run_thread_until(loop, clock, 1.5)
     h = loop.history(1.4)
+    assert column(h, "t")[-1] < 1.6, "the loop was held at 1.5 s: the window holds the stall at 0.5 s"
     assert column(h, "overruns")[-1] == 1
     period = column(h, "period")
     late = int(np.flatnonzero(period > 0.002)[0])
