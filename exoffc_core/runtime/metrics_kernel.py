@@ -32,18 +32,13 @@ def accumulate(sums, last, row, dt):
         sums[PEAK] = ad
     if ad <= row[_DT]:
         sums[IN_TUNNEL] += 1.0
-    qd0, qd1 = row[_QD], row[_QD + 1]
-    p = row[_TAU] * qd0
-    if p > 0.0:
-        sums[ROBOT0] += p * dt
-    p = row[_TAU + 1] * qd1
-    if p > 0.0:
-        sums[ROBOT1] += p * dt
-    p = row[_TAU_P] * qd0
-    if p > 0.0:
-        sums[PATIENT0] += p * dt
-    p = row[_TAU_P + 1] * qd1
-    if p > 0.0:
-        sums[PATIENT1] += p * dt
+    for j in range(2):
+        qd = row[_QD + j]
+        p = row[_TAU + j] * qd  # the robot's power at joint j
+        if p > 0.0:
+            sums[ROBOT0 + j] += p * dt
+        p = row[_TAU_P + j] * qd  # the patient's
+        if p > 0.0:
+            sums[PATIENT0 + j] += p * dt
     for i in range(row.shape[0]):
         last[i] = row[i]

@@ -41,24 +41,20 @@ def advance_leg(x, counter, tau0, tau1, noise0, noise1, patient, theta, l1, l2, 
         t1, t2 = t1 + f0, t2 + f1
     y0, y1, y2, y3 = rk4_period(theta, l1, q0, q1, w0, w1, t1, t2, period, substeps)
     if stops:
-        if y0 < q_min[0]:
-            y0 = q_min[0]
-            if y2 < 0.0:
-                y2 = 0.0
-        elif y0 > q_max[0]:
-            y0 = q_max[0]
-            if y2 > 0.0:
-                y2 = 0.0
-        if y1 < q_min[1]:
-            y1 = q_min[1]
-            if y3 < 0.0:
-                y3 = 0.0
-        elif y1 > q_max[1]:
-            y1 = q_max[1]
-            if y3 > 0.0:
-                y3 = 0.0
+        y0, y2 = _at_the_stops(y0, y2, q_min[0], q_max[0])
+        y1, y3 = _at_the_stops(y1, y3, q_min[1], q_max[1])
     x[0], x[1], x[2], x[3] = y0, y1, y2, y3
     counter[0] = k + 1
+
+
+@njit
+def _at_the_stops(q, w, lo, hi):
+    # One joint (angle q [rad], rate w [rad/s]) against its end stops: past one, put on it, its outward rate lost.
+    if q < lo:
+        return lo, (0.0 if w < 0.0 else w)
+    if q > hi:
+        return hi, (0.0 if w > 0.0 else w)
+    return q, w
 
 
 @njit
