@@ -31,12 +31,12 @@ COPY --chown=exoffc:exoffc app/ app/
 COPY --chown=exoffc:exoffc presets/ presets/
 
 USER 10001:10001
-# The loop's compiled parts (numba: the law, the simulated plant, the supervisor) are compiled here, into the installed
+# The loops' compiled parts (numba: the law, the simulated plant, the supervisor, the ticks) are compiled here, into the installed
 # package's cache (-I: not the sources in the working directory), so the first start loads them (numba
 # compiles them again on a host whose CPU differs).
 RUN python -m venv /opt/venv \
     && pip install --no-cache-dir . \
-    && /opt/venv/bin/python -I -c "from exoffc_core.runtime.process import LoopConfig, build_loop; build_loop(LoopConfig()).close()"
+    && /opt/venv/bin/python -I -m exoffc_core.cli.warm
 
 EXPOSE 8080
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \

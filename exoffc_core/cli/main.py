@@ -232,6 +232,8 @@ def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, 
         # The loop builds the regularized path for the patient's own body; a raw path or other
         # measured lengths without a body run the core's sampled simulation (passive patient).
         limits = SafetyLimits(torque_limit=(args.torque_limit, args.torque_limit))
+        with announce_start("exoffc simulate", sys.stderr):  # a run of one tick compiles its kernels (or loads them)
+            simulate_sampled(leg, path, gains, q0, 0.0, rate_hz=args.rate_hz, safety_limits=limits, **common)
         result = simulate_sampled(leg, path, gains, q0, args.duration, rate_hz=args.rate_hz, safety_limits=limits,
                                   **common)  # fmt: skip
         return result, path, None

@@ -94,3 +94,15 @@ def frame(coef, knots, seg_base, knot_base, n, h, length, fx, fy, s):
     kappa = -(dx * ddy - dy * ddx) / sp**3.0
     d = ty * (fx - x) - tx * (fy - y)
     return wrap(s, length), x, y, tx, ty, d, kappa, sp
+
+
+@njit
+def unwrap_phase(state, s, length):
+    """σ continued past the path's end: ``state`` = (total [m], previous σ [m], whether a total is held), in
+    place; the step from the previous σ is taken in [−L/2, L/2)."""
+    if state[2] == 0.0:
+        state[0], state[2] = s, 1.0
+    else:
+        state[0] = state[0] + ((s - state[1] + 0.5 * length) % length - 0.5 * length)
+    state[1] = s
+    return state[0]

@@ -34,12 +34,13 @@ from exoffc_core.runtime.pending import PendingCommand
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.runtime.telemetry import Telemetry, TelemetryRing
-from exoffc_core.runtime.tick_call import TickCall, tick_events
+from exoffc_core.runtime.tick_call import TickCall
 from exoffc_core.runtime.tick_kernel import COMPUTE
 from exoffc_core.runtime.tick_row import ArcLengthUnwrap
 from exoffc_core.runtime.timing import LoopTiming
 from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, fault_names
 from exoffc_core.safety.supervise_kernel import LAST_TAU0, LAST_TAU1, LATCHED
+from exoffc_core.safety.supervised_law import step_events
 from exoffc_core.safety.supervisor import LoopSupervisor
 
 log = logging.getLogger(__name__)
@@ -202,7 +203,7 @@ class ControlLoop(LoopLifecycle):
         law, risen, adapted = tick(state, not self.paused, t_safe, self.freshness.last_valid(t_safe), slot, period,
                                    period - self.period / self.speed_factor)  # fmt: skip
         if risen:
-            sup.record(tick_events(risen, t_safe, tick.event_in, sup, self.period, tick.joint, tick.target))
+            sup.record(step_events(risen, t_safe, tick.event_in, sup, self.period, tick.joint, tick.target))
         else:
             sup.record(())
         if law:

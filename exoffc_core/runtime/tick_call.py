@@ -21,9 +21,9 @@ from exoffc_core.control.law_kernel import LawSwitches, law_gains
 from exoffc_core.jit import entry_point
 from exoffc_core.plant import PlantState
 from exoffc_core.runtime.telemetry import FLAG_FROZEN, FLAG_PAUSED, FLAG_RAMPING, FLAG_STOP
-from exoffc_core.runtime.tick_kernel import EVENT_IN, LAW_OUT, ROW_SETTINGS, SENSOR, loop_tick
-from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, FaultEvent, fault_events
-from exoffc_core.safety.supervisor import LoopSupervisor
+from exoffc_core.runtime.tick_kernel import LAW_OUT, ROW_SETTINGS, SENSOR, loop_tick
+from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS
+from exoffc_core.safety.supervised_step_kernel import EVENT_IN
 from exoffc_core.sim.leg_kernel import LEG_STATE
 from exoffc_core.sim.patient import PatientModel
 from exoffc_core.sim.plant_kernels import patient_arrays
@@ -195,13 +195,3 @@ def _idle_leg() -> tuple:
         _IDLE_LEG.append((np.zeros(LEG_STATE), np.zeros(2, np.int64), p, (0.0,) * 8, 1.0, 1.0, 4, False, np.zeros(2),
                           np.zeros(2)))  # fmt: skip
     return _IDLE_LEG[0]
-
-
-def tick_events(risen: int, t: float, event_in: np.ndarray, supervisor: LoopSupervisor, period: float,
-                joint: np.ndarray, target: np.ndarray) -> tuple[FaultEvent, ...]:  # fmt: skip
-    """The fault events of a tick whose faults ``risen`` rose (``supervise.fault_events``, from what the compiled
-    tick left in ``event_in``, ``joint`` and ``target``)."""
-    e = event_in
-    return fault_events(np.asarray(risen, dtype=np.int64), np.asarray(t, dtype=float), e[0:2].copy(), e[2:4].copy(),
-                        e[4:6].copy(), supervisor.limits, period, e[6:8].copy(), joint.copy(), target.copy(),
-                        np.asarray(e[8], dtype=float), tau_measured=e[9:11].copy())  # fmt: skip

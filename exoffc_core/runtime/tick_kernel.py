@@ -28,10 +28,10 @@ import math
 from exoffc_core.control.velocity_kernel import joint_rate
 from exoffc_core.jit import njit
 from exoffc_core.model.kinematics_kernel import foot_xy
-from exoffc_core.model.path_kernels import gait_phase_at
+from exoffc_core.model.path_kernels import gait_phase_at, unwrap_phase
 from exoffc_core.runtime.telemetry import FLAG_DISARMED, FLAG_FAULT, FLAG_PUSHING, FLAG_SATURATED, OFFSETS
 from exoffc_core.safety.supervise_kernel import LAST_TAU0, LAST_TAU1, keep_leg
-from exoffc_core.safety.supervised_step_kernel import supervised_step
+from exoffc_core.safety.supervised_step_kernel import keep_event_inputs, supervised_step
 from exoffc_core.sim.leg_kernel import advance_leg, measured_angle
 
 _C = {name: sl.start for name, sl in OFFSETS.items()}
@@ -84,22 +84,8 @@ simulated patient's τ_p1, τ_p2 (0 for a real one) [N·m]."""
 ROW_SETTINGS = 8
 """Floats of ``settings``: mode index, assistance, D_t [m], compensation, period [s], period error [s], overruns,
 achieved speed factor."""
-EVENT_IN = 11
-"""Floats of ``event_in``: q1, q2, q̇1, q̇2, τ_cmd 1, 2, last τ 1, 2, the state's age [s], measured τ 1, 2."""
 LAW_OUT = 23
 """Floats of ``law_out``: ``law_kernel.LawResult``'s fields in order."""
-
-
-@njit
-def unwrap_phase(state, s, length):
-    """σ continued past the path's end: ``state`` = (total [m], previous σ [m], whether a total is held), in
-    place; the step from the previous σ is taken in [−L/2, L/2)."""
-    if state[2] == 0.0:
-        state[0], state[2] = s, 1.0
-    else:
-        state[0] = state[0] + ((s - state[1] + 0.5 * length) % length - 0.5 * length)
-    state[1] = s
-    return state[0]
 
 
 @njit
@@ -135,9 +121,7 @@ def loop_tick(simulate, advance, law_wanted, sensor, rate, alpha, l1, l2, a_law,
     risen = keep_leg(sup, v)
     tau0, tau1 = v[0], v[1]
     c0, c1 = (r.tau_hip, r.tau_knee) if law else (0.0, 0.0)
-    event_in[0], event_in[1], event_in[2], event_in[3] = q0, q1, w0, w1
-    event_in[4], event_in[5], event_in[6], event_in[7], event_in[8] = c0, c1, last0, last1, v[8]
-    event_in[9], event_in[10] = m0, m1
+    keep_event_inputs(event_in, q0, q1, w0, w1, c0, c1, last0, last1, v[8], m0, m1)
     if law:
         for i in range(LAW_OUT):
             law_out[i] = r[i]

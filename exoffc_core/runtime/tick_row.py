@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from exoffc_core.model.path_kernels import unwrap_phase
 from exoffc_core.runtime.telemetry import FLAG_FAULT, OFFSETS
-from exoffc_core.runtime.tick_kernel import unwrap_phase
 
 
 class ArcLengthUnwrap:
     """σ of successive ticks continued past the path's end (``total`` [m], None before the first), as the
-    loop's compiled tick keeps it (``tick_kernel.unwrap_phase`` on ``state``)."""
+    loop's compiled tick keeps it (``path_kernels.unwrap_phase`` on ``state``)."""
 
     def __init__(self) -> None:
         self.state = np.zeros(3)

@@ -14,7 +14,7 @@ from exoffc_core.control.law import ControlOutput, start_phase
 from exoffc_core.control.law_kernel import FieldRecord, LawGains, LawResult, LawSwitches, law_gains
 from exoffc_core.jit import entry_point
 from exoffc_core.plant import PlantState
-from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, Verdict, leg_verdict
+from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, FaultEvent, Verdict, fault_events, leg_verdict
 from exoffc_core.safety.supervised_step_kernel import supervised_step
 from exoffc_core.safety.supervisor import LoopSupervisor
 
@@ -121,3 +121,13 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
         return verdict, None
     controller.end_compiled_sample(r, Y, a_dot, adapted=bool(verdict.adapt_allowed))
     return verdict, r
+
+
+def step_events(risen: int, t: float, event_in: np.ndarray, supervisor: LoopSupervisor, period: float,
+                joint: np.ndarray, target: np.ndarray) -> tuple[FaultEvent, ...]:  # fmt: skip
+    """The fault events of a tick whose faults ``risen`` rose (``supervise.fault_events``), from what a compiled
+    loop left in ``event_in`` (``supervised_step_kernel.keep_event_inputs``), ``joint`` and ``target``."""
+    e = event_in
+    return fault_events(np.asarray(risen, dtype=np.int64), np.asarray(t, dtype=float), e[0:2].copy(), e[2:4].copy(),
+                        e[4:6].copy(), supervisor.limits, period, e[6:8].copy(), joint.copy(), target.copy(),
+                        np.asarray(e[8], dtype=float), tau_measured=e[9:11].copy())  # fmt: skip

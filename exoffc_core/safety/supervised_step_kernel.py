@@ -27,6 +27,18 @@ from exoffc_core.jit import njit
 from exoffc_core.safety.supervise_kernel import supervise_leg
 
 _NAN = math.nan
+EVENT_IN = 11
+"""Floats of an ``event_in`` array (``keep_event_inputs``): q1, q2, q̇1, q̇2, τ_cmd 1, 2, the torque sent the tick
+before 1, 2, the state's age [s], measured τ 1, 2."""
+
+
+@njit
+def keep_event_inputs(event_in, q1, q2, w1, w2, c1, c2, last1, last2, age, m1, m2):
+    """What a tick's fault events are built from (``supervised_law.step_events``), into ``event_in`` (``EVENT_IN``),
+    so a compiled loop returns to Python only on a tick where a fault rose."""
+    event_in[0], event_in[1], event_in[2], event_in[3] = q1, q2, w1, w2
+    event_in[4], event_in[5], event_in[6], event_in[7], event_in[8] = c1, c2, last1, last2, age
+    event_in[9], event_in[10] = m1, m2
 
 
 @njit

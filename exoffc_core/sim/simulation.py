@@ -6,7 +6,8 @@
   where σ_proj is the projection continued from σ, so the right-hand side depends on the state only.
 - ``simulate_sampled``: the controller runs at ``rate_hz`` with zero-order-hold torque; the plant
   is integrated between samples by classical RK4 with ``substeps`` steps per sample
-  (``plant_kernels.rk4_period``, the plant of every loop): what hardware sees.
+  (``plant_kernels.rk4_period``, the plant of every loop): what hardware sees. Its ticks are compiled
+  (``sampled_kernel.sampled_ticks``), all of them in one call without a patient torque.
 
 Both accept ``patient_torque(t, q, q̇) -> τ_patient`` [N·m], added to the controller's torque: in the
 ODE at every evaluation; in the sampled loop held over each RK4 substep from its start.
@@ -21,17 +22,18 @@ from scipy.integrate import solve_ivp
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.control.law import ControlSettings, Mode, control_law, project_rate_to_bounds
+from exoffc_core.control.law import ControlSettings, Mode, control_law, project_rate_to_bounds, start_phase
+from exoffc_core.control.law_kernel import law_gains
 from exoffc_core.errors import InvalidParameter, SimulationFailed
 from exoffc_core.model.gait_path import GaitPath
-from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import LegModel, forward_dynamics
-from exoffc_core.plant import PlantState
-from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits
-from exoffc_core.safety.supervised_law import compile_step, supervised_torque
+from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, SafetyLimits
+from exoffc_core.safety.supervised_law import step_events
+from exoffc_core.safety.supervised_step_kernel import EVENT_IN
 from exoffc_core.safety.supervisor import LoopSupervisor
 from exoffc_core.sim.plant_kernels import rk4_period
 from exoffc_core.sim.results import SimulationResult
+from exoffc_core.sim.sampled_kernel import PHASE_STATE, sampled_ticks
 
 PatientTorque = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 PHASE_PULL = 200.0
@@ -140,45 +142,38 @@ def simulate_sampled(
     )  # fmt: skip
     T = 1.0 / rate_hz
     supervisor = LoopSupervisor(safety_limits if safety_limits is not None else SafetyLimits(), T, -ARM_RAMP_S)
-    compile_step(ctrl, supervisor, T)
-    a = tuple(float(x) for x in leg.theta)
     n = round(duration * rate_hz) + 1
-    q = np.asarray(q0, dtype=float).copy()
-    qd = np.zeros(2) if qd0 is None else np.asarray(qd0, dtype=float).copy()
-    rec = {
-        k: np.zeros((n, w)) for k, w in (("q", 2), ("qd", 2), ("foot", 2), ("F", 2), ("tau", 2), ("cmd", 2), ("a", 8))
-    }
-    d, s_unwrapped, v_t = np.zeros(n), np.zeros(n), np.zeros(n)
-    s_acc = s_prev = 0.0
-    tau_held = np.zeros(2)
-    for k in range(n):
-        t = k * T
-        a_before = ctrl.a_hat
-        state = PlantState(t=t, q=q, tau_measured=tau_held)
-        verdict, out = supervised_torque(ctrl, supervisor, state, qd, T, t, t, True)
-        tau = tau_held = np.asarray(verdict.tau, dtype=float)
-        rec["q"][k], rec["qd"][k], rec["tau"][k], rec["a"][k] = q, qd, tau, a_before
-        if out is None:  # a latched fault: zero torque, no law
-            rec["foot"][k] = foot_position(leg.l1, leg.l2, q)
-            rec["F"][k], rec["cmd"][k] = np.nan, 0.0
-            d[k] = s_unwrapped[k] = v_t[k] = np.nan
-        else:
-            s_now = out.projection.s
-            s_acc = s_now if k == 0 else s_acc + _wrap(s_now - s_prev, path.length)
-            s_prev = s_now
-            rec["foot"][k], rec["F"][k], rec["cmd"][k] = out.foot, out.F_total, out.tau
-            d[k], s_unwrapped[k], v_t[k] = out.projection.d, s_acc, out.v_m[0]
-        if patient_torque is None:
-            y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], tau[0], tau[1], T, substeps)
-            q, qd = np.array(y[:2]), np.array(y[2:])
-            continue
-        h = T / substeps  # the patient's torque, a Python function, held over each substep from its start
-        for j in range(substeps):
-            total = tau + np.asarray(patient_torque(t + j * h, q, qd), dtype=float)
-            y = rk4_period(a, leg.l1, q[0], q[1], qd[0], qd[1], total[0], total[1], h, 1)
-            q, qd = np.array(y[:2]), np.array(y[2:])
+    x = np.concatenate([np.asarray(q0, dtype=float), np.zeros(2) if qd0 is None else np.asarray(qd0, dtype=float)])
+    rec = {k: np.zeros((n, w)) for k, w in (("q", 2), ("qd", 2), ("foot", 2), ("F", 2), ("tau", 2), ("cmd", 2),
+                                            ("a", 8), ("d", 1), ("s", 1), ("v_t", 1))}  # fmt: skip
+    settings = ctrl.begin_sample(T)  # nothing ramps in this run: the settings of every tick
+    records = law_gains(settings.gains)
+    switches, blend_from = settings.switches()
+    phase = np.zeros(PHASE_STATE)
+    phase[0] = start_phase(path, x[:2], None)[0]  # the start: the global projection of the foot, taken as it is
+    limits = supervisor.limits
+    L = limits.arrays
+    W, Y, a_dot, event_in = np.empty((2, 8)), np.empty((2, 8)), np.empty(8), np.empty(EVENT_IN)
+    joint, target = np.empty(2, np.int64), np.empty(2)
+    a = tuple(float(v) for v in leg.theta)
+    args = (x, a, float(leg.l1), float(leg.l2), int(substeps), path.l1, path.l2, ctrl.law_parameters(), ctrl.estimate,
+            phase, path.spline_table, records.field, records.adaptation, switches, blend_from, T, supervisor.values,
+            L.q_min, L.q_max, L.velocity, L.band_lo, L.band_hi, L.tau, L.rate, float(limits.watchdog_timeout(T)),
+            ARM_RAMP_S, CORE_BITS, W, Y, a_dot, joint, target, event_in, rec["q"], rec["qd"], rec["foot"], rec["F"],
+            rec["tau"], rec["cmd"], rec["a"], rec["d"][:, 0], rec["s"][:, 0], rec["v_t"][:, 0])  # fmt: skip
+    k = 0
+    while k < n:  # all ticks in one call, but for a tick where a fault rose (its events logged) or a patient torque
+        k_to = n if patient_torque is None else k + 1
+        k, risen = sampled_ticks(k, k_to, patient_torque is None, *args)
+        if risen:
+            supervisor.record(step_events(risen, (k - 1) * T, event_in, supervisor, T, joint, target))
+        if patient_torque is not None:  # a Python function, held over each RK4 substep from its start
+            t, tau, h = (k - 1) * T, rec["tau"][k - 1], T / substeps
+            for j in range(substeps):
+                total = tau + np.asarray(patient_torque(t + j * h, x[:2].copy(), x[2:].copy()), dtype=float)
+                x[:] = rk4_period(a, leg.l1, x[0], x[1], x[2], x[3], total[0], total[1], h, 1)
     return SimulationResult(
-        t=np.arange(n) * T, q=rec["q"], qd=rec["qd"], foot=rec["foot"], d=d, s=s_unwrapped, v_t=v_t,
-        F_total=rec["F"], tau=rec["tau"], tau_cmd=rec["cmd"], a_hat=rec["a"], path_length=path.length,
-        fault=supervisor.cause,
+        t=np.arange(n) * T, q=rec["q"], qd=rec["qd"], foot=rec["foot"], d=rec["d"][:, 0], s=rec["s"][:, 0],
+        v_t=rec["v_t"][:, 0], F_total=rec["F"], tau=rec["tau"], tau_cmd=rec["cmd"], a_hat=rec["a"],
+        path_length=path.length, fault=supervisor.cause,
     )  # fmt: skip

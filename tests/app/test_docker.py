@@ -508,12 +508,13 @@ def _group_alive(pgid: int) -> bool:
 
 
 def test_the_image_build_compiles_the_loop_into_numba_s_cache(replay):
-    """The law, the plant and the supervisor, into the installed package's cache (what ``exoffc serve`` imports),
-    not the copied sources' (-I)."""
+    """The law, the plant, the supervisor and the loops' ticks, into the installed package's cache (what
+    ``exoffc serve`` imports), not the copied sources' (-I)."""
     package = next(Path(replay.env["VIRTUAL_ENV"]).glob("lib/python3.*/site-packages/exoffc_core"))
     cached = [p.name for p in package.glob("*/__pycache__/*.nbi")]
     kernels = ("law_kernel.leg_law", "path_kernels.newton", "plant_kernels.rk4_period", "plant_kernels.patient_torque",
-               "supervise_kernel.supervise_legs", "supervised_step_kernel.supervised_step")  # fmt: skip
+               "supervise_kernel.supervise_legs", "supervised_step_kernel.supervised_step", "tick_kernel.loop_tick",
+               "sampled_kernel.sampled_ticks")  # fmt: skip
     for kernel in kernels:
         assert any(n.startswith(kernel + "-") for n in cached), (kernel, cached)
 

@@ -1,5 +1,5 @@
 """σ unwrapped across the path's end (``runtime.tick_row.ArcLengthUnwrap``, the compiled tick's
-``tick_kernel.unwrap_phase``)."""
+``path_kernels.unwrap_phase``)."""
 
 from __future__ import annotations
 

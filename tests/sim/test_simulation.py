@@ -73,6 +73,29 @@ def test_patient_torque_enters_both_kinds(leg, path):
         assert pushed.q[-1, 1] < free.q[-1, 1] - np.radians(2.0)
 
 
+def test_a_zero_patient_torque_runs_tick_by_tick_to_the_same_numbers(leg, path):
+    """A patient torque makes the compiled ticks run one per call, the leg integrated per substep in Python; with
+    a patient torque of zero that gives the same run bit for bit as all ticks in one call, through the faults that
+    rise on the way (a 20 N·m limit engages and lets go, over 900 ticks limited: the call stops at each rise to log
+    its events, and resumes)."""
+    q0 = np.radians([180.0, 2.0])
+    limits = SafetyLimits(torque_limit=(20.0, 20.0))
+    whole = simulate_sampled(leg, path, FieldGains(), q0, 1.5, safety_limits=limits)
+    calls = []
+
+    def zero(t, q, qd):
+        calls.append(t)
+        return np.zeros(2)
+
+    ticked = simulate_sampled(leg, path, FieldGains(), q0, 1.5, safety_limits=limits, patient_torque=zero)
+    assert len(calls) == 4 * 1501  # each tick's 4 substeps
+    assert np.sum(whole.tau != whole.tau_cmd) > 900, "the torque limit engaged"
+    for name in ("q", "qd", "tau", "tau_cmd", "a_hat", "foot", "F_total"):
+        np.testing.assert_array_equal(getattr(ticked, name), getattr(whole, name), err_msg=name)
+    np.testing.assert_array_equal(ticked.d, whole.d)
+    assert ticked.fault == whole.fault
+
+
 def test_sampled_loop_refuses_paper_gains(leg, path):
     with pytest.raises(GainSetNotAllowed, match="continuous"):
         simulate_sampled(leg, path, FieldGains.paper(), np.radians([170.0, 25.0]), 0.01)
