@@ -139,9 +139,7 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     elif isinstance(cmd, C.ResetPose):
         loop.plant.reset(np.asarray(cmd.q))
         loop.velocity.reset(loop.plant.read().q)
-        ctrl.reset_phase()
-        loop.restart_phase_unwrap()
-        loop.cycles.reset(keep_completed=True)
+        _restart_phase(loop)
     elif isinstance(cmd, C.ResetAdaptation):
         ctrl.reset_adaptation(None if cmd.a_hat is None else np.asarray(cmd.a_hat))
     elif isinstance(cmd, C.FreezeAdaptation):
@@ -246,7 +244,17 @@ def _arm(loop: ControlLoop) -> None:
         tr = loop.supervisor.arm(loop.safety_time())
         if not tr.accepted:
             raise InvalidParameter(tr.reason)
+        # The leg moved while disarmed: the law's first armed tick takes the phase from the global projection of
+        # the foot, not from the σ tracked before (stale by then), and the cycle in progress is broken.
+        _restart_phase(loop)
     loop.plant.enable = True
+
+
+def _restart_phase(loop: ControlLoop) -> None:
+    """The next law tick projects the foot globally; the unwrapped σ and the cycle in progress start afresh."""
+    loop.controller.reset_phase()
+    loop.restart_phase_unwrap()
+    loop.cycles.reset(keep_completed=True)
 
 
 def _reset_fault(loop: ControlLoop) -> None:

@@ -385,3 +385,26 @@ def test_a_realtime_priority_outside_1_to_99_is_refused_when_the_loop_is_built()
         with pytest.raises(InvalidParameter, match="1–99"):
             build_loop(LoopConfig(realtime_priority=bad), clock=FakeClock())
     assert build_loop(LoopConfig(realtime_priority=99), clock=FakeClock()).realtime_priority == 99
+
+
+def test_a_re_arm_takes_the_phase_from_the_global_projection_not_the_stale_one():
+    """Issue 16's defect: after 1.5 s disarmed (the patient walking on alone), the first armed tick's σ is the global
+    projection of the foot where it is then; the σ tracked before the disarm is by then far from it."""
+    loop = fast_loop(patient=PatientModel(effort=1.0))
+    loop.run_for(2.0)
+    assert loop.supervisor.armed
+    loop.submit(C.Disarm())
+    loop.run_for(1.5)
+    path, stale = loop.controller.path, loop.controller.s
+    assert stale is not None
+    q = loop.plant.read().q
+    projected = path.project(foot_position(path.l1, path.l2, q)).s
+    gap = abs((stale - projected + 0.5 * path.length) % path.length - 0.5 * path.length)
+    assert gap > 0.05, f"the stale σ is {gap * 100:.1f} cm from the projection: no test of the re-seed"
+    arm = loop.submit(C.Arm())
+    loop.step()
+    assert arm.result(0).accepted
+    row = loop.latest()
+    np.testing.assert_array_equal(row.q, q)  # ideal encoders: the q the law saw
+    assert row.s == pytest.approx(projected, abs=1e-12)
+    assert loop.controller.s == pytest.approx(projected, abs=1e-12)
