@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
 import time
 from pathlib import Path
@@ -126,6 +127,7 @@ class Dashboard:
         """The configuration of the running loop (None: a client that does not say; no source switch)."""
         self.path = _loop_path(self.session.status.path, (preset.path, PathChoice(speed_group=speed_group)))
         self.scene = SceneView(self.server, self.path)
+        self._shape_range: tuple[object, tuple[float, float]] = (None, (math.nan, math.nan))
         self.presets = PresetSession(self.session, self.store, preset_name, preset, self._restart_on_same_source)
         self.source = SourceSwitch(self.session, lambda: self.config, self.restart)
         self.studies = StudyReplay(self.session, Path.cwd() if studies_dir is None else studies_dir, self.restart,
@@ -154,7 +156,7 @@ class Dashboard:
     # -- browsers ------------------------------------------------------------------------------
     def _connect(self, client: viser.ClientHandle) -> None:
         self.session.connect(client.client_id)
-        panel = ClientPanel(client, self.session)
+        panel = ClientPanel(client, self.session, lambda: self.shape_range)
         with panel.tabs["Plots"]:
             plots = PlotsPanel(client.gui, self.speed_group)
         with panel.tabs["Metrics"]:
@@ -188,6 +190,15 @@ class Dashboard:
             if delay < -period:
                 next_t = time.monotonic()
             self._stop.wait(max(0.0, delay))
+
+    @property
+    def shape_range(self) -> tuple[float, float]:
+        """Min and max of the loop's path's speed profile shape g(σ) [m per cycle] (``GaitPath.speed_shape_spline``)."""
+        path = self.path
+        if self._shape_range[0] is not path:
+            g = path.speed_shape_spline(np.linspace(0.0, path.length, 512, endpoint=False))
+            self._shape_range = (path, (float(g.min()), float(g.max())))
+        return self._shape_range[1]
 
     def restart(self, config: LoopConfig) -> None:
         """Rebuild the session for ``config`` (another leg, path, limits or source): a new loop process, a new scene.
@@ -238,7 +249,7 @@ class Dashboard:
             trace = None
             if k - self._trace_frame >= every["trace"]:
                 self._trace_frame = k
-                cycle_time = self.path.length / max(self.session.status.gains.free_speed, 0.05)
+                cycle_time = min(self.session.status.gains.cycle_time(self.path.length), 20.0)
                 h = self.client.history(min(cycle_time, 10.0), stride=10)
                 trace = column(h, "foot") if len(h) else None
             self.scene.update(t, trace)

@@ -14,7 +14,13 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from exoffc_core.control.gains import AdaptationGains, FieldGains, check_sampled
+from exoffc_core.control.gains import (
+    DEFAULT_CADENCE_STEPS_PER_MIN,
+    STEPS_PER_CYCLE,
+    AdaptationGains,
+    FieldGains,
+    check_sampled,
+)
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.status import LoopStatus
@@ -174,6 +180,41 @@ def _speed_command(value, status, local, rate_hz):
     return C.SetSpeedFactor(_number(value, "Speed factor"))
 
 
+TIMING_LABELS = {"constant": "constant speed (K_ft / K_dt)", "natural": "natural (cadence)"}
+"""Dropdown label of each timing of the field: the paper's constant speed, or the normative speed profile c(σ)."""
+CADENCE_RANGE = (12.0, 180.0)
+"""[steps/min] the cadence control offers (``FieldGains.cadence`` allows 0.1–1.5 gait cycles/s)."""
+
+
+def _cadence_of(gains: FieldGains) -> float:
+    # The cadence shown [steps/min]: the set's own, or at constant speed the natural set's default (what Timing:
+    # natural then starts with).
+    return round(gains.steps_per_min if gains.steps_per_min is not None else DEFAULT_CADENCE_STEPS_PER_MIN, 6)
+
+
+def _timing_command(value, status, local, rate_hz):
+    if value not in TIMING_LABELS.values():
+        raise InvalidParameter(f"timing must be one of {tuple(TIMING_LABELS.values())}, got {value!r}")
+    gains = gains_of(status)
+    natural = value == TIMING_LABELS["natural"]
+    cadence = _cadence_of(gains) / STEPS_PER_CYCLE / 60.0 if natural else None
+    return C.SetGains(gains.replace(cadence=cadence))
+
+
+def _cadence_command(value, status, local, rate_hz):
+    steps = _number(value, "Cadence")
+    if not gains_of(status).natural_timing:
+        if steps == _cadence_of(gains_of(status)):
+            return C.SetGains(gains_of(status))  # the value shown, sent back: nothing changes
+        raise InvalidParameter("Cadence applies with natural timing: set Timing to natural (cadence) first")
+    if not (CADENCE_RANGE[0] <= steps <= CADENCE_RANGE[1]):
+        lo, hi = CADENCE_RANGE
+        raise InvalidParameter(f"Cadence must be in [{lo:g}, {hi:g}] steps/min, got {steps}")
+    gains = gains_of(status).replace(cadence=steps / STEPS_PER_CYCLE / 60.0)
+    check_sampled(gains, rate_hz)
+    return C.SetGains(gains)
+
+
 def _freeze_command(value, status, local, rate_hz):
     return C.FreezeAdaptation() if bool(value) else C.UnfreezeAdaptation()
 
@@ -189,6 +230,13 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("compensation", "Model compensation level [%]", "Assistance", "slider",
             lambda s, l: round(100.0 * s.compensation, 6), _level(C.SetCompensation, "Model compensation level"),
             bounds=(0.0, 100.0, 1.0), hint="scales the learned compensation Y â"),
+    Setting("timing", "Timing", "Assistance", "dropdown",
+            lambda s, l: TIMING_LABELS["natural" if s.gains.natural_timing else "constant"], _timing_command,
+            options=tuple(TIMING_LABELS.values()),
+            hint="natural: the field follows the normative speed profile along the path, slow at heel strike"),
+    Setting("cadence", "Cadence [steps/min]", "Assistance", "slider",
+            lambda s, l: _cadence_of(s.gains), _cadence_command, bounds=(*CADENCE_RANGE, 1.0),
+            hint="with natural timing; gait cycle = 120 / cadence s"),
     Setting("D_t", "Tunnel half-width D_t [cm]", "Assistance", "number",
             _read_gain("tunnel_half_width", 0.01), _gain("tunnel_half_width", 0.01, "Tunnel half-width D_t")),
     Setting("K_ft", "Tangential push K_ft [N]", "Assistance", "number",

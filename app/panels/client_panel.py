@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from typing import Any
 
 import viser
@@ -16,7 +17,7 @@ import viser
 from exoffc_app.logic.session import Outcome, Session
 from exoffc_app.logic.settings import BY_KEY, SETTINGS
 from exoffc_app.views.geometry import ARROW_LEGEND
-from exoffc_app.views.status_text import arm_note, fault_banner_html, fault_is_latched
+from exoffc_app.views.status_text import arm_note, fault_banner_html, fault_is_latched, timing_text
 from exoffc_core.runtime.status import LoopStatus
 
 log = logging.getLogger(__name__)
@@ -33,8 +34,12 @@ SIMULATED_ONLY_ACTIONS = ("reset_pose", "push")
 class ClientPanel:
     """The GUI of one connected browser."""
 
-    def __init__(self, client: viser.ClientHandle, session: Session) -> None:
+    def __init__(self, client: viser.ClientHandle, session: Session,
+                 shape_range: Callable[[], tuple[float, float]] = lambda: (math.nan, math.nan)) -> None:  # fmt: skip
+        # ``shape_range``: min and max of the loop's path's speed profile shape g(σ) [m per cycle] now (the natural
+        # timing's speed range is cadence × these).
         self.client, self.session, self.id = client, session, client.client_id
+        self.shape_range = shape_range
         self.synced_revision = -1
         gui = client.gui
         self.stop = gui.add_button("STOP", color="red", icon=viser.Icon.HAND_STOP,
@@ -191,7 +196,7 @@ class ClientPanel:
             if holds
             else f"**Read-only**: control is held by {holder}. STOP works for everyone."
         )
-        self.free_speed.content = f"Free speed c = K_ft / K_dt = **{s.status.gains.free_speed:.3f} m/s**"
+        self.free_speed.content = timing_text(s.status.gains, self.shape_range())
 
     def _sync_safety(self, status: LoopStatus) -> None:
         """The fault banner, Reset fault while a fault holds, Arm or Disarm (whichever applies)."""

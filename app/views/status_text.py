@@ -7,6 +7,7 @@ import html
 import math
 
 from exoffc_app.logic.source_switch import SourceSwitch
+from exoffc_core.control.gains import FieldGains
 from exoffc_core.runtime.status import LoopStatus
 
 LOG_ROWS = 10
@@ -183,3 +184,13 @@ def fault_log_markdown(status: LoopStatus, rows: int = LOG_ROWS, now: float | No
         joint = e.get("joint") or "—"
         lines.append(f"| {_num(t, '.3f')} | {_num(ago, '.1f')} | {e.get('cause')} | {joint} | {_value(e)} |")
     return "\n".join(lines)
+
+
+def timing_text(gains: FieldGains, shape_range: tuple[float, float]) -> str:
+    """The field's timing for the Assistance tab: the constant free speed, or the cadence with its cycle time and the
+    speed range c(σ) = f g(σ) spans (``shape_range``: min and max of g [m per cycle])."""
+    if gains.cadence is None:
+        return f"Constant speed c = K_ft / K_dt = **{gains.free_speed:.3f} m/s**"
+    lo, hi = (gains.cadence * g for g in shape_range)
+    return (f"Natural timing: **{gains.steps_per_min:.0f} steps/min**, gait cycle **{1.0 / gains.cadence:.2f} s**; "
+            f"the field's speed c(σ) {_num(lo, '.2f')}–{_num(hi, '.2f')} m/s (K_ft not used)")  # fmt: skip

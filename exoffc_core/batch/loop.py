@@ -123,7 +123,7 @@ class LegBatch:
             object.__setattr__(self, name, v)
         object.__setattr__(self, "paths", BatchPaths(paths))
         # build_loop's patient clock: one cycle per L / c where the model gives no cycle time.
-        cycle = np.array([pa.length for pa in paths]) / self.gains.free_speed
+        cycle = np.array([self.gains.cycle_time(pa.length) for pa in paths])
         object.__setattr__(
             self, "patient", BatchPatient(patients, paths, theta, l1, np.array([pr.phase for pr in start]), cycle)
         )

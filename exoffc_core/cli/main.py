@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from exoffc_core.cli.startup import announce_start
-from exoffc_core.control.gains import FieldGains
+from exoffc_core.control.gains import STEPS_PER_CYCLE, FieldGains
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import DEFAULT_REGULARIZATION, GaitPath
@@ -56,7 +56,7 @@ def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.Argumen
         help="start pose: thigh from the upward vertical, knee flexion [deg] (default 170 25)",
     )
     s.add_argument("--duration", type=float, default=30.0, help="simulated time [s] (default 30)")
-    s.add_argument("--gains", default=None, help="named gain set: default, paper (= paper-fig6), paper-fig5")
+    s.add_argument("--gains", default=None, help="named gain set: default, natural, paper (= paper-fig6), paper-fig5")
     s.add_argument(
         "--preset",
         default=None,
@@ -67,6 +67,12 @@ def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.Argumen
         s.add_argument(
             f"--{key.replace('_', '-')}", dest=key, type=int if key == "n" else float, help=f"override {label}"
         )
+    timing = s.add_mutually_exclusive_group()
+    timing.add_argument("--cadence", type=float, default=None, metavar="STEPS_PER_MIN",
+                        help="natural timing at this cadence [steps/min]: the field follows the normative speed "
+                        "profile (the natural set gives 42)")  # fmt: skip
+    timing.add_argument("--constant-speed", action="store_true",
+                        help="constant speed c = K_ft / K_dt (the paper's form)")  # fmt: skip
     s.add_argument("--mode", default="adaptive", choices=("adaptive", "known", "field_only", "none"))
     s.add_argument(
         "--kind",
@@ -132,6 +138,12 @@ def _gains(args: argparse.Namespace) -> FieldGains:
     preset = _preset(args)
     gains = preset.gains if preset is not None else FieldGains.named(args.gains) if args.gains else FieldGains()
     change = {field: getattr(args, key) for key, (field, _) in EXPLICIT_GAINS.items() if getattr(args, key) is not None}
+    if args.cadence is not None:
+        if not (math.isfinite(args.cadence) and 12.0 <= args.cadence <= 180.0):
+            raise ExoffcError(f"--cadence must be in [12, 180] steps/min, got {args.cadence}")
+        change["cadence"] = args.cadence / STEPS_PER_CYCLE / 60.0
+    elif args.constant_speed:
+        change["cadence"] = None
     return gains.replace(name=f"{gains.name}+custom", **change) if change else gains
 
 
@@ -240,6 +252,14 @@ def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, 
     return _through_loop(args, gains, patient, q0)
 
 
+def format_timing(gains: FieldGains, path_length: float) -> str:
+    """The field's timing: natural at a cadence, or constant speed, with the gait cycle it sets."""
+    cycle = gains.cycle_time(path_length)
+    if gains.steps_per_min is not None:
+        return f"timing                   natural, {gains.steps_per_min:.0f} steps/min (gait cycle {cycle:.2f} s)"
+    return f"timing                   constant speed c = {gains.free_speed:.3f} m/s (gait cycle {cycle:.2f} s)"
+
+
 def format_summary(result: SimulationResult) -> str:
     """The printed summary: d(0), final |d|, RMS d over the last cycle, cycle time, peak |τ| per joint."""
     s = result.summary()
@@ -342,6 +362,7 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
     if cycles is not None:
         print(format_cycles(cycles))
     print(format_summary(result))
+    print(format_timing(_gains(args), path.length))
     print(f"wrote {args.out}")
     if args.plot is not None:
         try:

@@ -42,13 +42,15 @@ def add_parser(sub) -> None:
     )
     s.add_argument("--preset", default=None, help="base gains, safety limits and path of this preset")
     s.add_argument("--presets-dir", type=Path, default=None, help="preset directory (default: the shipped presets/)")
-    s.add_argument("--gains", default=None, help="base gains by name: default, paper, paper-fig5 (instead of --preset)")
+    s.add_argument("--gains", default=None,
+                   help="base gains by name: default, natural, paper, paper-fig5 (instead of --preset)")  # fmt: skip
     s.add_argument(
         "--vary",
         action="append",
         default=[],
         metavar="GAIN=V1,V2,...",
-        help=f"values of one gain ({', '.join(VARIABLE_GAINS)}; SI units); repeat for a grid",
+        help=f"values of one gain ({', '.join(VARIABLE_GAINS)}; SI units, the cadence in steps/min: natural timing); "
+        "repeat for a grid",
     )
     s.add_argument("--duration", type=float, default=30.0, help="loop time per run [s] (default 30)")
     s.add_argument(

@@ -20,6 +20,10 @@ NOMINAL_SCALE = (1.0, 0.3, 0.2, 2.0, 10.0, 3.0, 5.0, 45.0)
 """a_nom: the order of magnitude of each entry of a for an adult leg (units of Eq. 27)."""
 
 Study = Literal["sampled", "continuous"]
+STEPS_PER_CYCLE = 2
+"""A gait cycle (a stride) is two steps: cadence [steps/min] = 120 × [gait cycles/s]."""
+DEFAULT_CADENCE_STEPS_PER_MIN = 42.0
+"""The ``natural`` set's cadence: a 2.86 s cycle, about the default set's (L / c = 2.85 s on the default path)."""
 
 
 class AdaptationGains(BaseModel):
@@ -111,6 +115,11 @@ class FieldGains(BaseModel):
     curvature_cap: float = Field(
         50.0, gt=0.0, le=1e6, description="|κ| used in the frame rotation Ω is capped here [1/m]"
     )
+    cadence: float | None = Field(
+        None, ge=0.1, le=1.5,
+        description="natural timing: gait cycles per second f [1/s] (steps/min = 120 f); the field pushes toward the "
+        "speed profile c(σ) = f g(σ) and K_ft is not used. None: constant speed c = K_ft / K_dt (the paper's form)",
+    )  # fmt: skip
     adaptation: AdaptationGains = Field(default_factory=_default_adaptation)
     study: Study = Field("sampled", description="where the set may run: 'sampled' loop or 'continuous' study only")
 
@@ -125,6 +134,20 @@ class FieldGains(BaseModel):
     def free_speed(self) -> float:
         """c = K_ft / K_dt [m/s]: the tangential speed the field settles to (Eq. 18)."""
         return self.tangential_push / self.tangential_damping
+
+    @property
+    def steps_per_min(self) -> float | None:
+        """The cadence in steps/min, as clinicians give it (None: constant speed)."""
+        return None if self.cadence is None else self.cadence * STEPS_PER_CYCLE * 60.0
+
+    @property
+    def natural_timing(self) -> bool:
+        """The field pushes toward the natural speed profile c(σ) = cadence · g(σ) (else toward c = K_ft / K_dt)."""
+        return self.cadence is not None
+
+    def cycle_time(self, path_length: float) -> float:
+        """The gait cycle [s] the field sets: 1 / cadence with natural timing, L / c at constant speed."""
+        return 1.0 / self.cadence if self.cadence is not None else path_length / self.free_speed
 
     @property
     def normal_stiffness(self) -> float:
@@ -170,10 +193,18 @@ class FieldGains(BaseModel):
         )
 
     @classmethod
+    def natural(cls, steps_per_min: float = DEFAULT_CADENCE_STEPS_PER_MIN) -> FieldGains:
+        """The default set with natural timing (formulation §Extension 1) at a cadence [steps/min]: the field pushes
+        toward c(σ) = f g(σ), f = steps_per_min / 120 gait cycles per second. The default cadence gives about the
+        default set's cycle on the default path (2.86 s against 2.85 s), so the two compare."""
+        return cls(name="natural", cadence=steps_per_min / STEPS_PER_CYCLE / 60.0)
+
+    @classmethod
     def named(cls, name: str) -> FieldGains:
-        """A named set: ``default``, ``paper`` (= ``paper-fig6``) or ``paper-fig5``."""
+        """A named set: ``default``, ``natural``, ``paper`` (= ``paper-fig6``) or ``paper-fig5``."""
         sets: dict[str, Callable[[], FieldGains]] = {
             "default": cls,
+            "natural": cls.natural,
             "paper": cls.paper,
             "paper-fig6": cls.paper,
             "paper-fig5": cls.paper_fig5,

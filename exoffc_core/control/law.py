@@ -139,12 +139,14 @@ class ControlOutput:
 
 
 def path_regressor(
-    l1: float, l2: float, q: np.ndarray, qd: np.ndarray, pr: PathProjection, c: float, omega: float
-) -> np.ndarray:
-    """Y with Y a = H_p [c, 0] + G_p (Eq. 26–27, exact H_p when ω ≠ 0), shape (2, 8) (requires sin q2 ≠ 0)."""
+    l1: float, l2: float, q: np.ndarray, qd: np.ndarray, pr: PathProjection, c: float, omega: float,
+    c_rate: float = 0.0,
+) -> np.ndarray:  # fmt: skip
+    """Y with Y a = H_p [c, 0] + A [ċ, 0] + G_p (Eq. 26–27, exact H_p when ω ≠ 0; ċ = ``c_rate`` = c'(σ) σ̇, 0 at
+    constant speed), shape (2, 8) (requires sin q2 ≠ 0)."""
     W, Y = np.empty((2, 8)), np.empty((2, 8))
     K.path_regressors(l1, l2, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), float(pr.t[0]), float(pr.t[1]),
-                      float(c), float(omega), 1.0, W, Y)  # fmt: skip
+                      float(c), float(omega), float(c_rate), 1.0, W, Y)  # fmt: skip
     return Y
 
 

@@ -7,9 +7,10 @@ each against an independent derivation):
 
 - the path frame and tracking (``model.path_kernels``), the Slotine–Li regressor W
   (``model.regressor_kernel``);
-- ``field_force``: the tunnel field F_total (Eq. 16–17);
+- ``target_speed`` and ``field_force``: the speed the field pushes toward (constant, or the natural profile c(σ)
+  of formulation §Extension 1) and the tunnel field F_total (Eq. 16–17);
 - ``singularity_fade`` and ``knee_guard`` (the knee singularity, see ``control.law``);
-- the reference rates q̇_r = J⁻¹ c t̂, q̈_r = J⁻¹ (ω c n̂ − J̇ q̇_r), 2×2 solves written out;
+- the reference rates q̇_r = J⁻¹ c t̂, q̈_r = J⁻¹ (ω c n̂ + ċ t̂ − J̇ q̇_r), 2×2 solves written out;
 - ``adaptation_rate``: â̇ = −P Yᵀ p (Eq. 33) with the dead zone, the error gate and the box;
   ``euler_step``: â's sampled step, clipped to the box.
 
@@ -27,7 +28,7 @@ import numpy as np
 
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.jit import njit
-from exoffc_core.model.path_kernels import MIN_FOCUS, frame, newton
+from exoffc_core.model.path_kernels import MIN_FOCUS, frame, newton, speed_shape
 from exoffc_core.model.regressor_kernel import regressor_into
 
 SINGULAR_FULL = math.radians(6.0)
@@ -56,6 +57,8 @@ class FieldRecord(NamedTuple):
     normal_stiffness: float
     normal_exponent: int
     normal_damping: float
+    cadence: float
+    """f [gait cycles/s] of natural timing, the target speed c(σ) = f · g(σ) (0: constant speed, c = K_ft / K_dt)."""
 
 
 class AdaptationRecord(NamedTuple):
@@ -137,7 +140,8 @@ _CACHE: dict[int, tuple[FieldGains, LawGains]] = {}
 def field_record(g: FieldGains) -> FieldRecord:
     """The field record of ``g``."""
     return FieldRecord(float(g.free_speed), float(g.curvature_cap), g.tunnel_half_width, g.tangential_push,
-                       g.tangential_damping, g.normal_stiffness, int(g.normal_exponent), g.normal_damping)  # fmt: skip
+                       g.tangential_damping, g.normal_stiffness, int(g.normal_exponent), g.normal_damping,
+                       0.0 if g.cadence is None else float(g.cadence))  # fmt: skip
 
 
 def law_gains(g: FieldGains) -> LawGains:
@@ -161,9 +165,24 @@ def law_gains(g: FieldGains) -> LawGains:
 
 
 @njit
-def field_force(d, v_t, v_n, f):
-    """F_total = (φ(d) (K_ft − K_dt v_t), −K_n dⁿ − K_dn ḋ) in O_p [N], φ = 1 inside the tunnel |d| ≤ D_t."""
-    f_t = f.tangential_push - f.tangential_damping * v_t if abs(d) <= f.tunnel_half_width else 0.0
+def target_speed(f, g, dg):
+    """The tangential speed the field pushes toward and its slope along the path: (c [m/s], dc/dσ [1/s]). Constant
+    speed (``f.cadence`` 0): (K_ft / K_dt, 0); natural timing: (f g, f g') for the profile's shape g(σ), g'(σ)."""
+    if f.cadence == 0.0:
+        return f.free_speed, 0.0
+    return f.cadence * g, f.cadence * dg
+
+
+@njit
+def field_force(d, v_t, v_n, f, c):
+    """F_total in O_p [N] (Eq. 16–17, φ = 1 inside the tunnel |d| ≤ D_t): (φ(d) (K_ft − K_dt v_t), −K_n dⁿ − K_dn ḋ)
+    at constant speed; with natural timing the push is K_dt c(σ) (formulation §Extension 1): φ(d) K_dt (c − v_t)."""
+    if abs(d) > f.tunnel_half_width:
+        f_t = 0.0
+    elif f.cadence == 0.0:
+        f_t = f.tangential_push - f.tangential_damping * v_t
+    else:
+        f_t = f.tangential_damping * (c - v_t)
     f_n = -f.normal_stiffness * d**f.normal_exponent - f.normal_damping * v_n
     return f_t, f_n
 
@@ -233,17 +252,19 @@ def euler_step(a_hat, a_dot, dt, ad):
 
 
 @njit
-def path_regressors(l1, l2, q1, q2, w1, w2, tx, ty, c, omega, beta, W, Y):
-    """W and Y = Rᵀ J⁻ᵀ W (Eq. 26–27, Y a = H_p [c, 0] + G_p, exact H_p when ω ≠ 0) at the reference
-    rates q̇_r = β J⁻¹ c t̂, q̈_r = β J⁻¹ (ω c n̂ − J̇ q̇_r): W (2, 8) always (at β = 0 it is the
-    gravity regressor alone), Y (2, 8) zero where β = 0 (J⁻¹ is not formed there)."""
+def path_regressors(l1, l2, q1, q2, w1, w2, tx, ty, c, omega, c_rate, beta, W, Y):
+    """W and Y = Rᵀ J⁻ᵀ W (Eq. 26–27, Y a = H_p [c, 0] + A [ċ, 0] + G_p, exact H_p when ω ≠ 0) at the
+    reference rates q̇_r = β J⁻¹ c t̂, q̈_r = β J⁻¹ (ω c n̂ + ċ t̂ − J̇ q̇_r), ċ = c'(σ) σ̇ the target speed's
+    rate along the path (``c_rate``; 0 at constant speed; formulation §Extension 1): W (2, 8) always (at β = 0
+    it is the gravity regressor alone), Y (2, 8) zero where β = 0 (J⁻¹ is not formed there)."""
     c1, s1 = math.cos(q1), math.sin(q1)
     c12, s12 = math.cos(q1 + q2), math.sin(q1 + q2)
-    _regressors_at(l1, l2, c1, s1, math.cos(q2), math.sin(q2), c12, s12, w1, w2, tx, ty, c, omega, beta, W, Y)
+    _regressors_at(l1, l2, c1, s1, math.cos(q2), math.sin(q2), c12, s12, w1, w2, tx, ty, c, omega, c_rate, beta, W,
+                   Y)  # fmt: skip
 
 
 @njit
-def _regressors_at(l1, l2, c1, s1, c2, s2, c12, s12, w1, w2, tx, ty, c, omega, beta, W, Y):
+def _regressors_at(l1, l2, c1, s1, c2, s2, c12, s12, w1, w2, tx, ty, c, omega, c_rate, beta, W, Y):
     # ``path_regressors`` with the pose's cosines and sines given (the law has them already).
     J00, J01 = l1 * c1 + l2 * c12, l2 * c12
     J10, J11 = -l1 * s1 - l2 * s12, -l2 * s12
@@ -259,6 +280,8 @@ def _regressors_at(l1, l2, c1, s1, c2, s2, c12, s12, w1, w2, tx, ty, c, omega, b
         r_1, r_2 = (J11 * b0 - J01 * b1) / det, (J00 * b1 - J10 * b0) / det
         b0 = omega * c * nx - (Jd00 * r_1 + Jd01 * r_2)
         b1 = omega * c * ny - (Jd10 * r_1 + Jd11 * r_2)
+        if c_rate != 0.0:  # natural timing (at constant speed the sums stay as they were, bit for bit)
+            b0, b1 = b0 + c_rate * tx, b1 + c_rate * ty
         u_1, u_2 = (J11 * b0 - J01 * b1) / det, (J00 * b1 - J10 * b0) / det
         r_1, r_2, u_1, u_2 = beta * r_1, beta * r_2, beta * u_1, beta * u_2
     regressor_into(l1, c1, s1, c2, s2, c12, s12, w1, w2, r_1, r_2, u_1, u_2, W)
@@ -316,21 +339,31 @@ def leg_law(q1, q2, w1, w2, l1, l2, a_hat, s0, track, table, field, adaptation, 
         return LawResult(0.0, 0.0, s, px, py, tx, ty, d, kappa_raw, speed, fx, fy, v_t, v_n, s_dot, 0.0, 0.0, 0.0,
                          0.0, 0.0, 0.0, 0.0, 0.0)  # fmt: skip
 
-    # The field F_total (Eq. 17) at the assistance level, blended during a ramp that changes n.
-    f_t, f_n = field_force(d, v_t, v_n, field)
+    # The target speed c(σ) and its rate ċ = c'(σ) σ̇ (constant speed: c = K_ft / K_dt, ċ = 0).
+    g = dg = 0.0
+    if field.cadence != 0.0 or blend_from.cadence != 0.0:
+        g, dg = speed_shape(coef, knots, seg_base, knot_base, n_seg, h, length, s)
+    c, dc = target_speed(field, g, dg)
+
+    # The field F_total (Eq. 17) at the assistance level, blended during a ramp that changes n or the timing (each
+    # set's field at its own target speed).
+    f_t, f_n = field_force(d, v_t, v_n, field, c)
     f_t, f_n = switches.field_scale * f_t, switches.field_scale * f_n
     w = switches.blend
     if w < 1.0:
-        o_t, o_n = field_force(d, v_t, v_n, blend_from)
+        c_from, dc_from = target_speed(blend_from, g, dg)
+        o_t, o_n = field_force(d, v_t, v_n, blend_from, c_from)
         f_t = w * f_t + (1.0 - w) * (switches.field_scale * o_t)
         f_n = w * f_n + (1.0 - w) * (switches.field_scale * o_n)
+        if (field.cadence == 0.0) != (blend_from.cadence == 0.0):  # between the timings: the target speed blends too
+            c, dc = w * c + (1.0 - w) * c_from, w * dc + (1.0 - w) * dc_from
     r0, r1 = tx * f_t + nx * f_n, ty * f_t + ny * f_n
     tau_f0, tau_f1 = J00 * r0 + J10 * r1, J01 * r0 + J11 * r1
 
     # The regressors at the reference rates, faded by β near the knee singularity (J⁻¹ unbounded there).
     beta = singularity_fade(q2)
-    c = field.free_speed
-    _regressors_at(l1, l2, c1, s1, math.cos(q2), math.sin(q2), c12, s12, w1, w2, tx, ty, c, omega, beta, W, Y)
+    _regressors_at(l1, l2, c1, s1, math.cos(q2), math.sin(q2), c12, s12, w1, w2, tx, ty, c, omega, dc * s_dot, beta,
+                   W, Y)  # fmt: skip
 
     # τ = W â + Jᵀ R F_total; F = Y â + F_total.
     tau0, tau1 = tau_f0, tau_f1

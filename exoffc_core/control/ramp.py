@@ -7,10 +7,13 @@ A clinician's edit made while the leg walks must not jerk it. ``LevelRamp`` move
   curvature cap) is interpolated linearly, so the field is that of one real gain set at each tick
   (``effective``); a new target during a ramp starts a new ramp from the set in force now, so
   the gains stay continuous however often they are edited;
-- when n changes, no gain set lies between the two, so the field *force* is blended:
+- when n changes, or the timing (constant speed ↔ the natural profile c(σ)), no gain set lies between the two, so
+  the field *force* is blended:
   F = (1 − α) F(old) + α F(new) (``blend``), F(new) with the target's n and D_n and the other
   continuous gains interpolated as above; what the law uses outside the force (c = K_ft / K_dt in the reference
-  rates and the adaptation error, the curvature cap, D_t in force) moves continuously too.
+  rates and the adaptation error, the curvature cap, D_t in force) moves continuously too; for a timing change the
+  law blends the two target speeds, c = (1 − α) c(old) + α c(new), and their slopes. Between two natural sets the
+  cadence is interpolated with the other continuous gains.
   Another change during such a ramp is refused (the caller says why) rather than jump.
 
 The adaptation gains of the target apply at once: they change a rate, not a force.
@@ -47,6 +50,8 @@ def interpolate_gains(start: FieldGains, target: FieldGains, alpha: float, blend
         raise InvalidParameter("gain sets with different n cannot be interpolated: blend their forces")
     a = min(max(alpha, 0.0), 1.0)
     names = [k for k in CONTINUOUS_GAINS if not (blend_n and k == "normal_scale")]
+    if start.cadence is not None and target.cadence is not None:
+        names.append("cadence")  # natural timing on both sides: the cadence moves too
     change = {k: (1.0 - a) * getattr(start, k) + a * getattr(target, k) for k in names}
     return target.model_copy(update=change)
 
@@ -103,8 +108,10 @@ class GainRamp:
 
     @property
     def blends_forces(self) -> bool:
-        """True when n changes, so the forces of the two sets are blended (no set lies between)."""
-        return self.start.normal_exponent != self.target.normal_exponent
+        """True when n changes or the timing does (constant speed ↔ natural), so the forces of the two sets are
+        blended (no set lies between); for a timing change the law blends the target speed c(σ) as well."""
+        return (self.start.normal_exponent != self.target.normal_exponent
+                or self.start.natural_timing != self.target.natural_timing)  # fmt: skip
 
     def effective(self) -> FieldGains:
         """The set in force now: the continuous gains interpolated (for an n change, with the target's n: the
@@ -121,10 +128,15 @@ class GainRamp:
         self.elapsed += dt
 
     def retarget(self, target: FieldGains) -> GainRamp:
-        """A new ramp to ``target`` from the gains in force now (refused mid-way through an n change)."""
+        """A new ramp to ``target`` from the gains in force now (refused mid-way through an n or timing change)."""
         if self.blends_forces and not self.done:
-            raise InvalidParameter(
-                f"n is still ramping from {self.start.normal_exponent} to {self.target.normal_exponent} "
-                f"({(1 - self.alpha) * self.duration:.1f} s left): change the gains again after it"
+            start, end = self.start, self.target
+            what = (
+                f"n is still ramping from {start.normal_exponent} to {end.normal_exponent}"
+                if start.normal_exponent != end.normal_exponent
+                else f"the timing is still ramping to {'natural' if end.natural_timing else 'constant speed'}"
             )
+            raise InvalidParameter(
+                f"{what} ({(1 - self.alpha) * self.duration:.1f} s left): change the gains again after it"
+            )  # fmt: skip
         return GainRamp(self.effective(), target, self.duration)

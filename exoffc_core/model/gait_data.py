@@ -22,6 +22,9 @@ from exoffc_core.errors import PathError
 SPEED_GROUPS = ("Very Slow", "Slow", "Free", "Fast", "Very Fast")
 ThighConvention = Literal["thigh_vs_vertical", "hip_flexion"]
 MAX_CSV_BYTES = 2_000_000
+FOOT_OFF = {"Free": 0.59}
+"""Gait phase of ipsilateral foot off (the end of stance) per speed group, where the shipped data give it (Schwartz
+2008, its "Cycle Events" sheet: data/SOURCE.md); the other groups' are not shipped yet."""
 
 
 @dataclasses.dataclass(frozen=True)

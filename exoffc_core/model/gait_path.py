@@ -29,7 +29,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from exoffc_core.errors import InvalidParameter, PathError
-from exoffc_core.model import gait_data, path_kernels
+from exoffc_core.model import gait_data, path_kernels, speed_profile
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.path_geometry import Regularization, RegularizationReport, reference_curve, segments_cross
 from exoffc_core.model.path_kernels import MIN_FOCUS
@@ -98,15 +98,19 @@ class GaitPath:
         spline = CubicSpline(knots, closed, bc_type="periodic")
         self._knots = knots
         self._h = self.length / len(pts)
-        coef = np.ascontiguousarray(np.transpose(spline.c, (1, 2, 0)).reshape(len(pts), 8))  # [x c0..c3, y c0..c3]
+        phase_offset = np.append(np.asarray(gait_phase) - knots[:-1] / self.length, gait_phase[0])
+        self._phase = CubicSpline(knots, phase_offset, bc_type="periodic")
+        self.speed_shape_spline = speed_profile.shape_spline(knots, self._phase(knots[:-1], 1) + 1.0 / self.length)
+        """g(σ) [m per cycle]: the shape of the natural speed profile c = cadence · g (``model.speed_profile``)."""
+        position = np.transpose(spline.c, (1, 2, 0)).reshape(len(pts), 8)  # [x c0..c3, y c0..c3]
+        coef = np.ascontiguousarray(np.hstack([position, speed_profile.profile_columns(self.speed_shape_spline)]))
         self._knot_table = np.ascontiguousarray(knots, dtype=float)
         for table in (coef, self._knot_table):
             table.setflags(write=False)
         self._n_seg = len(pts)
         self.spline_table = (coef, self._knot_table, 0, 0, self._n_seg, self._h, self.length)
-        """The spline as ``path_kernels`` reads it: (coef, knots, segment base, knot base, segments, h, L)."""
-        phase_offset = np.append(np.asarray(gait_phase) - knots[:-1] / self.length, gait_phase[0])
-        self._phase = CubicSpline(knots, phase_offset, bc_type="periodic")
+        """The spline as ``path_kernels`` reads it: (coef, knots, segment base, knot base, segments, h, L); ``coef``
+        holds C(σ)'s cubics and the speed profile's (``path_kernels.speed_shape``)."""
         self.phase_table = (self._knot_table, np.ascontiguousarray(self._phase.c.T), self._n_seg, self._h, self.length)
         """The gait phase as ``path_kernels.gait_phase_at`` reads it: (knots, phase coefficients, segments, h, L)."""
         self._table = pts
@@ -219,6 +223,10 @@ class GaitPath:
     def sample(self, n: int = 512) -> np.ndarray:
         """n points along the loop [m], shape (n, 2), for drawing."""
         return np.array([self.point(s) for s in np.linspace(0.0, self.length, n, endpoint=False)])
+
+    def speed_shape(self, s: float) -> tuple[float, float]:
+        """The natural speed profile's shape at σ: g [m per cycle] and dg/dσ [1 per cycle] (c = cadence · g)."""
+        return path_kernels.speed_shape(*self.spline_table, float(s))
 
     def curvature(self, s: float) -> float:
         """Signed curvature κ(σ) [1/m]."""

@@ -2,7 +2,8 @@
 
 The one implementation of ``GaitPath``'s arithmetic (docs/path.md): ``GaitPath`` calls these for one
 path, the control law's kernel for each leg. A spline table is ``coef`` (segments, 8): per segment
-the cubic's coefficients of x then y, highest power first, in the segment's offset u = σ − knot;
+the cubic's coefficients of x then y, highest power first, in the segment's offset u = σ − knot, then those of
+the speed profile's shape g(σ) (``model.speed_profile``; columns 8–11);
 ``knots`` (segments + 1,): the segments' start σ and, last, L. Several paths may share one stacked
 table: a path's segments start at row ``seg_base``, its knots at ``knot_base``.
 """
@@ -106,3 +107,13 @@ def unwrap_phase(state, s, length):
         state[0] = state[0] + ((s - state[1] + 0.5 * length) % length - 0.5 * length)
     state[1] = s
     return state[0]
+
+
+@njit
+def speed_shape(coef, knots, seg_base, knot_base, n, h, length, s):
+    """The speed profile's shape at σ (wrapped): (g [m per cycle], g' = dg/dσ [1 per cycle]), from the table's
+    columns 8–11, the cubic of ``model.speed_profile`` on the path's own segments."""
+    i, u = locate(knots, knot_base, n, h, length, s)
+    r = seg_base + i
+    c0, c1, c2, c3 = coef[r, 8], coef[r, 9], coef[r, 10], coef[r, 11]
+    return ((c0 * u + c1) * u + c2) * u + c3, (3 * c0 * u + 2 * c1) * u + c2

@@ -139,7 +139,7 @@ def build_loop(config: LoopConfig, clock=None, plant: Plant | None = None) -> Co
     else:
         plant = SimulatedLeg(
             path, config.patient, config.rate_hz, np.asarray(config.q0),
-            default_cycle_time=path.length / config.gains.free_speed,
+            default_cycle_time=config.gains.cycle_time(path.length),
         )  # fmt: skip
         true_theta = plant.theta
     ctrl = AdaptiveFFC(

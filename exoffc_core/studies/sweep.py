@@ -32,7 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from exoffc_core.batch.loop import LegBatch, run_batch
-from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.control.gains import STEPS_PER_CYCLE, FieldGains, check_sampled
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.safety.supervise import SafetyLimits, fault_names
@@ -45,8 +45,10 @@ VARIABLE_GAINS = {
     "D_t": "tunnel_half_width",
     "D_n": "normal_scale",
     "n": "normal_exponent",
+    "cadence": "cadence",
 }
-"""The gains a grid may vary, by their paper names (SI units: N, N·s/m, m)."""
+"""The gains a grid may vary, by their paper names (SI units: N, N·s/m, m; the cadence, natural timing, in steps/min
+as clinicians give it)."""
 
 
 class _Strict(BaseModel):
@@ -58,6 +60,20 @@ class GainSet(_Strict):
 
     label: str = Field(min_length=1, max_length=120)
     gains: FieldGains
+
+
+def _gain_value(name: str, value: float) -> float | int:
+    # A grid value in the field's units: n a whole number, the cadence from steps/min to gait cycles per second.
+    if name == "n":
+        return int(value)
+    return float(value) / STEPS_PER_CYCLE / 60.0 if name == "cadence" else float(value)
+
+
+def _row_value(name: str, gains: FieldGains) -> float | int:
+    # A gain as its row gives it: in the grid's units (the cadence in steps/min, NaN at constant speed).
+    if name == "cadence":
+        return math.nan if gains.steps_per_min is None else gains.steps_per_min
+    return getattr(gains, VARIABLE_GAINS[name])
 
 
 def gain_grid(base: FieldGains, vary: Mapping[str, Sequence[float]], label: str = "") -> tuple[GainSet, ...]:
@@ -74,7 +90,7 @@ def gain_grid(base: FieldGains, vary: Mapping[str, Sequence[float]], label: str 
     names = list(vary)
     out = []
     for values in itertools.product(*(vary[k] for k in names)):
-        change = {VARIABLE_GAINS[k]: (int(v) if k == "n" else float(v)) for k, v in zip(names, values)}
+        change = {VARIABLE_GAINS[k]: _gain_value(k, v) for k, v in zip(names, values)}
         try:
             gains = base.replace(**change)
         except ValidationError as exc:  # pydantic's message names the field
@@ -170,7 +186,7 @@ def run_chunk(spec: SweepSpec, chunk: Chunk, progress: Callable[[int], None] | N
     converged = result.rms_abs_d
     threshold = (np.full(len(patients), spec.settle_threshold) if spec.settle_threshold is not None
                  else (1.0 + spec.settle_tolerance) * converged)  # fmt: skip
-    rows = []
+    rows: list[dict[str, object]] = []
     for i, p in enumerate(patients):
         w = in_window[i] & ~np.isnan(cyc.rms_abs_d[i])
         weights = cyc.duration[i][w]
@@ -181,7 +197,7 @@ def run_chunk(spec: SweepSpec, chunk: Chunk, progress: Callable[[int], None] | N
         rows.append({
             **p.row(),
             "gain_set": gain_set.label,
-            **{k: getattr(gain_set.gains, v) for k, v in VARIABLE_GAINS.items()},
+            **{k: _row_value(k, gain_set.gains) for k in VARIABLE_GAINS},
             "rms_abs_d_mm": float(result.rms_abs_d[i]) * 1e3,
             "settle_time_s": math.nan if latched else settle_time(cyc.t_start[i], cyc.rms_abs_d[i], threshold[i]),
             "in_tunnel_pct": (float(np.sum(cyc.fraction_in_tunnel[i][w] * weights) / np.sum(weights)) * 100.0

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from exoffc_app.logic.settings import BY_KEY, MODE_LABELS, SETTINGS, adaptation_with, explain, gains_of
+from exoffc_app.logic.settings import BY_KEY, MODE_LABELS, SETTINGS, TIMING_LABELS, adaptation_with, explain, gains_of
 from exoffc_core.control.gains import FieldGains, check_sampled
 from exoffc_core.errors import ExoffcError, GainSetNotAllowed, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
@@ -76,8 +76,8 @@ NUMERIC = [s.key for s in SETTINGS if s.kind in ("number", "slider")]
 def test_every_label_has_a_unit_except_mode_and_freeze() -> None:
     """A unit in brackets on every label; only the mode dropdown and the freeze checkbox have none."""
     without = {s.key for s in SETTINGS if not re.search(r"\[[^\]]+\]", s.label)}
-    assert without == {"mode", "freeze"}
-    assert {s.key for s in SETTINGS if s.kind in ("dropdown", "checkbox")} == {"mode", "freeze"}
+    assert without == {"mode", "timing", "freeze"}
+    assert {s.key for s in SETTINGS if s.kind in ("dropdown", "checkbox")} == {"mode", "timing", "freeze"}
 
 
 def test_keys_unique_and_sliders_have_bounds() -> None:
@@ -87,8 +87,9 @@ def test_keys_unique_and_sliders_have_bounds() -> None:
         if s.kind == "slider":
             lo, hi, step = s.bounds
             assert lo < hi and step > 0
-            assert "[%]" in s.label and (lo, hi) == (0.0, 100.0)
+            assert ("[%]" in s.label and (lo, hi) == (0.0, 100.0)) or (s.key, lo, hi) == ("cadence", 12.0, 180.0)
     assert BY_KEY["mode"].options == tuple(MODE_LABELS.values())
+    assert BY_KEY["timing"].options == tuple(TIMING_LABELS.values())
     assert {s.key for s in SETTINGS if s.folder == "Patient"} <= {s.key for s in SETTINGS if s.simulated_only}
 
 
@@ -346,3 +347,38 @@ def test_patient_settings_refused_without_a_simulated_patient(loop) -> None:
         with pytest.raises(InvalidParameter, match="simulated leg only"):
             BY_KEY[key].command(10, status, {}, RATE)
         assert BY_KEY[key].read(status, {}) == 0.0
+
+
+# -- timing -------------------------------------------------------------------------------------
+def test_timing_and_cadence_in_steps_per_minute(loop) -> None:
+    """Timing: natural starts at the shown 42 steps/min (a 2.857 s cycle); the cadence slider then sets it in
+    steps/min; back to constant speed drops it. At constant speed the cadence is refused, naming what to do."""
+    status = loop.status()
+    local = local_of(status)
+    assert BY_KEY["timing"].read(status, local) == TIMING_LABELS["constant"]
+    assert BY_KEY["cadence"].read(status, local) == 42.0
+    with pytest.raises(InvalidParameter, match="set Timing to natural"):
+        BY_KEY["cadence"].command(60.0, status, local, RATE)
+    assert apply(loop, BY_KEY["timing"].command(TIMING_LABELS["natural"], status, local, RATE)).accepted
+    refused = apply(loop, BY_KEY["timing"].command(TIMING_LABELS["constant"], loop.status(), local, RATE))
+    assert not refused.accepted and "timing is still ramping to natural" in refused.reason
+    loop.run_for(1.1)  # the blend of the two fields (a timing change: no gain set lies between)
+    status = loop.status()
+    assert status.gains.cadence == pytest.approx(42.0 / 120.0)
+    assert status.gains.cycle_time(1.0) == pytest.approx(2.857142857)
+    assert BY_KEY["timing"].read(status, local) == TIMING_LABELS["natural"]
+    assert apply(loop, BY_KEY["cadence"].command(60.0, status, local, RATE)).accepted
+    loop.run_for(1.1)
+    status = loop.status()
+    assert status.gains.cadence == pytest.approx(0.5) and BY_KEY["cadence"].read(status, local) == 60.0
+    for bad, names in ((200.0, "Cadence"), (float("nan"), "Cadence"), ("fast", "Cadence")):
+        with pytest.raises(InvalidParameter, match=names):
+            BY_KEY["cadence"].command(bad, status, local, RATE)
+    with pytest.raises(InvalidParameter, match="timing"):
+        BY_KEY["timing"].command("brisk", status, local, RATE)
+    # The round trip in natural timing: the shown cadence, sent back, changes nothing.
+    before = settled(status)
+    assert apply(loop, BY_KEY["cadence"].command(BY_KEY["cadence"].read(status, local), status, local, RATE)).accepted
+    assert_same(before, settled(loop.status()))
+    assert apply(loop, BY_KEY["timing"].command(TIMING_LABELS["constant"], status, local, RATE)).accepted
+    assert loop.status().gains.cadence is None

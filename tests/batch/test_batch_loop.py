@@ -77,7 +77,7 @@ def single_leg_history(batch: LegBatch, i: int, seconds: float) -> np.ndarray:
     """Leg i alone in the single-leg loop, built as ``build_loop`` builds a simulated session (its path shared)."""
     path = batch.paths.paths[i]
     plant = SimulatedLeg(path, batch.patients[i], batch.rate_hz, batch.q0[i],
-                         default_cycle_time=path.length / batch.gains.free_speed)  # fmt: skip
+                         default_cycle_time=batch.gains.cycle_time(path.length))  # fmt: skip
     ctrl = AdaptiveFFC(path, gains=batch.gains, true_theta=plant.theta)
     loop = ControlLoop(plant, ctrl, rate_hz=batch.rate_hz, clock=FakeClock(), safety_limits=batch.safety)
     loop.run_for(seconds)
@@ -120,6 +120,20 @@ def test_batch_equals_single_leg_loop_on_twenty_random_legs(batch, batch_result)
     assert batch_result.latched[PAST_RANGE] & Fault.ROM_PAST
     assert np.count_nonzero(batch_result.latched) == 1
     assert hit[NEAR_STRAIGHT[1]] & Fault.ROM_NEAR
+
+
+def test_natural_timing_runs_the_same_in_both_loops(batch):
+    """Natural timing (the speed profile c(σ), its slope in Y) on legs of four path lengths, walking and
+    passive, limits engaging: the batch leg by leg as the single-leg loop."""
+    import dataclasses
+
+    natural = dataclasses.replace(batch.select([0, 1, 2, 4, 9, 11]), gains=FieldGains.natural())
+    assert len({id(p) for p in natural.paths.paths}) >= 3
+    result = run_batch(natural, SECONDS)
+    for i in range(len(natural)):
+        assert_leg_equal(result, i, single_leg_history(natural, i, SECONDS))
+    constant = run_batch(batch.select([0, 1, 2, 4, 9, 11]), SECONDS)
+    assert np.nanmax(np.abs(result.d - constant.d)) > 1e-3  # the timing changed the run
 
 
 def test_faults_latched_mid_run_match():

@@ -69,6 +69,8 @@ def test_simulate_continuous_paper_gains(tmp_path):
         (("--D-t", "-0.01"), "tunnel_half_width"),
         (("--thigh-length", "0"), "thigh_length"),
         (("--duration", "-1"), "--duration"),
+        (("--cadence", "500"), "--cadence must be in [12, 180] steps/min"),
+        (("--cadence", "40", "--constant-speed"), "not allowed with argument"),
     ],
 )
 def test_simulate_rejects_bad_input_with_a_clear_error(tmp_path, args, message):
@@ -77,6 +79,21 @@ def test_simulate_rejects_bad_input_with_a_clear_error(tmp_path, args, message):
     assert proc.returncode == 2
     assert message in proc.stderr
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_simulate_with_natural_timing_at_a_cadence(tmp_path):
+    """--cadence 60: the loop's gait cycle is 2 s (within 3 % once walking), and the summary says the timing; a
+    preset with natural timing runs at constant speed with --constant-speed."""
+    out = tmp_path / "natural.csv"
+    proc = run_cli("--cadence", "60", "--duration", "7", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "timing                   natural, 60 steps/min (gait cycle 2.00 s)" in proc.stdout
+    rows = [line.split() for line in proc.stdout.splitlines() if line.strip()[:1].isdigit() and len(line.split()) >= 9]
+    durations = [float(r[2]) for r in rows[1:]]
+    assert len(durations) >= 2 and all(abs(d / 2.0 - 1.0) <= 0.03 for d in durations), proc.stdout
+    proc = run_cli("--preset", "natural", "--constant-speed", "--duration", "0.5", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "constant speed c = 0.500 m/s" in proc.stdout
 
 
 @pytest.mark.slow

@@ -144,6 +144,32 @@ def _ramp_run(target: FieldGains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return column(h, "tau"), column(h, "tunnel_half_width"), ramping
 
 
+SAME_N = A.replace(tangential_push=80.0, tunnel_half_width=0.03, curvature_cap=30.0)
+"""A ramp of K_ft, D_t and the cap alone: the smoothness the blended ramps are held to."""
+
+
+def _ramp_steps(target: FieldGains) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """``_ramp_run``'s torque steps per joint [N·m]: (the ramp's first tick, the largest of the 0.1 s of walking before
+    it, the largest during the ramp), D_t in force, the first ramp row."""
+    tau, width, ramping = _ramp_run(target)
+    first = int(ramping[0])
+    walking = np.max(np.abs(np.diff(tau[first - 100 : first], axis=0)), axis=0)
+    during = np.max(np.abs(np.diff(tau[first - 1 : ramping[-1] + 1], axis=0)), axis=0)
+    return np.abs(tau[first] - tau[first - 1]), walking, during, width, first
+
+
+def _assert_as_smooth_as_a_plain_ramp(what: str, target: FieldGains) -> tuple[np.ndarray, int]:
+    """A blended ramp to ``target``: its first tick moves τ no more than walking does from tick to tick, and no tick of
+    it more than 1.25 × those of the plain ramp ``SAME_N``; returns D_t in force and the first ramp row."""
+    step, walking, during, width, first = _ramp_steps(target)
+    plain = _ramp_steps(SAME_N)[2]
+    print(f"\n{what}: first ramp tick |Δτ| {step} N·m (walking before: max {walking} per tick over 0.1 s); "
+          f"max per tick during the ramp {during}, a K_ft/D_t/cap ramp {plain} N·m")  # fmt: skip
+    assert np.all(step <= 1.5 * walking + 1e-3), (step, walking)
+    assert np.all(during <= 1.25 * plain), (during, plain)
+    return width, first
+
+
 def test_an_exponent_change_moves_c_the_tunnel_and_the_curvature_cap_continuously() -> None:
     """n 1 → 3 with c, D_t and the κ cap changing too: what is not blended as a force (c in the reference
     rates and the adaptation error, D_t in force, the cap in the frame's rotation) is interpolated, so the
@@ -158,15 +184,21 @@ def test_an_exponent_change_moves_c_the_tunnel_and_the_curvature_cap_continuousl
         assert g.normal_exponent == 3 and g.normal_scale == target.normal_scale  # the pull: blended as a force
         for k in ("tangential_push", "tunnel_half_width", "curvature_cap"):
             assert getattr(g, k) == pytest.approx((1 - alpha) * getattr(A, k) + alpha * getattr(target, k))
-    tau, width, ramping = _ramp_run(target)
-    first = int(ramping[0])
-    walking = np.max(np.abs(np.diff(tau[first - 100 : first], axis=0)), axis=0)
-    step = np.abs(tau[first] - tau[first - 1])
-    during = np.max(np.abs(np.diff(tau[first - 1 : ramping[-1] + 1], axis=0)), axis=0)
-    same_n_tau, _, same_n = _ramp_run(A.replace(tangential_push=80.0, tunnel_half_width=0.03, curvature_cap=30.0))
-    same_n_during = np.max(np.abs(np.diff(same_n_tau[same_n[0] - 1 : same_n[-1] + 1], axis=0)), axis=0)
-    print(f"\nn 1 → 3: first ramp tick |Δτ| {step} N·m (walking before: max {walking} per tick over 0.1 s); "
-          f"max per tick during the ramp {during}, the same ramp without the n change {same_n_during} N·m")  # fmt: skip
-    assert np.all(step <= 1.5 * walking + 1e-3), (step, walking)
-    assert np.all(during <= 1.25 * same_n_during), (during, same_n_during)
+    width, first = _assert_as_smooth_as_a_plain_ramp("n 1 → 3", target)
     assert abs(width[first] - A.tunnel_half_width) < 1e-4, "D_t in force starts where it was"
+
+
+def test_a_timing_change_blends_the_two_fields_and_target_speeds() -> None:
+    """Constant speed → natural timing (no gain set lies between: the forces blend, and the target speed c the law
+    uses in the reference rates and the adaptation error blends with them): the first ramp tick moves the torque no
+    more than walking does from tick to tick, the ramp no faster than a change of K_ft, D_t and the cap; between
+    two natural sets the cadence is interpolated instead."""
+    natural = FieldGains.natural()
+    ramp = GainRamp(A, natural, 1.0)
+    assert ramp.blends_forces and GainRamp(natural, A, 1.0).blends_forces
+    slower = natural.replace(cadence=0.3)
+    between = GainRamp(natural, slower, 1.0)
+    assert not between.blends_forces
+    between.elapsed = 0.25
+    assert between.effective().cadence == pytest.approx(0.75 * natural.cadence + 0.25 * 0.3)
+    _assert_as_smooth_as_a_plain_ramp("constant → natural", natural)

@@ -37,7 +37,8 @@ viser renders continuously for 0.25 s after each change of the scene: at 10 Hz t
 and every action of a test then waited 0.1-0.3 s for the page; at 2 Hz, under 10 ms (median)."""
 LABELS = (
     "Speed factor [× real time]", "Mode", "Field assistance level [%]", "Model compensation level [%]",
-    "Tunnel half-width D_t [cm]", "Tangential push K_ft [N]", "Tangential damping K_dt [N·s/m]",
+    "Timing", "Cadence [steps/min]", "Tunnel half-width D_t [cm]", "Tangential push K_ft [N]",
+    "Tangential damping K_dt [N·s/m]",
     "Normal damping K_dn [N·s/m]", "Normal scale D_n [mm]", "Normal exponent n [odd]",
     "Adaptation gain scale [×]", "Freeze adaptation", "Patient effort [%]", "Knee flexion strength [%]",
     "Push size [N]",
@@ -179,7 +180,7 @@ def test_page_loads_scene_renders_and_controls_exist(session) -> None:
         for label in (x for x in LABELS if TAB_OF.get(x, "Assistance") == tab):
             expect(gui_label(page, label)).to_be_visible(timeout=10_000)
     click_tab(page, "Assistance")
-    expect(page.get_by_text("Free speed c = K_ft / K_dt")).to_be_visible()
+    expect(page.get_by_text("Constant speed c = K_ft / K_dt")).to_be_visible()
     click_tab(page, "Plots")
     wait_until(
         lambda: page.evaluate("() => Object.keys(window.__viserTestpoints?.uplots ?? {}).length") >= 5, "5 plots"
@@ -253,6 +254,23 @@ def test_an_invalid_value_is_refused_and_the_previous_value_restored(session) ->
         re.compile(rf"^{before:g}(\.0*)?$"), timeout=10_000
     )
     assert status(session).gains.tangential_damping == before
+
+
+def test_natural_timing_chosen_in_the_browser_reaches_the_loop_and_the_readout(session) -> None:
+    page = session["pages"]["holder"]
+    click_tab(page, "Assistance")
+    combo = page.get_by_label("Timing")
+    combo.click(no_wait_after=True)
+    page.get_by_role("option", name="natural (cadence)").click(no_wait_after=True)
+    wait_until(lambda: status(session).gains.cadence == pytest.approx(42.0 / 120.0), "natural timing in the loop")
+    expect(page.get_by_text("Natural timing: 42 steps/min", exact=False)).to_be_visible(timeout=10_000)
+    expect(page.get_by_text("gait cycle 2.86 s", exact=False)).to_be_visible(timeout=10_000)
+    time.sleep(1.2)  # the two fields' blend (1 s) ends before the next change
+    combo.click(no_wait_after=True)
+    page.get_by_role("option", name="constant speed (K_ft / K_dt)").click(no_wait_after=True)
+    wait_until(lambda: status(session).gains.cadence is None, "constant speed again in the loop")
+    expect(page.get_by_text("Constant speed c = K_ft / K_dt")).to_be_visible(timeout=10_000)
+    time.sleep(1.2)
 
 
 def test_a_second_browser_sees_the_same_state_and_cannot_change_gains(session) -> None:

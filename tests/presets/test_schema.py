@@ -53,7 +53,7 @@ def full_preset() -> Preset:
     leg = body().leg_params()
     gains = FieldGains(
         name="tuned-for-p7", tunnel_half_width=0.03, tangential_push=40.0, tangential_damping=80.0,
-        normal_damping=150.0, normal_scale=0.0003, normal_exponent=3, curvature_cap=40.0,
+        normal_damping=150.0, normal_scale=0.0003, normal_exponent=3, curvature_cap=40.0, cadence=0.45,
         adaptation=AdaptationGains.scaled(0.02, 8.0, box=2.0, dead_zone=0.004, error_gate=0.05,
                                           freeze_below_assistance=0.3),
         study="continuous",
@@ -590,7 +590,7 @@ def test_shipped_presets_load_and_are_in_canonical_form(name):
         assert abs(p.thigh_length - leg.thigh_length) <= 1e-6
 
 
-@pytest.mark.parametrize("name", ["default", "paper-fig6", "paper-fig5", "paper"])
+@pytest.mark.parametrize("name", ["default", "natural", "paper-fig6", "paper-fig5", "paper"])
 def test_gain_set_names_and_preset_names_mean_the_same(name):
     """A preset named like a core gain set carries exactly that set (``paper`` is ``paper-fig6``)."""
     assert PresetStore(SHIPPED).load(name).gains == FieldGains.named(name)

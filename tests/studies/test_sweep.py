@@ -282,6 +282,12 @@ def test_a_grid_is_the_cartesian_product_and_checks_every_combination():
         gain_grid(FieldGains(), {"K_ft": []})
     with pytest.raises(Exception, match="discrete-time check"):
         small_spec(gain_sets=gain_grid(FieldGains(), {"n": [3]}))
+    paced = gain_grid(FieldGains(), {"cadence": [36.0, 60.0]})  # steps/min: natural timing at each
+    assert [g.label for g in paced] == ["default: cadence=36", "default: cadence=60"]
+    assert [g.gains.cadence for g in paced] == [pytest.approx(0.3), pytest.approx(0.5)]
+    assert paced[1].gains.cycle_time(1.0) == pytest.approx(2.0)
+    with pytest.raises(InvalidParameter, match="cadence"):
+        gain_grid(FieldGains(), {"cadence": [500.0]})
 
 
 def test_a_thousand_patient_study_runs_through_a_dask_local_cluster(tmp_path):

@@ -114,7 +114,7 @@ class Emulator:
             patient,
             rate_hz,
             np.array([float(x) for x in q0]),
-            default_cycle_time=path.length / gains.free_speed,
+            default_cycle_time=gains.cycle_time(path.length),
             end_stops=(np.array([float(x) for x in q_min]), np.array([float(x) for x in q_max])),
         )
         self.lockstep = bool(lockstep)
