@@ -125,6 +125,8 @@ def serve(args: argparse.Namespace) -> int:
         while not done.wait(0.5):
             # The dashboard's client: a rebuilt session (another source, leg or path) has a new one.
             if not dashboard.client.process.is_alive():  # type: ignore[attr-defined]  # serve builds ProcessClients, which have their process
+                if done.is_set():  # a signal to the whole group reached the loop process first: the stop asked for
+                    break
                 print("exoffc serve: error: the control loop process ended", file=sys.stderr)
                 return 1
     finally:

@@ -245,7 +245,9 @@ def relay(loop: ControlLoop, conn, timeout: float) -> str:
 
 
 def _terminate(signum, frame) -> None:
-    raise SystemExit(f"loop process terminated by signal {signum}")
+    # Unwind through _serve's finally (zero torque), quietly: a SIGTERM to the whole process group stops the client
+    # too, and when this process alone is stopped the client says so ("the control loop process ended").
+    raise SystemExit(0)
 
 
 def _serve(config: LoopConfig, shm_name: str, conn) -> None:
@@ -253,6 +255,10 @@ def _serve(config: LoopConfig, shm_name: str, conn) -> None:
     # A spawned child shares its parent's resource tracker: the segment stays registered there, so
     # it is unlinked by the parent's close(), or by the tracker once both processes are gone
     # (after a kill -9 of the client, when this process exits).
+    # Ctrl-C in a terminal (SIGINT to the whole process group) is the client's to act on: it stops this process by
+    # its pipe, and a client that dies closes the pipe, which stops it too ("lost"). A KeyboardInterrupt here would
+    # only print a traceback over the client's orderly stop.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     shm = shared_memory.SharedMemory(name=shm_name)
     window = max(1, round(config.history_seconds * config.rate_hz))
     try:

@@ -41,3 +41,41 @@ def test_the_scene_rate_reaches_the_dashboard_and_defaults_to_the_frame_rate() -
     finally:
         for s, handler in saved.items():
             signal.signal(s, handler)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_serve_s_whole_process_group_stops_it_cleanly(tmp_path, signum) -> None:
+    """Ctrl-C in a terminal, or a process manager's SIGTERM, reaches every process of the group, the loop process
+    too: serve stops with the torque at zero, exit status 0, and no traceback from either process (issue 17, item 8:
+    the loop process printed a KeyboardInterrupt traceback, or "terminated by signal 15")."""
+    import os
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "exoffc_app.main", "serve", "--port", str(port)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120.0
+        lines = []
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()  # type: ignore[union-attr]
+            lines.append(line)
+            if "exoffc dashboard: http://" in line or not line:
+                break
+        assert "exoffc dashboard: http://" in lines[-1], "".join(lines)
+        os.killpg(proc.pid, signum)
+        out, err = proc.communicate(timeout=30.0)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "stopped, torque zero" in out
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err and "terminated by signal" not in err, err
