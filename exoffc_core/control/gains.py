@@ -66,6 +66,11 @@ class AdaptationGains(BaseModel):
                 raise ValueError("lower_bound, upper_bound: need 8 entries each")
             if any(lo >= hi for lo, hi in zip(self.lower_bound, self.upper_bound)):
                 raise ValueError("lower_bound must be < upper_bound for every parameter")
+            if not np.all(P == np.diag(np.diag(P))):
+                # Clipping â to the box (and zeroing the rate's outward components) is the projection onto the box in
+                # the metric P⁻¹ only when P is diagonal: with a full P the box would break the Lyapunov argument.
+                raise ValueError("a box on â (lower_bound, upper_bound) needs a diagonal gain P: give a diagonal P, "
+                                 "or no bounds with a full one")  # fmt: skip
         return self
 
     @property

@@ -267,8 +267,11 @@ def _spd(rng, scale: np.ndarray) -> np.ndarray:
 
 
 def test_adaptation_with_is_scale_d_half_p0_d_half(loop) -> None:
-    """P = scale · D^½ P₀ D^½ for a full (non-diagonal) P₀: symmetric positive definite; the guards kept."""
-    status = loop.status()
+    """P = scale · D^½ P₀ D^½ for a full (non-diagonal) P₀: symmetric positive definite; the guards kept. A full P
+    takes no box on â (the default set's box is dropped here; with it, the full P is refused)."""
+    boxed = loop.status()
+    unboxed = gains_of(boxed).adaptation.model_copy(update={"lower_bound": None, "upper_bound": None})
+    status = boxed.model_copy(update={"gains": gains_of(boxed).replace(adaptation=unboxed)})
     rng = np.random.default_rng(7)
     P0 = _spd(rng, np.diag(gains_of(status).adaptation.P))
     local = {"base_P": P0.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8}
@@ -284,6 +287,8 @@ def test_adaptation_with_is_scale_d_half_p0_d_half(loop) -> None:
         assert (ad.lower_bound, ad.upper_bound, ad.dead_zone, ad.error_gate, ad.freeze_below_assistance) == (
             before.lower_bound, before.upper_bound, before.dead_zone, before.error_gate, before.freeze_below_assistance
         )  # fmt: skip
+    with pytest.raises(ValidationError, match="needs a diagonal gain P"):
+        adaptation_with(boxed, local, 1.0, (1.0,) * 8)
 
 
 @pytest.mark.parametrize(

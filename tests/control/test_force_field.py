@@ -247,6 +247,16 @@ def test_adaptation_lower_bound_below_upper():
         AdaptationGains(gain=np.ones(8), lower_bound=tuple(lo), upper_bound=tuple(hi))
 
 
+def test_a_box_needs_a_diagonal_gain():
+    """Clipping to the box is a projection in the P⁻¹ metric only for a diagonal P (issue 16, item 6): a full P with a
+    box is refused, naming why; a full P without one, or a diagonal P with one, is accepted."""
+    box = {"lower_bound": tuple(-np.ones(8)), "upper_bound": tuple(np.ones(8))}
+    with pytest.raises(ValueError, match="box on â .* needs a diagonal gain P"):
+        AdaptationGains(gain=_spd(4), **box)
+    assert not AdaptationGains(gain=_spd(4)).is_diagonal
+    assert AdaptationGains(gain=np.arange(1.0, 9.0), **box).is_diagonal
+
+
 def test_adaptation_diagonal_shorthand():
     diag = np.arange(1.0, 9.0)
     ad = AdaptationGains(gain=diag)
