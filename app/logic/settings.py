@@ -15,11 +15,12 @@ import numpy as np
 from pydantic import ValidationError
 
 from exoffc_core.control.gains import (
+    CADENCE_RANGE_STEPS_PER_MIN,
     DEFAULT_CADENCE_STEPS_PER_MIN,
-    STEPS_PER_CYCLE,
     AdaptationGains,
     FieldGains,
     check_sampled,
+    cycles_per_second,
 )
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.runtime import commands as C
@@ -182,8 +183,8 @@ def _speed_command(value, status, local, rate_hz):
 
 TIMING_LABELS = {"constant": "constant speed (K_ft / K_dt)", "natural": "natural (cadence)"}
 """Dropdown label of each timing of the field: the paper's constant speed, or the normative speed profile c(σ)."""
-CADENCE_RANGE = (12.0, 180.0)
-"""[steps/min] the cadence control offers (``FieldGains.cadence`` allows 0.1–1.5 gait cycles/s)."""
+CADENCE_RANGE = CADENCE_RANGE_STEPS_PER_MIN
+"""[steps/min] the cadence control offers: what ``FieldGains.cadence`` accepts."""
 
 
 def _cadence_of(gains: FieldGains) -> float:
@@ -197,7 +198,7 @@ def _timing_command(value, status, local, rate_hz):
         raise InvalidParameter(f"timing must be one of {tuple(TIMING_LABELS.values())}, got {value!r}")
     gains = gains_of(status)
     natural = value == TIMING_LABELS["natural"]
-    cadence = _cadence_of(gains) / STEPS_PER_CYCLE / 60.0 if natural else None
+    cadence = cycles_per_second(_cadence_of(gains)) if natural else None
     return C.SetGains(gains.replace(cadence=cadence))
 
 
@@ -210,7 +211,7 @@ def _cadence_command(value, status, local, rate_hz):
     if not (CADENCE_RANGE[0] <= steps <= CADENCE_RANGE[1]):
         lo, hi = CADENCE_RANGE
         raise InvalidParameter(f"Cadence must be in [{lo:g}, {hi:g}] steps/min, got {steps}")
-    gains = gains_of(status).replace(cadence=steps / STEPS_PER_CYCLE / 60.0)
+    gains = gains_of(status).replace(cadence=cycles_per_second(steps))
     check_sampled(gains, rate_hz)
     return C.SetGains(gains)
 

@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from exoffc_core.cli.startup import announce_start
-from exoffc_core.control.gains import STEPS_PER_CYCLE, FieldGains
+from exoffc_core.control.gains import CADENCE_RANGE_STEPS_PER_MIN, FieldGains, cycles_per_second
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import DEFAULT_REGULARIZATION, GaitPath
@@ -139,9 +139,10 @@ def _gains(args: argparse.Namespace) -> FieldGains:
     gains = preset.gains if preset is not None else FieldGains.named(args.gains) if args.gains else FieldGains()
     change = {field: getattr(args, key) for key, (field, _) in EXPLICIT_GAINS.items() if getattr(args, key) is not None}
     if args.cadence is not None:
-        if not (math.isfinite(args.cadence) and 12.0 <= args.cadence <= 180.0):
-            raise ExoffcError(f"--cadence must be in [12, 180] steps/min, got {args.cadence}")
-        change["cadence"] = args.cadence / STEPS_PER_CYCLE / 60.0
+        lo, hi = CADENCE_RANGE_STEPS_PER_MIN
+        if not (math.isfinite(args.cadence) and lo <= args.cadence <= hi):
+            raise ExoffcError(f"--cadence must be in [{lo:g}, {hi:g}] steps/min, got {args.cadence}")
+        change["cadence"] = cycles_per_second(args.cadence)
     elif args.constant_speed:
         change["cadence"] = None
     return gains.replace(name=f"{gains.name}+custom", **change) if change else gains
@@ -202,9 +203,11 @@ def format_cycles(cycles: list[CycleMetrics]) -> str:
     return "\n".join(lines)
 
 
-def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, list[CycleMetrics] | None]:
-    """Build the leg, path and gains from ``args`` and run the chosen kind: the result, its path, and
-    (sampled kind, which runs through ``ControlLoop``) the loop's per-cycle metrics."""
+def run_simulate(
+    args: argparse.Namespace, gains: FieldGains | None = None
+) -> tuple[SimulationResult, GaitPath, list[CycleMetrics] | None]:
+    """Build the leg, path and gains from ``args`` (``gains``: those ``args`` give, already built) and run the chosen
+    kind: the result, its path, and (sampled kind, which runs through ``ControlLoop``) the loop's per-cycle metrics."""
     patient = _patient(args)
     preset = _preset(args)
     if preset is not None:
@@ -222,7 +225,7 @@ def run_simulate(args: argparse.Namespace) -> tuple[SimulationResult, GaitPath, 
     path = GaitPath.normative(
         leg.l1, leg.l2, speed_group=args.speed_group, regularization=None if args.raw_path else DEFAULT_REGULARIZATION
     )
-    gains = _gains(args)
+    gains = _gains(args) if gains is None else gains
     kind = args.kind or gains.study
     q0 = np.radians(np.asarray(args.q0_deg, dtype=float))
     if not (math.isfinite(args.duration) and 0 < args.duration <= 3600):
@@ -354,7 +357,8 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
 
         return sweep(args)
     try:
-        result, path, cycles = run_simulate(args)
+        gains = _gains(args)
+        result, path, cycles = run_simulate(args, gains)
     except (ExoffcError, ValidationError, KeyError) as exc:
         print(f"exoffc simulate: error: {exc}", file=sys.stderr)
         return 2
@@ -362,7 +366,7 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
     if cycles is not None:
         print(format_cycles(cycles))
     print(format_summary(result))
-    print(format_timing(_gains(args), path.length))
+    print(format_timing(gains, path.length))
     print(f"wrote {args.out}")
     if args.plot is not None:
         try:

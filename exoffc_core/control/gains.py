@@ -24,6 +24,13 @@ STEPS_PER_CYCLE = 2
 """A gait cycle (a stride) is two steps: cadence [steps/min] = 120 × [gait cycles/s]."""
 DEFAULT_CADENCE_STEPS_PER_MIN = 42.0
 """The ``natural`` set's cadence: a 2.86 s cycle, about the default set's (L / c = 2.85 s on the default path)."""
+CADENCE_RANGE_STEPS_PER_MIN = (12.0, 180.0)
+"""The cadences natural timing accepts [steps/min] (``FieldGains.cadence``: 0.1–1.5 gait cycles/s)."""
+
+
+def cycles_per_second(steps_per_min: float) -> float:
+    """A cadence given in steps/min, as clinicians give it, in gait cycles per second (``FieldGains.cadence``)."""
+    return steps_per_min / STEPS_PER_CYCLE / 60.0
 
 
 class AdaptationGains(BaseModel):
@@ -121,7 +128,9 @@ class FieldGains(BaseModel):
         50.0, gt=0.0, le=1e6, description="|κ| used in the frame rotation Ω is capped here [1/m]"
     )
     cadence: float | None = Field(
-        None, ge=0.1, le=1.5,
+        None,
+        ge=cycles_per_second(CADENCE_RANGE_STEPS_PER_MIN[0]),
+        le=cycles_per_second(CADENCE_RANGE_STEPS_PER_MIN[1]),
         description="natural timing: gait cycles per second f [1/s] (steps/min = 120 f); the field pushes toward the "
         "speed profile c(σ) = f g(σ) and K_ft is not used. None: constant speed c = K_ft / K_dt (the paper's form)",
     )  # fmt: skip
@@ -202,7 +211,7 @@ class FieldGains(BaseModel):
         """The default set with natural timing (formulation §Extension 1) at a cadence [steps/min]: the field pushes
         toward c(σ) = f g(σ), f = steps_per_min / 120 gait cycles per second. The default cadence gives about the
         default set's cycle on the default path (2.86 s against 2.85 s), so the two compare."""
-        return cls(name="natural", cadence=steps_per_min / STEPS_PER_CYCLE / 60.0)
+        return cls(name="natural", cadence=cycles_per_second(steps_per_min))
 
     @classmethod
     def named(cls, name: str) -> FieldGains:

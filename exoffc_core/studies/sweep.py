@@ -32,7 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from exoffc_core.batch.loop import LegBatch, run_batch
-from exoffc_core.control.gains import STEPS_PER_CYCLE, FieldGains, check_sampled
+from exoffc_core.control.gains import FieldGains, check_sampled, cycles_per_second
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.safety.supervise import SafetyLimits, fault_names
@@ -66,7 +66,7 @@ def _gain_value(name: str, value: float) -> float | int:
     # A grid value in the field's units: n a whole number, the cadence from steps/min to gait cycles per second.
     if name == "n":
         return int(value)
-    return float(value) / STEPS_PER_CYCLE / 60.0 if name == "cadence" else float(value)
+    return cycles_per_second(float(value)) if name == "cadence" else float(value)
 
 
 def _row_value(name: str, gains: FieldGains) -> float | int:

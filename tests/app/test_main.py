@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
+import socket
+import subprocess
+import sys
+import time
 from unittest import mock
 
 import pytest
@@ -49,12 +54,6 @@ def test_a_signal_to_serve_s_whole_process_group_stops_it_cleanly(tmp_path, sign
     """Ctrl-C in a terminal, or a process manager's SIGTERM, reaches every process of the group, the loop process
     too: serve stops with the torque at zero, exit status 0, and no traceback from either process (issue 17, item 8:
     the loop process printed a KeyboardInterrupt traceback, or "terminated by signal 15")."""
-    import os
-    import socket
-    import subprocess
-    import sys
-    import time
-
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]

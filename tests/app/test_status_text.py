@@ -12,7 +12,9 @@ from exoffc_app.views.status_text import (
     fault_log_markdown,
     first_latching_event,
     link_markdown,
+    timing_text,
 )
+from exoffc_core.control.gains import FieldGains
 
 SIM_STATUS = fake_status()
 LINK = {
@@ -113,9 +115,6 @@ def test_the_arm_note_says_why_arm_is_refused_when_no_fault_says_it() -> None:
 
 
 def test_timing_text_says_the_speed_or_the_cadence_with_its_cycle_and_speed_range():
-    from exoffc_app.views.status_text import timing_text
-    from exoffc_core.control.gains import FieldGains
-
     assert timing_text(FieldGains(), (0.7, 2.6)) == "Constant speed c = K_ft / K_dt = **0.500 m/s**"
     text = timing_text(FieldGains.natural(60.0), (0.7, 2.6))
     assert "**60 steps/min**" in text and "**2.00 s**" in text and "0.35–1.30 m/s" in text

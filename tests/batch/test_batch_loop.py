@@ -10,6 +10,8 @@ safety limits so that TORQUE_LIMIT and RATE_LIMIT engage; one leg starts past it
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -125,8 +127,6 @@ def test_batch_equals_single_leg_loop_on_twenty_random_legs(batch, batch_result)
 def test_natural_timing_runs_the_same_in_both_loops(batch):
     """Natural timing (the speed profile c(σ), its slope in Y) on legs of four path lengths, walking and
     passive, limits engaging: the batch leg by leg as the single-leg loop."""
-    import dataclasses
-
     natural = dataclasses.replace(batch.select([0, 1, 2, 4, 9, 11]), gains=FieldGains.natural())
     assert len({id(p) for p in natural.paths.paths}) >= 3
     result = run_batch(natural, SECONDS)
