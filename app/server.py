@@ -34,6 +34,7 @@ from exoffc_app.panels.study_panel import StudyPanel
 from exoffc_app.rates import FRAME_HZ, REFRESH_HZ
 from exoffc_app.views.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
 from exoffc_app.views.scene import SceneView
+from exoffc_core.control.law import CONTROL_MODES, adaptation_held
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice, build_path
@@ -333,6 +334,9 @@ def banner_text(t: Telemetry, status: LoopStatus) -> str:
         extra.append("torque limited")
     if flags & FLAG_RAMPING:
         extra.append("ramping")
+    held = adaptation_held(status.gains, float(t.assistance), float(t.compensation))
+    if CONTROL_MODES[int(t.mode)] == "adaptive" and held is not None:
+        extra.append(held)
     d = f"{t.d * 1e3:+.1f} mm" if np.isfinite(t.d) else "—"
     return (
         f"{state}{' · ' + ', '.join(extra) if extra else ''}\n\n"

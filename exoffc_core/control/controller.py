@@ -79,6 +79,8 @@ class AdaptiveFFC:
         self._s: float | None = None
         self._checked_rate: float | None = None
         self.frozen = False
+        self.on_hardware = False
+        """The controller drives real hardware: forgetting runs only where the gain set allows it there."""
         self._assistance = LevelRamp(1.0, 1.0)
         self._compensation = LevelRamp(1.0, 1.0)
         self._ramp: GainRamp | None = None
@@ -246,7 +248,7 @@ class AdaptiveFFC:
         blending = ramp is not None and ramp.blends_forces
         # The gains by identity: the cached settings hold them, so no other object can have their id meanwhile.
         key = (id(self.gains), self.mode, self.exact_frame, self.assistance, self.compensation_level,
-               not self.frozen and adapt, self.max_phase_step)  # fmt: skip
+               not self.frozen and adapt, self.max_phase_step, self.on_hardware)  # fmt: skip
         if ramp is None and self._settings is not None and self._settings[0] == key:
             return self._settings[1]  # nothing changed since the last sample: the same settings
         settings = ControlSettings(
@@ -258,6 +260,7 @@ class AdaptiveFFC:
             compensation_scale=self.compensation_level,
             adapt=not self.frozen and adapt,
             max_phase_step=self.max_phase_step,
+            on_hardware=self.on_hardware,
             blend_from=ramp.start if blending else None,  # type: ignore[union-attr]  # blending implies a ramp
             blend=ramp.alpha if blending else 1.0,  # type: ignore[union-attr]  # blending implies a ramp
         )

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -26,6 +26,10 @@ DEFAULT_CADENCE_STEPS_PER_MIN = 42.0
 """The ``natural`` set's cadence: a 2.86 s cycle, about the default set's (L / c = 2.85 s on the default path)."""
 CADENCE_RANGE_STEPS_PER_MIN = (12.0, 180.0)
 """The cadences natural timing accepts [steps/min] (``FieldGains.cadence``: 0.1–1.5 gait cycles/s)."""
+
+
+MAX_FORGETTING_RATE = 1.0
+"""[1/s]: the largest forgetting rate accepted (a time constant of 1 s: faster would forget within a gait cycle)."""
 
 
 def cycles_per_second(steps_per_min: float) -> float:
@@ -46,7 +50,18 @@ class AdaptationGains(BaseModel):
         None, gt=0.0, le=10.0, description="adaptation holds while |p| exceeds this [m/s] (None: never)"
     )
     freeze_below_assistance: float = Field(
-        0.2, ge=0.0, le=1.0, description="adaptation freezes while the assistance level is below this fraction"
+        0.2, ge=0.0, le=1.0, description="adaptation freezes while the field's assistance level is below this fraction"
+    )
+    forgetting_rate: tuple[float, ...] | None = Field(
+        None,
+        description="forgetting (formulation §Extension 2): ρ_i [1/s] per parameter, the rate at which â_i decays to "
+        "â_0,i while p = 0 (Σ = diag(ρ_i / P_ii)). None: no forgetting (Eq. 33, the paper)",
+    )  # fmt: skip
+    forgetting_target: tuple[float, ...] | None = Field(
+        None, description="â_0: the model forgetting decays toward (None: zeros, no compensation)"
+    )
+    forgetting_on_hardware: bool = Field(
+        False, description="forgetting runs against real hardware too (False: in simulation only)"
     )
 
     @field_validator("gain", mode="before")
@@ -78,7 +93,36 @@ class AdaptationGains(BaseModel):
                 # the metric P⁻¹ only when P is diagonal: with a full P the box would break the Lyapunov argument.
                 raise ValueError("a box on â (lower_bound, upper_bound) needs a diagonal gain P: give a diagonal P, "
                                  "or no bounds with a full one")  # fmt: skip
+        for name in ("forgetting_rate", "forgetting_target"):
+            v = getattr(self, name)
+            if v is not None and len(v) != 8:
+                raise ValueError(f"{name}: needs 8 entries, got {len(v)}")
+        if self.forgetting_rate is not None and not all(0.0 <= r <= MAX_FORGETTING_RATE for r in self.forgetting_rate):
+            raise ValueError(f"forgetting_rate: every rate must be in [0, {MAX_FORGETTING_RATE}] 1/s")
+        if self.forgetting_target is not None and self.lower_bound is not None and self.upper_bound is not None:
+            bounds = zip(self.forgetting_target, self.lower_bound, self.upper_bound)
+            outside = [i + 1 for i, (a0, lo, hi) in enumerate(bounds) if not lo <= a0 <= hi]
+            if outside:
+                raise ValueError(f"forgetting_target: a{outside[0]} lies outside the box on â (forgetting would push "
+                                 "â against a bound)")  # fmt: skip
         return self
+
+    @property
+    def forgets(self) -> bool:
+        """Whether the law has a forgetting term (some ρ_i > 0)."""
+        return self.forgetting_rate is not None and any(r > 0.0 for r in self.forgetting_rate)
+
+    @property
+    def forgetting_weights(self) -> np.ndarray:
+        """Σ (8,), the diagonal of formulation §Extension 2's weight: Σ_i = ρ_i / P_ii (zeros: no forgetting)."""
+        if self.forgetting_rate is None:
+            return np.zeros(8)
+        return np.asarray(self.forgetting_rate, dtype=float) / np.diag(self.P)
+
+    @property
+    def forgetting_model(self) -> np.ndarray:
+        """â_0 (8,): what forgetting decays â toward."""
+        return np.zeros(8) if self.forgetting_target is None else np.asarray(self.forgetting_target, dtype=float)
 
     @property
     def P(self) -> np.ndarray:
@@ -91,7 +135,7 @@ class AdaptationGains(BaseModel):
         return bool(np.all(P == np.diag(np.diag(P))))
 
     @classmethod
-    def scaled(cls, inertial: float, gravity: float, box: float | None = None, **kw: float) -> AdaptationGains:
+    def scaled(cls, inertial: float, gravity: float, box: float | None = None, **kw: Any) -> AdaptationGains:
         """P = diag(inertial·a_nom² for a1–a4, gravity·a_nom² for a5–a8); optional box |â_i| ≤ box·a_nom,i."""
         nom = np.asarray(NOMINAL_SCALE)
         diag = np.concatenate([inertial * nom[:4] ** 2, gravity * nom[4:] ** 2])

@@ -76,6 +76,8 @@ class ControlSettings:
     """During a ramp that changes n (``ramp.GainRamp``): the old set, whose field force is blended in."""
     blend: float = 1.0
     """Weight of ``gains``' field force in that blend, in [0, 1] (the old set gets 1 − blend)."""
+    on_hardware: bool = False
+    """The law drives real hardware: forgetting runs only where the gain set allows it there."""
 
     def __post_init__(self) -> None:
         for name in ("field_scale", "compensation_scale"):
@@ -90,21 +92,38 @@ class ControlSettings:
         if hit is not None and hit[0] is self:
             return hit[1]
         compensate = self.mode in ("adaptive", "known") and self.compensation_scale > 0.0
+        ad = self.gains.adaptation
         learning = (
             self.mode == "adaptive"
             and self.adapt
-            and self.field_scale >= self.gains.adaptation.freeze_below_assistance
-            and self.compensation_scale > 0.0
+            and adaptation_held(self.gains, self.field_scale, self.compensation_scale) is None
         )
+        forgetting = learning and ad.forgets and (ad.forgetting_on_hardware or not self.on_hardware)
         blending = self.blend_from is not None and self.blend < 1.0
         old = K.law_gains(self.blend_from if blending else self.gains).field  # type: ignore[arg-type]
-        switches = K.LawSwitches(self.mode != "none", compensate, learning, self.exact_frame, float(self.field_scale),
-                                 float(self.compensation_scale), float(self.blend) if blending else 1.0,
-                                 float(self.max_phase_step))  # fmt: skip
+        switches = K.LawSwitches(self.mode != "none", compensate, learning, forgetting, self.exact_frame,
+                                 float(self.field_scale), float(self.compensation_scale),
+                                 float(self.blend) if blending else 1.0, float(self.max_phase_step))  # fmt: skip
         if len(_SWITCHES) > 32:
             _SWITCHES.clear()
         _SWITCHES[id(self)] = (self, (switches, old))
         return switches, old
+
+
+def adaptation_held(gains: FieldGains, field_scale: float, compensation_scale: float) -> str | None:
+    """Why adaptation holds at these levels (None: it runs, in mode "adaptive" unless frozen), in words for the GUI.
+
+    Adaptation runs only at the full compensation level: with F = λ Y â + F_total, Eq. 33 would drive λ â → a,
+    undoing the level and over-compensating by 1/λ when it is restored (formulation §Extension 2); the compensation
+    yields through forgetting instead. Below the field's floor (``freeze_below_assistance``) the field barely guides
+    the leg, and p measures the patient's own gait rather than a model error.
+    """
+    if compensation_scale < 1.0:
+        return "adaptation holds: the compensation level is below 100 %"
+    floor = gains.adaptation.freeze_below_assistance
+    if field_scale < floor:
+        return f"adaptation holds: the field's level is below {100.0 * floor:.0f} %"
+    return None
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -150,16 +169,19 @@ def path_regressor(
     return Y
 
 
-def adaptation_rate(Y: np.ndarray, p: np.ndarray, gains: FieldGains) -> np.ndarray:
-    """â̇ = −P Yᵀ p (Eq. 33), with the dead zone and the error gate on |p| of the gain set (no box).
+def adaptation_rate(Y: np.ndarray, p: np.ndarray, gains: FieldGains, a_hat: np.ndarray | None = None) -> np.ndarray:
+    """â̇ = −P (Yᵀ p + Σ (â − â_0)) (Eq. 33 with formulation §Extension 2's forgetting, at ``a_hat``: zeros when not
+    given), with the dead zone and the error gate on |p| of the gain set (no box).
 
-    Dead zone: no adaptation while |p| ≤ dz, and p scaled by (1 − dz/|p|) above it (continuous
-    in p). Error gate: no adaptation while |p| > gate (large transients such as the initial
-    approach to the path, where p reflects the field's pull rather than model error).
+    Dead zone: no gradient term while |p| ≤ dz, and p scaled by (1 − dz/|p|) above it (continuous
+    in p); forgetting runs in the zone too. Error gate: no adaptation at all while |p| > gate (large
+    transients such as the initial approach to the path, where p reflects the field's pull rather
+    than model error).
     """
     out = np.empty(8)
     ad = K.law_gains(gains).adaptation._replace(box=False)
-    K.adaptation_rate(np.ascontiguousarray(Y, dtype=float), float(p[0]), float(p[1]), np.zeros(8), ad, 1.0, out)
+    a = np.zeros(8) if a_hat is None else np.ascontiguousarray(a_hat, dtype=float)
+    K.adaptation_rate(np.ascontiguousarray(Y, dtype=float), float(p[0]), float(p[1]), a, ad, 1.0, True, out)
     return out
 
 

@@ -11,7 +11,8 @@ each against an independent derivation):
   of formulation §Extension 1) and the tunnel field F_total (Eq. 16–17);
 - ``singularity_fade`` and ``knee_guard`` (the knee singularity, see ``control.law``);
 - the reference rates q̇_r = J⁻¹ c t̂, q̈_r = J⁻¹ (ω c n̂ + ċ t̂ − J̇ q̇_r), 2×2 solves written out;
-- ``adaptation_rate``: â̇ = −P Yᵀ p (Eq. 33) with the dead zone, the error gate and the box;
+- ``adaptation_rate``: â̇ = −P (Yᵀ p + Σ (â − â_0)) (Eq. 33, with formulation §Extension 2's forgetting) with
+  the dead zone, the error gate and the box;
   ``euler_step``: â's sampled step, clipped to the box.
 
 Gains arrive as records (``LawGains``, ``FieldRecord``, ``AdaptationRecord``: NamedTuples numba
@@ -74,6 +75,12 @@ class AdaptationRecord(NamedTuple):
     dead_zone: float
     error_gate: float
     """NaN: no gate."""
+    forgetting: np.ndarray
+    """Σ (8,): the forgetting weights Σ_i = ρ_i / P_ii (formulation §Extension 2; zeros: none), read-only."""
+    forgetting_model: np.ndarray
+    """â_0 (8,): what forgetting decays â toward, read-only."""
+    forgets: bool
+    """Whether some Σ_i > 0."""
 
 
 class LawGains(NamedTuple):
@@ -91,7 +98,10 @@ class LawSwitches(NamedTuple):
     compensate: bool
     """Apply the model compensation W â (modes "adaptive" and "known", compensation level > 0)."""
     learning: bool
-    """Adapt this tick (mode "adaptive", not frozen, assistance and compensation above their floors)."""
+    """Adapt this tick (mode "adaptive", not frozen, the field's level at or above its floor, the compensation
+    level at 1)."""
+    forgetting: bool
+    """Forget while adapting (the gain set's Σ; off against hardware unless the set allows it there)."""
     exact_frame: bool
     """The exact rotating-frame term ω c n̂ in q̈_r (False: the paper's Ω = 0)."""
     field_scale: float
@@ -153,10 +163,12 @@ def law_gains(g: FieldGains) -> LawGains:
     box = ad.lower_bound is not None and ad.upper_bound is not None
     arrays = [np.ascontiguousarray(ad.P, dtype=float)]
     arrays += [np.array(b if box else np.zeros(8), dtype=float) for b in (ad.lower_bound, ad.upper_bound)]
+    arrays += [np.array(ad.forgetting_weights, dtype=float), np.array(ad.forgetting_model, dtype=float)]
     for a in arrays:
         a.setflags(write=False)
     adaptation = AdaptationRecord(arrays[0], bool(ad.is_diagonal), box, arrays[1], arrays[2], float(ad.dead_zone),
-                                  math.nan if ad.error_gate is None else float(ad.error_gate))  # fmt: skip
+                                  math.nan if ad.error_gate is None else float(ad.error_gate), arrays[3], arrays[4],
+                                  bool(ad.forgets))  # fmt: skip
     out = LawGains(field_record(g), adaptation)
     if len(_CACHE) > 32:
         _CACHE.clear()
@@ -220,23 +232,35 @@ def project_to_box(a_hat, rate, ad, out):
 
 
 @njit
-def adaptation_rate(Y, p_t, p_n, a_hat, ad, scale, out):
-    """â̇ = scale · (−P Yᵀ p) (Eq. 33) into ``out`` (8,), with the dead zone (p scaled by 1 − dz/|p|
-    above it, none at or below it), the error gate (none while |p| > gate), then the box
-    (``project_to_box``). ``scale``: the singularity fade β. Returns whether it adapts."""
+def adaptation_rate(Y, p_t, p_n, a_hat, ad, scale, forget, out):
+    """â̇ = scale · (−P (Yᵀ p + Σ (â − â_0))) (Eq. 33; with forgetting, formulation §Extension 2) into ``out`` (8,),
+    then the box (``project_to_box``). ``scale``: the singularity fade β; ``forget``: the tick's forgetting switch
+    (the term runs when the gain set has one).
+
+    The guards act on |p|: the error gate holds everything while |p| > gate; the dead zone takes the gradient term
+    alone, p scaled by 1 − dz/|p| above the zone and none at or below it, so the rate is continuous at the zone's
+    edge, and forgetting runs inside the zone as outside (a patient who tracks well is inside it: that is where the
+    compensation must keep yielding). Returns whether it adapts."""
     norm = math.hypot(p_t, p_n)
-    if norm <= ad.dead_zone or (not math.isnan(ad.error_gate) and norm > ad.error_gate):
+    forgetting = forget and ad.forgets
+    if (norm <= ad.dead_zone and not forgetting) or (not math.isnan(ad.error_gate) and norm > ad.error_gate):
         out[:] = 0.0
         return False
-    shrink = 1.0 - ad.dead_zone / norm if ad.dead_zone > 0.0 else 1.0
-    for j in range(8):  # (P Yᵀ p)_j, with (Yᵀ p)_m = Y[0, m] p_t + Y[1, m] p_n formed as needed (no allocation)
+    if norm <= ad.dead_zone:
+        shrink = 0.0
+    else:
+        shrink = 1.0 - ad.dead_zone / norm if ad.dead_zone > 0.0 else 1.0
+    for j in range(8):  # (P Yᵀ p)_j and (P Σ (â − â_0))_j, with (Yᵀ p)_m = Y[0, m] p_t + Y[1, m] p_n formed as needed
         if ad.diagonal:
             pg = ad.P[j, j] * (Y[0, j] * p_t + Y[1, j] * p_n)
+            pf = ad.P[j, j] * (ad.forgetting[j] * (a_hat[j] - ad.forgetting_model[j])) if forgetting else 0.0
         else:
-            pg = 0.0
+            pg = pf = 0.0
             for m in range(8):
                 pg += ad.P[j, m] * (Y[0, m] * p_t + Y[1, m] * p_n)
-        out[j] = scale * (-pg * shrink)
+                if forgetting:
+                    pf += ad.P[j, m] * (ad.forgetting[m] * (a_hat[m] - ad.forgetting_model[m]))
+        out[j] = scale * (-(pg * shrink + pf)) if forgetting else scale * (-pg * shrink)
     project_to_box(a_hat, out, ad, out)
     return True
 
@@ -382,7 +406,7 @@ def leg_law(q1, q2, w1, w2, l1, l2, a_hat, s0, track, table, field, adaptation, 
         if beta <= 0.0:  # W is the gravity regressor alone here, and Y zero
             joint0, joint1 = k * wa0, k * wa1
     if switches.learning and beta > 0.0:
-        adaptation_rate(Y, v_t - c, v_n, a_hat, adaptation, beta, a_dot)
+        adaptation_rate(Y, v_t - c, v_n, a_hat, adaptation, beta, switches.forgetting, a_dot)
     guard = knee_guard(q2, w2)
     tau1 = tau1 + guard
     return LawResult(tau0, tau1, s, px, py, tx, ty, d, kappa_raw, speed, fx, fy, v_t, v_n, s_dot, f_t, f_n, force_t,

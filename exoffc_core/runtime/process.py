@@ -149,6 +149,7 @@ def build_loop(config: LoopConfig, clock=None, plant: Plant | None = None) -> Co
         a_hat0=None if config.a_hat0 is None else np.asarray(config.a_hat0),
         true_theta=true_theta,
     )
+    ctrl.on_hardware = config.hardware is not None  # forgetting only where the gain set allows it on hardware
     try:
         loop = ControlLoop(
             plant, ctrl, rate_hz=config.rate_hz, clock=clock, speed_factor=config.speed_factor,

@@ -29,7 +29,7 @@ from exoffc_core.sim.patient import PatientModel
 from exoffc_core.sim.plant_kernels import patient_arrays
 from exoffc_core.sim.simulated_leg import SimulatedLeg
 
-_IDLE = LawSwitches(False, False, False, True, 1.0, 1.0, 1.0, 0.01)
+_IDLE = LawSwitches(False, False, False, False, True, 1.0, 1.0, 1.0, 0.01)
 """The switches passed on a tick whose law does not run (its records are not read)."""
 _MODE_INDEX = {mode: float(i) for i, mode in enumerate(CONTROL_MODES)}
 _ENTRY: list = []

@@ -18,7 +18,7 @@ from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS, FaultEvent, Verd
 from exoffc_core.safety.supervised_step_kernel import supervised_step
 from exoffc_core.safety.supervisor import LoopSupervisor
 
-_IDLE = LawSwitches(False, False, False, True, 1.0, 1.0, 1.0, 0.01)
+_IDLE = LawSwitches(False, False, False, False, True, 1.0, 1.0, 1.0, 0.01)
 """The switches passed on a tick whose law does not run."""
 _ENTRY: list = []
 

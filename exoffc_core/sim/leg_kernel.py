@@ -8,7 +8,8 @@ The leg's state lives in two arrays (``SimulatedLeg.x``, ``SimulatedLeg.counter`
 - ``counter`` (int64): the control sample k (time t = k T) and the sample at which the push ends.
 
 A period: the patient's torque at its start (``plant_kernels.patient_torque``, plus the torque noise the
-caller drew for sample k), held; the push as Jᵀ f while k is before its end; ``plant_kernels.rk4_period``
+caller drew for sample k), held, and the patient's clock advanced over the period (``plant_kernels.advance_clock``);
+the push as Jᵀ f while k is before its end; ``plant_kernels.rk4_period``
 under τ + τ_p (+ push); then the device's end stops (a joint past one is put on it, its outward velocity
 lost); k advances.
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 from exoffc_core.jit import njit
 from exoffc_core.model.kinematics_kernel import joint_torque_of_force
-from exoffc_core.sim.plant_kernels import patient_torque, rk4_period
+from exoffc_core.sim.plant_kernels import advance_clock, patient_torque, rk4_period
 
 LEG_STATE = 10
 """Floats of ``x``: q1, q2, q̇1, q̇2, τ1, τ2, τ_p1, τ_p2, push fx, fy."""
@@ -33,6 +34,7 @@ def advance_leg(x, counter, tau0, tau1, noise0, noise1, patient, theta, l1, l2, 
     k = counter[0]
     q0, q1, w0, w1 = x[0], x[1], x[2], x[3]
     p0, p1 = patient_torque(0, k * period, q0, q1, w0, w1, patient)
+    advance_clock(0, period, q0, q1, patient)
     p0, p1 = p0 + noise0, p1 + noise1
     x[4], x[5], x[6], x[7] = tau0, tau1, p0, p1
     t1, t2 = tau0 + p0, tau1 + p1

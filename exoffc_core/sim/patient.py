@@ -1,7 +1,15 @@
 """The simulated patient: a gait clock, voluntary effort, impairments and sensor imperfections.
 
 The patient has a gait clock of their own, a phase oscillator φ̇ = 1 / T_cycle (default: the
-cycle the field's free speed c gives on the path, L / c). Their joint torque is
+cycle the field's free speed c gives on the path, L / c) that entrains to the leg's rhythm, as a
+patient walking in a device falls into its rhythm:
+
+    φ̇ = 1 / T_cycle + K_e · e,   e = φ_leg − φ within ±0.25 cycle
+
+where φ_leg is the gait phase of the desired gait nearest to the leg's joint angles (the patient's
+sense of where their leg is in the step; ``plant_kernels.leg_phase_error``). When the leg moves at
+cadence f the clock locks for |f − 1/T_cycle| ≤ 0.25 K_e with a phase lag e = (f − 1/T_cycle) / K_e.
+K_e = 0 is the free clock φ = φ_0 + t / T_cycle. Their joint torque is
 
     τ_p = effort · [τ_ID(φ) + K_pd (q_d(φ) − q) + D_pd (q̇_d(φ) − q̇)]      (healthy intent)
 
@@ -39,6 +47,12 @@ GAIT_SAMPLES = 1024
 GAIT_HARMONICS = 25
 """Harmonics kept in q_d(φ): the normative data carry no more (50 samples per cycle); the foot of
 q_d stays within 1 mm of the reference and τ_ID below 45 N·m at the hip for a 2.85 s cycle."""
+DEFAULT_ENTRAINMENT = 0.0
+"""K_e [1/s]: a patient's clock falls into the leg's rhythm with a time constant of 1 s (about a third of a
+cycle), and locks to a cadence up to 0.25 K_e cycles/s from their own (module docstring)."""
+MAX_ENTRAINMENT = 2.0
+"""The strongest coupling accepted [1/s]: stronger, the clock would follow the device within a step, and a patient
+who does whatever the device does could make any assist-as-needed figure look good."""
 NOISE_BLOCK = 4096
 """Samples of noise drawn per block (block b from the generator seeded (seed, stream, b))."""
 
@@ -72,6 +86,12 @@ class PatientModel(BaseModel):
     encoder_counts: int | None = Field(None, ge=64, le=2**24, description="encoder counts per revolution (None: ideal)")
     anthropometry: Anthropometry | None = Field(None, description="body for the true parameters (None: paper Table 1)")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="seed of the noise streams")
+    entrainment: float = Field(
+        DEFAULT_ENTRAINMENT,
+        ge=0.0,
+        le=MAX_ENTRAINMENT,
+        description="coupling of the gait clock to the leg's own phase K_e [1/s] (0: a free clock)",
+    )
 
     @field_validator("spasticity")
     @classmethod
@@ -177,12 +197,15 @@ class SimulatedPatient:
         """Gait phase of the patient's clock at t = 0."""
         return float(self.arrays.start_phase[0])
 
-    @start_phase.setter
-    def start_phase(self, phase: float) -> None:
-        self.arrays.start_phase[0] = phase
+    def set_phase(self, phase: float, t: float) -> None:
+        """Put the patient's clock at gait phase ``phase`` at time t [s]."""
+        self.arrays.start_phase[0] = (phase - t / self.cycle_time) % 1.0
+        self.arrays.clock[0] = phase % 1.0
 
     def phase(self, t: float) -> float:
-        """The patient's own gait phase at time t [s]."""
+        """The patient's own gait phase at time t [s] (the time the leg is at: an entrained clock has no other)."""
+        if self.model.entrainment > 0.0:
+            return float(self.arrays.clock[0])
         return (self.start_phase + t / self.cycle_time) % 1.0
 
     def _noise(self, stream: int, k: int) -> np.ndarray:

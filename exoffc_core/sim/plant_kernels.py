@@ -12,8 +12,10 @@ One implementation: ``SimulatedLeg`` (the single-leg loop), ``simulate_sampled``
   then the flexion strengths, spasticity, tremor and passive damping; φ is the patient's own clock.
   The desired gait q_d(φ) is the periodic cubic spline of ``DesiredGait`` (its coefficients, evaluated
   here), τ_ID its inverse dynamics with the leg's true parameters.
+- ``advance_clock``: the patient's gait clock over one control period; entrained (``PatientModel.entrainment``
+  > 0), it is pulled toward the leg's own gait phase (``sim.patient`` gives the law).
 - ``leg_period``: one control period of leg ``i``: the patient's torque at its start (held, as a
-  patient's torque is over a sample), then ``rk4_period`` under τ + τ_p.
+  patient's torque is over a sample), then ``rk4_period`` under τ + τ_p, and the clock's period.
 
 Legs are rows: ``PatientArrays`` holds one row per leg, and a single leg is arrays of length 1.
 Compiled with the project's options (``exoffc_core.jit``); each is also a plain Python function
@@ -108,6 +110,10 @@ class PatientArrays(NamedTuple):
     tremor_amplitude: np.ndarray
     tremor_frequency: np.ndarray
     passive_damping: np.ndarray
+    entrainment: np.ndarray
+    """K_e [1/s] per leg: the clock's coupling to the leg's own phase (0: a free clock, φ = φ_0 + t / T)."""
+    clock: np.ndarray
+    """The entrained clocks' phase φ now, (N,): state, advanced by ``advance_clock`` (unused where K_e = 0)."""
 
 
 def patient_arrays(patients, tables, which, theta, l1, start_phase, cycle_time) -> PatientArrays:
@@ -134,6 +140,7 @@ def patient_arrays(patients, tables, which, theta, l1, start_phase, cycle_time) 
         hip_strength=col("hip_flexion_strength"), spasticity=f([p.spasticity for p in patients]),
         spasticity_threshold=col("spasticity_threshold"), tremor_amplitude=col("tremor_amplitude"),
         tremor_frequency=col("tremor_frequency"), passive_damping=col("passive_damping"),
+        entrainment=col("entrainment"), clock=np.array(start_phase, dtype=np.float64) % 1.0,
     )  # fmt: skip
 
 
@@ -156,21 +163,83 @@ def _remainder_2pi(e):
 
 
 @njit
+def patient_phase(i, t, p):
+    """The gait phase of leg ``i``'s patient clock at time t [s]: φ_0 + t / T (free), or the entrained clock's."""
+    if p.entrainment[i] > 0.0:
+        return p.clock[i]
+    return (p.start_phase[i] + t / p.cycle_time[i]) % 1.0
+
+
+@njit
+def _gait_segment(p, ph):
+    # searchsorted(breaks, ph, side="right") − 1, within the table's segments.
+    lo, hi = 0, p.breaks.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if ph < p.breaks[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return min(max(lo - 1, 0), p.table.shape[1] - 1)
+
+
+ENTRAINMENT_REACH = 0.25
+"""[cycles]: the largest phase error the entrained clock responds to (farther, the pull saturates)."""
+
+
+ENTRAINMENT_GRID = 25
+"""Phases tried across ±``ENTRAINMENT_REACH`` before the Gauss–Newton refinement (every 0.021 cycle)."""
+
+
+@njit
+def _pose_residual(p, i, ph, q0, q1):
+    # q_d(φ) − q (the hip wrapped to ±π) and dq_d/dφ [rad per cycle] at phase φ of leg i's desired gait.
+    ph = ph % 1.0
+    k = _gait_segment(p, ph)
+    s = ph - p.breaks[k]
+    c = p.table[p.which[i], k]
+    r0 = _remainder_2pi(_poly(c, 0, 3, s, 0) - q0)
+    return r0, _poly(c, 0, 3, s, 1) - q1, _poly(c, 4, 2, s, 0), _poly(c, 4, 2, s, 1)
+
+
+@njit
+def leg_phase_error(i, q0, q1, p):
+    """How far the leg's own gait phase lies ahead of leg ``i``'s clock φ [cycles], within ±``ENTRAINMENT_REACH``:
+    the phase φ + e whose desired pose q_d is nearest the joint angles q (the best of ``ENTRAINMENT_GRID`` phases,
+    then two Gauss–Newton steps on ½ |q_d(φ + e) − q|²)."""
+    best, best_e = math.inf, 0.0
+    for j in range(ENTRAINMENT_GRID):
+        e = ENTRAINMENT_REACH * (2.0 * j / (ENTRAINMENT_GRID - 1) - 1.0)
+        r0, r1, _, _ = _pose_residual(p, i, p.clock[i] + e, q0, q1)
+        if r0 * r0 + r1 * r1 < best:
+            best, best_e = r0 * r0 + r1 * r1, e
+    e = best_e
+    for _ in range(2):
+        r0, r1, g0, g1 = _pose_residual(p, i, p.clock[i] + e, q0, q1)
+        gg = g0 * g0 + g1 * g1
+        if gg <= 0.0:
+            break
+        e = min(max(e - (r0 * g0 + r1 * g1) / gg, -ENTRAINMENT_REACH), ENTRAINMENT_REACH)
+    return e
+
+
+@njit
+def advance_clock(i, period, q0, q1, p):
+    """Leg ``i``'s entrained clock over one period [s]: φ ← φ + T_s (1/T + K_e e), e the leg's phase error
+    (``leg_phase_error``) at the period's start (a free clock has no state to advance)."""
+    if p.active and p.entrainment[i] > 0.0:
+        e = leg_phase_error(i, q0, q1, p)
+        p.clock[i] = (p.clock[i] + period * (1.0 / p.cycle_time[i] + p.entrainment[i] * e)) % 1.0
+
+
+@njit
 def patient_torque(i, t, q0, q1, w0, w1, p):
     """The patient's torque (τ1, τ2) [N·m] of leg ``i`` of ``p`` (``PatientArrays``) at time t [s], true state."""
     tau0, tau1 = 0.0, 0.0
     if p.active:
-        n_seg = p.table.shape[1]
-        ph = (p.start_phase[i] + t / p.cycle_time[i]) % 1.0  # the patient's own gait phase
+        ph = patient_phase(i, t, p)  # the patient's own gait phase
         w = 1.0 / p.cycle_time[i]
-        lo, hi = 0, p.breaks.shape[0]  # searchsorted(breaks, ph, side="right")
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if ph < p.breaks[mid]:
-                hi = mid
-            else:
-                lo = mid + 1
-        k = min(max(lo - 1, 0), n_seg - 1)
+        k = _gait_segment(p, ph)
         s = ph - p.breaks[k]
         c = p.table[p.which[i], k]
         qd0, qd1 = _poly(c, 0, 3, s, 0), _poly(c, 0, 3, s, 1)
@@ -226,6 +295,7 @@ def leg_period(i, t, q, qd, tau, period, substeps, p, tau_p, q_out, qd_out):
     ``rk4_period`` under τ + τ_p into ``q_out[i]``, ``qd_out[i]``."""
     x0, x1, x2, x3 = q[i, 0], q[i, 1], qd[i, 0], qd[i, 1]
     p0, p1 = patient_torque(i, t, x0, x1, x2, x3, p)
+    advance_clock(i, period, x0, x1, p)
     tau_p[i, 0], tau_p[i, 1] = p0, p1
     y = rk4_period(leg_row(p.theta, i), p.l1[i], x0, x1, x2, x3, tau[i, 0] + p0, tau[i, 1] + p1, period, substeps)
     q_out[i, 0], q_out[i, 1], qd_out[i, 0], qd_out[i, 1] = y

@@ -101,7 +101,7 @@ class SimulatedLeg(NoDevice):
             prepared = self.prepare_patient(patient)
         start = self.patient.phase(self.t)
         self.patient = prepared
-        self.patient.start_phase = (start - self.t / self.patient.cycle_time) % 1.0
+        self.patient.set_phase(start, self.t)
 
     @property
     def t(self) -> float:
@@ -127,7 +127,7 @@ class SimulatedLeg(NoDevice):
         self.x[:] = 0.0
         self.x[0:2] = q
         self.counter[:] = 0
-        self.patient.start_phase = self.path.project(self.patient.leg.foot(q)).phase
+        self.patient.set_phase(self.path.project(self.patient.leg.foot(q)).phase, 0.0)
 
     def push(self, force: float, angle: float, duration: float) -> None:
         """An external force [N] at the foot along ``angle`` [rad] (clockwise from +y) for ``duration`` [s]."""

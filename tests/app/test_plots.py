@@ -24,6 +24,7 @@ from exoffc_app.views.plots import (
     sparkline,
     time_series,
 )
+from exoffc_core.control.law import CONTROL_MODES
 from exoffc_core.model.gait_data import normative_table
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.telemetry import (
@@ -306,6 +307,19 @@ def test_banner_states() -> None:
     running = banner_text(snapshot(flags=0, t=61.0), fake_status())
     assert "RUNNING" in running and "PAUSED" not in running and "STOPPED" not in running
     assert "Session time **61.0 s**" in running
+    assert "adaptation holds" not in running
+
+
+def test_the_banner_says_when_adaptation_holds_at_the_levels_set() -> None:
+    """Mode adaptive (index 0): a compensation level below 100 % holds adaptation, and so does a field level below
+    the gain set's floor (20 % by default); other modes learn nothing anyway, so the banner says nothing."""
+    half = banner_text(snapshot(flags=0, compensation=0.5, mode=0), fake_status())
+    assert "adaptation holds: the compensation level is below 100 %" in half and "compensation 50 %" in half
+    low = banner_text(snapshot(flags=0, assistance=0.1, mode=0), fake_status())
+    assert "adaptation holds: the field's level is below 20 %" in low
+    assert "adaptation holds" not in banner_text(snapshot(flags=0, assistance=0.2, mode=0), fake_status())
+    field_only = CONTROL_MODES.index("field_only")
+    assert "adaptation holds" not in banner_text(snapshot(flags=0, compensation=0.5, mode=field_only), fake_status())
 
 
 def test_banner_figures() -> None:

@@ -55,7 +55,10 @@ def full_preset() -> Preset:
         name="tuned-for-p7", tunnel_half_width=0.03, tangential_push=40.0, tangential_damping=80.0,
         normal_damping=150.0, normal_scale=0.0003, normal_exponent=3, curvature_cap=40.0, cadence=0.45,
         adaptation=AdaptationGains.scaled(0.02, 8.0, box=2.0, dead_zone=0.004, error_gate=0.05,
-                                          freeze_below_assistance=0.3),
+                                          freeze_below_assistance=0.3,
+                                          forgetting_rate=(0.0, 0.0, 0.0, 0.0, 0.2, 0.2, 0.1, 0.1),
+                                          forgetting_target=(0.1, 0.0, 0.0, 0.5, 2.0, -1.0, -1.0, 20.0),
+                                          forgetting_on_hardware=True),
         study="continuous",
     )  # fmt: skip
     learned = LearnedCompensation(
@@ -68,7 +71,7 @@ def full_preset() -> Preset:
         effort=0.4, cycle_time=1.8, pd_stiffness=7.0, pd_damping=0.8, knee_flexion_strength=0.6,
         hip_flexion_strength=0.7, spasticity=(1.5, 2.5), spasticity_threshold=0.8, tremor_amplitude=1.2,
         tremor_frequency=6.0, torque_noise=0.3, passive_damping=0.4, sensor_noise=0.001, encoder_counts=4096,
-        anthropometry=body(), seed=42,
+        anthropometry=body(), seed=42, entrainment=0.7,
     )  # fmt: skip
     return Preset(
         patient_id="P-007_b", display_name="Patientin Zoë — 膝 ✓", thigh_length=leg.thigh_length,

@@ -15,6 +15,7 @@ from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import inverse_dynamics
 from exoffc_core.sim import patient as patient_module
 from exoffc_core.sim.patient import DesiredGait, PatientModel, SimulatedPatient
+from exoffc_core.sim.plant_kernels import advance_clock
 
 T = 1e-3
 """Control period [s]."""
@@ -452,3 +453,57 @@ def test_every_patient_passes_the_one_signature_of_the_compiled_torque_entry(pat
         for k in range(3):
             sim.torque(k, k * T, q, qd)
     assert len(seen) == 1, seen
+
+
+# -- entrainment ------------------------------------------------------------------------------
+
+
+def _walk_the_leg_at(p: SimulatedPatient, cadence: float, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """Move the leg along the desired gait at ``cadence`` [cycles/s] from phase 0 (the leg prescribed, not
+    simulated) and advance the patient's clock each period: (leg phase, clock phase) per sample, unwrapped."""
+    n = round(seconds / T)
+    leg, clock = np.empty(n), np.empty(n)
+    run = 0.0
+    for k in range(n):
+        phase = (cadence * k * T) % 1.0
+        q, _, _ = p.gait.pose(phase, 1.0 / cadence)
+        leg[k] = cadence * k * T
+        before = p.phase(k * T)
+        advance_clock(0, T, float(q[0]), float(q[1]), p.arrays)
+        run += (p.phase((k + 1) * T) - before + 0.5) % 1.0 - 0.5
+        clock[k] = run
+    return leg, clock
+
+
+@pytest.mark.parametrize("gain", [0.5, 1.0, 2.0])
+def test_an_entrained_clock_locks_to_the_leg_with_the_lag_the_law_gives(path, gain):
+    """φ̇ = 1/T + K_e e locks where the leg's cadence f is within 0.25 K_e of 1/T, with e = (f − 1/T) / K_e."""
+    p = SimulatedPatient(PatientModel(effort=1.0, entrainment=gain), path, default_cycle_time=CYCLE)
+    f = 1.0 / CYCLE + 0.1 * gain  # 0.4 of the locking range away from the patient's own cadence
+    p.set_phase(0.0, 0.0)
+    leg, clock = _walk_the_leg_at(p, f, 12.0)
+    late = slice(len(leg) // 2, None)
+    lag = leg[late] - clock[late]
+    # Locked: over the last 6 s (3–5 cycles) the clock gains on its own cadence what the leg does, within 0.01 cycle.
+    assert np.ptp(lag) < 0.01, "locked: the clock runs at the leg's cadence"
+    assert np.mean(lag) == pytest.approx((f - 1.0 / CYCLE) / gain, abs=0.01)
+
+
+def test_a_free_clock_keeps_its_own_cadence_and_a_leg_too_fast_slips_an_entrained_one(path):
+    free = SimulatedPatient(PatientModel(effort=1.0, entrainment=0.0), path, default_cycle_time=CYCLE)
+    leg, clock = _walk_the_leg_at(free, 0.6, 6.0)
+    assert clock[-1] == pytest.approx(6.0 / CYCLE, abs=2e-3), "K_e = 0: φ = φ_0 + t / T whatever the leg does"
+    weak = SimulatedPatient(PatientModel(effort=1.0, entrainment=0.5), path, default_cycle_time=CYCLE)
+    leg, clock = _walk_the_leg_at(weak, 1.0 / CYCLE + 0.5, 12.0)  # 4 × the locking range 0.25 K_e away
+    assert leg[-1] - clock[-1] > 3.0, "beyond the locking range the clock slips whole cycles"
+
+
+def test_entrainment_is_validated_and_zero_reproduces_the_free_clock(path):
+    with pytest.raises(ValidationError, match="entrainment"):
+        PatientModel(entrainment=patient_module.MAX_ENTRAINMENT * 1.01)
+    with pytest.raises(ValidationError, match="entrainment"):
+        PatientModel(entrainment=-0.1)
+    free = SimulatedPatient(PatientModel(effort=1.0, entrainment=0.0), path, default_cycle_time=CYCLE)
+    free.set_phase(0.3, 1.0)
+    assert free.phase(1.0) == pytest.approx(0.3, abs=1e-12)
+    assert free.phase(2.0) == pytest.approx(0.3 + 1.0 / CYCLE, abs=1e-12)

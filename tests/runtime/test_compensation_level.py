@@ -1,0 +1,79 @@
+"""The compensation level holds in the loop (formulation §Extension 2; issue 16, item 1).
+
+With F = λ Y â + F_total, adapting while λ < 1 drives λ â → a: â grows to a/λ and undoes the level, and restoring
+λ = 1 then applies 1/λ times the compensation. The law adapts only at λ = 1, so the level scales what is applied
+and never what is learned. On the default path and gains, the simulated Table 1 leg, a passive patient, a fake clock:
+20 s at 100 % (the steady state), 30 s at 50 %, then back to 100 % for 5 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from exoffc_core.model.kinematics import jacobian
+from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.loop import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.runtime.telemetry import column
+
+L1, L2 = 0.494, 0.405
+pytestmark = pytest.mark.slow  # 55 simulated seconds of the loop: CI runs it, the fast tier does not
+
+
+def _window(loop, seconds: float) -> dict[str, np.ndarray]:
+    h = loop.history(seconds)
+    w = {name: column(h, name) for name in ("d", "q", "F_total", "t_hat", "n_hat", "tau_cmd", "a_hat", "compensation")}
+    # The torque the compensation applies, λ W â = τ_cmd − Jᵀ R F_total (the knee guard, zero here, aside).
+    force = w["t_hat"] * w["F_total"][:, :1] + w["n_hat"] * w["F_total"][:, 1:]
+    jt_f = np.array([jacobian(L1, L2, q).T @ f for q, f in zip(w["q"], force)])
+    w["compensation_torque"] = w["tau_cmd"] - jt_f
+    return w
+
+
+def _applied(w: dict[str, np.ndarray]) -> float:
+    """RMS |λ W â| [N·m] over the window: the joint torque the compensation applies."""
+    return float(np.sqrt(np.mean(np.sum(w["compensation_torque"] ** 2, axis=1))))
+
+
+@pytest.fixture(scope="module")
+def level_run():
+    loop = build_loop(LoopConfig(history_seconds=40.0), clock=FakeClock())
+    loop.run_for(20.0)
+    steady = _window(loop, 5.0)
+    down = loop.submit(C.SetCompensation(0.5))
+    loop.run_for(30.0)
+    assert down.result(0).accepted
+    half = _window(loop, 25.0)  # after the 1 s ramp
+    a_half = loop.controller.a_hat
+    up = loop.submit(C.SetCompensation(1.0))
+    loop.run_for(5.0)
+    assert up.result(0).accepted
+    restored = _window(loop, 5.0)
+    return steady, half, a_half, restored
+
+
+def _after_the_ramp(w: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The second after the 1 s ramp back to 100 % (the window's samples 1000–2000 at 1 kHz)."""
+    return {name: v[1000:2000] for name, v in w.items()}
+
+
+def test_the_level_halves_the_applied_compensation_and_the_estimate_holds(level_run, record_property):
+    steady, half, a_half, _ = level_run
+    assert np.all(half["compensation"] == 0.5)
+    ratio = _applied(half) / _applied(steady)
+    record_property("applied_compensation_ratio_at_50pct", round(ratio, 3))
+    assert ratio == pytest.approx(0.5, abs=0.05), ratio
+    # Nothing was learned at 50 %: â is where the ramp down left it, every sample of the phase.
+    np.testing.assert_array_equal(half["a_hat"], np.tile(a_half, (len(half["a_hat"]), 1)))
+
+
+def test_restoring_the_level_does_not_over_compensate(level_run, record_property):
+    steady, _, _, restored = level_run
+    max_steady, max_after = float(np.max(np.abs(steady["d"]))), float(np.max(np.abs(restored["d"])))
+    record_property("max_abs_d_mm", {"steady": round(1e3 * max_steady, 2), "after_restore": round(1e3 * max_after, 2)})
+    assert max_after <= 1.5 * max_steady, (max_steady, max_after)
+    # The compensation back at 100 % is the steady one, not 1/λ of it (Eq. 33 while λ < 1 would have grown â).
+    ratio = _applied(_after_the_ramp(restored)) / _applied(steady)
+    record_property("applied_compensation_ratio_after_restore", round(ratio, 3))
+    assert ratio == pytest.approx(1.0, abs=0.15), ratio
