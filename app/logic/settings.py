@@ -17,6 +17,7 @@ from pydantic import ValidationError
 from exoffc_core.control.gains import (
     CADENCE_RANGE_STEPS_PER_MIN,
     DEFAULT_CADENCE_STEPS_PER_MIN,
+    MAX_FORGETTING_RATE,
     AdaptationGains,
     FieldGains,
     check_sampled,
@@ -133,6 +134,19 @@ def _p_factor(i: int):
         return C.SetGains(gains_of(status).replace(adaptation=adaptation))
 
     return command
+
+
+def _read_forgetting(status, local) -> float:
+    return gains_of(status).adaptation.gravity_forgetting
+
+
+def _forgetting_command(value, status, local, rate_hz):
+    """ρ [1/s] for the gravity estimates a5–a8; the inertial ones keep theirs (formulation §Extension 2)."""
+    rho = _number(value, "Forgetting rate")
+    if not (0.0 <= rho <= MAX_FORGETTING_RATE):
+        raise InvalidParameter(f"Forgetting rate must be in [0, {MAX_FORGETTING_RATE:g}] 1/s, got {rho}")
+    gains = gains_of(status)
+    return C.SetGains(gains.replace(adaptation=gains.adaptation.with_gravity_forgetting(rho)))
 
 
 def _patient(field: str, factor: float, name: str):
@@ -258,6 +272,9 @@ SETTINGS: tuple[Setting, ...] = (
         for i in range(8)
     ),
     Setting("freeze", "Freeze adaptation", "Adaptation", "checkbox", lambda s, l: s.frozen, _freeze_command),
+    Setting("forgetting", "Forgetting rate a5–a8 [1/s]", "Adaptation", "number", _read_forgetting,
+            _forgetting_command, hint="the gravity estimates decay at this rate where the patient does not need "
+            "them (0: Eq. 33 as in the paper); on hardware only where the preset allows it"),
     Setting("effort", "Patient effort [%]", "Patient", "slider",
             _read_patient("effort", 0.01), _patient("effort", 0.01, "Patient effort"),
             bounds=(0.0, 100.0, 1.0), simulated_only=True),
@@ -274,5 +291,8 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("tremor", "Tremor amplitude [N·m]", "Patient", "number",
             _read_patient("tremor_amplitude", 1.0), _patient("tremor_amplitude", 1.0, "Tremor amplitude"),
             simulated_only=True),
+    Setting("entrainment", "Entrainment to the leg [1/s]", "Patient", "number",
+            _read_patient("entrainment", 1.0), _patient("entrainment", 1.0, "Entrainment"), simulated_only=True,
+            hint="how fast the patient's gait clock falls into the leg's rhythm (0: their own clock only)"),
 )  # fmt: skip
 BY_KEY = {s.key: s for s in SETTINGS}

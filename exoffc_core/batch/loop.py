@@ -230,6 +230,7 @@ def run_batch(
     s_unwrapped, s_prev = np.full(n, np.nan), np.zeros(n)
     cycles = CycleAccumulator(n, L, batch.gains.tunnel_half_width, batch.theta)
     tau_p = np.zeros((n, 2))  # the patient's torque over the last period (what the plant reports)
+    patient = batch.patient.fresh()  # the clocks this run advances
 
     for k in range(ticks):
         if progress is not None and k and k % progress_every == 0:
@@ -262,7 +263,7 @@ def run_batch(
             rec_q[j], rec_tau[j], rec_d[j], rec_a[j] = q_meas, tau, d, a_hat
 
         # The plant: patient torque at the period's start (held), then RK4 substeps.
-        q, qd_true, tau_p = plant_period(batch.patient, t, q, qd_true, tau, T, batch.substeps)
+        q, qd_true, tau_p = plant_period(patient, t, q, qd_true, tau, T, batch.substeps)
 
     if progress is not None and ticks:
         progress(ticks - (ticks - 1) // progress_every * progress_every)

@@ -9,6 +9,7 @@ leg, ``plant_period`` is one control period (the patient's torque at its start, 
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -105,6 +106,13 @@ class BatchPatient:
             which = np.array([slot[id(p)] for p in paths], dtype=np.int64)
         self.arrays = patient_arrays(patients, tables, which, theta, l1, start_phase, cycle_time)
         """What the compiled plant reads (``PatientArrays``)."""
+
+    def fresh(self) -> BatchPatient:
+        """This batch's patients with their clocks at the start phases: a run's own copy of the one state the
+        patients have (an entrained clock; the tables and settings are shared)."""
+        out = copy.copy(self)
+        out.arrays = self.arrays._replace(clock=np.ascontiguousarray(self.arrays.start_phase % 1.0))
+        return out
 
     def torque(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The patients' joint torques during the control sample at time t [s] [N·m], shape (N, 2) (q, q̇ true)."""

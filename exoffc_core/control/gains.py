@@ -107,6 +107,17 @@ class AdaptationGains(BaseModel):
                                  "â against a bound)")  # fmt: skip
         return self
 
+    def with_gravity_forgetting(self, rate: float) -> AdaptationGains:
+        """This law with forgetting rate ``rate`` [1/s] on the gravity estimates a5–a8, the inertial ones' kept: the
+        one knob the dashboard and the sweep grid give (validated like any set)."""
+        inertial = (0.0,) * 4 if self.forgetting_rate is None else self.forgetting_rate[:4]
+        return AdaptationGains.model_validate({**self.model_dump(), "forgetting_rate": (*inertial, *(rate,) * 4)})
+
+    @property
+    def gravity_forgetting(self) -> float:
+        """ρ of a8 [1/s] (``with_gravity_forgetting``'s knob; 0 without forgetting)."""
+        return 0.0 if self.forgetting_rate is None else self.forgetting_rate[7]
+
     @property
     def forgets(self) -> bool:
         """Whether the law has a forgetting term (some ρ_i > 0)."""
@@ -143,8 +154,14 @@ class AdaptationGains(BaseModel):
         return cls(gain=tuple(diag), **bounds, **kw)
 
 
+DEFAULT_FORGETTING_RATE = (0.0, 0.0, 0.0, 0.0, 0.1, 0.1, 0.1, 0.1)
+"""The default set's ρ [1/s]: the gravity estimates a5–a8 decay with a 10 s time constant (3.5 cycles) where the
+gradient does not hold them; the inertial ones not at all, since forgetting them costs tracking and buys no yield
+(docs/gains.md §Forgetting)."""
+
+
 def _default_adaptation() -> AdaptationGains:
-    return AdaptationGains.scaled(0.03, 10.0, box=3.0, dead_zone=0.005)
+    return AdaptationGains.scaled(0.03, 10.0, box=3.0, dead_zone=0.005, forgetting_rate=DEFAULT_FORGETTING_RATE)
 
 
 def _paper_adaptation() -> AdaptationGains:

@@ -47,7 +47,7 @@ GAIT_SAMPLES = 1024
 GAIT_HARMONICS = 25
 """Harmonics kept in q_d(φ): the normative data carry no more (50 samples per cycle); the foot of
 q_d stays within 1 mm of the reference and τ_ID below 45 N·m at the hip for a 2.85 s cycle."""
-DEFAULT_ENTRAINMENT = 0.0
+DEFAULT_ENTRAINMENT = 1.0
 """K_e [1/s]: a patient's clock falls into the leg's rhythm with a time constant of 1 s (about a third of a
 cycle), and locks to a cadence up to 0.25 K_e cycles/s from their own (module docstring)."""
 MAX_ENTRAINMENT = 2.0

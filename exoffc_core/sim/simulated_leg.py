@@ -63,12 +63,13 @@ class SimulatedLeg(NoDevice):
 
     def _compile(self) -> None:
         # The compiled period (sim.leg_kernel) compiles, or loads from numba's cache, here, before any tick, with
-        # the argument types every tick passes; it runs on a copy, so the state is untouched.
-        x, counter = self.x, self.counter
+        # the argument types every tick passes; it runs on a copy, so the state (the patient's clock too) is untouched.
+        x, counter, clock = self.x, self.counter, self.patient.arrays.clock.copy()
         self.x, self.counter = x.copy(), counter.copy()
         self._advance(0.0, 0.0)
         self.read()
         self.x, self.counter = x, counter
+        self.patient.arrays.clock[:] = clock
 
     def advance_arguments(self, tau0: float, tau1: float) -> tuple:
         """``leg_kernel.advance_leg``'s arguments for holding (τ0, τ1) [N·m] over the next period (each of the one

@@ -46,9 +46,10 @@ VARIABLE_GAINS = {
     "D_n": "normal_scale",
     "n": "normal_exponent",
     "cadence": "cadence",
+    "forgetting": "adaptation",
 }
 """The gains a grid may vary, by their paper names (SI units: N, N·s/m, m; the cadence, natural timing, in steps/min
-as clinicians give it)."""
+as clinicians give it; ``forgetting``, Γ, the forgetting rate ρ [1/s] of the gravity estimates a5–a8)."""
 
 
 class _Strict(BaseModel):
@@ -73,6 +74,8 @@ def _row_value(name: str, gains: FieldGains) -> float | int:
     # A gain as its row gives it: in the grid's units (the cadence in steps/min, NaN at constant speed).
     if name == "cadence":
         return math.nan if gains.steps_per_min is None else gains.steps_per_min
+    if name == "forgetting":
+        return gains.adaptation.gravity_forgetting
     return getattr(gains, VARIABLE_GAINS[name])
 
 
@@ -90,8 +93,13 @@ def gain_grid(base: FieldGains, vary: Mapping[str, Sequence[float]], label: str 
     names = list(vary)
     out = []
     for values in itertools.product(*(vary[k] for k in names)):
-        change = {VARIABLE_GAINS[k]: _gain_value(k, v) for k, v in zip(names, values)}
         try:
+            change: dict[str, object] = {}
+            for k, v in zip(names, values):
+                rho = float(v)
+                change[VARIABLE_GAINS[k]] = (
+                    base.adaptation.with_gravity_forgetting(rho) if k == "forgetting" else _gain_value(k, v)
+                )
             gains = base.replace(**change)
         except ValidationError as exc:  # pydantic's message names the field
             raise InvalidParameter(f"gain set {dict(zip(names, values))}: {exc}") from None

@@ -387,3 +387,25 @@ def test_timing_and_cadence_in_steps_per_minute(loop) -> None:
     assert_same(before, settled(loop.status()))
     assert apply(loop, BY_KEY["timing"].command(TIMING_LABELS["constant"], status, local, RATE)).accepted
     assert loop.status().gains.cadence is None
+
+
+def test_forgetting_rate_sets_the_gravity_estimates_and_keeps_the_inertial_ones(loop) -> None:
+    status = loop.status()
+    local = local_of(status)
+    assert BY_KEY["forgetting"].read(status, local) == pytest.approx(0.1)  # the default set's
+    cmd = BY_KEY["forgetting"].command(0.25, status, local, RATE)
+    assert cmd.gains.adaptation.forgetting_rate == (0.0, 0.0, 0.0, 0.0, 0.25, 0.25, 0.25, 0.25)
+    assert cmd.gains.replace(adaptation=status.gains.adaptation) == status.gains  # nothing else changes
+    assert apply(loop, cmd).accepted
+    assert BY_KEY["forgetting"].read(loop.status(), local) == pytest.approx(0.25)
+    for bad in (-0.1, 1.5, "fast"):
+        with pytest.raises(InvalidParameter, match="Forgetting rate"):
+            BY_KEY["forgetting"].command(bad, loop.status(), local, RATE)
+
+
+def test_entrainment_is_a_patient_setting_in_its_own_unit(loop) -> None:
+    status = loop.status()
+    cmd = BY_KEY["entrainment"].command(0.5, status, local_of(status), RATE)
+    assert isinstance(cmd, C.SetPatient) and cmd.patient.entrainment == 0.5
+    assert apply(loop, cmd).accepted
+    assert BY_KEY["entrainment"].read(loop.status(), {}) == pytest.approx(0.5)

@@ -198,6 +198,7 @@ def test_patient_kernel_against_scipy_splines_and_inverse_dynamics(mode):
             knee_flexion_strength=float(rng.choice([1.0, 0.4])), hip_flexion_strength=float(rng.choice([1.0, 0.6])),
             spasticity=(float(rng.choice([0.0, 2.0])), float(rng.choice([0.0, 3.0]))),
             tremor_amplitude=float(rng.choice([0.0, 1.0])), passive_damping=float(rng.choice([0.0, 1.0])),
+            entrainment=0.0,  # the free clock φ_0 + t / T, which the reference evaluates (entrainment: test_patient)
         ))  # fmt: skip
     batch = LegBatch(tuple(patients))
     legs = np.arange(N) % len(patients)
@@ -223,7 +224,10 @@ def test_fused_plant_kernel_is_the_single_leg_period_leg_by_leg(mode):
     and equals its two halves run one after the other."""
     rng = np.random.default_rng(6)
     patients = tuple(
-        PatientModel(effort=float(e), spasticity=(0.0, 3.0), tremor_amplitude=float(a), passive_damping=1.0)
+        # Free clocks: the two ways of computing the period below must see the same clock (an entrained one advances).
+        PatientModel(
+            effort=float(e), spasticity=(0.0, 3.0), tremor_amplitude=float(a), passive_damping=1.0, entrainment=0.0
+        )
         for e, a in zip(rng.choice([0.0, 0.5, 1.0], 9), rng.choice([0.0, 1.0], 9))
     )
     batch = LegBatch(patients)

@@ -9,42 +9,66 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from exoffc_core.control.gains import FieldGains
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
-from exoffc_core.sim.patient import PatientModel
+from exoffc_core.sim.patient import DEFAULT_ENTRAINMENT, PatientModel
 
 pytestmark = pytest.mark.slow  # closed-loop runs of tens of simulated seconds: CI runs them, the fast tier does not
 
 EFFORTS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
-def steady(mode: str, effort: float, seconds: float = 20.0, **patient):
-    loop = build_loop(
-        LoopConfig(patient=PatientModel(effort=effort, **patient), mode=mode, history_seconds=2.0), clock=FakeClock()
-    )
+def steady(mode: str, effort: float, seconds: float = 20.0, gains: FieldGains | None = None, **patient):
+    config = LoopConfig(gains=gains or FieldGains(), patient=PatientModel(effort=effort, **patient), mode=mode,
+                        history_seconds=2.0)  # fmt: skip
+    loop = build_loop(config, clock=FakeClock())
     loop.run_for(seconds)
     return loop.completed_cycles[3:]
 
 
-@pytest.fixture(scope="module")
-def field_on_runs():
-    return {e: steady("field_only", e) for e in EFFORTS}
+def _work(runs) -> tuple[list[float], list[float]]:
+    robot = [float(np.mean([c.robot_positive_work_total for c in runs[e]])) for e in EFFORTS]
+    patient = [float(np.mean([c.patient_positive_work_total for c in runs[e]])) for e in EFFORTS]
+    return robot, patient
+
+
+@pytest.fixture(scope="module", params=[0.0, DEFAULT_ENTRAINMENT], ids=["free clock", "entrained"])
+def field_on_runs(request):
+    return request.param, {e: steady("field_only", e, entrainment=request.param) for e in EFFORTS}
 
 
 def test_robot_work_falls_monotonically_with_effort(field_on_runs, record_property):
-    robot = [np.mean([c.robot_positive_work_total for c in field_on_runs[e]]) for e in EFFORTS]
-    patient = [np.mean([c.patient_positive_work_total for c in field_on_runs[e]]) for e in EFFORTS]
+    entrainment, runs = field_on_runs
+    robot, patient = _work(runs)
     record_property("robot_positive_work_J", [round(x, 2) for x in robot])
     record_property("patient_positive_work_J", [round(x, 2) for x in patient])
     assert all(b < a for a, b in zip(robot, robot[1:])), robot
-    assert robot[-1] <= 0.25 * robot[0]
+    # At full effort the robot does 22 % of its 0 % work with a free clock, 28 % entrained (the patient's clock
+    # is pulled back to the leg, which lags their torque).
+    assert robot[-1] <= (0.25 if entrainment == 0.0 else 0.3) * robot[0]
     assert all(b > a for a, b in zip(patient, patient[1:])), patient
     assert patient[0] == pytest.approx(0.0, abs=1e-9), "a patient at 0 % effort is passive: no positive work"
     # The robot's share of the positive work (1 at 0 % effort, by the line above) falls with every step of
     # effort, to under 30 % at full effort.
-    ratio = [np.mean([c.assistance_ratio for c in field_on_runs[e]]) for e in EFFORTS]
+    ratio = [np.mean([c.assistance_ratio for c in runs[e]]) for e in EFFORTS]
     record_property("assistance_ratio", [round(x, 3) for x in ratio])
     assert all(b < a for a, b in zip(ratio, ratio[1:])) and ratio[-1] < 0.3, ratio
+
+
+@pytest.mark.parametrize("timing", ["constant", "natural"])
+def test_adaptive_mode_with_forgetting_hands_work_back_as_effort_rises(timing, record_property):
+    """The default forgetting, entrained patient: the robot's work falls with every step of effort and the passive
+    leg still tracks. The issue's target, 100 % effort at most 30 % of the 0 % work, is not met: the gradient of
+    Eq. 33 keeps a compensation that imposes the device's timing on the patient (docs/gains.md §Forgetting)."""
+    gains = FieldGains() if timing == "constant" else FieldGains.natural()
+    assert gains.adaptation.forgets
+    runs = {e: steady("adaptive", e, gains=gains) for e in EFFORTS}
+    robot, _ = _work(runs)
+    record_property("robot_positive_work_J", [round(x, 2) for x in robot])
+    record_property("robot_work_at_100pct_over_0pct", round(robot[-1] / robot[0], 3))
+    assert all(b < a for a, b in zip(robot, robot[1:])), robot
+    assert runs[0.0][2].cycle == 5 and runs[0.0][2].rms_abs_d <= 0.003, "passive: RMS |d| ≤ 3 mm by cycle 5"
 
 
 def test_healthy_patient_walks_the_path_without_the_robot():

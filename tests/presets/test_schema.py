@@ -605,3 +605,15 @@ def test_paper_is_paper_fig6():
     assert FieldGains.named("paper") == store.load("paper-fig6").gains
     assert store.load("paper") == store.load("paper-fig6")
     assert "paper" not in store.names()
+
+
+def test_a_file_written_before_forgetting_and_entrainment_loads_as_it_ran():
+    """Version-2 files from before the adaptation's forgetting and the patient's entrainment: no forgetting (Eq. 33,
+    as they ran), and the patient at the default coupling."""
+    data = json.loads((SHIPPED / "example-patient-a.json").read_text())
+    for key in ("forgetting_rate", "forgetting_target", "forgetting_on_hardware"):
+        del data["gains"]["adaptation"][key]
+    del data["simulated_patient"]["entrainment"]
+    p = parse_preset(json.dumps(data), "old")
+    assert not p.gains.adaptation.forgets and not p.gains.adaptation.forgetting_on_hardware
+    assert p.simulated_patient is not None and p.simulated_patient.entrainment == PatientModel().entrainment

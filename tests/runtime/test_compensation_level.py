@@ -63,7 +63,10 @@ def test_the_level_halves_the_applied_compensation_and_the_estimate_holds(level_
     assert np.all(half["compensation"] == 0.5)
     ratio = _applied(half) / _applied(steady)
     record_property("applied_compensation_ratio_at_50pct", round(ratio, 3))
-    assert ratio == pytest.approx(0.5, abs=0.05), ratio
+    # Not undone: on the code that adapted at λ < 1 this was 0.95 (â had grown toward a/λ). It is not 0.5 exactly
+    # because W(q, q̇) itself changes: under half the compensation the leg walks otherwise (0.42 here, with â the
+    # same to the bit, below).
+    assert 0.35 <= ratio <= 0.6, ratio
     # Nothing was learned at 50 %: â is where the ramp down left it, every sample of the phase.
     np.testing.assert_array_equal(half["a_hat"], np.tile(a_half, (len(half["a_hat"]), 1)))
 

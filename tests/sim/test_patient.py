@@ -314,11 +314,11 @@ def test_default_patient_is_passive_table_1():
 
 
 def test_phase_oscillator_advances_one_over_cycle_time_per_second(path):
-    p = SimulatedPatient(PatientModel(), path, default_cycle_time=2.0, start_phase=0.1)
+    p = SimulatedPatient(PatientModel(entrainment=0.0), path, default_cycle_time=2.0, start_phase=0.1)
     assert p.cycle_time == 2.0  # cycle_time None: the default handed in
     for t in np.linspace(0.0, 7.0, 57):
         assert p.phase(t) == pytest.approx((0.1 + t / 2.0) % 1.0, abs=1e-12)
-    own = SimulatedPatient(PatientModel(cycle_time=1.25), path, default_cycle_time=2.0)
+    own = SimulatedPatient(PatientModel(cycle_time=1.25, entrainment=0.0), path, default_cycle_time=2.0)
     assert own.cycle_time == 1.25
     assert (own.phase(0.5) - own.phase(0.0)) % 1.0 == pytest.approx(0.4, abs=1e-12)
 

@@ -341,12 +341,12 @@ def test_patient_with_matching_path_is_accepted():
 
 
 def test_gait_clock_keeps_its_phase_across_set_patient(path):
-    leg = SimulatedLeg(path, PatientModel(effort=0.5), q0=Q0, default_cycle_time=2.8)
+    leg = SimulatedLeg(path, PatientModel(effort=0.5, entrainment=0.0), q0=Q0, default_cycle_time=2.8)
     for tau in torque_sequence(737):
         leg.apply(tau)
     t, phase = leg.t, leg.patient.phase(leg.t)
     q_before = leg.read().q_true
-    leg.set_patient(PatientModel(effort=0.3, cycle_time=1.3))
+    leg.set_patient(PatientModel(effort=0.3, cycle_time=1.3, entrainment=0.0))
     assert leg.t == t
     np.testing.assert_array_equal(leg.read().q_true, q_before)
     assert (leg.patient.phase(leg.t) - phase + 0.5) % 1.0 - 0.5 == pytest.approx(0.0, abs=1e-12)
@@ -355,9 +355,21 @@ def test_gait_clock_keeps_its_phase_across_set_patient(path):
     advanced = (leg.patient.phase(leg.t) - phase) % 1.0
     assert advanced == pytest.approx(0.5 / 1.3, abs=1e-9)  # the new cadence from then on
     phase = leg.patient.phase(leg.t)
-    leg.set_patient(PatientModel())  # cycle_time None: back to the default 2.8 s
+    leg.set_patient(PatientModel(entrainment=0.0))  # cycle_time None: back to the default 2.8 s
     assert (leg.patient.phase(leg.t) - phase + 0.5) % 1.0 - 0.5 == pytest.approx(0.0, abs=1e-12)
     assert leg.patient.cycle_time == 2.8
+
+
+def test_an_entrained_clock_keeps_its_phase_across_set_patient_and_the_warm_up(path):
+    leg = SimulatedLeg(path, PatientModel(effort=0.5), q0=Q0, default_cycle_time=2.8)
+    assert leg.patient.model.entrainment > 0.0
+    # Built, the leg's compiled period has run once on a copy of the state: the clock is still at the start phase.
+    assert leg.patient.phase(0.0) == pytest.approx(leg.path.project(leg.patient.leg.foot(Q0)).phase, abs=1e-12)
+    for tau in torque_sequence(737):
+        leg.apply(tau)
+    phase = leg.patient.phase(leg.t)
+    leg.set_patient(PatientModel(effort=0.3, cycle_time=1.3, entrainment=2.0))
+    assert (leg.patient.phase(leg.t) - phase + 0.5) % 1.0 - 0.5 == pytest.approx(0.0, abs=1e-12)
 
 
 def test_reset_restarts_time_at_zero(path):

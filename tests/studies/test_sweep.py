@@ -288,6 +288,12 @@ def test_a_grid_is_the_cartesian_product_and_checks_every_combination():
     assert paced[1].gains.cycle_time(1.0) == pytest.approx(2.0)
     with pytest.raises(InvalidParameter, match="cadence"):
         gain_grid(FieldGains(), {"cadence": [500.0]})
+    forgetting = gain_grid(FieldGains(), {"forgetting": [0.0, 0.3]})  # Γ: ρ [1/s] of a5–a8, a1–a4 kept
+    assert [g.label for g in forgetting] == ["default: forgetting=0", "default: forgetting=0.3"]
+    assert [g.gains.adaptation.forgetting_rate for g in forgetting] == [(0.0,) * 8, (0.0,) * 4 + (0.3,) * 4]
+    assert forgetting[0].gains.replace(adaptation=FieldGains().adaptation) == FieldGains()
+    with pytest.raises(InvalidParameter, match="forgetting_rate"):
+        gain_grid(FieldGains(), {"forgetting": [2.0]})
 
 
 def test_a_thousand_patient_study_runs_through_a_dask_local_cluster(tmp_path):
