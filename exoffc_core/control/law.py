@@ -221,11 +221,18 @@ def control_law(
     return law_output(r, path, Y, a_dot)
 
 
-def start_phase(path: GaitPath, q: np.ndarray, s_guess: float | None) -> tuple[float, bool]:
+def start_phase(
+    path: GaitPath, q: np.ndarray, s_guess: float | None, qd: np.ndarray | None = None
+) -> tuple[float, bool]:
     """The phase the law continues from and whether it tracks from it (a Newton step), for a guess or none
-    (None: the global projection of the foot, the start of a run, taken as it is)."""
+    (None: where tracking starts, a run, an Arm, a pose reset: ``GaitPath.seed`` of the foot, the global projection
+    except in the path's ambiguity zones, where the joint rates ``qd`` pick the stretch the foot moves forward on)."""
     if s_guess is None:
-        return path.project(kinematics.foot_position(path.l1, path.l2, q)).s, False
+        foot = kinematics.foot_position(path.l1, path.l2, q)
+        rates = None if qd is None else np.asarray(qd, dtype=float)
+        moving = rates is not None and bool(np.all(np.isfinite(rates)))  # a NaN rate picks nothing: the projection
+        velocity = kinematics.jacobian(path.l1, path.l2, q) @ rates if moving else None
+        return path.seed(foot, velocity).s, False
     return float(s_guess), True
 
 

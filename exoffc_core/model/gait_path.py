@@ -280,17 +280,38 @@ class GaitPath:
         """Closest point continuing the phase ``s_prev`` [m]: Newton from it, |Δσ| ≤ ``max_step`` [m]."""
         return self._newton(np.asarray(xy, dtype=float), float(s_prev), max_step)
 
+    def _rivals(self, xy: np.ndarray, pr: PathProjection) -> np.ndarray:
+        """Knots of the other stretches (farther than ``AMBIGUITY_SEPARATION`` along the path from ``pr``) whose
+        distance to ``xy`` is within ``AMBIGUITY_MARGIN`` of the closest point's."""
+        idx, dist = self._basins(xy)
+        along = np.abs(self._table_s[idx] - pr.s)
+        along = np.minimum(along, self.length - along)
+        return idx[(along > AMBIGUITY_SEPARATION) & (dist < abs(pr.d) + AMBIGUITY_MARGIN)]
+
     def is_ambiguous(self, xy: np.ndarray) -> bool:
         """True where the closest point is ill-defined (see the module docstring)."""
         xy = np.asarray(xy, dtype=float)
         pr = self.project(xy)
-        if 1.0 - pr.kappa * pr.d < MIN_FOCUS:
-            return True
-        idx, dist = self._basins(xy)
-        along = np.abs(self._table_s[idx] - pr.s)
-        along = np.minimum(along, self.length - along)
-        others = along > AMBIGUITY_SEPARATION
-        return bool(np.any(dist[others] < abs(pr.d) + AMBIGUITY_MARGIN))
+        return bool(1.0 - pr.kappa * pr.d < MIN_FOCUS or len(self._rivals(xy, pr)) > 0)
+
+    def seed(self, xy: np.ndarray, velocity: np.ndarray | None = None) -> PathProjection:
+        """Where tracking starts (a run, an Arm, a pose reset) for a foot at ``xy`` moving at ``velocity`` [m/s].
+
+        The global closest point, except where it is ambiguous (``is_ambiguous``) and the foot moves: there the
+        nearest of the candidate stretches (the closest point's and its rivals') along which the foot moves forward,
+        v·t̂ > 0, so that tracking continues the stretch the foot is walking on (at the forward tip, late swing
+        rather than early stance while the foot still swings forward); the closest point when none does.
+        """
+        xy = np.asarray(xy, dtype=float)
+        pr = self.project(xy)
+        if velocity is None or not self.is_ambiguous(xy):
+            return pr
+        v = np.asarray(velocity, dtype=float)
+        candidates = [pr] + [self._newton(xy, float(self._table_s[k]), 1.5 * self._h) for k in self._rivals(xy, pr)]
+        forward = [c for c in candidates if float(v @ c.t) > 0.0]
+        if not forward:
+            return pr
+        return min(forward, key=lambda c: math.hypot(xy[0] - c.point[0], xy[1] - c.point[1]))
 
 
 def _check_lengths(l1: float, l2: float) -> None:

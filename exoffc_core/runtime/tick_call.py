@@ -144,9 +144,11 @@ class TickCall:
                 a[SWITCHES], a[BLEND_FROM] = settings.switches()
                 self._settings = settings
             s = c.s
-            if s is None:  # the start of a run: the global projection of the foot (q as the sensors read it)
+            if (
+                s is None
+            ):  # tracking starts: the foot's seed on the path (q as the sensors read it, q̇ as last estimated)
                 q = (state if state is not None else loop.plant.read()).q
-                a[S0], a[TRACK] = start_phase(c.path, q, None)
+                a[S0], a[TRACK] = start_phase(c.path, q, None, loop.velocity.state[2:4])
             else:
                 a[S0], a[TRACK] = s, True
         a[LAW_WANTED], a[T_SAFE], a[T_VALID] = law_wanted, t_safe, t_valid

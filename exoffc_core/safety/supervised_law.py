@@ -98,7 +98,7 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
     path = controller.path
     if law:
         settings = controller.begin_sample(period)
-        s0, track = start_phase(path, q, controller.s)
+        s0, track = start_phase(path, q, controller.s, qd)
         switches, blend_from = settings.switches()
         gains = law_gains(settings.gains)
     else:  # the law's inputs are not read (records of the same types: one compiled signature)

@@ -150,7 +150,7 @@ def simulate_sampled(
     records = law_gains(settings.gains)
     switches, blend_from = settings.switches()
     phase = np.zeros(PHASE_STATE)
-    phase[0] = start_phase(path, x[:2], None)[0]  # the start: the global projection of the foot, taken as it is
+    phase[0] = start_phase(path, x[:2], None, x[2:])[0]  # the start: the foot's seed on the path, taken as it is
     limits = supervisor.limits
     L = limits.arrays
     W, Y, a_dot, event_in = np.empty((2, 8)), np.empty((2, 8)), np.empty(8), np.empty(EVENT_IN)

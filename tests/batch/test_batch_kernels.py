@@ -24,8 +24,8 @@ from exoffc_core.batch.plant import plant_period, rk4_steps
 from exoffc_core.batch.step import supervised_step_batch
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import AdaptationGains, FieldGains
+from exoffc_core.control.law import start_phase
 from exoffc_core.model.anthropometry import Anthropometry
-from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import LegModel, inverse_dynamics, parameter_vector
 from exoffc_core.plant import PlantState
 from exoffc_core.safety.supervise import ARM_RAMP_S, Fault, SafetyLimits, SupervisorState
@@ -143,7 +143,9 @@ def test_the_batched_step_is_the_single_leg_step_leg_by_leg(mode, two_paths, gai
         q[:10, 1] = np.radians(np.linspace(0.0, 8.0, 10))  # β between 0 and 1, β = 0, the knee guard
         qd = rng.uniform(-3.0, 3.0, (N, 2))
         if s is None:
-            s = np.array([p.project(foot_position(p.l1, p.l2, qi)).s for p, qi in zip(paths.paths, q)])
+            # Where tracking starts, as the single-leg step seeds it (the foot's velocity picks the stretch in the
+            # ambiguity zones: ``GaitPath.seed``).
+            s = np.array([start_phase(p, qi, None, qdi)[0] for p, qi, qdi in zip(paths.paths, q, qd)])
         ok = np.asarray(state.armed) & (np.asarray(state.latched) == 0)
         verdict, d = supervised_step_batch(q, qd, ok, s, a_hat, l1, l2, paths, g, tick == 0, t, state, limits, 1e-3)
         state = verdict.state

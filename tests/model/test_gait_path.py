@@ -18,6 +18,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 import exoffc_core
+from exoffc_core.control.law import start_phase
 from exoffc_core.errors import InvalidParameter, PathError
 from exoffc_core.model import kinematics
 from exoffc_core.model.gait_data import SPEED_GROUPS
@@ -566,3 +567,37 @@ def test_invalid_lengths_raise(tmp_path, name, value):
     f = _write_csv(tmp_path, "angles.csv", ANGLE_HEADER, _free_angle_rows())
     with pytest.raises(InvalidParameter, match=name):
         GaitPath.from_csv(f, **kw)
+
+
+# -- 5. where tracking starts in an ambiguity zone ------------------------------------------------
+def test_the_seed_takes_the_stretch_the_foot_moves_forward_on_at_the_forward_tip(raw):
+    """Between early stance and late swing at the raw path's forward tip (0–3 mm apart), the global closest point
+    is either stretch by a hair; a seed (an Arm, a reset) takes the one along which the foot moves, v·t̂ > 0."""
+    s, p, i, j, dist = _tip_pairs(raw)
+    k = int(np.argmin(dist[i, j]))
+    middle = 0.5 * (p[i[k]] + p[j[k]])
+    assert raw.is_ambiguous(middle)
+    stance, swing = raw.track(middle, s[i[k]]), raw.track(middle, s[j[k]])
+    assert raw.gait_phase(stance.s) < 0.15 and raw.gait_phase(swing.s) > 0.85
+    assert float(stance.t @ swing.t) < 0.0, "the two stretches run opposite ways"
+    for along, want in ((swing.t, swing), (stance.t, stance)):
+        got = raw.seed(middle, 0.3 * along)
+        assert abs(_wrap(got.s - want.s, raw.length)) < 1e-3, (raw.gait_phase(got.s), raw.gait_phase(want.s))
+    # At rest, or where the path is not ambiguous, the seed is the global closest point.
+    assert raw.seed(middle, np.zeros(2)).s == raw.project(middle).s
+    clear = raw.point(0.4 * raw.length)
+    assert not raw.is_ambiguous(clear)
+    assert raw.seed(clear, 0.3 * raw.project(clear).t).s == raw.project(clear).s
+
+
+def test_start_phase_seeds_from_the_joint_rates(raw):
+    """``control.law.start_phase`` with q̇: the foot's velocity J q̇ picks the stretch (the loop passes the last q̇
+    estimate on the tick after an Arm or a reset)."""
+    s, p, i, j, dist = _tip_pairs(raw)
+    k = int(np.argmin(dist[i, j]))
+    middle = 0.5 * (p[i[k]] + p[j[k]])
+    q = kinematics.inverse_kinematics(raw.l1, raw.l2, middle)
+    swing = raw.track(middle, s[j[k]])
+    qd = np.linalg.solve(kinematics.jacobian(raw.l1, raw.l2, q), 0.3 * swing.t)
+    s0, track = start_phase(raw, q, None, qd)
+    assert not track and abs(_wrap(s0 - swing.s, raw.length)) < 1e-3
