@@ -17,6 +17,7 @@ import numpy as np
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.law import CONTROL_MODES, Mode
 from exoffc_core.errors import InvalidParameter
+from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
 
@@ -235,6 +236,30 @@ class ResetFault(Command):
     """Clear a latched fault or STOP (an operator's explicit act; nothing clears one by itself).
 
     The loop stays disarmed: torque comes back only with ``Arm`` (no automatic restart)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StartProgression(Command):
+    """Progressive assistance from the next cycle (``runtime.progression``): the field's level steps with the
+    patient's tracking, from the level in force. On hardware only with ``settings.on_hardware``."""
+
+    settings: ProgressionSettings
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.settings, ProgressionSettings):
+            raise InvalidParameter("settings must be ProgressionSettings")
+
+
+@dataclasses.dataclass(frozen=True)
+class StopProgression(Command):
+    """End progressive assistance; the field's level stays where it is (the holder sets it from here)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PauseProgression(Command):
+    """Hold progressive assistance where it is (``paused`` True) or let it go on (False)."""
+
+    paused: bool
 
 
 @dataclasses.dataclass(frozen=True)

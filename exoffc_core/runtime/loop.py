@@ -24,6 +24,7 @@ from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.realtime import check_fifo_priority
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime import progression_loop
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.loop_commands import apply, arm_block, prepare
@@ -31,6 +32,7 @@ from exoffc_core.runtime.loop_lifecycle import LoopLifecycle
 from exoffc_core.runtime.loop_report import loop_settings, loop_status
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
+from exoffc_core.runtime.progression import Progression
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.runtime.telemetry import Telemetry, TelemetryRing
@@ -104,6 +106,10 @@ class ControlLoop(LoopLifecycle):
         self.ring = TelemetryRing(max(1, int(round(history_seconds * rate_hz))))
         self.cycles = CycleTracker(controller.path.length)
         self.recorder = recorder
+        self.progression: Progression | None = None
+        """Progressive assistance, while on (``runtime.progression_loop``)."""
+        self.clinician_level = controller.assistance_target
+        """The field level last set by hand: where a progression starts, and what a fault returns to."""
         self.timing = LoopTiming()
         self.tick_count, self.paused = 0, False
         self.fault: str | None = None
@@ -185,6 +191,8 @@ class ControlLoop(LoopLifecycle):
         if self.fault != self._logged_fault:
             self.log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
             self._logged_fault = self.fault
+            if self.fault is not None:
+                progression_loop.on_fault(self)
         sup, plant, tick = self.supervisor, self.plant, self._tick
         if tick.simulated:
             if plant.closed:  # type: ignore[attr-defined]
@@ -221,7 +229,9 @@ class ControlLoop(LoopLifecycle):
         buffer[slot, COMPUTE] = self.clock.now() - wall0
         ring.publish()
         if law:
-            self.cycles.update(buffer[slot], self.period)
+            done = self.cycles.update(buffer[slot], self.period)
+            if done is not None:
+                progression_loop.after_cycle(self, done)
         if self.recorder is not None:
             self.recorder.record(buffer[slot])
         self.tick_count += 1

@@ -21,9 +21,11 @@ from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime import progression_loop
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
+from exoffc_core.runtime.progression import Progression
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.safety.supervise import SafetyLimits
@@ -45,6 +47,8 @@ class ControlLoop(Protocol):
     velocity: JointVelocity
     cycles: CycleTracker
     recorder: Recorder | None
+    progression: Progression | None
+    clinician_level: float
     rate_hz: float
     ramp_seconds: float
     speed_factor: float
@@ -118,6 +122,9 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         ctrl.ramp_gains(gains, loop.ramp_seconds)
     elif isinstance(cmd, C.SetAssistance):
         ctrl.ramp_assistance(cmd.level, loop.ramp_seconds)
+        progression_loop.set_by_hand(loop, cmd.level)
+    elif isinstance(cmd, (C.StartProgression, C.StopProgression, C.PauseProgression)):
+        progression_loop.execute(loop, cmd)
     elif isinstance(cmd, C.SetCompensation):
         ctrl.ramp_compensation(cmd.level, loop.ramp_seconds)
     elif isinstance(cmd, C.Stop):
@@ -195,6 +202,7 @@ def _load_settings(loop: ControlLoop, cmd: C.LoadSettings, prepared: object) -> 
         patient_plant(loop.plant)  # refuses hardware before anything changes
     ctrl.ramp_gains(cmd.gains, loop.ramp_seconds)
     ctrl.ramp_assistance(cmd.assistance, loop.ramp_seconds)
+    progression_loop.set_by_hand(loop, cmd.assistance)
     ctrl.ramp_compensation(cmd.compensation, loop.ramp_seconds)
     if cmd.patient is not None and isinstance(prepared, SimulatedPatient):
         _replace_patient(loop, cmd.patient, prepared)

@@ -8,6 +8,7 @@ from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.plant import Plant
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
+from exoffc_core.runtime.progression import Progression
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.safety.supervisor import LoopSupervisor
@@ -21,6 +22,7 @@ class ReportedLoop(Protocol):
     supervisor: LoopSupervisor
     cycles: CycleTracker
     recorder: Recorder | None
+    progression: Progression | None
     rate_hz: float
     speed_factor: float
     paused: bool
@@ -59,6 +61,7 @@ def loop_status(loop: ReportedLoop) -> LoopStatus:
         safety=loop.supervisor.status(loop.arm_refusal),
         fault_log=tuple(loop.supervisor.log.recent()),
         path=PathStatus(l1_m=path.l1, l2_m=path.l2, length_m=path.length, source=path.source),
+        progression=None if loop.progression is None else loop.progression.status(),
     )
 
 

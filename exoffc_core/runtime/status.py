@@ -13,6 +13,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict
 
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.runtime.progression import ProgressionStatus
 from exoffc_core.safety.supervisor import SafetyStatus
 from exoffc_core.sim.patient import PatientModel
 
@@ -70,6 +71,8 @@ class LoopStatus(_Frozen):
     fault_log: tuple[dict[str, Any], ...]
     """The most recent fault events, oldest first."""
     path: PathStatus
+    progression: ProgressionStatus | None = None
+    """Progressive assistance while on (None: off)."""
 
     @property
     def on_hardware(self) -> bool:
