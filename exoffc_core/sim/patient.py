@@ -40,7 +40,7 @@ from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.leg_model import LegModel, LegParams, inverse_dynamics
 from exoffc_core.sim.leg_kernel import measured_angle
-from exoffc_core.sim.plant_kernels import patient_arrays, patient_torque
+from exoffc_core.sim.plant_kernels import patient_arrays, patient_phase, patient_torque
 
 GAIT_SAMPLES = 1024
 """Samples per cycle of the desired gait q_d(φ)."""
@@ -203,10 +203,9 @@ class SimulatedPatient:
         self.arrays.clock[0] = phase % 1.0
 
     def phase(self, t: float) -> float:
-        """The patient's own gait phase at time t [s] (the time the leg is at: an entrained clock has no other)."""
-        if self.model.entrainment > 0.0:
-            return float(self.arrays.clock[0])
-        return (self.start_phase + t / self.cycle_time) % 1.0
+        """The patient's own gait phase at time t [s] (the time the leg is at: an entrained clock has no other), as
+        the compiled plant reads it (``plant_kernels.patient_phase``)."""
+        return float(patient_phase(0, float(t), self.arrays))
 
     def _noise(self, stream: int, k: int) -> np.ndarray:
         b, i = divmod(k, NOISE_BLOCK)

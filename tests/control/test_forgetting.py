@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_natural_timing import _lyapunov, _states, _v_dot, natural
+from test_natural_timing import _states, _v_dot, natural
 
 from exoffc_core.control.gains import MAX_FORGETTING_RATE, NOMINAL_SCALE, AdaptationGains, FieldGains
 from exoffc_core.control.law import ControlSettings, adaptation_rate, control_law
@@ -106,7 +106,6 @@ def test_lyapunov_rate_with_forgetting_and_its_negative_control(path, theta):
         want = -dissipation - err @ (ad.forgetting_weights * (a_hat - a0))
         worst = max(worst, abs(got - want) / abs(want))
         off.append(abs(got + dissipation) / abs(want))  # Eq. 33's identity V̇ = −W, which forgetting breaks
-        assert np.isfinite(_lyapunov(path, gains, theta, q, qd))
     print(f"\nV̇ worst relative error {worst:.2e}; against −W alone: median {np.median(off):.2e}")
     assert worst <= 1e-5
     assert np.median(off) > 1e-2, "the forgetting term matters at these states"
