@@ -295,6 +295,7 @@ class Dashboard:
                 if b.metrics.content != text:
                     b.metrics.content = text
                 b.plots.show_gait(angles, len(self._cycles))
+                b.panel.show_cycles(self._cycles)
                 b.presets.refresh()
                 b.hardware.refresh()
                 b.studies.refresh()

@@ -60,6 +60,8 @@ class PresetSession:
             "gains": status.gains,
             "assistance": status.assistance,
             "compensation": status.compensation,
+            "progression": status.progression_settings,
+            "catch_cycles": status.catch_settings,
         }
         if status.patient is not None and self.saved.simulated_patient is not None:
             update["simulated_patient"] = status.patient
@@ -151,7 +153,8 @@ class PresetSession:
             except ExoffcError as exc:
                 return Outcome(False, f"the session could not be rebuilt: {exc}")
             sender = f"client-{client_id}"
-            levels = C.LoadSettings(preset.gains, preset.assistance, preset.compensation, sender=sender)
+            levels = C.LoadSettings(preset.gains, preset.assistance, preset.compensation, sender=sender,
+                                    progression=preset.progression, catch_cycles=preset.catch_cycles)  # fmt: skip
             result = self.session.client.submit(levels)
             if not result.accepted:
                 return Outcome(False, f"the rebuilt session refused the preset's levels: {result.reason}")
@@ -166,7 +169,8 @@ class PresetSession:
         if patient is not None and self.session.status.on_hardware:
             patient = None  # a preset's simulated patient means nothing to a device
         load = C.LoadSettings(preset.gains, preset.assistance, preset.compensation, patient=patient,
-                              a_hat=start_from, sender=sender)  # fmt: skip
+                              a_hat=start_from, progression=preset.progression, catch_cycles=preset.catch_cycles,
+                              sender=sender)  # fmt: skip
         result = self.session.client.submit(load)  # one command: the whole preset at one tick, or none of it
         if not result.accepted:
             return Outcome(False, f"the preset was not loaded (nothing changed): {result.reason}")

@@ -25,6 +25,8 @@ from exoffc_core.control.gains import (
 )
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.catch_cycles import CatchSettings
+from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.sim.patient import PatientModel
 
@@ -234,6 +236,57 @@ def _freeze_command(value, status, local, rate_hz):
     return C.FreezeAdaptation() if bool(value) else C.UnfreezeAdaptation()
 
 
+def _progression_on(value, status, local, rate_hz):
+    return C.StartProgression() if bool(value) else C.StopProgression()
+
+
+def _progression_pause(value, status, local, rate_hz):
+    if status.progression is None:
+        if not value:
+            return C.StopProgression()  # unticked while off: nothing to hold (the loop accepts Stop when off)
+        raise InvalidParameter("progressive assistance is not on: turn it on first")
+    return C.PauseProgression(bool(value))
+
+
+def _schedule_field(model: type, current: Callable[[LoopStatus], Any], make: Callable, field: str, factor: float,
+                    name: str, whole: bool = False):  # fmt: skip
+    """An edit of one field of the progression's or the catch cycles' settings: GUI value × ``factor`` is SI."""
+
+    def command(value, status, local, rate_hz):
+        v = _number(value, name)
+        if whole:
+            if v != round(v):
+                raise InvalidParameter(f"{name} must be a whole number, got {value!r}")
+            v = int(round(v))
+        else:
+            v = v * factor
+        return make(model.model_validate({**current(status).model_dump(), field: v}))
+
+    def read(status, local):
+        v = getattr(current(status), field)
+        return v if whole else round(v / factor, 9)
+
+    return read, command
+
+
+def _progression_field(field: str, factor: float, name: str, whole: bool = False):
+    return _schedule_field(ProgressionSettings, lambda s: s.progression_settings, C.SetProgressionSettings, field,
+                           factor, name, whole)  # fmt: skip
+
+
+def _catch_field(field: str, factor: float, name: str, whole: bool = False):
+    return _schedule_field(CatchSettings, lambda s: s.catch_settings, C.SetCatchSettings, field, factor, name, whole)
+
+
+def _catch_on(value, status, local, rate_hz):
+    return C.StartCatchCycles() if bool(value) else C.StopCatchCycles()
+
+
+def _row(key: str, label: str, pair, hint: str = "") -> Setting:
+    read, command = pair
+    return Setting(key, label, "Progression", "number", read, command, hint=hint)
+
+
 SETTINGS: tuple[Setting, ...] = (
     Setting("speed", "Speed factor [× real time]", "Session", "number",
             lambda s, l: s.speed_factor, _speed_command, simulated_only=True),
@@ -241,7 +294,9 @@ SETTINGS: tuple[Setting, ...] = (
             lambda s, l: MODE_LABELS[s.mode], _mode_command, options=tuple(MODE_LABELS.values())),
     Setting("assistance", "Field assistance level [%]", "Assistance", "slider",
             lambda s, l: round(100.0 * s.assistance, 6), _level(C.SetAssistance, "Field assistance level"),
-            bounds=(0.0, 100.0, 1.0), hint="scales the force field F_total"),
+            bounds=(0.0, 100.0, 1.0),
+            hint="scales the force field F_total; with progressive assistance on it moves by itself, and a level "
+            "set here overrides it"),
     Setting("compensation", "Model compensation level [%]", "Assistance", "slider",
             lambda s, l: round(100.0 * s.compensation, 6), _level(C.SetCompensation, "Model compensation level"),
             bounds=(0.0, 100.0, 1.0),
@@ -294,5 +349,28 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("entrainment", "Entrainment to the leg [1/s]", "Patient", "number",
             _read_patient("entrainment", 1.0), _patient("entrainment", 1.0, "Entrainment"), simulated_only=True,
             hint="how fast the patient's gait clock falls into the leg's rhythm (0: their own clock only)"),
+    Setting("progression", "Progressive assistance", "Progression", "checkbox",
+            lambda s, l: s.progression is not None, _progression_on,
+            hint="the field level steps down after N cycles on target and back up after M off; on hardware only "
+            "where the preset allows it"),
+    Setting("progression_pause", "Pause progression", "Progression", "checkbox",
+            lambda s, l: s.progression is not None and s.progression.paused, _progression_pause,
+            hint="hold the level where it is (a fault pauses it too)"),
+    _row("progression_rms", "Target: RMS |d| per cycle [mm]", _progression_field("rms_target", 1e-3, "RMS target")),
+    _row("progression_peak", "Target: peak |d| per cycle [mm]", _progression_field("peak_target", 1e-3,
+         "Peak target")),
+    _row("progression_n", "Cycles on target before a step down, N [cycles]",
+         _progression_field("cycles_on_target", 1, "N", whole=True)),
+    _row("progression_m", "Cycles off target before a step up, M [cycles]",
+         _progression_field("cycles_off_target", 1, "M", whole=True)),
+    _row("progression_step", "Step [points]", _progression_field("step", 0.01, "Step")),
+    _row("progression_floor", "Floor: lowest field level [%]", _progression_field("floor", 0.01, "Floor")),
+    _row("progression_ceiling", "Ceiling: highest field level [%]", _progression_field("ceiling", 0.01, "Ceiling")),
+    Setting("catch", "Catch cycles", "Progression", "checkbox", lambda s, l: s.catch is not None, _catch_on,
+            hint="every K cycles one at a reduced field level: what the patient does with less help; aborted past "
+            "the |d| bound"),
+    _row("catch_every", "Catch one cycle in K [cycles]", _catch_field("every", 1, "K", whole=True)),
+    _row("catch_level", "Catch field level [%]", _catch_field("level", 0.01, "Catch level")),
+    _row("catch_abort", "Catch abort bound |d| [mm]", _catch_field("abort_d", 1e-3, "Catch abort bound")),
 )  # fmt: skip
 BY_KEY = {s.key: s for s in SETTINGS}

@@ -16,13 +16,15 @@ import viser
 
 from exoffc_app.logic.session import Outcome, Session
 from exoffc_app.logic.settings import BY_KEY, SETTINGS
+from exoffc_app.views.assistance_plot import AssistancePlot
 from exoffc_app.views.geometry import ARROW_LEGEND
+from exoffc_app.views.progression_text import catch_markdown, progression_markdown
 from exoffc_app.views.status_text import arm_note, fault_banner_html, fault_is_latched, timing_text
 from exoffc_core.runtime.status import LoopStatus
 
 log = logging.getLogger(__name__)
 
-FOLDERS = ("Session", "Assistance", "Adaptation", "Patient")
+FOLDERS = ("Session", "Assistance", "Adaptation", "Patient", "Progression")
 ESTIMATES_NOTE = (
     "â is a compensation learned for this gait, **not an identified model** of the leg: it is not "
     "expected to converge to the true values."
@@ -88,6 +90,12 @@ class ClientPanel:
             push.on_click(lambda e: self._push(e))
             self.buttons.append(push)
             self.sim_buttons.append(push)
+        with self.tabs["Progression"]:
+            self.progression_text = gui.add_markdown(progression_markdown(session.status))
+            self.assistance_plot = AssistancePlot(gui)
+        self._build_inputs("Progression")
+        with self.tabs["Progression"]:
+            self.catch_text = gui.add_markdown(catch_markdown(session.status, []))
         self.dirty = False
         """Set by a callback: the next frame shows the session's values again, whatever the revision."""
         self.sync(force=True)
@@ -218,6 +226,15 @@ class ClientPanel:
             self.banner.content = banner
         if self.estimates.content != estimates:
             self.estimates.content = estimates
+
+    def show_cycles(self, cycles: list) -> None:
+        """The Progression tab (1 Hz): its texts and the assistance trajectory of the session's cycles."""
+        status = self.session.status
+        for handle, text in ((self.progression_text, progression_markdown(status)),
+                             (self.catch_text, catch_markdown(status, cycles))):  # fmt: skip
+            if handle.content != text:
+                handle.content = text
+        self.assistance_plot.show(cycles)
 
 
 def _step(value: float) -> float:

@@ -70,6 +70,8 @@ def loop_config(preset: Preset, use_learned: bool = True, **overrides) -> tuple[
         speed_group=preset.path.speed_group,
         torque_limit=min(preset.safety.torque_limit_Nm),
         safety=preset_safety(preset),
+        progression=preset.progression,
+        catch_cycles=preset.catch_cycles,
         **overrides,
     )
     return config, ws

@@ -22,6 +22,8 @@ from exoffc_core.errors import ExoffcError
 from exoffc_core.hardware.device_limits import DEVICE_RANGE_DEG, DEVICE_TORQUE_LIMIT
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice
+from exoffc_core.runtime.catch_cycles import CatchSettings
+from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.sim.patient import PatientModel
 from exoffc_core.user_files import UnreadableFile, parse_json
 
@@ -117,7 +119,8 @@ class LearnedCompensation(_Strict):
 
 
 class Preset(_Strict):
-    """One patient's tuning (schema version 2)."""
+    """One patient's tuning (schema version 2; ``progression`` and ``catch_cycles`` came later in version 2, with
+    defaults, so files without them load unchanged)."""
 
     schema_version: Literal[2] = 2
     patient_id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="pseudonymous id (no names)")
@@ -130,6 +133,12 @@ class Preset(_Strict):
     compensation: float = Field(1.0, ge=0.0, le=1.0, description="model compensation level [0, 1]")
     learned: LearnedCompensation | None = None
     safety: PresetLimits = Field(default_factory=PresetLimits)
+    progression: ProgressionSettings = Field(
+        default_factory=ProgressionSettings, description="progressive assistance's targets and steps (off until "
+        "the holder turns it on in the session; on hardware only with on_hardware)")  # fmt: skip
+    catch_cycles: CatchSettings = Field(
+        default_factory=CatchSettings, description="catch cycles' period and level (off until the holder turns "
+        "them on; on hardware only with on_hardware)")  # fmt: skip
     simulated_patient: PatientModel | None = Field(None, description="the simulated leg's patient (simulation only)")
     notes: str = Field("", max_length=4000)
     created: dt.datetime = Field(default_factory=_now)

@@ -17,6 +17,7 @@ import numpy as np
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.law import CONTROL_MODES, Mode
 from exoffc_core.errors import InvalidParameter
+from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
@@ -156,8 +157,16 @@ class LoadSettings(Command):
     compensation: float
     patient: PatientModel | None = None
     a_hat: tuple[float, ...] | None = None
+    progression: ProgressionSettings | None = None
+    """The preset's progressive assistance settings (None: the loop's stay)."""
+    catch_cycles: CatchSettings | None = None
+    """The preset's catch-cycle settings (None: the loop's stay)."""
 
     def __post_init__(self) -> None:
+        if self.progression is not None and not isinstance(self.progression, ProgressionSettings):
+            raise InvalidParameter("progression must be ProgressionSettings")
+        if self.catch_cycles is not None and not isinstance(self.catch_cycles, CatchSettings):
+            raise InvalidParameter("catch_cycles must be CatchSettings")
         if not isinstance(self.gains, FieldGains):
             raise InvalidParameter(f"gains must be a FieldGains, got {type(self.gains).__name__}")
         _finite("assistance", self.assistance, 0.0, 1.0)
@@ -241,7 +250,19 @@ class ResetFault(Command):
 @dataclasses.dataclass(frozen=True)
 class StartProgression(Command):
     """Progressive assistance from the next cycle (``runtime.progression``): the field's level steps with the
-    patient's tracking, from the level in force. On hardware only with ``settings.on_hardware``."""
+    patient's tracking, from the level in force. ``settings``: None for the loop's own (the preset's, or the last
+    ``SetProgressionSettings``). On hardware only with ``on_hardware`` in them."""
+
+    settings: ProgressionSettings | None = None
+
+    def __post_init__(self) -> None:
+        if self.settings is not None and not isinstance(self.settings, ProgressionSettings):
+            raise InvalidParameter("settings must be ProgressionSettings (or None: the loop's own)")
+
+
+@dataclasses.dataclass(frozen=True)
+class SetProgressionSettings(Command):
+    """The targets and steps progressive assistance uses from now (a progression that runs goes on under them)."""
 
     settings: ProgressionSettings
 
@@ -260,6 +281,34 @@ class PauseProgression(Command):
     """Hold progressive assistance where it is (``paused`` True) or let it go on (False)."""
 
     paused: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class StartCatchCycles(Command):
+    """Catch cycles from the next cycle (``runtime.catch_cycles``). ``settings``: None for the loop's own. On
+    hardware only with ``on_hardware`` in them."""
+
+    settings: CatchSettings | None = None
+
+    def __post_init__(self) -> None:
+        if self.settings is not None and not isinstance(self.settings, CatchSettings):
+            raise InvalidParameter("settings must be CatchSettings (or None: the loop's own)")
+
+
+@dataclasses.dataclass(frozen=True)
+class SetCatchSettings(Command):
+    """How often and how low catch cycles go from the next period (one under way finishes as it began)."""
+
+    settings: CatchSettings
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.settings, CatchSettings):
+            raise InvalidParameter("settings must be CatchSettings")
+
+
+@dataclasses.dataclass(frozen=True)
+class StopCatchCycles(Command):
+    """End catch cycles; one under way ramps back to the level in force."""
 
 
 @dataclasses.dataclass(frozen=True)

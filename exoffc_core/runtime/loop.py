@@ -23,8 +23,9 @@ from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.realtime import check_fifo_priority
+from exoffc_core.runtime import catch_loop, progression_loop
 from exoffc_core.runtime import commands as C
-from exoffc_core.runtime import progression_loop
+from exoffc_core.runtime.catch_cycles import CatchCycles, CatchSettings
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.loop_commands import apply, arm_block, prepare
@@ -32,10 +33,10 @@ from exoffc_core.runtime.loop_lifecycle import LoopLifecycle
 from exoffc_core.runtime.loop_report import loop_settings, loop_status
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
-from exoffc_core.runtime.progression import Progression
+from exoffc_core.runtime.progression import Progression, ProgressionSettings
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
-from exoffc_core.runtime.telemetry import Telemetry, TelemetryRing
+from exoffc_core.runtime.telemetry import OFFSETS, Telemetry, TelemetryRing
 from exoffc_core.runtime.tick_call import TickCall
 from exoffc_core.runtime.tick_kernel import COMPUTE
 from exoffc_core.runtime.tick_row import ArcLengthUnwrap
@@ -46,6 +47,8 @@ from exoffc_core.safety.supervised_law import step_events
 from exoffc_core.safety.supervisor import LoopSupervisor
 
 log = logging.getLogger(__name__)
+D_COLUMN = OFFSETS["d"].start
+"""The telemetry column of d (what catch cycles watch)."""
 STATUS_EVERY = 200
 """Ticks between refreshes of the device part of ``status`` (link meters, why Arm would be refused)."""
 
@@ -108,6 +111,12 @@ class ControlLoop(LoopLifecycle):
         self.recorder = recorder
         self.progression: Progression | None = None
         """Progressive assistance, while on (``runtime.progression_loop``)."""
+        self.progression_settings = ProgressionSettings()
+        """The settings StartProgression uses unless it brings its own (a preset's, by LoadSettings)."""
+        self.catch: CatchCycles | None = None
+        """Catch cycles, while on (``runtime.catch_loop``)."""
+        self.catch_settings = CatchSettings()
+        """The settings StartCatchCycles uses unless it brings its own."""
         self.clinician_level = controller.assistance_target
         """The field level last set by hand: where a progression starts, and what a fault returns to."""
         self.timing = LoopTiming()
@@ -192,6 +201,7 @@ class ControlLoop(LoopLifecycle):
             self.log_event("fault" if self.fault else "fault_cleared", "loop", self.fault or "")
             self._logged_fault = self.fault
             if self.fault is not None:
+                catch_loop.on_fault(self)
                 progression_loop.on_fault(self)
         sup, plant, tick = self.supervisor, self.plant, self._tick
         if tick.simulated:
@@ -231,7 +241,11 @@ class ControlLoop(LoopLifecycle):
         if law:
             done = self.cycles.update(buffer[slot], self.period)
             if done is not None:
-                progression_loop.after_cycle(self, done)
+                if catch_loop.scores(self):  # the progression judges ordinary cycles only
+                    progression_loop.after_cycle(self, done)
+                catch_loop.after_cycle(self, done)  # after it: a catch ramps down from the progression's new level
+            if self.catch is not None:
+                catch_loop.during_tick(self, buffer.item(slot, D_COLUMN))
         if self.recorder is not None:
             self.recorder.record(buffer[slot])
         self.tick_count += 1

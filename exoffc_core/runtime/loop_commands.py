@@ -20,12 +20,13 @@ from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.plant import Plant
+from exoffc_core.runtime import catch_loop, progression_loop
 from exoffc_core.runtime import commands as C
-from exoffc_core.runtime import progression_loop
+from exoffc_core.runtime.catch_cycles import CatchCycles, CatchSettings
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
-from exoffc_core.runtime.progression import Progression
+from exoffc_core.runtime.progression import Progression, ProgressionSettings
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.safety.supervise import SafetyLimits
@@ -48,6 +49,9 @@ class ControlLoop(Protocol):
     cycles: CycleTracker
     recorder: Recorder | None
     progression: Progression | None
+    progression_settings: ProgressionSettings
+    catch: CatchCycles | None
+    catch_settings: CatchSettings
     clinician_level: float
     rate_hz: float
     ramp_seconds: float
@@ -121,10 +125,13 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         check_sampled(gains, loop.rate_hz)
         ctrl.ramp_gains(gains, loop.ramp_seconds)
     elif isinstance(cmd, C.SetAssistance):
-        ctrl.ramp_assistance(cmd.level, loop.ramp_seconds)
-        progression_loop.set_by_hand(loop, cmd.level)
-    elif isinstance(cmd, (C.StartProgression, C.StopProgression, C.PauseProgression)):
+        _field_level_by_hand(loop, cmd.level)
+    elif isinstance(cmd, (C.StartProgression, C.SetProgressionSettings, C.StopProgression, C.PauseProgression)):
+        if isinstance(cmd, C.StartProgression):
+            catch_loop.end(loop, "progressive assistance started")  # it starts from the level in force, not a catch's
         progression_loop.execute(loop, cmd)
+    elif isinstance(cmd, (C.StartCatchCycles, C.SetCatchSettings, C.StopCatchCycles)):
+        catch_loop.execute(loop, cmd)
     elif isinstance(cmd, C.SetCompensation):
         ctrl.ramp_compensation(cmd.level, loop.ramp_seconds)
     elif isinstance(cmd, C.Stop):
@@ -200,14 +207,29 @@ def _load_settings(loop: ControlLoop, cmd: C.LoadSettings, prepared: object) -> 
         raise InvalidParameter(f"could not prepare the patient: {prepared}")
     if cmd.patient is not None:
         patient_plant(loop.plant)  # refuses hardware before anything changes
+    hardware = not loop.plant.capabilities.simulated_patient
+    for running, settings, what in ((loop.progression, cmd.progression, "progressive assistance"),
+                                    (loop.catch, cmd.catch_cycles, "catch cycles")):  # fmt: skip
+        if hardware and running is not None and settings is not None and not settings.on_hardware:
+            raise InvalidParameter(f"{what} runs on hardware: the preset's settings must allow it (on_hardware)")
+    if cmd.progression is not None:
+        progression_loop.execute(loop, C.SetProgressionSettings(cmd.progression))
+    if cmd.catch_cycles is not None:
+        catch_loop.execute(loop, C.SetCatchSettings(cmd.catch_cycles))
     ctrl.ramp_gains(cmd.gains, loop.ramp_seconds)
-    ctrl.ramp_assistance(cmd.assistance, loop.ramp_seconds)
-    progression_loop.set_by_hand(loop, cmd.assistance)
+    _field_level_by_hand(loop, cmd.assistance)
     ctrl.ramp_compensation(cmd.compensation, loop.ramp_seconds)
     if cmd.patient is not None and isinstance(prepared, SimulatedPatient):
         _replace_patient(loop, cmd.patient, prepared)
     if cmd.a_hat is not None:
         ctrl.reset_adaptation(np.asarray(cmd.a_hat))
+
+
+def _field_level_by_hand(loop: ControlLoop, level: float) -> None:
+    """The holder set the field's level: it ramps there, a catch under way ends, a progression goes on from it."""
+    catch_loop.set_by_hand(loop)
+    loop.controller.ramp_assistance(level, loop.ramp_seconds)
+    progression_loop.set_by_hand(loop, level)
 
 
 def arm_block(loop: ControlLoop) -> str:

@@ -6,9 +6,10 @@ from typing import Protocol
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.plant import Plant
+from exoffc_core.runtime.catch_cycles import CatchCycles, CatchSettings
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
-from exoffc_core.runtime.progression import Progression
+from exoffc_core.runtime.progression import Progression, ProgressionSettings
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.safety.supervisor import LoopSupervisor
@@ -23,6 +24,9 @@ class ReportedLoop(Protocol):
     cycles: CycleTracker
     recorder: Recorder | None
     progression: Progression | None
+    progression_settings: ProgressionSettings
+    catch: CatchCycles | None
+    catch_settings: CatchSettings
     rate_hz: float
     speed_factor: float
     paused: bool
@@ -50,7 +54,8 @@ def loop_status(loop: ReportedLoop) -> LoopStatus:
         mode=ctrl.mode,
         frozen=ctrl.frozen,
         gains=ctrl.gains,
-        assistance=ctrl.assistance_target,
+        # During a catch the level in force is the catch's; the session's level is the one it returns to.
+        assistance=loop.catch.base_level if loop.catch is not None and loop.catch.active else ctrl.assistance_target,
         compensation=ctrl.compensation_target,
         speed_factor=loop.speed_factor,
         recording=loop.recorder is not None and loop.recorder.running,
@@ -62,6 +67,9 @@ def loop_status(loop: ReportedLoop) -> LoopStatus:
         fault_log=tuple(loop.supervisor.log.recent()),
         path=PathStatus(l1_m=path.l1, l2_m=path.l2, length_m=path.length, source=path.source),
         progression=None if loop.progression is None else loop.progression.status(),
+        progression_settings=loop.progression_settings,
+        catch=None if loop.catch is None else loop.catch.status(),
+        catch_settings=loop.catch_settings,
     )
 
 

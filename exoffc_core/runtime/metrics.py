@@ -15,6 +15,7 @@ Per cycle (rows i in the cycle, dt_i the step given with each row):
     W_patient,j = Σ_i max(0, τ_patient,j,i q̇_j,i) dt_i
     assistance_ratio = ΣW_robot / (ΣW_robot + ΣW_patient)   (NaN when both are 0)
     a_hat_error = ‖â − a‖ at the cycle's last row, a_hat_error_relative = ‖â − a‖ / ‖a‖
+    field_level = mean_i (field assistance level)_i;  catch: the loop marked it a catch cycle
 
 All quantities SI; the tracker does O(1) pure-Python float work per row and allocates no array.
 """
@@ -50,6 +51,7 @@ _T = OFFSETS["t"].start
 _S = OFFSETS["s"].start
 _A_HAT = OFFSETS["a_hat"].start
 _A_TRUE = OFFSETS["a_true"].start
+_LEVEL = OFFSETS["assistance"].start
 _N_A = OFFSETS["a_hat"].stop - OFFSETS["a_hat"].start
 
 
@@ -81,6 +83,10 @@ class CycleMetrics:
     """‖â − a_true‖ at the cycle's last row (units of a); NaN when a_true is NaN (hardware)."""
     a_hat_error_relative: float
     """‖â − a_true‖ / ‖a_true‖ at the cycle's last row; NaN on hardware or when ‖a_true‖ = 0."""
+    field_level: float = math.nan
+    """Mean field assistance level over the cycle's rows, in [0, 1]."""
+    catch: bool = False
+    """A catch cycle (``runtime.catch_cycles``: run at a reduced field level, left out of the progression)."""
 
     @property
     def robot_positive_work_total(self) -> float:
@@ -147,6 +153,12 @@ class CycleTracker:
     def _begin(self, t: float) -> None:
         self._t_start = t
         self._sums = np.zeros(SUMS)
+        self._level_sum = 0.0
+        self._catch = False
+
+    def mark_catch(self) -> None:
+        """The cycle in progress is a catch cycle (the loop says so as it begins)."""
+        self._catch = True
 
     def update(self, row: np.ndarray, dt: float) -> CycleMetrics | None:
         """Add one telemetry row.
@@ -180,6 +192,7 @@ class CycleTracker:
 
     def _accumulate(self, row: np.ndarray, dt: float) -> None:
         accumulate(self._sums, self._last, row, dt)
+        self._level_sum += row.item(_LEVEL)
 
     def _finish(self, t_next: float) -> CycleMetrics:
         last = self._last
@@ -210,6 +223,8 @@ class CycleTracker:
             assistance_ratio=robot / total if total > 0.0 else math.nan,
             a_hat_error=err,
             a_hat_error_relative=err / norm_a if norm_a > 0.0 else math.nan,
+            field_level=self._level_sum / n,
+            catch=self._catch,
         )
         with self._lock:
             self._completed.append(m)

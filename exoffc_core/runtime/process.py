@@ -34,8 +34,10 @@ from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.plant import Plant
 from exoffc_core.realtime import LOOP_PRIORITY
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.runtime.loop import ControlLoop
 from exoffc_core.runtime.metrics import CycleMetrics, cycles_from_history
+from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.runtime.telemetry import ROW_WIDTH, Telemetry, TelemetryRing, ring_capacity
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
@@ -71,6 +73,10 @@ class LoopConfig:
     """The desired path (None: the normative ``speed_group``, regularized)."""
     start_paused: bool = False
     """Build the loop paused (a session loaded from a preset waits for Start)."""
+    progression: ProgressionSettings | None = None
+    """Progressive assistance's settings, for when the holder turns it on (None: the defaults)."""
+    catch_cycles: CatchSettings | None = None
+    """Catch cycles' settings, for when the holder turns them on (None: the defaults)."""
 
     def path_choice(self) -> PathChoice:
         return self.path if self.path is not None else PathChoice(speed_group=self.speed_group)
@@ -160,6 +166,10 @@ def build_loop(config: LoopConfig, clock=None, plant: Plant | None = None) -> Co
         plant.close()
         raise
     loop.paused = config.start_paused
+    if config.progression is not None:
+        loop.progression_settings = config.progression
+    if config.catch_cycles is not None:
+        loop.catch_settings = config.catch_cycles
     return loop
 
 

@@ -180,6 +180,14 @@ class Progression:
             steps=tuple(s.event() for s in self.steps[-STATUS_STEPS:]),
         )
 
+    def retune(self, settings: ProgressionSettings) -> None:
+        """New targets and steps: the progression goes on under them from its level (brought inside the new
+        floor and ceiling), its counts restarted, its history kept."""
+        self.settings = settings
+        self.level = min(max(self.level, settings.floor), settings.ceiling)
+        self.on_count = self.off_count = self.streak = 0
+        self.settling = min(self.settling, max(settings.settle_cycles, settings.settle_after_up))
+
     def override(self, level: float) -> None:
         """The holder set the field level by hand: the progression goes on from it (counts restarted)."""
         self.level, self.on_count, self.off_count, self.streak, self.failed = level, 0, 0, 0, None

@@ -18,7 +18,7 @@ from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.metrics import CycleMetrics
-from exoffc_core.runtime.progression import Progression
+from exoffc_core.runtime.progression import Progression, ProgressionSettings
 
 
 class ProgressingLoop(Protocol):
@@ -28,6 +28,7 @@ class ProgressingLoop(Protocol):
     controller: AdaptiveFFC
     ramp_seconds: float
     progression: Progression | None
+    progression_settings: ProgressionSettings
     clinician_level: float
 
     def log_event(self, kind: str, sender: str, detail: dict | str) -> None: ...
@@ -35,16 +36,27 @@ class ProgressingLoop(Protocol):
 
 def execute(loop: ProgressingLoop, cmd: C.Command) -> None:
     """Apply a progression command (raises to refuse it, with the reason)."""
+    hardware = not loop.plant.capabilities.simulated_patient
     if isinstance(cmd, C.StartProgression):
-        if not loop.plant.capabilities.simulated_patient and not cmd.settings.on_hardware:
+        settings = cmd.settings if cmd.settings is not None else loop.progression_settings
+        if hardware and not settings.on_hardware:
             raise InvalidParameter(
                 "progressive assistance on hardware needs on_hardware in its settings (the preset's)"
             )
+        loop.progression_settings = settings
         level = loop.controller.assistance_target
         loop.clinician_level = level
-        loop.progression = Progression(cmd.settings, level)
+        loop.progression = Progression(settings, level)
         if loop.progression.level != level:  # the clinician's level outside [floor, ceiling]: brought inside
             loop.controller.ramp_assistance(loop.progression.level, loop.ramp_seconds)
+    elif isinstance(cmd, C.SetProgressionSettings):
+        if loop.progression is not None and hardware and not cmd.settings.on_hardware:
+            raise InvalidParameter("progressive assistance runs on hardware: the new settings must keep on_hardware")
+        loop.progression_settings = cmd.settings
+        if loop.progression is not None:
+            loop.progression.retune(cmd.settings)
+            if loop.progression.level != loop.controller.assistance_target:  # a new floor or ceiling moved it
+                loop.controller.ramp_assistance(loop.progression.level, loop.ramp_seconds)
     elif isinstance(cmd, C.StopProgression):
         loop.progression = None
     elif isinstance(cmd, C.PauseProgression):

@@ -13,7 +13,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict
 
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.runtime.progression import ProgressionStatus
+from exoffc_core.runtime.catch_cycles import CatchSettings, CatchStatus
+from exoffc_core.runtime.progression import ProgressionSettings, ProgressionStatus
 from exoffc_core.safety.supervisor import SafetyStatus
 from exoffc_core.sim.patient import PatientModel
 
@@ -54,7 +55,7 @@ class LoopStatus(_Frozen):
     gains: FieldGains
     """The gains being ramped to (the target of the last edit)."""
     assistance: float
-    """Field assistance level being ramped to, in [0, 1]."""
+    """Field assistance level being ramped to, in [0, 1] (during a catch cycle: the level it returns to)."""
     compensation: float
     """Model compensation level being ramped to, in [0, 1]."""
     speed_factor: float
@@ -73,6 +74,12 @@ class LoopStatus(_Frozen):
     path: PathStatus
     progression: ProgressionStatus | None = None
     """Progressive assistance while on (None: off)."""
+    progression_settings: ProgressionSettings = ProgressionSettings()
+    """The settings progressive assistance starts with (the preset's)."""
+    catch: CatchStatus | None = None
+    """Catch cycles while on (None: off)."""
+    catch_settings: CatchSettings = CatchSettings()
+    """The settings catch cycles start with (the preset's)."""
 
     @property
     def on_hardware(self) -> bool:

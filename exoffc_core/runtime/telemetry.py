@@ -60,6 +60,8 @@ FLAG_STOP = 32
 FLAG_DISARMED = 64
 FLAG_RAMPING = 128
 """Gains or levels are on their way to the values last set (``ramp``)."""
+FLAG_CATCH = 256
+"""A catch cycle runs at its reduced field level (``catch_cycles``), set from the tick after it began."""
 
 OFFSETS: dict[str, slice] = {}
 _o = 0

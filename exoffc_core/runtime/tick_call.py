@@ -20,7 +20,7 @@ from exoffc_core.control.law import CONTROL_MODES, ControlSettings, start_phase
 from exoffc_core.control.law_kernel import LawSwitches, law_gains
 from exoffc_core.jit import entry_point
 from exoffc_core.plant import PlantState
-from exoffc_core.runtime.telemetry import FLAG_FROZEN, FLAG_PAUSED, FLAG_RAMPING, FLAG_STOP
+from exoffc_core.runtime.telemetry import FLAG_CATCH, FLAG_FROZEN, FLAG_PAUSED, FLAG_RAMPING, FLAG_STOP
 from exoffc_core.runtime.tick_kernel import LAW_OUT, ROW_SETTINGS, SENSOR, loop_tick
 from exoffc_core.safety.supervise import ARM_RAMP_S, CORE_BITS
 from exoffc_core.safety.supervised_step_kernel import EVENT_IN
@@ -183,6 +183,8 @@ class TickCall:
         )
         flags = (FLAG_PAUSED if loop.paused else 0) | (FLAG_FROZEN if c.frozen else 0)
         flags |= (FLAG_STOP if loop.stop_latched else 0) | (FLAG_RAMPING if c.ramping else 0)
+        if loop.catch is not None and loop.catch.phase == "catch":
+            flags |= FLAG_CATCH
         a[SLOT], a[TICK], a[FLAGS_IN], a[FAULTED_BEFORE] = slot, loop.tick_count, flags, loop.fault is not None
         return _ENTRY[0](*a)
 

@@ -73,11 +73,12 @@ NUMERIC = [s.key for s in SETTINGS if s.kind in ("number", "slider")]
 
 
 # -- labels -------------------------------------------------------------------------------------
-def test_every_label_has_a_unit_except_mode_and_freeze() -> None:
-    """A unit in brackets on every label; only the mode dropdown and the freeze checkbox have none."""
+def test_every_label_has_a_unit_except_the_dropdowns_and_checkboxes() -> None:
+    """A unit in brackets on every label; only the dropdowns and the checkboxes have none."""
     without = {s.key for s in SETTINGS if not re.search(r"\[[^\]]+\]", s.label)}
-    assert without == {"mode", "timing", "freeze"}
-    assert {s.key for s in SETTINGS if s.kind in ("dropdown", "checkbox")} == {"mode", "timing", "freeze"}
+    choices = {"mode", "timing", "freeze", "progression", "progression_pause", "catch"}
+    assert without == choices
+    assert {s.key for s in SETTINGS if s.kind in ("dropdown", "checkbox")} == choices
 
 
 def test_keys_unique_and_sliders_have_bounds() -> None:
@@ -409,3 +410,62 @@ def test_entrainment_is_a_patient_setting_in_its_own_unit(loop) -> None:
     assert isinstance(cmd, C.SetPatient) and cmd.patient.entrainment == 0.5
     assert apply(loop, cmd).accepted
     assert BY_KEY["entrainment"].read(loop.status(), {}) == pytest.approx(0.5)
+
+
+# -- progressive assistance and catch cycles ----------------------------------------------------
+def test_progression_and_catch_settings_in_gui_units_reach_the_loop(loop) -> None:
+    """mm, %, points and whole cycles in the GUI; SI fractions in the loop's settings, which StartProgression and
+    StartCatchCycles then use."""
+    status = loop.status()
+    local = local_of(status)
+    shown = {k: BY_KEY[k].read(status, local) for k in ("progression_rms", "progression_peak", "progression_floor",
+                                                         "progression_step", "progression_n", "catch_level",
+                                                         "catch_abort", "catch_every")}  # fmt: skip
+    assert shown == {"progression_rms": 4.0, "progression_peak": 10.0, "progression_floor": 20.0,
+                     "progression_step": 5.0, "progression_n": 5, "catch_level": 30.0, "catch_abort": 15.0,
+                     "catch_every": 10}  # fmt: skip
+    for key, value in (("progression_rms", 3.0), ("progression_floor", 35.0), ("progression_m", 3),
+                       ("catch_level", 40.0), ("catch_every", 6)):  # fmt: skip
+        status = loop.status()
+        result = apply(loop, BY_KEY[key].command(value, status, local, RATE))
+        assert result.accepted, result.reason
+    status = loop.status()
+    p, c = status.progression_settings, status.catch_settings
+    assert (p.rms_target, p.floor, p.cycles_off_target) == (pytest.approx(0.003), pytest.approx(0.35), 3)
+    assert (c.level, c.every) == (pytest.approx(0.4), 6)
+    assert status.progression is None and status.catch is None, "settings alone turn nothing on"
+    assert apply(loop, BY_KEY["progression"].command(True, status, local, RATE)).accepted
+    assert apply(loop, BY_KEY["catch"].command(True, status, local, RATE)).accepted
+    status = loop.status()
+    assert status.progression.settings == p and status.catch.settings == c
+    assert BY_KEY["progression"].read(status, local) is True and BY_KEY["catch"].read(status, local) is True
+    assert apply(loop, BY_KEY["progression_pause"].command(True, status, local, RATE)).accepted
+    assert loop.status().progression.paused and BY_KEY["progression_pause"].read(loop.status(), local) is True
+    assert apply(loop, BY_KEY["progression"].command(False, status, local, RATE)).accepted
+    assert apply(loop, BY_KEY["catch"].command(False, status, local, RATE)).accepted
+    assert loop.status().progression is None and loop.status().catch is None
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "names"),
+    [
+        ("progression_floor", 120.0, ("floor",)),
+        ("progression_ceiling", 10.0, ("floor", "ceiling")),  # below the 20 % floor
+        ("progression_n", 2.5, ("N", "whole")),
+        ("progression_rms", float("nan"), ("RMS target", "finite")),
+        ("catch_every", 3, ("every",)),
+        ("catch_abort", -1.0, ("abort_d",)),
+    ],
+)
+def test_bad_progression_and_catch_values_are_refused_naming_the_field(loop, key, value, names) -> None:
+    status = loop.status()
+    with pytest.raises((ValidationError, InvalidParameter)) as info:
+        BY_KEY[key].command(value, status, local_of(status), RATE)
+    message = explain(info.value)
+    assert all(n in message for n in names), message
+
+
+def test_pause_is_refused_while_progressive_assistance_is_off(loop) -> None:
+    status = loop.status()
+    with pytest.raises(InvalidParameter, match="not on"):
+        BY_KEY["progression_pause"].command(True, status, local_of(status), RATE)

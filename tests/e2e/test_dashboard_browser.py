@@ -273,6 +273,34 @@ def test_natural_timing_chosen_in_the_browser_reaches_the_loop_and_the_readout(s
     time.sleep(1.2)
 
 
+FIELD_LEVEL_SERIES = """() => { const r = window.__viserTestpoints?.uplots ?? {};
+  for (const k in r) { const c = r[k].chart;
+    if (c.series.some(s => s.label === "field level [%]")) return Array.from(c.data[1]); }
+  return null; }"""
+"""The assistance trajectory's field-level series as the page's chart holds it (None before it is drawn)."""
+
+
+def test_progressive_assistance_turned_on_in_the_browser_runs_and_shows_its_trajectory(session) -> None:
+    """A target typed in the Progression tab reaches the loop's settings; ticking the box starts progressive
+    assistance with them, the tab says so, and the assistance trajectory holds the session's cycles."""
+    page = session["pages"]["holder"]
+    click_tab(page, "Progression")
+    wait_until(lambda: "Progressive assistance: off." in page.locator("body").inner_text(), "the tab says off")
+    type_into(page, "Target: RMS |d| per cycle [mm]", "3")
+    wait_until(lambda: status(session).progression_settings.rms_target == pytest.approx(0.003), "the target")
+    gui_input(page, "Progressive assistance").click()
+    wait_until(lambda: status(session).progression is not None, "progressive assistance on in the loop")
+    assert status(session).progression.settings.rms_target == pytest.approx(0.003)
+    wait_until(lambda: "Progressive assistance on: field level 100 %" in page.locator("body").inner_text(),
+               "the tab says on, at the level in force", 15.0)  # fmt: skip
+    levels = wait_until(lambda: (v := page.evaluate(FIELD_LEVEL_SERIES)) and v[-1] > 0 and v, "the trajectory", 15.0)
+    assert 99.0 < levels[-1] <= 100.0 + 1e-3, levels[-5:]
+    gui_input(page, "Progressive assistance").click()
+    wait_until(lambda: status(session).progression is None, "progressive assistance off again")
+    type_into(page, "Target: RMS |d| per cycle [mm]", "4")
+    wait_until(lambda: status(session).progression_settings.rms_target == pytest.approx(0.004), "the target back")
+
+
 def test_a_second_browser_sees_the_same_state_and_cannot_change_gains(session) -> None:
     holder = session["pages"]["holder"]
     viewer = open_page(session, "viewer")

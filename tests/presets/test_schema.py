@@ -35,6 +35,8 @@ from exoffc_core.presets.schema import (
     path_hash,
 )
 from exoffc_core.presets.store import PresetStore
+from exoffc_core.runtime.catch_cycles import CatchSettings
+from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.sim.patient import PatientModel
 
 SHIPPED = Path(__file__).resolve().parents[2] / "presets"
@@ -79,6 +81,10 @@ def full_preset() -> Preset:
         path=PathChoice(speed_group="Slow", thigh_convention="hip_flexion", scaling=0.9, custom_file="my_gait.csv"),
         gains=gains, assistance=0.6, compensation=0.35, learned=learned,
         safety=PresetLimits(q1_range_deg=(95.0, 250.0), q2_range_deg=(5.0, 100.0), torque_limit_Nm=(60.0, 45.0)),
+        progression=ProgressionSettings(rms_target=0.003, peak_target=0.008, cycles_on_target=6, cycles_off_target=3,
+                                        step=0.1, floor=0.3, ceiling=0.9, safety_peak=0.025, settle_cycles=3,
+                                        settle_after_up=8, retry_after=5, on_hardware=True),
+        catch_cycles=CatchSettings(every=8, level=0.2, abort_d=0.012, min_ramp_seconds=1.5, on_hardware=True),
         simulated_patient=patient, notes='Ünïcødé notes: "quoted", tab\tand\nnewline — 足 ✓',
         created=dt.datetime(2025, 1, 2, 3, 4, 5, tzinfo=UTC), modified=dt.datetime(2026, 2, 3, 4, 5, 6, tzinfo=UTC),
     )  # fmt: skip

@@ -7,10 +7,10 @@ The loop runs adaptive mode with the default set on a fake clock, the patient en
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
+from finished_recording import stop_and_load
 from pydantic import ValidationError
 from stand_ins import HardwareStandIn
 
@@ -21,7 +21,6 @@ from exoffc_core.runtime.loop import ControlLoop, FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.runtime.progression import Progression, ProgressionSettings
-from exoffc_core.runtime.recording import load_recording
 from exoffc_core.sim.patient import PatientModel
 
 DEFAULT = ProgressionSettings()
@@ -208,14 +207,7 @@ def test_effort_rising_over_ten_minutes_hands_the_field_back(tmp_path, record_pr
     record_property("longest_run_off_rms_target", longest)
     record_property("robot_work_J_first_and_last_20_cycles", [round(float(np.mean(work[3:23])), 2),
                                                              round(float(np.mean(work[-20:])), 2)])  # fmt: skip
-    stopping = loop.submit(C.StopRecording())
-    loop.step()
-    assert stopping.result(0).accepted
-    for _ in range(500):  # the files are finished in the background
-        if (tmp_path / "session.json").exists() and load_recording(tmp_path / "session.csv").meta.get("stopped_wall"):
-            break
-        time.sleep(0.02)
-    logged = [e for e in load_recording(tmp_path / "session.csv").events if e["kind"] == "progression"]
+    logged = [e for e in stop_and_load(loop, tmp_path).events if e["kind"] == "progression"]
     assert [e["detail"]["level"] for e in logged] == [s["level"] for s in steps]
     assert all(e["detail"]["reason"] for e in logged)
 
