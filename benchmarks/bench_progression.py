@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
-from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.sim.patient import PatientModel
 
 STEP_S = 50.0
@@ -89,7 +89,7 @@ def plot(ramp: dict, out: Path) -> None:
     a.axhline(20.0, color="grey", lw=0.8, ls=":", label="floor (20 %)")
     a.set_ylabel("%")
     a.set_ylim(0, 105)
-    a.legend(loc="upper right", fontsize=8)
+    a.legend(loc="center right", fontsize=8)
     a.set_title("Progressive assistance, simulated patient whose effort rises 20 → 80 % over 10 min")
     b.plot(t, [1e3 * c.rms_abs_d for c in cycles], "k-", lw=0.8, label="RMS |d| per cycle [mm]")
     b.axhline(4.0, color="r", lw=0.8, ls=":", label="RMS target (4 mm)")

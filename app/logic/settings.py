@@ -23,10 +23,10 @@ from exoffc_core.control.gains import (
     check_sampled,
     cycles_per_second,
 )
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.catch_cycles import CatchSettings
-from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.sim.patient import PatientModel
 

@@ -250,6 +250,7 @@ class StudyReplay:
             safety=spec.safety,
             path=spec.path, speed_group=spec.path.speed_group, rate_hz=spec.rate_hz, mode=defaults.mode,
             a_hat0=None, ramp_seconds=defaults.ramp_seconds, hardware=None, start_paused=False,
+            progression=gain_set.progression, start_progression=gain_set.progression is not None,
         )  # fmt: skip
 
     def row_text(self, name: str, gain_label: str, patient_index: object) -> str:
@@ -299,8 +300,12 @@ def figures_text(study: Study, row: dict[str, str]) -> str:
         f"peak torque hip {_n(f['peak_tau_hip_Nm'], '.1f', ' N·m')}",
         f"knee {_n(f['peak_tau_knee_Nm'], '.1f', ' N·m')}",
         f"assistance ratio {_n(100 * f['assistance_ratio'], '.0f', ' %')}",
+        f"robot work {_n(f['robot_work_J'], '.1f', ' J')} per cycle",
         f"{row.get('cycles', '—')} gait cycles", limits,
     ])  # fmt: skip
+    if row.get("progression") == "True":
+        found += (f"; progressive assistance: the field level at {_n(f['field_level_pct'], '.0f', ' %')} at the end "
+                  f"after {row.get('progression_steps', '—')} steps")  # fmt: skip
     return (
         f"**Patient {row.get('patient')}** of *{study.name}* under **{row.get('gain_set')}**: {who}.\n\n"
         f"The study found ({spec.duration:g} s, the last {spec.window:g} s counted as converged): {found}."

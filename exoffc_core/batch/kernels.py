@@ -33,6 +33,7 @@ import numba
 import numpy as np
 from numba import prange
 
+from exoffc_core.control.law_kernel import LawSwitches
 from exoffc_core.control.velocity_kernel import estimate_rate
 from exoffc_core.jit import njit as _njit
 from exoffc_core.safety.supervised_step_kernel import supervised_step
@@ -84,17 +85,21 @@ def _rk4_legs(theta, l1, q, qd, tau, period, substeps, q_out, qd_out):
 
 
 def _step_legs(q, qd, ok, s, a_hat, l1, l2, coef, knots, seg_base, knot_base, n_seg, seg_h, length, track, field,
-               adaptation, switches, dt, t, armed, arm_time, latched, last_tau, q_min, q_max, velocity, band_lo,
-               band_hi, tau_limit, rate, timeout, ramp_s, bits, W, Y, a_dot, joint, target, tau_out, faults_out,
-               latched_out, saturated_out, adapt_out, ramp_out, armed_out, age_out, d_out, cmd_out):  # fmt: skip
-    # ``supervised_step_kernel.supervised_step`` for each leg, on its rows of the stacked path table (no ramp:
-    # no blend; no STOP or device): the law where ``ok``, the supervisor, â's step in place; σ moves where the
-    # law ran.
+               adaptation, switches, field_scale, dt, t, armed, arm_time, latched, last_tau, q_min, q_max, velocity,
+               band_lo, band_hi, tau_limit, rate, timeout, ramp_s, bits, W, Y, a_dot, joint, target, tau_out,
+               faults_out, latched_out, saturated_out, adapt_out, ramp_out, armed_out, age_out, d_out,
+               cmd_out):  # fmt: skip
+    # ``supervised_step_kernel.supervised_step`` for each leg, on its rows of the stacked path table (no gain
+    # ramp: no blend; no STOP or device): the law where ``ok``, the supervisor, â's step in place; σ moves where
+    # the law ran. Each leg's field level is its ``field_scale``; the other switches are the batch's.
+    sw = switches
     for i in prange(q.shape[0]):
         table = (coef, knots, seg_base[i], knot_base[i], n_seg, seg_h[i], length[i])
+        leg = LawSwitches(sw.field_on, sw.compensate, sw.learning, sw.forgetting, sw.exact_frame, field_scale[i],
+                          sw.compensation_scale, sw.blend, sw.max_phase_step)  # fmt: skip
         # The leg's measured torque is what its plant holds: the torque sent last tick.
         r, v, ran = supervised_step(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], last_tau[i, 0], last_tau[i, 1], ok[i], l1[i],
-                                    l2[i], a_hat[i], a_hat[i], s[i], track, table, field, adaptation, switches, field,
+                                    l2[i], a_hat[i], a_hat[i], s[i], track, table, field, adaptation, leg, field,
                                     dt, t, t, armed[i], arm_time[i], latched[i], last_tau[i, 0], last_tau[i, 1], False,
                                     False, False, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
                                     ramp_s, bits, W[i], Y[i], a_dot[i], joint[i], target[i])  # fmt: skip
@@ -230,11 +235,13 @@ def as_float64(x: object) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=np.float64)
 
 
-def step(q, qd, ok, s, a_hat, l1, l2, tables, track, gains, switches, dt, t, sup, limits, timeout, ramp_s, bits):
+def step(q, qd, ok, s, a_hat, l1, l2, tables, track, gains, switches, field_scale, dt, t, sup, limits, timeout, ramp_s,
+         bits):  # fmt: skip
     """``supervised_step_kernel.supervised_step`` for N legs. ``ok``: the legs whose law runs (N,) bool; ``s``
     (N,) and ``a_hat`` (N, 8) are updated in place; ``tables``: ``BatchPaths.kernel_tables``; ``track``: Newton
-    from ``s`` (False: the frame at it, the first tick); ``gains``, ``switches``: the law's records; ``sup``: the
-    supervisor's state (armed, arm time, latched, last τ as arrays); ``limits``: ``SafetyLimits``' arrays.
+    from ``s`` (False: the frame at it, the first tick); ``gains``, ``switches``: the law's records, with each
+    leg's field level from ``field_scale`` (N,); ``sup``: the supervisor's state (armed, arm time, latched, last
+    τ as arrays); ``limits``: ``SafetyLimits``' arrays.
 
     Returns the supervisor's core outputs as flat arrays (τ (N, 2), faults, latched, saturated, adapt, ramp,
     armed, per-joint bits (N, 2), τ before the rate limit (N, 2), age), d (N,) (NaN where the law did not run)
@@ -251,9 +258,9 @@ def step(q, qd, ok, s, a_hat, l1, l2, tables, track, gains, switches, dt, t, sup
     L = limits
     _call("step", n, as_float64(q), as_float64(qd), ok, s, a_hat, as_float64(l1), as_float64(l2), coef, knots,
           seg_base, knot_base, int(n_seg), seg_h, length, bool(track), gains.field, gains.adaptation, switches,
-          float(dt), float(t), armed_in, arm_time, latched_in, last_tau, L.q_min, L.q_max, L.velocity, L.band_lo,
-          L.band_hi, L.tau, L.rate, float(timeout), float(ramp_s), bits, W, Y, a_dot, joint, target, tau, faults,
-          latched, saturated, adapt, ramp, armed, age, d, cmd)  # fmt: skip
+          as_float64(field_scale), float(dt), float(t), armed_in, arm_time, latched_in, last_tau, L.q_min, L.q_max,
+          L.velocity, L.band_lo, L.band_hi, L.tau, L.rate, float(timeout), float(ramp_s), bits, W, Y, a_dot, joint,
+          target, tau, faults, latched, saturated, adapt, ramp, armed, age, d, cmd)  # fmt: skip
     return (tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age), d, cmd
 
 

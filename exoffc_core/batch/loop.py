@@ -8,9 +8,11 @@ torque, then RK4, ``substeps`` per period). There is no Python loop over legs in
 plant run in ``batch.kernels``' compiled loops over legs); what is per leg (building each path, the
 global projection of the start pose) is done once, when the ``LegBatch`` is built.
 
-Scope of this first version: what ``build_loop(LoopConfig(...))`` runs for a simulated leg with
-no command during the run: mode "adaptive", assistance and compensation 1, armed from the start
-with the arming ramp done. The simulated patient is modelled whole (effort, gait clock,
+Scope: what ``build_loop(LoopConfig(...))`` runs for a simulated leg with no command during the run: mode
+"adaptive", compensation 1, armed from the start with the arming ramp done; the field's level 1, or with
+``progression`` each leg's own, stepped after each of its cycles by the single-leg loop's rule
+(``control.progression``) and ramped over ``ramp_seconds`` as the single-leg loop ramps it (progressive assistance
+turned on at the first tick). The simulated patient is modelled whole (effort, gait clock,
 impairments, passive damping) except its noise: torque and sensor noise and encoder
 quantization are refused. Legs may differ in every parameter of their ``PatientModel`` (body,
 lengths, effort) and in start pose; each gets the path built for its own (l1, l2), legs of
@@ -30,6 +32,9 @@ from exoffc_core.batch.path import BatchPaths
 from exoffc_core.batch.plant import BatchPatient, BatchVelocity, plant_period
 from exoffc_core.batch.step import supervised_step_batch
 from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.control.law import adaptation_held
+from exoffc_core.control.progression import Progression, ProgressionSettings
+from exoffc_core.control.ramp import level_rate, level_step
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.leg_model import parameter_vector
@@ -63,6 +68,9 @@ class LegBatch:
         substeps: RK4 substeps of the plant per control period.
         velocity_cutoff_hz: Cutoff of the q̇ estimator [Hz].
         max_phase_step: Bound on the phase step per sample [m] (``AdaptiveFFC``).
+        progression: Progressive assistance for every leg from the first tick (None: the field's level stays 1).
+            Its floor must not hold adaptation (the gains' ``freeze_below_assistance``): the batch adapts every leg.
+        ramp_seconds: [s] a step of the field's level takes (``ControlLoop``'s ``ramp_seconds``).
     """
 
     patients: tuple[PatientModel, ...]
@@ -74,6 +82,8 @@ class LegBatch:
     substeps: int = 4
     velocity_cutoff_hz: float = 200.0
     max_phase_step: float = 0.01
+    progression: ProgressionSettings | None = None
+    ramp_seconds: float = 1.0
     # Derived in __post_init__ (not arguments; eq and repr are off, so they never compare).
     theta: np.ndarray = dataclasses.field(init=False)
     """True parameters a per leg, shape (N, 8)."""
@@ -106,6 +116,15 @@ class LegBatch:
         if not (self.substeps >= 1 and isinstance(self.substeps, int)):
             raise InvalidParameter(f"substeps must be an integer ≥ 1, got {self.substeps!r}")
         check_sampled(self.gains, self.rate_hz)
+        if self.progression is not None:
+            held = adaptation_held(self.gains, self.progression.floor, 1.0)
+            if held is not None:
+                raise InvalidParameter(
+                    f"progression floor {self.progression.floor:g}: at it {held}; the batched loop adapts every "
+                    "leg (raise the floor to the gains' freeze level)"
+                )
+        if not self.ramp_seconds > 0.0:
+            raise InvalidParameter(f"ramp_seconds must be > 0 s, got {self.ramp_seconds!r}")
         params = [p.leg_params() for p in patients]
         paths = [_path_for(self.path, lp.thigh_length, lp.shank_length) for lp in params]
         l1 = np.array([lp.thigh_length for lp in params])
@@ -180,6 +199,10 @@ class BatchResult:
     """Ticks where a limit changed the torque (adaptation held), shape (N,) int."""
     cycles: BatchCycles
     """Per completed gait cycle (``metrics.CycleTracker``'s cycles and figures), arrays (N, C), NaN-padded."""
+    field_level: np.ndarray
+    """The field's level at the end [0, 1], shape (N,)."""
+    steps: tuple[tuple[dict, ...], ...]
+    """Per leg, progressive assistance's steps (``control.progression.Step.event``), in order (empty without it)."""
 
     @property
     def limit_hit(self) -> np.ndarray:
@@ -231,6 +254,8 @@ def run_batch(
     cycles = CycleAccumulator(n, L, batch.gains.tunnel_half_width, batch.theta)
     tau_p = np.zeros((n, 2))  # the patient's torque over the last period (what the plant reports)
     patient = batch.patient.fresh()  # the clocks this run advances
+    level, target, rate = np.ones(n), np.ones(n), np.zeros(n)
+    schedules = [Progression(batch.progression, 1.0) for _ in range(n)] if batch.progression is not None else []
 
     for k in range(ticks):
         if progress is not None and k and k % progress_every == 0:
@@ -239,9 +264,12 @@ def run_batch(
         q_meas = q  # ideal encoders
         qd = velocity.update(q_meas)
         ok = np.asarray(state.armed) & (np.asarray(state.latched) == 0)  # the law's own judgement of the state follows
+        if schedules:  # the levels move first, as ``AdaptiveFFC.begin_sample``'s ramps do
+            level = level_step(level, target, rate, T)
         # Every leg is served at tick 0 (armed, finite start pose): it starts from its global projection.
         verdict, d = supervised_step_batch(q_meas, qd, ok, s, a_hat, batch.l1, batch.l2, batch.paths, batch.gains,
-                                           k == 0, t, state, limits, T, batch.max_phase_step)  # fmt: skip
+                                           k == 0, t, state, limits, T, batch.max_phase_step,
+                                           field_scale=level)  # fmt: skip
         state = verdict.state
         s_new = s
         tau = np.asarray(verdict.tau)
@@ -249,7 +277,11 @@ def run_batch(
         step = np.mod(s_new - s_prev + 0.5 * L, L) - 0.5 * L
         s_unwrapped = np.where(ok, np.where(np.isnan(s_unwrapped), s_new, s_unwrapped + step), s_unwrapped)
         s_prev = np.where(ok, s_new, s_prev)
-        cycles.update(ok, t, T, s_unwrapped, d, tau, qd, tau_p, a_hat)
+        finished, index = cycles.update(ok, t, T, s_unwrapped, d, tau, qd, tau_p, a_hat, level)
+        for i, c in zip(finished.tolist(), index.tolist()) if schedules else ():
+            step = schedules[i].after_cycle(cycles.figures(i, c))
+            if step is not None:  # ramped as ``ControlLoop`` ramps a step (``runtime.progression_loop``)
+                target[i], rate[i] = step.level, level_rate(level[i], step.level, batch.ramp_seconds)
 
         faults = np.asarray(verdict.faults)
         faults_seen |= faults
@@ -272,5 +304,6 @@ def run_batch(
     return BatchResult(
         t=np.arange(0, ticks, record_every) * T, q=rec_q, tau=rec_tau, d=rec_d, a_hat=rec_a, rms_abs_d=rms,
         peak_tau=peak_tau, faults_seen=faults_seen, latched=np.asarray(state.latched).copy(),
-        saturated_ticks=saturated_ticks, cycles=cycles.result(),
+        saturated_ticks=saturated_ticks, cycles=cycles.result(), field_level=level.copy(),
+        steps=tuple(tuple(e.event() for e in p.steps) for p in schedules) if schedules else ((),) * n,
     )  # fmt: skip

@@ -35,10 +35,21 @@ class BatchCycles(NamedTuple):
     """Robot / (robot + patient) positive work; NaN when both are 0."""
     a_hat_error: np.ndarray
     """‖â − a‖ at the cycle's last tick."""
+    field_level: np.ndarray
+    """The field's level over the cycle's ticks, mean, in [0, 1] (1 unless progressive assistance moved it)."""
 
 
-_SCALARS = ("t_start", "duration", "rms_abs_d", "peak_abs_d", "fraction_in_tunnel", "assistance_ratio", "a_hat_error")
+_SCALARS = ("t_start", "duration", "rms_abs_d", "peak_abs_d", "fraction_in_tunnel", "assistance_ratio", "a_hat_error",
+            "field_level")  # fmt: skip
 _JOINTS = ("robot_positive_work", "patient_positive_work")
+
+
+class CycleFigures(NamedTuple):
+    """One leg's completed cycle as ``control.progression`` reads it."""
+
+    cycle: int
+    rms_abs_d: float
+    peak_abs_d: float
 
 
 class CycleAccumulator:
@@ -56,6 +67,7 @@ class CycleAccumulator:
     sum_d2: np.ndarray
     peak: np.ndarray
     n_in: np.ndarray
+    level_sum: np.ndarray
     w_robot: np.ndarray
     w_patient: np.ndarray
 
@@ -77,15 +89,21 @@ class CycleAccumulator:
             setattr(self, name, fresh if old is None else np.where(legs.reshape(-1, *([1] * len(shape))), fresh, old))
 
         self.t_start = np.where(legs, t, self.t_start)
-        for name in ("n", "sum_d2", "peak", "n_in"):
+        for name in ("n", "sum_d2", "peak", "n_in", "level_sum"):
             zero(name)
         zero("w_robot", (2,))
         zero("w_patient", (2,))
 
     def update(self, ok: np.ndarray, t: float, dt: float, s: np.ndarray, d: np.ndarray, tau: np.ndarray,
-               qd: np.ndarray, tau_patient: np.ndarray, a_hat: np.ndarray) -> None:  # fmt: skip
+               qd: np.ndarray, tau_patient: np.ndarray, a_hat: np.ndarray,
+               level: np.ndarray | float = 1.0) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """One tick: legs where ``ok`` (served by the controller) with unwrapped σ ``s`` [m] and d [m], shapes (N,);
-        τ sent, estimated q̇, the patient's torque, shapes (N, 2); â after the tick, shape (N, 8)."""
+        τ sent, estimated q̇, the patient's torque, shapes (N, 2); â after the tick, shape (N, 8); the field's
+        level of the tick, (N,) or one for all.
+
+        Returns the legs whose cycle this tick completed and those cycles' indices (``out``'s columns).
+        """
+        finished, index = np.empty(0, np.int64), np.empty(0, np.int64)
         anchor = ok & np.isnan(self.s0)
         if anchor.any():
             self.s0 = np.where(anchor, s, self.s0)
@@ -94,7 +112,9 @@ class CycleAccumulator:
             x = (s - self.s0) / self.L
             lap = ok & ~anchor & (x >= self.k + 1) & (x < np.inf)
         if lap.any():
-            self._finish(np.flatnonzero(lap), t)
+            finished = np.flatnonzero(lap)
+            index = self.k[finished].copy()
+            self._finish(finished, t)
             self.k = np.where(lap, np.floor(np.where(lap, x, 0.0)).astype(np.int64), self.k)
             self._begin(lap, t)
         ad = np.abs(d)
@@ -102,10 +122,12 @@ class CycleAccumulator:
         self.sum_d2 = self.sum_d2 + np.where(ok, d * d, 0.0)
         self.peak = np.where(ok & ((ad > self.peak) | np.isnan(ad)), ad, self.peak)
         self.n_in = self.n_in + (ok & (ad <= self.D_t))
+        self.level_sum = self.level_sum + np.where(ok, level, 0.0)
         for name, torque in (("w_robot", tau), ("w_patient", tau_patient)):
             p = torque * qd
             setattr(self, name, getattr(self, name) + np.where(ok[:, None] & (p > 0.0), p * dt, 0.0))
         self.last_a = np.where(ok[:, None], a_hat, self.last_a)
+        return finished, index
 
     def _finish(self, legs: np.ndarray, t_next: float) -> None:
         k = self.k[legs]
@@ -127,11 +149,16 @@ class CycleAccumulator:
                 "fraction_in_tunnel": self.n_in[legs] / n,
                 "assistance_ratio": np.where(total > 0.0, robot.sum(axis=1) / total, np.nan),
                 "a_hat_error": np.sqrt(np.sum(e * e, axis=1)),
+                "field_level": self.level_sum[legs] / n,
                 "robot_positive_work": robot,
                 "patient_positive_work": patient,
             }
         for name, v in values.items():
             self.out[name][legs, k] = v
+
+    def figures(self, leg: int, cycle: int) -> CycleFigures:
+        """What progressive assistance reads of leg ``leg``'s completed cycle ``cycle``."""
+        return CycleFigures(cycle, float(self.out["rms_abs_d"][leg, cycle]), float(self.out["peak_abs_d"][leg, cycle]))
 
     def result(self) -> BatchCycles:
         used = np.flatnonzero(~np.all(np.isnan(self.out["rms_abs_d"]), axis=0))

@@ -20,7 +20,7 @@ from exoffc_core.errors import ExoffcError
 from exoffc_core.studies.population import PopulationSpec
 from exoffc_core.studies.report import check_new_directory, read_spec, summarize, summary_table, write_study
 from exoffc_core.studies.runner import Progress, run_sweep
-from exoffc_core.studies.sweep import VARIABLE_GAINS, SweepSpec, gain_grid
+from exoffc_core.studies.sweep import VARIABLE_GAINS, VARIABLE_SCHEDULE, SweepSpec, gain_grid
 
 
 def add_parser(sub) -> None:
@@ -49,8 +49,10 @@ def add_parser(sub) -> None:
         action="append",
         default=[],
         metavar="GAIN=V1,V2,...",
-        help=f"values of one gain ({', '.join(VARIABLE_GAINS)}; SI units, the cadence in steps/min: natural timing); "
-        "repeat for a grid",
+        help=f"values of one gain ({', '.join(VARIABLE_GAINS)}; SI units, the cadence in steps/min: natural timing) "
+        f"or of progressive assistance ({', '.join(VARIABLE_SCHEDULE)}: progression=0,1 off and on with the preset's "
+        "or the default settings; a floor or step as a fraction of the field's level, the RMS target in m); repeat "
+        "for a grid",
     )
     s.add_argument("--duration", type=float, default=30.0, help="loop time per run [s] (default 30)")
     s.add_argument(
@@ -98,6 +100,7 @@ def build_spec(args: argparse.Namespace) -> SweepSpec:
     if args.preset is not None and args.gains is not None:
         raise ExoffcError("--preset and --gains both give the base gains: use one")
     extra = {}
+    schedule = None
     if args.preset is not None:
         from exoffc_core.presets.apply import preset_safety
         from exoffc_core.presets.store import PresetStore
@@ -105,6 +108,7 @@ def build_spec(args: argparse.Namespace) -> SweepSpec:
         preset = PresetStore(args.presets_dir).load(args.preset)
         base, label = preset.gains, args.preset  # a preset is known by its name in the store
         extra = {"safety": preset_safety(preset), "path": preset.path}
+        schedule = preset.progression
     else:
         base = FieldGains.named(args.gains) if args.gains else FieldGains()
         label = base.name
@@ -115,7 +119,7 @@ def build_spec(args: argparse.Namespace) -> SweepSpec:
         population = PopulationSpec.model_validate({**population.model_dump(), **{
             "size" if k == "patients" else k: v for k, v in change.items()}})  # fmt: skip
     return SweepSpec(
-        population=population, gain_sets=gain_grid(base, _parse_vary(args.vary), label),
+        population=population, gain_sets=gain_grid(base, _parse_vary(args.vary), label, schedule),
         duration=args.duration, window=min(args.window, args.duration),
         settle_threshold=None if args.settle_threshold_mm is None else args.settle_threshold_mm / 1e3,
         chunk_size=args.chunk_size or 250, **extra,

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.errors import InvalidParameter
 
@@ -56,6 +58,28 @@ def interpolate_gains(start: FieldGains, target: FieldGains, alpha: float, blend
     return target.model_copy(update=change)
 
 
+def level_rate(value, target, time: float):
+    """The rate [1/s] a level moves at from ``value`` to ``target`` so that the change takes ``time`` [s], whatever
+    its size (0 when there is nothing to move). Floats or arrays (``batch.loop``'s levels, one per leg)."""
+    if isinstance(value, np.ndarray) or isinstance(target, np.ndarray):
+        span = np.abs(np.subtract(target, value))
+        return np.where(span > 0, span / time, 0.0)
+    span = abs(target - value)
+    return span / time if span > 0 else 0.0
+
+
+def level_step(value, target, rate, dt: float):
+    """A level one step of ``dt`` [s] closer to ``target`` at ``rate`` [1/s], landing on it at the last step.
+    Floats or arrays: the same arithmetic, so a batched leg's level is the single-leg loop's to the bit."""
+    step = rate * dt
+    if isinstance(value, np.ndarray):
+        near = np.abs(target - value) <= step
+        return np.where(near, target, np.where(target > value, value + step, value - step))
+    if abs(target - value) <= step:
+        return target
+    return value + step if target > value else value - step
+
+
 @dataclasses.dataclass
 class LevelRamp:
     """A level in [0, 1] moving linearly to ``target``; every change takes ``time`` [s], whatever its size."""
@@ -68,18 +92,13 @@ class LevelRamp:
 
     def set(self, target: float) -> None:
         """Aim at ``target`` from the value in force now."""
-        span = abs(target - self.value)
+        self._rate = level_rate(self.value, target, self.time)
         self.target = target
-        self._rate = span / self.time if span > 0 else 0.0
 
     def advance(self, dt: float) -> float:
         """Step by ``dt`` [s]; returns the new value."""
         if self.value != self.target:
-            step = self._rate * dt
-            if abs(self.target - self.value) <= step:
-                self.value = self.target
-            else:
-                self.value += step if self.target > self.value else -step
+            self.value = level_step(self.value, self.target, self._rate, dt)
         return self.value
 
     @property

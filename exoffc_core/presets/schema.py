@@ -18,12 +18,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import ExoffcError
 from exoffc_core.hardware.device_limits import DEVICE_RANGE_DEG, DEVICE_TORQUE_LIMIT
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.runtime.catch_cycles import CatchSettings
-from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.sim.patient import PatientModel
 from exoffc_core.user_files import UnreadableFile, parse_json
 

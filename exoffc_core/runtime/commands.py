@@ -16,9 +16,9 @@ import numpy as np
 
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.law import CONTROL_MODES, Mode
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.runtime.catch_cycles import CatchSettings
-from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
 
@@ -249,7 +249,7 @@ class ResetFault(Command):
 
 @dataclasses.dataclass(frozen=True)
 class StartProgression(Command):
-    """Progressive assistance from the next cycle (``runtime.progression``): the field's level steps with the
+    """Progressive assistance from the next cycle (``control.progression``): the field's level steps with the
     patient's tracking, from the level in force. ``settings``: None for the loop's own (the preset's, or the last
     ``SetProgressionSettings``). On hardware only with ``on_hardware`` in them."""
 

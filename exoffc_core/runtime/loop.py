@@ -20,6 +20,7 @@ import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
+from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.realtime import check_fifo_priority
@@ -33,7 +34,6 @@ from exoffc_core.runtime.loop_lifecycle import LoopLifecycle
 from exoffc_core.runtime.loop_report import loop_settings, loop_status
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
-from exoffc_core.runtime.progression import Progression, ProgressionSettings
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
 from exoffc_core.runtime.telemetry import OFFSETS, Telemetry, TelemetryRing

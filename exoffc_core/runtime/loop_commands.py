@@ -18,6 +18,7 @@ import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
+from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.runtime import catch_loop, progression_loop
@@ -26,7 +27,6 @@ from exoffc_core.runtime.catch_cycles import CatchCycles, CatchSettings
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
-from exoffc_core.runtime.progression import Progression, ProgressionSettings
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.safety.supervise import SafetyLimits

@@ -5,11 +5,11 @@ from __future__ import annotations
 from typing import Protocol
 
 from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.plant import Plant
 from exoffc_core.runtime.catch_cycles import CatchCycles, CatchSettings
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.metrics import CycleTracker
-from exoffc_core.runtime.progression import Progression, ProgressionSettings
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.safety.supervisor import LoopSupervisor

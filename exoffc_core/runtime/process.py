@@ -28,16 +28,17 @@ import numpy as np
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.law import Mode
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.plant import Plant
 from exoffc_core.realtime import LOOP_PRIORITY
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime import progression_loop
 from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.runtime.loop import ControlLoop
 from exoffc_core.runtime.metrics import CycleMetrics, cycles_from_history
-from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.runtime.telemetry import ROW_WIDTH, Telemetry, TelemetryRing, ring_capacity
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
@@ -75,6 +76,8 @@ class LoopConfig:
     """Build the loop paused (a session loaded from a preset waits for Start)."""
     progression: ProgressionSettings | None = None
     """Progressive assistance's settings, for when the holder turns it on (None: the defaults)."""
+    start_progression: bool = False
+    """Progressive assistance on from the first tick (a study's replay: the batched loop's schedule)."""
     catch_cycles: CatchSettings | None = None
     """Catch cycles' settings, for when the holder turns them on (None: the defaults)."""
 
@@ -168,6 +171,8 @@ def build_loop(config: LoopConfig, clock=None, plant: Plant | None = None) -> Co
     loop.paused = config.start_paused
     if config.progression is not None:
         loop.progression_settings = config.progression
+    if config.start_progression:
+        progression_loop.execute(loop, C.StartProgression())
     if config.catch_cycles is not None:
         loop.catch_settings = config.catch_cycles
     return loop

@@ -1,6 +1,6 @@
 """Progressive assistance in the control loop: its commands, its step after each cycle, its hold on a fault.
 
-The state machine is ``runtime.progression``; here is how the loop drives it. A step ramps the field's level
+The state machine is ``control.progression``; here is how the loop drives it. A step ramps the field's level
 (``ramp_seconds``, as any level change) and goes to the event log with its reason. The holder keeps control: a
 field level set by hand (SetAssistance, a preset load) overrides the progression's, which goes on from it;
 PauseProgression holds it; StopProgression ends it with the level where it is. After a fault the progression
@@ -14,11 +14,11 @@ from __future__ import annotations
 from typing import Protocol
 
 from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.metrics import CycleMetrics
-from exoffc_core.runtime.progression import Progression, ProgressionSettings
 
 
 class ProgressingLoop(Protocol):

@@ -13,8 +13,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict
 
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.control.progression import ProgressionSettings, ProgressionStatus
 from exoffc_core.runtime.catch_cycles import CatchSettings, CatchStatus
-from exoffc_core.runtime.progression import ProgressionSettings, ProgressionStatus
 from exoffc_core.safety.supervisor import SafetyStatus
 from exoffc_core.sim.patient import PatientModel
 

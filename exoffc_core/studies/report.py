@@ -37,6 +37,8 @@ SUMMARY_COLUMNS = (
     ("settle_time_s_median", "settle median [s]"),
     ("in_tunnel_pct_mean", "in tunnel [%]"),
     ("assistance_ratio_median", "assistance median"),
+    ("robot_work_J_median", "robot work median [J]"),
+    ("field_level_pct_median", "field level median [%]"),
     ("peak_tau_hip_Nm_p95", "hip τ p95 [N·m]"),
     ("peak_tau_knee_Nm_p95", "knee τ p95 [N·m]"),
     ("limit_hit", "limit hit"),
@@ -60,8 +62,8 @@ def summarize(spec: SweepSpec, rows: Sequence[dict]) -> list[dict[str, object]]:
     for g in spec.gain_sets:
         mine = [r for r in rows if r["gain_set"] == g.label]
         names = ("rms_abs_d_mm", "settle_time_s", "in_tunnel_pct", "assistance_ratio", "peak_tau_hip_Nm",
-                 "peak_tau_knee_Nm", "limited_pct")  # fmt: skip
-        col = {k: [r[k] for r in mine] for k in names}
+                 "peak_tau_knee_Nm", "limited_pct", "robot_work_J", "field_level_pct")  # fmt: skip
+        col = {k: [r.get(k, math.nan) for r in mine] for k in names}  # a study written before a column: NaN
         settled = [v for v in col["settle_time_s"] if math.isfinite(v)]
         out.append({
             "gain_set": g.label,
@@ -72,6 +74,8 @@ def summarize(spec: SweepSpec, rows: Sequence[dict]) -> list[dict[str, object]]:
             "settle_time_s_median": _stat(settled, np.median),
             "in_tunnel_pct_mean": _stat(col["in_tunnel_pct"], np.mean),
             "assistance_ratio_median": _stat(col["assistance_ratio"], np.median),
+            "robot_work_J_median": _stat(col["robot_work_J"], np.median),
+            "field_level_pct_median": _stat(col["field_level_pct"], np.median),
             "peak_tau_hip_Nm_p95": _stat(col["peak_tau_hip_Nm"], lambda x: np.percentile(x, 95)),
             "peak_tau_knee_Nm_p95": _stat(col["peak_tau_knee_Nm"], lambda x: np.percentile(x, 95)),
             "limit_hit": sum(bool(r["limit_hit"]) for r in mine),

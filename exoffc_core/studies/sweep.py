@@ -33,6 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from exoffc_core.batch.loop import LegBatch, run_batch
 from exoffc_core.control.gains import FieldGains, check_sampled, cycles_per_second
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.safety.supervise import SafetyLimits, fault_names
@@ -50,6 +51,15 @@ VARIABLE_GAINS = {
 }
 """The gains a grid may vary, by their paper names (SI units: N, N·s/m, m; the cadence, natural timing, in steps/min
 as clinicians give it; ``forgetting``, Γ, the forgetting rate ρ [1/s] of the gravity estimates a5–a8)."""
+VARIABLE_SCHEDULE = {
+    "progression": None,
+    "progression_floor": "floor",
+    "progression_step": "step",
+    "progression_rms": "rms_target",
+}
+"""Progressive assistance as a grid axis: ``progression`` 0 (off) or 1 (on, the base settings), and the
+``ProgressionSettings`` fields a grid may vary (fractions of the field's level; the RMS target [m]); a value of any of
+these turns it on."""
 
 
 class _Strict(BaseModel):
@@ -57,10 +67,12 @@ class _Strict(BaseModel):
 
 
 class GainSet(_Strict):
-    """One gain set of the study, with the label its rows and summary carry."""
+    """One gain set of the study, with the label its rows and summary carry, and its assistance schedule."""
 
     label: str = Field(min_length=1, max_length=120)
     gains: FieldGains
+    progression: ProgressionSettings | None = None
+    """Progressive assistance from the first tick (``batch.loop``), or None: the field's level stays 1."""
 
 
 def _gain_value(name: str, value: float) -> float | int:
@@ -79,33 +91,47 @@ def _row_value(name: str, gains: FieldGains) -> float | int:
     return getattr(gains, VARIABLE_GAINS[name])
 
 
-def gain_grid(base: FieldGains, vary: Mapping[str, Sequence[float]], label: str = "") -> tuple[GainSet, ...]:
-    """The Cartesian product of ``vary`` (paper gain names → values) over ``base``, each checked for 1 kHz.
+def gain_grid(base: FieldGains, vary: Mapping[str, Sequence[float]], label: str = "",
+              progression: ProgressionSettings | None = None) -> tuple[GainSet, ...]:  # fmt: skip
+    """The Cartesian product of ``vary`` (paper gain names and ``VARIABLE_SCHEDULE``'s → values) over ``base``, each
+    checked for 1 kHz; ``progression``: the schedule's base settings (default ``ProgressionSettings()``).
 
     Raises:
-        InvalidParameter: an unknown gain name, an empty list, or a combination the discrete-time check refuses.
+        InvalidParameter: an unknown name, an empty list, or a combination the discrete-time check (or the
+            schedule's own checks) refuses.
     """
-    unknown = sorted(set(vary) - set(VARIABLE_GAINS))
+    unknown = sorted(set(vary) - set(VARIABLE_GAINS) - set(VARIABLE_SCHEDULE))
     if unknown:
-        raise InvalidParameter(f"cannot vary {unknown}: the grid takes {sorted(VARIABLE_GAINS)}")
+        takes = sorted(VARIABLE_GAINS) + list(VARIABLE_SCHEDULE)
+        raise InvalidParameter(f"cannot vary {unknown}: the grid takes {takes}")
     if any(len(v) == 0 for v in vary.values()):
         raise InvalidParameter("every varied gain needs at least one value")
+    if any(float(v) not in (0.0, 1.0) for v in vary.get("progression", ())):
+        raise InvalidParameter(f"progression takes 0 (off) or 1 (on), got {list(vary['progression'])}")
+    schedule_base = progression if progression is not None else ProgressionSettings()
     names = list(vary)
-    out = []
+    out: list[GainSet] = []
     for values in itertools.product(*(vary[k] for k in names)):
+        point = dict(zip(names, values))
         try:
             change: dict[str, object] = {}
-            for k, v in zip(names, values):
-                rho = float(v)
-                change[VARIABLE_GAINS[k]] = (
-                    base.adaptation.with_gravity_forgetting(rho) if k == "forgetting" else _gain_value(k, v)
-                )
+            for k, v in point.items():
+                if k in VARIABLE_GAINS:
+                    change[VARIABLE_GAINS[k]] = (
+                        base.adaptation.with_gravity_forgetting(float(v)) if k == "forgetting" else _gain_value(k, v)
+                    )
             gains = base.replace(**change)
+            fields = {VARIABLE_SCHEDULE[k]: float(v) for k, v in point.items() if VARIABLE_SCHEDULE.get(k)}
+            on = point.get("progression", 1.0 if fields else 0.0) == 1.0
+            schedule = ProgressionSettings.model_validate({**schedule_base.model_dump(), **fields}) if on else None
         except ValidationError as exc:  # pydantic's message names the field
-            raise InvalidParameter(f"gain set {dict(zip(names, values))}: {exc}") from None
-        varied = ", ".join(f"{k}={v:g}" for k, v in zip(names, values))
+            raise InvalidParameter(f"gain set {point}: {exc}") from None
+        # Off, the schedule's values name the same run: it appears once, without them.
+        varied = ", ".join(f"{k}={v:g}" for k, v in point.items() if on or VARIABLE_SCHEDULE.get(k) is None)
         prefix = label or base.name
-        out.append(GainSet(label=f"{prefix}: {varied}" if varied else prefix, gains=gains))
+        name = f"{prefix}: {varied}" if varied else prefix
+        if all(g.label != name for g in out):
+            out.append(GainSet(label=name, gains=gains, progression=schedule))
     return tuple(out)
 
 
@@ -159,6 +185,13 @@ class Chunk:
         return self.stop - self.start
 
 
+def _schedule_row(progression: ProgressionSettings | None) -> dict[str, object]:
+    # The schedule as its rows give it (NaN for its settings when off).
+    return {"progression": progression is not None, **{
+        k: getattr(progression, field) if progression is not None else math.nan
+        for k, field in VARIABLE_SCHEDULE.items() if field is not None}}  # fmt: skip
+
+
 def settle_time(t_start: np.ndarray, rms: np.ndarray, threshold: float) -> float:
     """Start [s] of the first cycle from which every completed cycle's RMS |d| ≤ ``threshold`` (NaN: never)."""
     done = ~np.isnan(rms)
@@ -182,7 +215,7 @@ def run_chunk(spec: SweepSpec, chunk: Chunk, progress: Callable[[int], None] | N
     patients = sample_population(spec.population, range(chunk.start, chunk.stop))
     batch = LegBatch(
         patients=tuple(p.model for p in patients), q0=np.array([p.q0 for p in patients]), gains=gain_set.gains,
-        safety=spec.safety, path=spec.path, rate_hz=spec.rate_hz,
+        safety=spec.safety, path=spec.path, rate_hz=spec.rate_hz, progression=gain_set.progression,
     )  # fmt: skip
     ticks = round(spec.duration * spec.rate_hz)
     every = max(1, round(PROGRESS_EVERY_S * spec.rate_hz))
@@ -219,5 +252,11 @@ def run_chunk(spec: SweepSpec, chunk: Chunk, progress: Callable[[int], None] | N
             "latched": fault_names(latched),
             "cycles": int(np.sum(done)),
             "a_hat_error": float(cyc.a_hat_error[i][done][-1]) if done.any() else math.nan,
+            **_schedule_row(gain_set.progression),
+            "field_level_pct": 100.0 * float(result.field_level[i]),
+            "field_level_window_pct": (100.0 * float(np.sum(cyc.field_level[i][w] * weights) / np.sum(weights))
+                                       if weights.size else math.nan),
+            "progression_steps": len(result.steps[i]),
+            "robot_work_J": robot / int(np.sum(w)) if np.any(w) else math.nan,
         })  # fmt: skip
     return rows

@@ -196,6 +196,7 @@ def test_replay_rebuilds_the_session_as_the_study_ran_the_patient(rig: Rig) -> N
     # What the batched loop assumes: the simulated leg, adaptive from the default â, running from t = 0.
     assert config.hardware is None and config.mode == "adaptive" and config.a_hat0 is None
     assert not config.start_paused and config.ramp_seconds == LoopConfig().ramp_seconds
+    assert config.progression is None and not config.start_progression  # the gain set has no schedule
     # The dashboard's own settings carry over.
     assert config.history_seconds == 20.0 and config.realtime_priority == 50
     row = row_of(rig, "default: K_ft=30", 3)

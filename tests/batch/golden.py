@@ -91,7 +91,10 @@ def run_cycles_golden() -> dict[str, np.ndarray]:
     from exoffc_core.batch.loop import run_batch
 
     r = run_batch(random_batch().select(CYCLE_LEGS), CYCLE_SECONDS, record_every=1000)
-    return {f"cycles_{name}": np.asarray(value) for name, value in r.cycles._asdict().items()} | {
+    # The figures recorded then; ``field_level``, added with progressive assistance, is 1 in every cycle of this run
+    # (test_batch_loop checks it against the single-leg loop's).
+    figures = {name: value for name, value in r.cycles._asdict().items() if name != "field_level"}
+    return {f"cycles_{name}": np.asarray(value) for name, value in figures.items()} | {
         "rms_abs_d": r.rms_abs_d, "faults_seen": r.faults_seen, "a_hat_end": r.a_hat[-1]}  # fmt: skip
 
 

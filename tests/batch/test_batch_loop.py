@@ -18,8 +18,10 @@ import pytest
 from exoffc_core.batch.loop import LegBatch, run_batch
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import GainSetNotAllowed, InvalidParameter
 from exoffc_core.model.anthropometry import Anthropometry
+from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.loop import ControlLoop
 from exoffc_core.runtime.process import LoopConfig, build_loop
@@ -233,3 +235,34 @@ def test_legs_do_not_interact_whatever_the_batch_around_them(batch):
     for name in ("faults_seen", "latched", "saturated_ticks", "peak_tau"):
         np.testing.assert_array_equal(getattr(mixed, name), getattr(alone, name)[legs], err_msg=name)
     assert np.any(alone.latched != 0) and np.any(alone.saturated_ticks > 0), "legs that differ in what they hit"
+
+
+@pytest.mark.slow
+def test_progressive_assistance_runs_the_same_in_both_loops():
+    """Progressive assistance from the first tick, one passive patient and one walking: the batch steps each leg's
+    field level at the cycles the single-leg loop does, to the same levels, and the legs move as there."""
+    settings = ProgressionSettings()
+    patients = (PatientModel(), PatientModel(effort=0.6))
+    batch = LegBatch(patients, progression=settings)
+    seconds = 40.0
+    result = run_batch(batch, seconds)
+    for i, patient in enumerate(patients):
+        loop = build_loop(LoopConfig(patient=patient, history_seconds=seconds + 1.0), clock=FakeClock())
+        loop.submit(C.StartProgression(settings))
+        loop.run_for(seconds)
+        ref = loop.status().progression.steps
+        assert len(ref) >= 2, "the level stepped down in this run"
+        assert result.steps[i] == ref
+        assert result.field_level[i] == loop.controller.assistance
+        assert_leg_equal(result, i, loop.history())
+        cycles = loop.completed_cycles
+        np.testing.assert_allclose(result.cycles.field_level[i][: len(cycles)], [c.field_level for c in cycles],
+                                   rtol=0, atol=1e-12)  # fmt: skip
+    without = run_batch(LegBatch(patients), seconds, record_every=1000)
+    assert np.all(without.field_level == 1.0) and without.steps == ((), ())
+    assert np.all(without.cycles.field_level[~np.isnan(without.cycles.field_level)] == 1.0)
+
+
+def test_a_progression_floor_that_would_hold_adaptation_is_refused():
+    with pytest.raises(InvalidParameter, match="freeze level"):
+        LegBatch((PatientModel(),), progression=ProgressionSettings(floor=0.1))

@@ -15,6 +15,7 @@ import pytest
 from pydantic import BaseModel, ValidationError
 
 from exoffc_core.control.gains import AdaptationGains, FieldGains
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.hardware.device_limits import DEVICE_RANGE_DEG, DEVICE_TORQUE_LIMIT
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_data import normative_table
@@ -36,7 +37,6 @@ from exoffc_core.presets.schema import (
 )
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.catch_cycles import CatchSettings
-from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.sim.patient import PatientModel
 
 SHIPPED = Path(__file__).resolve().parents[2] / "presets"

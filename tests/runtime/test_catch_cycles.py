@@ -16,12 +16,12 @@ from stand_ins import HardwareStandIn
 
 from exoffc_core import GaitPath
 from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.catch_cycles import ABORT_RAMP_S, CatchCycles, CatchSettings
 from exoffc_core.runtime.loop import ControlLoop, FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.process import LoopConfig, build_loop
-from exoffc_core.runtime.progression import ProgressionSettings
 from exoffc_core.runtime.telemetry import FLAG_CATCH, column
 from exoffc_core.sim.patient import PatientModel
 
@@ -231,3 +231,6 @@ def test_the_loop_starts_with_the_configured_settings_and_start_uses_them():
     loop.step()
     assert loop.progression.settings == changed and loop.progression.level == 0.5, "brought up to the new floor"
     assert loop.controller.assistance_target == 0.5
+    # A study's replay: progressive assistance on from the first tick, as the batched loop ran it.
+    replay = build_loop(LoopConfig(progression=progression, start_progression=True), clock=FakeClock())
+    assert replay.status().progression is not None and replay.progression.settings == progression

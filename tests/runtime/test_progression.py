@@ -16,11 +16,11 @@ from stand_ins import HardwareStandIn
 
 from exoffc_core import GaitPath
 from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import ControlLoop, FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.process import LoopConfig, build_loop
-from exoffc_core.runtime.progression import Progression, ProgressionSettings
 from exoffc_core.sim.patient import PatientModel
 
 DEFAULT = ProgressionSettings()

@@ -317,3 +317,34 @@ def test_a_thousand_patient_study_runs_through_a_dask_local_cluster(tmp_path):
                                    for r in here])  # fmt: skip
     sexes = [r["sex"] for r in rows[:1000]]
     assert 400 < sexes.count("female") < 600  # half women by default
+
+
+def test_progressive_assistance_is_a_grid_axis_and_its_rows_say_what_it_did():
+    """``progression=0,1`` × floors: off once, on per floor; the on rows of walking patients show the field level
+    stepped down (steps, the level at the end, its mean over the window), the off rows the level at 100 %; the
+    robot's work per cycle is in every row and the summary."""
+    grid = gain_grid(FieldGains(), {"progression": [0, 1], "progression_floor": [0.3, 0.5]})
+    assert [g.label for g in grid] == ["default: progression=0", "default: progression=1, progression_floor=0.3",
+                                       "default: progression=1, progression_floor=0.5"]  # fmt: skip
+    assert grid[0].progression is None and [g.progression.floor for g in grid[1:]] == [0.3, 0.5]
+    assert gain_grid(FieldGains(), {"progression_step": [0.1]})[0].progression.step == 0.1, "a value turns it on"
+    with pytest.raises(InvalidParameter, match="0 \\(off\\) or 1"):
+        gain_grid(FieldGains(), {"progression": [2]})
+    with pytest.raises(InvalidParameter, match="floor"):
+        gain_grid(FieldGains(), {"progression_floor": [1.5]})
+    population = PopulationSpec(size=4, seed=3, effort={"low": 0.5, "high": 0.9})
+    spec = small_spec(population=population, gain_sets=grid[:2], duration=40.0, window=10.0, chunk_size=4)
+    rows = run_sweep(spec, workers=1)
+    off = [r for r in rows if r["gain_set"] == grid[0].label]
+    on = [r for r in rows if r["gain_set"] == grid[1].label]
+    assert all(r["progression"] is False and r["field_level_pct"] == 100.0 and r["progression_steps"] == 0
+               and math.isnan(r["progression_floor"]) for r in off)  # fmt: skip
+    assert all(r["progression"] is True and r["progression_floor"] == 0.3 for r in on)
+    assert all(30.0 <= r["field_level_pct"] <= 100.0 for r in on)
+    stepped = [r for r in on if r["progression_steps"] > 0]
+    assert stepped, [(r["progression_steps"], r["rms_abs_d_mm"]) for r in on]
+    assert all(r["field_level_pct"] < 100.0 and r["field_level_window_pct"] < 100.0 for r in stepped)
+    assert all(math.isfinite(r["robot_work_J"]) and r["robot_work_J"] > 0.0 for r in rows)
+    summary = summarize(spec, rows)
+    assert summary[0]["field_level_pct_median"] == 100.0 and summary[1]["field_level_pct_median"] < 100.0
+    assert math.isfinite(summary[1]["robot_work_J_median"])

@@ -1,6 +1,7 @@
 """Progressive assistance: the field's level steps down while the patient tracks on target, and back up when not.
 
-An assistance mode the clinician turns on per session (issue 16, item 4). After every completed gait cycle
+An assistance mode the clinician turns on per session (issue 16, item 4), and a schedule a population study can
+vary (``batch.loop``, ``studies.sweep``). After every completed gait cycle
 ``Progression.after_cycle`` judges the cycle against two targets, per-cycle RMS |d| and peak |d| (not the share of
 the cycle in the tunnel, which is 100 % at D_t = 5 cm for any patient who walks at all):
 
@@ -27,10 +28,20 @@ The floor's default equals the adaptation's ``freeze_below_assistance`` (20 %): 
 from __future__ import annotations
 
 import dataclasses
+from typing import Protocol
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from exoffc_core.runtime.metrics import CycleMetrics
+
+class CycleFigures(Protocol):
+    """What the rule reads of a completed cycle (``runtime.metrics.CycleMetrics``, or a batched leg's cycle)."""
+
+    @property
+    def cycle(self) -> int: ...
+    @property
+    def rms_abs_d(self) -> float: ...
+    @property
+    def peak_abs_d(self) -> float: ...
 
 
 class ProgressionSettings(BaseModel):
@@ -119,11 +130,11 @@ class Progression:
         self.level = min(max(self.level, s.floor), s.ceiling)
 
     @staticmethod
-    def on_target(m: CycleMetrics, s: ProgressionSettings) -> bool:
+    def on_target(m: CycleFigures, s: ProgressionSettings) -> bool:
         """Whether a cycle meets both targets (a NaN figure, a cycle that lost the path, is off target)."""
         return m.rms_abs_d <= s.rms_target and m.peak_abs_d <= s.peak_target
 
-    def after_cycle(self, m: CycleMetrics) -> Step | None:
+    def after_cycle(self, m: CycleFigures) -> Step | None:
         """Judge a completed cycle; the step to take, if any (the module docstring gives the rule)."""
         if self.paused:
             return None
