@@ -501,3 +501,27 @@ def test_revert_resets_the_adaptation_gain_scale_shown(rig: Rig) -> None:
     assert rig.presets.revert(1).ok
     np.testing.assert_allclose(status(rig).gains.adaptation.gain, P0, rtol=1e-12)
     assert rig.session.display("P_scale") == 1.0
+
+
+def test_progression_and_catch_settings_are_saved_with_the_preset_and_loaded_into_the_loop(rig: Rig) -> None:
+    """Edited in the session, saved as a new preset, back to the default and loaded again: the loop's settings
+    follow the preset each time, and neither schedule is turned on by a load."""
+    for key, value in (("progression_rms", 3.0), ("progression_floor", 40.0), ("catch_every", 6),
+                       ("catch_level", 50.0)):  # fmt: skip
+        out = rig.session.edit(1, key, value)
+        assert out.ok, out.message
+    assert rig.presets.save(1, "tuned", as_new=True).ok
+    saved = rig.store.load("tuned")
+    assert (saved.progression.rms_target, saved.progression.floor) == (pytest.approx(0.003), pytest.approx(0.4))
+    assert (saved.catch_cycles.every, saved.catch_cycles.level) == (6, pytest.approx(0.5))
+    assert rig.presets.differences() == []
+    out = rig.presets.load(1, "default")
+    assert out.ok, out.message
+    st = status(rig)
+    assert st.progression_settings == rig.store.load("default").progression and st.catch_settings.every == 10
+    assert rig.presets.differences() == []
+    out = rig.presets.load(1, "tuned")
+    assert out.ok, out.message
+    st = status(rig)
+    assert st.progression_settings == saved.progression and st.catch_settings == saved.catch_cycles
+    assert st.progression is None and st.catch is None, "a load turns neither on"
