@@ -22,9 +22,18 @@ from exoffc_core.errors import PathError
 SPEED_GROUPS = ("Very Slow", "Slow", "Free", "Fast", "Very Fast")
 ThighConvention = Literal["thigh_vs_vertical", "hip_flexion"]
 MAX_CSV_BYTES = 2_000_000
-FOOT_OFF = {"Free": 0.59}
-"""Gait phase of ipsilateral foot off (the end of stance) per speed group, where the shipped data give it (Schwartz
-2008, its "Cycle Events" sheet: data/SOURCE.md); the other groups' are not shipped yet."""
+
+
+def gait_events() -> dict[str, dict[str, tuple[float, float]]]:
+    """The normative gait events per speed group: event → group → (mean, SD) as fractions of the cycle (Schwartz
+    2008, its "Cycle Events" sheet, shipped as ``data/gait_events.csv``: data/SOURCE.md)."""
+    text = resources.files("exoffc_core").joinpath("data/gait_events.csv").read_text()
+    out: dict[str, dict[str, tuple[float, float]]] = {}
+    for line, row in enumerate(_read_rows(text, "gait_events.csv"), start=2):
+        mean = _number(row, "mean_cycle_fraction", "gait_events.csv", line)
+        sd = _number(row, "sd_cycle_fraction", "gait_events.csv", line)
+        out.setdefault(row["event"], {})[row["speed_group"]] = (mean, sd)
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,3 +170,7 @@ def normative_table(speed_group: str = "Free") -> dict[str, np.ndarray]:
     rows = [r for r in _read_rows(text, "normative data") if r["speed_group"] == speed_group]
     keys = [k for k in rows[0] if k != "speed_group"]
     return {k: np.array([_number(r, k, "normative data", i) for i, r in enumerate(rows)]) for k in keys}
+
+
+FOOT_OFF: dict[str, float] = {group: mean for group, (mean, _) in gait_events()["ipsilateral_foot_off"].items()}
+"""Gait phase of ipsilateral foot off (the end of stance) per speed group: 0.68 (Very Slow) to 0.56 (Very Fast)."""

@@ -21,9 +21,9 @@ from exoffc_core.sim.patient import PatientModel
 SECONDS = 28.0
 
 
-def session(gains: FieldGains):
+def session(gains: FieldGains, speed_group: str = "Free"):
     cfg = LoopConfig(gains=gains, patient=PatientModel(effort=0.0), q0=(np.radians(170.0), np.radians(25.0)),
-                     history_seconds=SECONDS + 1.0)  # fmt: skip
+                     history_seconds=SECONDS + 1.0, speed_group=speed_group)  # fmt: skip
     loop = build_loop(cfg, clock=FakeClock())
     loop.run_for(SECONDS)
     loop.step()
@@ -41,10 +41,10 @@ def _window(history, cycles, first: int, last: int) -> np.ndarray:
     return (t >= cycles[first].t_start) & (t < cycles[last].t_start + cycles[last].duration)
 
 
-def _stance_share(history, cycles) -> float:
+def _stance_share(history, cycles, speed_group: str = "Free") -> float:
     # The foot's events on the path: stance while the gait phase of P_d is before foot off, over cycles 4–8.
     phase = column(history, "gait_phase")[_window(history, cycles, 3, 7)]
-    return float(np.mean(phase < FOOT_OFF["Free"]))
+    return float(np.mean(phase < FOOT_OFF[speed_group]))
 
 
 def _knee_power_above(history, cycles, hz: float = 4.0) -> tuple[float, float]:
@@ -70,6 +70,19 @@ def test_stance_takes_the_normative_share_of_the_cycle(runs):
     constant = _stance_share(runs["constant"][1], runs["constant"][0])
     assert abs(natural - FOOT_OFF["Free"]) <= 0.03, natural
     assert abs(constant - FOOT_OFF["Free"]) > 0.05, constant  # the measure tells the two apart
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("group", ["Very Slow", "Slow", "Fast", "Very Fast"])
+def test_stance_takes_each_speed_group_s_normative_share(group, record_property):
+    """On each group's own path and timing, within 3 points of its foot off (0.68 Very Slow … 0.56 Very Fast); at
+    constant speed stance gets about 51 % whatever the group, farther off."""
+    natural = _stance_share(*reversed(session(FieldGains.natural(), group)), group)
+    constant = _stance_share(*reversed(session(FieldGains(), group)), group)
+    record_property("stance_share", {"natural": round(natural, 3), "constant": round(constant, 3),
+                                     "normative": FOOT_OFF[group]})  # fmt: skip
+    assert abs(natural - FOOT_OFF[group]) <= 0.03, natural
+    assert abs(constant - FOOT_OFF[group]) > abs(natural - FOOT_OFF[group]) + 0.02, constant
 
 
 def test_less_torque_less_ripple_and_closer_tracking_than_at_constant_speed(runs):
