@@ -275,7 +275,10 @@ class Dashboard:
                     tab.refresh()
         if k % every["plots"] == every["plots"] // 2 and plots:
             by_window: dict[float, dict] = {}
-            for plot in plots:
+            for b in browsers:
+                if b.panel.id not in self.browsers:
+                    continue  # gone since the copy above
+                plot = b.plots
                 w = plot.window_s
                 if w not in by_window:
                     h = self.client.history(w, stride=max(1, int(w * self.rate_hz / 600)))
@@ -292,6 +295,8 @@ class Dashboard:
                 else None
             )
             for b in browsers:
+                if b.panel.id not in self.browsers:
+                    continue  # gone since the copy above (its connection is closed: nothing would be delivered)
                 if b.metrics.content != text:
                     b.metrics.content = text
                 b.plots.show_gait(angles, len(self._cycles))

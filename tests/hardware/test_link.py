@@ -680,3 +680,34 @@ def test_a_command_over_the_devices_torque_limit_is_never_applied_and_latches_a_
         np.testing.assert_allclose(st.tau_measured, [10.0, 0.0])
         assert st.faults == 0 and not st.status & hp.STATUS_STOP_LATCHED
         link.close()
+
+
+def test_a_joint_driven_onto_its_end_stop_latches_the_joint_limit_fault_and_zero_torque():
+    """The device's hard end-stop switches: driven onto the end of its CONFIG's range (the knee at 20° here) with
+    the drives on, the device latches FAULT_JOINT_LIMIT and applies zero torque until a fresh enable edge; a leg
+    that rests on a stop with the drives off is no fault. Before, the emulator never set the fault."""
+    q_min = (math.radians(100.0), math.radians(20.0))
+    with Emulator(port=0, lockstep=True, command_timeout=1.0, q_min=q_min) as e:
+        link = link_to(e, timeout=0.2)
+        link.enable = True
+        for _ in range(3000):  # knee extension torque: the knee straightens onto its 20° stop
+            link.apply(np.array([0.0, -30.0]))
+            st = link.read()
+            if st.faults:
+                break
+        assert st.faults == hp.FAULT_JOINT_LIMIT and st.device_fault and st.status & hp.STATUS_STOP_LATCHED
+        np.testing.assert_array_equal(st.tau_measured, [0.0, 0.0])
+        assert e.counters["end_stop"] == 1 and math.degrees(e.leg.x[1]) == pytest.approx(20.0)
+        link.apply(np.array([0.0, 5.0]))
+        np.testing.assert_array_equal(link.read().tau_measured, [0.0, 0.0], err_msg="latched: enable must go low")
+        # Drives off: resting on the stop is no fault, and the enable edge's low half clears the latch.
+        link.enable = False
+        for _ in range(5):
+            link.apply(np.zeros(2))
+        assert link.read().faults == 0 and e.counters["end_stop"] == 1
+        link.enable = True
+        link.apply(np.array([0.0, 20.0]))  # flexing, off the stop
+        st = link.read()
+        np.testing.assert_allclose(st.tau_measured, [0.0, 20.0])
+        assert st.faults == 0
+        link.close()

@@ -276,6 +276,7 @@ class Emulator:
         self._causes()
         self.applied_tau = self._held if self.enabled else (0.0, 0.0)
         self.leg.apply(np.array(self.mapping.to_formulation(self.applied_tau, offset=False)))
+        self._end_stop_switches()
         self.ticks += 1
         if self.host_addr is not None:
             self._send_state(self.host_addr)
@@ -286,6 +287,21 @@ class Emulator:
         if f.stop_button or f.nan:
             self.latched = True
             self.enabled = False
+
+    def _end_stop_switches(self) -> None:
+        """The hard end-stop switches: a joint on its end stop (its CONFIG's range) while the drives are on latches
+        FAULT_JOINT_LIMIT, zero torque until a fresh enable edge, as the protocol document says. A disarmed leg may
+        rest on a stop (a straight knee): that is no fault, and Arm is the host's to refuse there (ROM_PAST)."""
+        if not self.enabled:
+            return
+        stops = self.leg.end_stops
+        assert stops is not None, "the emulator's leg is built with its end stops"
+        q, (lo, hi) = self.leg.x[0:2], stops
+        if q[0] <= lo[0] or q[1] <= lo[1] or q[0] >= hi[0] or q[1] >= hi[1]:
+            self.fault_bits |= hp.FAULT_JOINT_LIMIT
+            self.latched, self.enabled = True, False
+            self._held = self.applied_tau = (0.0, 0.0)  # the drives off now: the state frame measures no torque
+            self.counters["end_stop"] += 1
 
     def _valid(self) -> None:
         now = time.monotonic()
@@ -345,6 +361,7 @@ class Emulator:
         else:
             self.applied_tau = self._held
             self.leg.apply(np.array(self.mapping.to_formulation(self.applied_tau, offset=False)))
+            self._end_stop_switches()
         self._send_state(addr)
 
     def _hello(self, data: bytes, addr: tuple) -> None:
