@@ -256,6 +256,9 @@ def run_batch(
     patient = batch.patient.fresh()  # the clocks this run advances
     level, target, rate = np.ones(n), np.ones(n), np.zeros(n)
     schedules = [Progression(batch.progression, 1.0) for _ in range(n)] if batch.progression is not None else []
+    if schedules:  # on at the first tick, as StartProgression: a ceiling below 1 is ramped to (progression_loop)
+        target = np.array([p.level for p in schedules])
+        rate = np.asarray(level_rate(level, target, batch.ramp_seconds))
 
     for k in range(ticks):
         if progress is not None and k and k % progress_every == 0:

@@ -10,7 +10,8 @@ ordinary cycles:
   ``CycleMetrics`` (``catch``), its figures kept in ``CatchCycles.results``;
 - a **restoring** cycle: the level ramps back to where it was over ``min_ramp_seconds``.
 
-So one cycle in K is caught. The defaults (30 %, abort at 15 mm) come from the simulated leg, default set, adaptive:
+So one cycle in K is caught (none while the level in force is already at or below the catch level). The
+defaults (30 %, abort at 15 mm) come from the simulated leg, default set, adaptive:
 at 0 % the leg at 50 % effort leaves the path at the heel-strike cusp late in the ramp-down (peak |d| 20–21 mm
 with the 15 mm bound, which aborts every catch; with a 30 mm bound the knee passed its 10 rad/s velocity limit and
 the supervisor latched a fault at d = 12.7 mm). At 30 % the catch cycles of a patient at 50 % effort run at RMS
@@ -119,6 +120,9 @@ class CatchCycles:
         if self.phase == "ordinary":
             self.ordinary += 1
             if self.ordinary >= s.every - 3:
+                if s.level >= level_now:  # the level in force is already at or below the catch's: no catch, a period
+                    self.ordinary = 0  # later it is looked at again
+                    return None, False
                 self.phase, self.base_level, self.aborted = "ramping_down", level_now, False
                 seconds = max(s.min_ramp_seconds, 0.9 * m.duration) if math.isfinite(m.duration) else s.min_ramp_seconds
                 return LevelChange(s.level, seconds, f"catch cycle next: ramp down to {100 * s.level:.0f} %"), False

@@ -1,9 +1,10 @@
 """Catch cycles in the control loop: their commands, their ramps after each cycle, the abort on |d|, their end.
 
 The schedule is ``runtime.catch_cycles``; here is how the loop drives it. Each ramp it asks for goes to the
-controller (``ramp_assistance``) and to the event log with its reason; the cycle that begins at the catch level is
-marked in the cycle metrics. A level set by hand, a fault or StopCatchCycles ends a catch under way: by hand the
-holder's level applies, otherwise the level ramps (or, disarmed, jumps) back to the one in force before it.
+controller (``ramp_assistance``) and to the event log with its reason; the cycle that runs at the catch level
+carries ``FLAG_CATCH`` in its telemetry rows, from which the cycle metrics mark it. A level set by hand, a fault
+or StopCatchCycles ends a catch under way: by hand the holder's level applies, otherwise the level ramps (or,
+disarmed, jumps) back to the one in force before it.
 """
 
 from __future__ import annotations
@@ -30,17 +31,30 @@ class CatchingLoop(Protocol):
     def log_event(self, kind: str, sender: str, detail: dict | str) -> None: ...
 
 
-def execute(loop: CatchingLoop, cmd: C.Command) -> None:
-    """Apply a catch-cycle command (raises to refuse it, with the reason)."""
+def refusal(loop: CatchingLoop, cmd: C.Command) -> str | None:
+    """Why ``execute`` would refuse ``cmd`` (None: it would take it); checked before anything changes."""
+    hardware = not loop.plant.capabilities.simulated_patient
     if isinstance(cmd, C.StartCatchCycles):
         settings = cmd.settings if cmd.settings is not None else loop.catch_settings
-        if not loop.plant.capabilities.simulated_patient and not settings.on_hardware:
-            raise InvalidParameter("catch cycles on hardware need on_hardware in their settings (the preset's)")
+        if hardware and not settings.on_hardware:
+            return "catch cycles on hardware need on_hardware in their settings (the preset's)"
+    elif isinstance(cmd, C.SetCatchSettings):
+        if loop.catch is not None and hardware and not cmd.settings.on_hardware:
+            return "catch cycles run on hardware: the new settings must keep on_hardware"
+    return None
+
+
+def execute(loop: CatchingLoop, cmd: C.Command) -> None:
+    """Apply a catch-cycle command (raises to refuse it, with the reason: ``refusal``)."""
+    reason = refusal(loop, cmd)
+    if reason is not None:
+        raise InvalidParameter(reason)
+    if isinstance(cmd, C.StartCatchCycles):
+        end(loop, "catch cycles started again")  # a catch under way first returns to the level it began from
+        settings = cmd.settings if cmd.settings is not None else loop.catch_settings
         loop.catch_settings = settings
         loop.catch = CatchCycles(settings, base_level=loop.controller.assistance_target)
     elif isinstance(cmd, C.SetCatchSettings):
-        if loop.catch is not None and not loop.plant.capabilities.simulated_patient and not cmd.settings.on_hardware:
-            raise InvalidParameter("catch cycles run on hardware: the new settings must keep on_hardware")
         loop.catch_settings = cmd.settings
         if loop.catch is not None:
             loop.catch.settings = cmd.settings
@@ -54,8 +68,7 @@ def after_cycle(loop: CatchingLoop, m: CycleMetrics) -> None:
     if loop.catch is None:
         return
     change, catching = loop.catch.after_cycle(m, loop.controller.assistance_target)
-    if catching:
-        loop.cycles.mark_catch()
+    if catching:  # its rows carry FLAG_CATCH from the next tick: the cycle metrics mark it from them
         loop.log_event("catch", "loop", {"cycle": m.cycle + 1, "level": loop.controller.assistance,
                                          "reason": "catch cycle begins"})  # fmt: skip
     if change is not None:

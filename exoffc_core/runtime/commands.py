@@ -297,7 +297,8 @@ class StartCatchCycles(Command):
 
 @dataclasses.dataclass(frozen=True)
 class SetCatchSettings(Command):
-    """How often and how low catch cycles go from the next period (one under way finishes as it began)."""
+    """How often, how low and how safely catch cycles go, from now (a catch under way keeps the level it returns to,
+    and is judged by the new abort bound)."""
 
     settings: CatchSettings
 

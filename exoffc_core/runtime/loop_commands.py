@@ -12,7 +12,7 @@ import logging
 import math
 import threading
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -127,8 +127,13 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     elif isinstance(cmd, C.SetAssistance):
         _field_level_by_hand(loop, cmd.level)
     elif isinstance(cmd, (C.StartProgression, C.SetProgressionSettings, C.StopProgression, C.PauseProgression)):
-        if isinstance(cmd, C.StartProgression):
-            catch_loop.end(loop, "progressive assistance started")  # it starts from the level in force, not a catch's
+        retunes = isinstance(cmd, C.SetProgressionSettings) and loop.progression is not None
+        if (isinstance(cmd, C.StartProgression) or retunes) and loop.catch is not None:
+            # It starts (or, retuned, may ramp) from the level in force: a catch's low level must not be taken for it.
+            reason = progression_loop.refusal(loop, cmd)
+            if reason is not None:
+                raise InvalidParameter(reason)  # refused whole: the catch under way goes on
+            catch_loop.end(loop, type(cmd).__name__)
         progression_loop.execute(loop, cmd)
     elif isinstance(cmd, (C.StartCatchCycles, C.SetCatchSettings, C.StopCatchCycles)):
         catch_loop.execute(loop, cmd)
@@ -207,16 +212,18 @@ def _load_settings(loop: ControlLoop, cmd: C.LoadSettings, prepared: object) -> 
         raise InvalidParameter(f"could not prepare the patient: {prepared}")
     if cmd.patient is not None:
         patient_plant(loop.plant)  # refuses hardware before anything changes
-    hardware = not loop.plant.capabilities.simulated_patient
-    for running, settings, what in ((loop.progression, cmd.progression, "progressive assistance"),
-                                    (loop.catch, cmd.catch_cycles, "catch cycles")):  # fmt: skip
-        if hardware and running is not None and settings is not None and not settings.on_hardware:
-            raise InvalidParameter(f"{what} runs on hardware: the preset's settings must allow it (on_hardware)")
+    schedules: list[tuple[Any, C.Command]] = []
     if cmd.progression is not None:
-        progression_loop.execute(loop, C.SetProgressionSettings(cmd.progression))
+        schedules.append((progression_loop, C.SetProgressionSettings(cmd.progression)))
     if cmd.catch_cycles is not None:
-        catch_loop.execute(loop, C.SetCatchSettings(cmd.catch_cycles))
-    ctrl.ramp_gains(cmd.gains, loop.ramp_seconds)
+        schedules.append((catch_loop, C.SetCatchSettings(cmd.catch_cycles)))
+    for module, settings in schedules:
+        reason = module.refusal(loop, settings)
+        if reason is not None:
+            raise InvalidParameter(f"the preset's settings: {reason}")
+    ctrl.ramp_gains(cmd.gains, loop.ramp_seconds)  # the last that may refuse: nothing has changed before it
+    for module, settings in schedules:
+        module.execute(loop, settings)
     _field_level_by_hand(loop, cmd.assistance)
     ctrl.ramp_compensation(cmd.compensation, loop.ramp_seconds)
     if cmd.patient is not None and isinstance(prepared, SimulatedPatient):

@@ -15,7 +15,7 @@ Per cycle (rows i in the cycle, dt_i the step given with each row):
     W_patient,j = Σ_i max(0, τ_patient,j,i q̇_j,i) dt_i
     assistance_ratio = ΣW_robot / (ΣW_robot + ΣW_patient)   (NaN when both are 0)
     a_hat_error = ‖â − a‖ at the cycle's last row, a_hat_error_relative = ‖â − a‖ / ‖a‖
-    field_level = mean_i (field assistance level)_i;  catch: the loop marked it a catch cycle
+    field_level = mean_i (field assistance level)_i;  catch: most of its rows carry FLAG_CATCH (a catch cycle)
 
 All quantities SI; the tracker does O(1) pure-Python float work per row and allocates no array.
 """
@@ -42,7 +42,7 @@ from exoffc_core.runtime.metrics_kernel import (
     SUMS,
     accumulate,
 )
-from exoffc_core.runtime.telemetry import OFFSETS, ROW_WIDTH
+from exoffc_core.runtime.telemetry import FLAG_CATCH, OFFSETS, ROW_WIDTH
 
 MAX_COMPLETED = 10_000
 """Completed cycles a tracker keeps (the oldest are forgotten first)."""
@@ -52,6 +52,7 @@ _S = OFFSETS["s"].start
 _A_HAT = OFFSETS["a_hat"].start
 _A_TRUE = OFFSETS["a_true"].start
 _LEVEL = OFFSETS["assistance"].start
+_FLAGS = OFFSETS["flags"].start
 _N_A = OFFSETS["a_hat"].stop - OFFSETS["a_hat"].start
 
 
@@ -86,7 +87,8 @@ class CycleMetrics:
     field_level: float = math.nan
     """Mean field assistance level over the cycle's rows, in [0, 1]."""
     catch: bool = False
-    """A catch cycle (``runtime.catch_cycles``: run at a reduced field level, left out of the progression)."""
+    """A catch cycle (``runtime.catch_cycles``: run at a reduced field level, left out of the progression): most of
+    its rows carry ``FLAG_CATCH``, so a recording gives the same (``cycles_from_history``)."""
 
     @property
     def robot_positive_work_total(self) -> float:
@@ -154,11 +156,7 @@ class CycleTracker:
         self._t_start = t
         self._sums = np.zeros(SUMS)
         self._level_sum = 0.0
-        self._catch = False
-
-    def mark_catch(self) -> None:
-        """The cycle in progress is a catch cycle (the loop says so as it begins)."""
-        self._catch = True
+        self._catch_rows = 0
 
     def update(self, row: np.ndarray, dt: float) -> CycleMetrics | None:
         """Add one telemetry row.
@@ -193,6 +191,8 @@ class CycleTracker:
     def _accumulate(self, row: np.ndarray, dt: float) -> None:
         accumulate(self._sums, self._last, row, dt)
         self._level_sum += row.item(_LEVEL)
+        if int(row.item(_FLAGS)) & FLAG_CATCH:
+            self._catch_rows += 1
 
     def _finish(self, t_next: float) -> CycleMetrics:
         last = self._last
@@ -224,7 +224,7 @@ class CycleTracker:
             a_hat_error=err,
             a_hat_error_relative=err / norm_a if norm_a > 0.0 else math.nan,
             field_level=self._level_sum / n,
-            catch=self._catch,
+            catch=2 * self._catch_rows > n,
         )
         with self._lock:
             self._completed.append(m)

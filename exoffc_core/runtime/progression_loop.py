@@ -34,15 +34,28 @@ class ProgressingLoop(Protocol):
     def log_event(self, kind: str, sender: str, detail: dict | str) -> None: ...
 
 
-def execute(loop: ProgressingLoop, cmd: C.Command) -> None:
-    """Apply a progression command (raises to refuse it, with the reason)."""
+def refusal(loop: ProgressingLoop, cmd: C.Command) -> str | None:
+    """Why ``execute`` would refuse ``cmd`` (None: it would take it); checked before anything changes."""
     hardware = not loop.plant.capabilities.simulated_patient
     if isinstance(cmd, C.StartProgression):
         settings = cmd.settings if cmd.settings is not None else loop.progression_settings
         if hardware and not settings.on_hardware:
-            raise InvalidParameter(
-                "progressive assistance on hardware needs on_hardware in its settings (the preset's)"
-            )
+            return "progressive assistance on hardware needs on_hardware in its settings (the preset's)"
+    elif isinstance(cmd, C.SetProgressionSettings):
+        if loop.progression is not None and hardware and not cmd.settings.on_hardware:
+            return "progressive assistance runs on hardware: the new settings must keep on_hardware"
+    elif isinstance(cmd, C.PauseProgression) and loop.progression is None:
+        return "progressive assistance is not on"
+    return None
+
+
+def execute(loop: ProgressingLoop, cmd: C.Command) -> None:
+    """Apply a progression command (raises to refuse it, with the reason: ``refusal``)."""
+    reason = refusal(loop, cmd)
+    if reason is not None:
+        raise InvalidParameter(reason)
+    if isinstance(cmd, C.StartProgression):
+        settings = cmd.settings if cmd.settings is not None else loop.progression_settings
         loop.progression_settings = settings
         level = loop.controller.assistance_target
         loop.clinician_level = level
@@ -50,8 +63,6 @@ def execute(loop: ProgressingLoop, cmd: C.Command) -> None:
         if loop.progression.level != level:  # the clinician's level outside [floor, ceiling]: brought inside
             loop.controller.ramp_assistance(loop.progression.level, loop.ramp_seconds)
     elif isinstance(cmd, C.SetProgressionSettings):
-        if loop.progression is not None and hardware and not cmd.settings.on_hardware:
-            raise InvalidParameter("progressive assistance runs on hardware: the new settings must keep on_hardware")
         loop.progression_settings = cmd.settings
         if loop.progression is not None:
             loop.progression.retune(cmd.settings)
@@ -60,8 +71,7 @@ def execute(loop: ProgressingLoop, cmd: C.Command) -> None:
     elif isinstance(cmd, C.StopProgression):
         loop.progression = None
     elif isinstance(cmd, C.PauseProgression):
-        if loop.progression is None:
-            raise InvalidParameter("progressive assistance is not on")
+        assert loop.progression is not None  # refusal() said so
         loop.progression.paused = bool(cmd.paused)
 
 

@@ -61,7 +61,9 @@ FLAG_DISARMED = 64
 FLAG_RAMPING = 128
 """Gains or levels are on their way to the values last set (``ramp``)."""
 FLAG_CATCH = 256
-"""A catch cycle runs at its reduced field level (``catch_cycles``), set from the tick after it began."""
+"""A catch cycle runs at its reduced field level (``catch_cycles``): set from the catch cycle's second row to the
+next cycle's first (the flags are computed before the tick's cycle bookkeeping); ``CycleMetrics.catch`` counts a
+cycle most of whose rows carry it."""
 
 OFFSETS: dict[str, slice] = {}
 _o = 0

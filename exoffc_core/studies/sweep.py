@@ -33,6 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from exoffc_core.batch.loop import LegBatch, run_batch
 from exoffc_core.control.gains import FieldGains, check_sampled, cycles_per_second
+from exoffc_core.control.law import adaptation_held
 from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model.path_choice import PathChoice
@@ -158,6 +159,11 @@ class SweepSpec(_Strict):
             raise ValueError(f"gain set labels must be unique, got {labels}")
         for g in self.gain_sets:
             check_sampled(g.gains, self.rate_hz)
+            if g.progression is not None:
+                held = adaptation_held(g.gains, g.progression.floor, 1.0)
+                if held is not None:
+                    raise ValueError(f"gain set {g.label!r}: at its progression floor {g.progression.floor:g} {held}; "
+                                     "the batched loop adapts every leg")  # fmt: skip
         return self
 
     def chunks(self) -> list[Chunk]:

@@ -263,6 +263,17 @@ def test_progressive_assistance_runs_the_same_in_both_loops():
     assert np.all(without.cycles.field_level[~np.isnan(without.cycles.field_level)] == 1.0)
 
 
+def test_a_ceiling_below_one_is_ramped_to_at_the_start_as_in_the_single_leg_loop():
+    settings = ProgressionSettings(ceiling=0.9)
+    seconds = 2.0
+    result = run_batch(LegBatch((PatientModel(effort=0.5),), progression=settings), seconds)
+    loop = build_loop(LoopConfig(patient=PatientModel(effort=0.5), history_seconds=seconds + 1.0), clock=FakeClock())
+    loop.submit(C.StartProgression(settings))
+    loop.run_for(seconds)
+    assert result.field_level[0] == loop.controller.assistance == 0.9
+    assert_leg_equal(result, 0, loop.history())
+
+
 def test_a_progression_floor_that_would_hold_adaptation_is_refused():
     with pytest.raises(InvalidParameter, match="freeze level"):
         LegBatch((PatientModel(),), progression=ProgressionSettings(floor=0.1))

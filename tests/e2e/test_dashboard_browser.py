@@ -299,15 +299,21 @@ def test_progressive_assistance_turned_on_in_the_browser_runs_and_shows_its_traj
     wait_until(lambda: status(session).progression is None, "progressive assistance off again")
     type_into(page, "Target: RMS |d| per cycle [mm]", "4")
     wait_until(lambda: status(session).progression_settings.rms_target == pytest.approx(0.004), "the target back")
-    # Catch cycles: on from the same tab, with the tab saying when the next one comes; off again.
+    # Catch cycles, one in 4: on from the same tab, the tab says so, the field's level ramps down toward 30 % within
+    # a cycle or two; off again in mid-ramp, and the level is back at 100 %.
+    type_into(page, "Catch one cycle in K [cycles]", "4")
+    wait_until(lambda: status(session).catch_settings.every == 4, "K = 4 in the loop")
     gui_input(page, "Catch cycles").click()
     wait_until(lambda: status(session).catch is not None, "catch cycles on in the loop")
-    wait_until(lambda: "Catch cycles on: one cycle in 10 at 30 % field" in page.locator("body").inner_text(),
+    wait_until(lambda: "Catch cycles on: one cycle in 4 at 30 % field" in page.locator("body").inner_text(),
                "the tab says catch cycles are on", 15.0)  # fmt: skip
+    wait_until(lambda: session["client"].latest().assistance < 0.9, "the level ramping down to the catch's", 30.0)
+    assert status(session).assistance == 1.0, "the session's level is the one the catch returns to"
     gui_input(page, "Catch cycles").click()
     wait_until(lambda: status(session).catch is None, "catch cycles off again")
-    wait_until(lambda: status(session).assistance == 1.0 and session["client"].latest().assistance == 1.0,
-               "the field level back at 100 %", 10.0)  # fmt: skip
+    wait_until(lambda: session["client"].latest().assistance == 1.0, "the field level back at 100 %", 10.0)
+    type_into(page, "Catch one cycle in K [cycles]", "10")
+    wait_until(lambda: status(session).catch_settings.every == 10, "K back at 10")
 
 
 def test_a_second_browser_sees_the_same_state_and_cannot_change_gains(session) -> None:

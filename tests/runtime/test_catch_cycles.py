@@ -20,7 +20,7 @@ from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.catch_cycles import ABORT_RAMP_S, CatchCycles, CatchSettings
 from exoffc_core.runtime.loop import ControlLoop, FakeClock
-from exoffc_core.runtime.metrics import CycleMetrics
+from exoffc_core.runtime.metrics import CycleMetrics, cycles_from_history
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.runtime.telemetry import FLAG_CATCH, column
 from exoffc_core.sim.patient import PatientModel
@@ -50,12 +50,21 @@ def test_one_cycle_in_k_is_caught_after_a_ramp_down_over_the_cycle_before_it():
     assert (down.level, up.level) == (0.3, 0.8)
     assert down.seconds == pytest.approx(0.9 * 2.8) and up.seconds == EVERY5.min_ramp_seconds
     # On a short cycle the ramp down still takes at least min_ramp_seconds (1 s).
-    assert CatchCycles(EVERY5).after_cycle(cycle(0, 0.6), 1.0)[0] is None
     short = CatchCycles(CatchSettings(every=4))
     assert short.after_cycle(cycle(0, 0.6), 1.0)[0].seconds == 1.0
     # The progression judges the ordinary cycles only: not the ramp-down, the catch or the restoring cycle.
     assert scored == [True, True, False, False, False] * 2
     assert [r["cycle"] for r in c.results] == [3, 8] and not any(r["aborted"] for r in c.results)
+
+
+def test_no_catch_while_the_level_in_force_is_already_at_or_below_the_catch_level():
+    c = CatchCycles(EVERY5, base_level=0.2)  # e.g. progressive assistance at its 20 % floor; the catch at 30 %
+    for k in range(12):
+        change, catching = c.after_cycle(cycle(k), 0.2)
+        assert change is None and not catching and c.phase == "ordinary" and c.scores()
+    assert not c.results
+    change, _ = c.after_cycle(cycle(12), 0.8)  # the level back above it: the next period catches again
+    assert change is None and c.after_cycle(cycle(13), 0.8)[0].level == 0.3
 
 
 def test_past_the_bound_a_catch_is_aborted_and_the_level_goes_back_fast():
@@ -132,6 +141,9 @@ def test_catch_cycles_run_at_the_reduced_level_marked_in_the_metrics_and_the_rec
     first = caught[0]
     inside = (t > first.t_start + 0.01) & (t < first.t_start + first.duration - 0.01)
     assert flagged[inside].all() and not flagged[t < first.t_start - 0.01].any()
+    # Recomputed from the recording, the same cycles are catch cycles (the flag in their rows).
+    offline = cycles_from_history(rec.rows, loop.controller.path.length, loop.period)
+    assert [c.cycle for c in offline if c.catch] == [c.cycle for c in cycles if c.catch]
     events = [e["detail"] for e in rec.events if e["kind"] == "catch"]
     assert any("ramp down" in e["reason"] for e in events) and any("catch cycle begins" in e["reason"] for e in events)
     assert any("back to the level in force" in e["reason"] for e in events)
@@ -234,3 +246,28 @@ def test_the_loop_starts_with_the_configured_settings_and_start_uses_them():
     # A study's replay: progressive assistance on from the first tick, as the batched loop ran it.
     replay = build_loop(LoopConfig(progression=progression, start_progression=True), clock=FakeClock())
     assert replay.status().progression is not None and replay.progression.settings == progression
+
+
+@pytest.mark.slow
+def test_progressive_assistance_turned_on_during_a_catch_starts_from_the_session_level():
+    """Turned on while a catch cycle runs at 30 %, progressive assistance starts from the level the catch returns to
+    (100 %), not the catch's, and the catch ends back at it."""
+    loop = catching(0.5, 0.01)
+    while loop.catch.phase != "catch":
+        loop.run_for(0.1)
+    assert loop.controller.assistance == pytest.approx(0.3)
+    loop.submit(C.StartProgression())
+    loop.run_for(0.5)
+    assert loop.progression.level == 1.0 and loop.catch.phase == "ordinary"
+    assert loop.controller.assistance == 1.0
+
+
+@pytest.mark.slow
+def test_catch_cycles_started_again_during_a_catch_return_to_the_session_level_first():
+    loop = catching(0.5, 0.01)
+    while loop.catch.phase != "catch":
+        loop.run_for(0.1)
+    loop.submit(C.StartCatchCycles(CatchSettings(every=6)))
+    loop.run_for(0.5)
+    assert loop.catch.settings.every == 6 and loop.catch.phase == "ordinary" and loop.catch.base_level == 1.0
+    assert loop.controller.assistance == 1.0 and loop.status().assistance == 1.0

@@ -332,6 +332,8 @@ def test_progressive_assistance_is_a_grid_axis_and_its_rows_say_what_it_did():
         gain_grid(FieldGains(), {"progression": [2]})
     with pytest.raises(InvalidParameter, match="floor"):
         gain_grid(FieldGains(), {"progression_floor": [1.5]})
+    with pytest.raises(ValueError, match="progression floor 0.1"):  # it would hold adaptation: refused before any run
+        small_spec(gain_sets=gain_grid(FieldGains(), {"progression_floor": [0.1]}))
     population = PopulationSpec(size=4, seed=3, effort={"low": 0.5, "high": 0.9})
     spec = small_spec(population=population, gain_sets=grid[:2], duration=40.0, window=10.0, chunk_size=4)
     rows = run_sweep(spec, workers=1)
