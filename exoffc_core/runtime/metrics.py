@@ -31,7 +31,9 @@ import numpy as np
 
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.runtime.metrics_kernel import (
+    CATCH_ROWS,
     IN_TUNNEL,
+    LEVEL_SUM,
     PATIENT0,
     PATIENT1,
     PEAK,
@@ -42,7 +44,7 @@ from exoffc_core.runtime.metrics_kernel import (
     SUMS,
     accumulate,
 )
-from exoffc_core.runtime.telemetry import FLAG_CATCH, OFFSETS, ROW_WIDTH
+from exoffc_core.runtime.telemetry import OFFSETS, ROW_WIDTH
 
 MAX_COMPLETED = 10_000
 """Completed cycles a tracker keeps (the oldest are forgotten first)."""
@@ -51,8 +53,6 @@ _T = OFFSETS["t"].start
 _S = OFFSETS["s"].start
 _A_HAT = OFFSETS["a_hat"].start
 _A_TRUE = OFFSETS["a_true"].start
-_LEVEL = OFFSETS["assistance"].start
-_FLAGS = OFFSETS["flags"].start
 _N_A = OFFSETS["a_hat"].stop - OFFSETS["a_hat"].start
 
 
@@ -155,8 +155,6 @@ class CycleTracker:
     def _begin(self, t: float) -> None:
         self._t_start = t
         self._sums = np.zeros(SUMS)
-        self._level_sum = 0.0
-        self._catch_rows = 0
 
     def update(self, row: np.ndarray, dt: float) -> CycleMetrics | None:
         """Add one telemetry row.
@@ -190,9 +188,6 @@ class CycleTracker:
 
     def _accumulate(self, row: np.ndarray, dt: float) -> None:
         accumulate(self._sums, self._last, row, dt)
-        self._level_sum += row.item(_LEVEL)
-        if int(row.item(_FLAGS)) & FLAG_CATCH:
-            self._catch_rows += 1
 
     def _finish(self, t_next: float) -> CycleMetrics:
         last = self._last
@@ -223,8 +218,8 @@ class CycleTracker:
             assistance_ratio=robot / total if total > 0.0 else math.nan,
             a_hat_error=err,
             a_hat_error_relative=err / norm_a if norm_a > 0.0 else math.nan,
-            field_level=self._level_sum / n,
-            catch=2 * self._catch_rows > n,
+            field_level=float(u[LEVEL_SUM]) / n,
+            catch=2 * float(u[CATCH_ROWS]) > n,
         )
         with self._lock:
             self._completed.append(m)

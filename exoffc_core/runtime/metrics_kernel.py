@@ -4,7 +4,7 @@
 (``metrics`` module docstring); ``CycleTracker`` calls it for every row and reads the sums when a
 cycle ends. The sums, ``SUMS`` floats: samples, Σ d², peak |d| (NaN sticks: a cycle with a NaN d
 has no peak), samples inside the tunnel, the robot's positive work at hip and knee and the
-patient's [J] (Σ max(τ q̇, 0) dt per joint).
+patient's [J] (Σ max(τ q̇, 0) dt per joint), Σ field level, and the rows that carry ``FLAG_CATCH``.
 """
 
 from __future__ import annotations
@@ -12,13 +12,14 @@ from __future__ import annotations
 import math
 
 from exoffc_core.jit import njit
-from exoffc_core.runtime.telemetry import OFFSETS
+from exoffc_core.runtime.telemetry import FLAG_CATCH, OFFSETS
 
-SAMPLES, SUM_D2, PEAK, IN_TUNNEL, ROBOT0, ROBOT1, PATIENT0, PATIENT1 = range(8)
-SUMS = 8
+SAMPLES, SUM_D2, PEAK, IN_TUNNEL, ROBOT0, ROBOT1, PATIENT0, PATIENT1, LEVEL_SUM, CATCH_ROWS = range(10)
+SUMS = 10
 """Floats of a cycle's sums (the names above are their positions)."""
 _D, _DT, _QD = OFFSETS["d"].start, OFFSETS["tunnel_half_width"].start, OFFSETS["qd"].start
 _TAU, _TAU_P = OFFSETS["tau"].start, OFFSETS["tau_patient"].start
+_LEVEL, _FLAGS = OFFSETS["assistance"].start, OFFSETS["flags"].start
 
 
 @njit
@@ -40,5 +41,8 @@ def accumulate(sums, last, row, dt):
         p = row[_TAU_P + j] * qd  # the patient's
         if p > 0.0:
             sums[PATIENT0 + j] += p * dt
+    sums[LEVEL_SUM] += row[_LEVEL]
+    if int(row[_FLAGS]) & FLAG_CATCH:
+        sums[CATCH_ROWS] += 1.0
     for i in range(row.shape[0]):
         last[i] = row[i]
