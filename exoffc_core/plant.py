@@ -57,6 +57,9 @@ class PlantCapabilities:
     supervisor's clock is then ticks × T, so a stalled host is not mistaken for a lost device."""
     device: bool
     """A device behind a link: a watchdog on its states, its enable and stop, its limits and calibration."""
+    state_gap: float = 0.0
+    """[s] how late the device declares its states may come (its CONFIG): a state older than the watchdog time
+    gives zero torque (STALE) and latches WATCHDOG only past this. 0: no later than the watchdog time."""
 
     @property
     def source(self) -> str:

@@ -105,7 +105,7 @@ def fake_status(*, safety: dict | None = None, **changes) -> LoopStatus:
         "fault_log": (), "path": PathStatus(l1_m=0.494, l2_m=0.405, length_m=1.4232, source="stand-in"),
         "safety": SafetyStatus(
             latched="NONE", faults_now="NONE", cause=None, arm_ramp_s=0.5, limits=SafetyLimits(), watchdog_s=0.01,
-            events_recorded=0, event_counts={}, log_write_errors=0, arm_block="",
+            lost_after_s=0.01, events_recorded=0, event_counts={}, log_write_errors=0, arm_block="",
         ),
     }  # fmt: skip
     if changes.get("source") == "hardware":

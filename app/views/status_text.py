@@ -40,6 +40,18 @@ MISSING = ("seq_gap", "reply_timeout")
 """Device frames that never arrived (gaps in its sequence) and replies that came too late."""
 
 
+def gaps_line(link: dict) -> str:
+    """The gaps in the device's state stream over the last minute (a late state gets zero torque, STALE)."""
+    g = link.get("gaps") or {}
+    if not g:
+        return "State gaps: —"
+    n = int(g.get("count") or 0)
+    head = f"State gaps over {_num(g.get('over_ms'), '.0f')} ms in the last {_num(g.get('window_s'), '.0f')} s: **{n}**"
+    if n:
+        head += f" · longest {_num(g.get('longest_ms'), '.1f')} ms · last {_num(g.get('last_ago_s'), '.0f')} s ago"
+    return head + f" · longest since the link opened {_num(g.get('longest_ever_ms'), '.1f')} ms"
+
+
 def link_markdown(status: LoopStatus) -> str:
     """The link status of a hardware session (1 Hz); a one-liner for the simulated leg."""
     link = status.link
@@ -71,10 +83,15 @@ def link_markdown(status: LoopStatus) -> str:
         "",
         f"Missing and late: {missing}",
         "",
+        gaps_line(link),
+        "",
         (f"**Device**: rate {_num(dev.get('rate_hz'), '.0f')} Hz · joint order {', '.join(joints)} · "
          f"signs {_pair(dev.get('signs'), '+.0f')} · offsets [deg] {_pair(dev.get('offsets_deg'))}"),
         "",
         f"Device limits: range [deg] {rom} · torque [N·m] {_pair(dev.get('torque_limit_Nm'))}",
+        "",
+        (f"Device timing: declares state gaps up to **{_num(dev.get('state_gap_ms'), '.0f')} ms** (the link is lost "
+         f"after that) · its own watchdog {_num(dev.get('command_timeout_ms'), '.0f')} ms"),
         "",
         f"Device status: {_names(link.get('status_bits'))} · device faults: {_names(link.get('fault_bits'))}",
     ])  # fmt: skip

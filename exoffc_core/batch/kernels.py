@@ -102,7 +102,7 @@ def _step_legs(q, qd, ok, s, a_hat, l1, l2, coef, knots, seg_base, knot_base, n_
                                     l2[i], a_hat[i], a_hat[i], s[i], track, table, field, adaptation, leg, field,
                                     dt, t, t, armed[i], arm_time[i], latched[i], last_tau[i, 0], last_tau[i, 1], False,
                                     False, False, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
-                                    ramp_s, bits, W[i], Y[i], a_dot[i], joint[i], target[i])  # fmt: skip
+                                    timeout, ramp_s, bits, W[i], Y[i], a_dot[i], joint[i], target[i])  # fmt: skip
         tau_out[i, 0], tau_out[i, 1], faults_out[i], latched_out[i] = v[0], v[1], v[2], v[3]
         saturated_out[i], adapt_out[i], ramp_out[i], armed_out[i], age_out[i] = v[4], v[5], v[6], v[7], v[8]
         ok[i] = ran  # the law ran: the state passed its judgement too

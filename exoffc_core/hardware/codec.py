@@ -15,7 +15,7 @@ from typing import Final, cast
 
 from exoffc_core.errors import ExoffcError
 
-VERSION: Final = 2
+VERSION: Final = 3
 """Protocol version in byte 4 of every frame."""
 
 _CRC = struct.Struct("<I")

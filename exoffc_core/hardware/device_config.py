@@ -1,10 +1,10 @@
-"""The session handshake of the wire protocol (version 2): HELLO (host → device) and CONFIG (device → host).
+"""The session handshake of the wire protocol (version 3): HELLO (host → device) and CONFIG (device → host).
 
 docs/hardware-protocol.md, "Opening a session", is the firmware author's description; this module
 is its executable form, re-exported by ``hardware_protocol``. The host sends a ``HelloFrame`` with
 a fresh random session id and its control rate; the device adopts the id and answers with its
 CONFIG (``DeviceConfig``): its mode, rate, how its channels map to the FORMULATION convention and
-its limits.
+its limits, and how late its states may come and how long its own watchdog waits for the host.
 
 The mapping, per device channel c carrying joint j (``joint_order[c]``)::
 
@@ -32,9 +32,9 @@ from exoffc_core.hardware.codec import ProtocolError, check_pair, check_session,
 
 HELLO_FORMAT: Final = "<4sBBHIIQdI"
 """magic, version, kind, reserved, session_id, reserved, host_time_us, rate_hz, crc."""
-CONFIG_FORMAT: Final = "<4sBBBBIBBbbQd8dI"
+CONFIG_FORMAT: Final = "<4sBBBBIBBbbQd8dIII"
 """magic, version, kind, mode, reserved, session_id, joint[2], sign[2], device_time_us, rate_hz,
-offset[2], q_min[2], q_max[2], torque_limit[2], crc."""
+offset[2], q_min[2], q_max[2], torque_limit[2], state_gap_us, command_timeout_us, crc."""
 HELLO_SIZE: Final = struct.calcsize(HELLO_FORMAT)
 CONFIG_SIZE: Final = struct.calcsize(CONFIG_FORMAT)
 _HELLO_BODY = struct.Struct(HELLO_FORMAT[:-1])
@@ -44,6 +44,11 @@ LINK_MODES: Final = ("lockstep", "free-running")
 """Device control modes, by their wire value (CONFIG byte 6)."""
 JOINTS: Final = ("hip", "knee")
 """FORMULATION joints, by their wire value (CONFIG bytes 12-13): q1 hip, q2 knee."""
+STATE_GAP_MAX: Final = 0.5
+"""[s] the longest ``state_gap`` a device may declare (a longer silence is a lost link, whatever it says)."""
+COMMAND_TIMEOUT_RANGE: Final = (2 * hp.HEARTBEAT_INTERVAL, 1.0)
+"""[s] the device watchdog times a host accepts: at least two heartbeat intervals (an idle host feeds it every
+``HEARTBEAT_INTERVAL``), at most 1 s."""
 LIMIT_TOLERANCE: Final = 1e-9
 """[rad] or [N·m]: slack of ``check_limits`` for limits that went through degrees and the mapping."""
 
@@ -64,6 +69,15 @@ def _floats(name: str, value: object, *, positive: bool = False) -> tuple[float,
     if positive and not all(x > 0 for x in pair):
         raise ProtocolError("value", f"{name} must be > 0, got {pair}")
     return pair
+
+
+def _seconds(name: str, value: object, lo: float, hi: float) -> float:
+    """A time in [lo, hi] [s], rounded to the whole µs it travels as."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProtocolError("value", f"{name} must be a time in [{lo:g}, {hi:g}] s, got {value!r}")
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ProtocolError("value", f"{name} must be a time in [{lo:g}, {hi:g}] s, got {value!r}")
+    return round(float(value) * 1e6) / 1e6
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -112,6 +126,15 @@ class DeviceConfig:
     """The most each channel's drive may be asked for, |tau| [N·m]."""
     device_time_us: int = 0
     """Device clock when the CONFIG was sent [µs]."""
+    state_gap: float = 0.0
+    """[s] the longest gap between its state frames the device declares in normal running (0 to
+    ``STATE_GAP_MAX``, whole µs on the wire). The host zeroes the torque after its watchdog time (10 ms at
+    1 kHz) without a state, and latches a lost link only after max(watchdog time, this). A device on a
+    real-time controller declares 0 (never later than the watchdog time); one on a desktop declares what its
+    scheduler allows (``exoffc emulate``: 0.1 s)."""
+    command_timeout: float = hp.DEVICE_COMMAND_TIMEOUT
+    """[s] the device's own watchdog T_dev: no valid command or heartbeat for this long → zero torque and
+    FAULT_COMMAND_TIMEOUT latched (``COMMAND_TIMEOUT_RANGE``, whole µs on the wire)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "session_id", check_session(self.session_id))
@@ -133,6 +156,9 @@ class DeviceConfig:
         if not all(lo < hi for lo, hi in zip(self.q_min, self.q_max)):
             raise ProtocolError("value", f"q_min must be below q_max per channel, got {self.q_min} and {self.q_max}")
         object.__setattr__(self, "device_time_us", check_uint("device_time_us [µs]", self.device_time_us, 64))
+        object.__setattr__(self, "state_gap", _seconds("state_gap", self.state_gap, 0.0, STATE_GAP_MAX))
+        lo, hi = COMMAND_TIMEOUT_RANGE
+        object.__setattr__(self, "command_timeout", _seconds("command_timeout", self.command_timeout, lo, hi))
 
     @classmethod
     def from_formulation(
@@ -147,6 +173,8 @@ class DeviceConfig:
         signs: Sequence[int] = (1, 1),
         offsets: Sequence[float] = (0.0, 0.0),
         device_time_us: int = 0,
+        state_gap: float = 0.0,
+        command_timeout: float = hp.DEVICE_COMMAND_TIMEOUT,
     ) -> DeviceConfig:
         """A config whose limits are given in the FORMULATION convention (hip first) [rad, N·m]."""
         if sorted(joint_order) != sorted(JOINTS) or len(signs) != 2 or len(offsets) != 2:
@@ -158,7 +186,7 @@ class DeviceConfig:
             a, b = (q_min[j] - o) * s, (q_max[j] - o) * s
             lo[c], hi[c], tl[c] = min(a, b), max(a, b), torque_limit[j]
         return cls(session_id, mode, rate_hz, tuple(joint_order), tuple(signs), tuple(offsets),  # type: ignore[arg-type]  # the tuples of two are checked in __post_init__
-                   tuple(lo), tuple(hi), tuple(tl), device_time_us)  # type: ignore[arg-type]  # fmt: skip
+                   tuple(lo), tuple(hi), tuple(tl), device_time_us, state_gap, command_timeout)  # type: ignore[arg-type]  # fmt: skip
 
     @property
     def lockstep(self) -> bool:
@@ -238,7 +266,7 @@ def encode_config(config: DeviceConfig) -> bytes:
     body = _CONFIG_BODY.pack(
         hp.CONFIG_MAGIC, hp.VERSION, hp.KIND_CONFIG, LINK_MODES.index(c.mode), 0, c.session_id,
         *(JOINTS.index(j) for j in c.joint_order), *c.signs, c.device_time_us, c.rate_hz,
-        *c.offsets, *c.q_min, *c.q_max, *c.torque_limit,
+        *c.offsets, *c.q_min, *c.q_max, *c.torque_limit, round(c.state_gap * 1e6), round(c.command_timeout * 1e6),
     )  # fmt: skip
     return body + crc(body)
 
@@ -246,7 +274,7 @@ def encode_config(config: DeviceConfig) -> bytes:
 def decode_config(data: bytes | bytearray | memoryview) -> DeviceConfig:
     """The CONFIG in ``data``; ``ProtocolError`` (and nothing else) for any other input."""
     buf = envelope(data, CONFIG_SIZE, hp.CONFIG_MAGIC, "config")
-    _, _, kind, mode, reserved, session, j0, j1, s0, s1, t_us, rate, *x = _CONFIG_BODY.unpack_from(buf)
+    _, _, kind, mode, reserved, session, j0, j1, s0, s1, t_us, rate, *x, gap_us, wd_us = _CONFIG_BODY.unpack_from(buf)
     if kind != hp.KIND_CONFIG:
         raise ProtocolError("value", f"a config frame has kind {hp.KIND_CONFIG}, got {kind}")
     if reserved:
@@ -254,4 +282,5 @@ def decode_config(data: bytes | bytearray | memoryview) -> DeviceConfig:
     if mode >= len(LINK_MODES) or j0 >= len(JOINTS) or j1 >= len(JOINTS):
         raise ProtocolError("value", f"mode must be 0 or 1 and joints 0 (hip) or 1 (knee), got {mode}, {j0}, {j1}")
     return DeviceConfig(session, LINK_MODES[mode], rate, (JOINTS[j0], JOINTS[j1]), (s0, s1),
-                        (x[0], x[1]), (x[2], x[3]), (x[4], x[5]), (x[6], x[7]), t_us)  # fmt: skip
+                        (x[0], x[1]), (x[2], x[3]), (x[4], x[5]), (x[6], x[7]), t_us, gap_us / 1e6,
+                        wd_us / 1e6)  # fmt: skip

@@ -1,4 +1,4 @@
-"""The host side of the UDP link to the exoskeleton (protocol v2): a ``Plant`` over ``hardware_protocol``.
+"""The host side of the UDP link to the exoskeleton (protocol v3): a ``Plant`` over ``hardware_protocol``.
 
 ``HardwareLink(host, port)`` opens a session in its constructor: it sends a HELLO with a fresh
 random session id and its rate, takes the device's CONFIG (``device_config``: mode, rate, channel
@@ -30,6 +30,7 @@ from collections import Counter
 import numpy as np
 
 from exoffc_core.errors import ExoffcError
+from exoffc_core.gaps import GapRecord
 from exoffc_core.hardware import device_config as dc
 from exoffc_core.hardware import protocol as hp
 from exoffc_core.hardware.link_quality import QUALITY_WINDOW, LinkQuality, QualityMeter
@@ -99,6 +100,10 @@ class HardwareLink:
         self.reply_timeout = self.period if timeout is None else float(timeout)
         self.state_timeout = hp.host_state_timeout(self.period)
         self.idle_timeout = hp.host_state_timeout(hp.HEARTBEAT_INTERVAL)
+        self.gaps = GapRecord(self.state_timeout)
+        """Gaps between accepted states longer than the watchdog time (``state_timeout``), on the host's clock,
+        while the host was looking (a gap the host was away for is not the device's)."""
+        self._looked: float | None = None
         self.enable = True
         self.stop = False
         self.counters: Counter[str] = Counter()
@@ -186,7 +191,9 @@ class HardwareLink:
 
     @property
     def capabilities(self) -> PlantCapabilities:
-        return PlantCapabilities(simulated_patient=False, ticks_are_time=self.lockstep, device=True)
+        return PlantCapabilities(
+            simulated_patient=False, ticks_are_time=self.lockstep, device=True, state_gap=self.device_config.state_gap
+        )
 
     @property
     def pushing(self) -> bool:
@@ -244,6 +251,7 @@ class HardwareLink:
             "age_ms": None if self.last_valid_time is None else _json((now - self.last_valid_time) * 1e3),
             "quality": {k: _json(v) if isinstance(v, float) else v for k, v in dataclasses.asdict(q).items()},
             "counters": dict(self.counters),
+            "gaps": self.gaps.summary(now),
             "device": {
                 "rate_hz": cfg.rate_hz,
                 "joint_order": list(cfg.joint_order),
@@ -252,6 +260,8 @@ class HardwareLink:
                 "q_min_deg": [math.degrees(x) for x in q_min],
                 "q_max_deg": [math.degrees(x) for x in q_max],
                 "torque_limit_Nm": list(torque_limit),
+                "state_gap_ms": cfg.state_gap * 1e3,
+                "command_timeout_ms": cfg.command_timeout * 1e3,
             },
             "status_bits": hp.bit_names(st.status, hp.STATUS_NAMES) if st else [],
             "fault_bits": hp.bit_names(st.faults, hp.FAULT_NAMES) if st else [],
@@ -341,10 +351,15 @@ class HardwareLink:
                 return
 
     def _poll(self, timeout: float) -> None:
+        # A host that did not look for longer than the watchdog time (a loop that stalled, or had not started)
+        # finds states that waited in the socket: that gap is the host's, not the device's stream's.
+        start = time.monotonic()
+        away = self._looked is not None and start - self._looked > self.state_timeout
         for data, addr in self._receive(timeout):
-            self._take(data, addr, time.monotonic())
+            self._take(data, addr, time.monotonic(), away)
+        self._looked = time.monotonic()
 
-    def _take(self, data: bytes, addr: tuple, now: float) -> None:
+    def _take(self, data: bytes, addr: tuple, now: float, host_away: bool = False) -> None:
         if tuple(addr[:2]) != tuple(self.device):
             self.counters["foreign"] += 1
             return
@@ -370,6 +385,10 @@ class HardwareLink:
         self._last_seq, self._last_dev_us = f.seq, f.device_time_us
         self.counters["accepted"] += 1
         self.last_valid_time = now
+        if host_away:
+            self.gaps.restart(now)
+        else:
+            self.gaps.event(now)
         self._meter.accepted(now, gap)
         if f.echo_host_time_us and (self._last_echo is None or hp.seq_newer(f.echo_seq, self._last_echo)):
             self._meter.echoed(now, f.echo_seq, now - f.echo_host_time_us * 1e-6)

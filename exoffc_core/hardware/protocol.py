@@ -1,4 +1,4 @@
-"""UDP wire protocol to the exoskeleton, version 2: fixed-size little-endian frames, pure encode/decode.
+"""UDP wire protocol to the exoskeleton, version 3: fixed-size little-endian frames, pure encode/decode.
 
 The byte layout, session handshake, modes, enable/stop semantics and watchdogs are written down
 for firmware authors in docs/hardware-protocol.md; this module is its executable form. One frame

@@ -20,8 +20,10 @@ import numpy as np
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import check_sampled
+from exoffc_core.control.law import start_phase
 from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.errors import InvalidParameter
+from exoffc_core.gaps import GapRecord
 from exoffc_core.plant import Plant
 from exoffc_core.realtime import check_fifo_priority
 from exoffc_core.runtime import catch_loop, progression_loop
@@ -29,6 +31,7 @@ from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.catch_cycles import CatchCycles, CatchSettings
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
 from exoffc_core.runtime.joint_velocity import JointVelocity
+from exoffc_core.runtime.link_fault_text import link_fault_text
 from exoffc_core.runtime.loop_commands import apply, arm_block, prepare
 from exoffc_core.runtime.loop_lifecycle import LoopLifecycle
 from exoffc_core.runtime.loop_report import loop_settings, loop_status
@@ -36,12 +39,12 @@ from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.pending import PendingCommand
 from exoffc_core.runtime.state_freshness import StateFreshness
 from exoffc_core.runtime.status import LoopStatus
-from exoffc_core.runtime.telemetry import OFFSETS, Telemetry, TelemetryRing
+from exoffc_core.runtime.telemetry import OFFSETS, ROW_WIDTH, Telemetry, TelemetryRing
 from exoffc_core.runtime.tick_call import TickCall
 from exoffc_core.runtime.tick_kernel import COMPUTE
 from exoffc_core.runtime.tick_row import ArcLengthUnwrap
 from exoffc_core.runtime.timing import LoopTiming
-from exoffc_core.safety.supervise import ARM_RAMP_S, SafetyLimits, fault_names
+from exoffc_core.safety.supervise import ARM_RAMP_S, Fault, FaultEvent, SafetyLimits, fault_names
 from exoffc_core.safety.supervise_kernel import LAST_TAU0, LAST_TAU1, LATCHED
 from exoffc_core.safety.supervised_law import step_events
 from exoffc_core.safety.supervisor import LoopSupervisor
@@ -131,6 +134,11 @@ class ControlLoop(LoopLifecycle):
         limits = safety_limits if safety_limits is not None else SafetyLimits(torque_limit=(torque_limit, torque_limit))
         # The simulated leg starts armed (ramp done); hardware starts disarmed: an operator arms it.
         self.supervisor = LoopSupervisor(limits, self.period, -ARM_RAMP_S if caps.simulated_patient else None)
+        self.supervisor.link_tolerance = caps.state_gap
+        if caps.device and not caps.ticks_are_time:
+            # A free-running device holds the last torque while this host stalls: the stalls are logged (LOOP_STALL).
+            # A lockstep device waits for each command (its time is ticks), so a slow tick there is its reply's.
+            self.timing.stalls = GapRecord(limits.watchdog_timeout(self.period))
         """Torque reaches the plant only while armed; any fault disarms, and only ``Arm`` re-arms."""
         self.freshness = StateFreshness(plant, self.clock)
         self.dead = False
@@ -148,6 +156,7 @@ class ControlLoop(LoopLifecycle):
         """The plant's true parameters a (what the known-model mode applies), None on hardware."""
         self._tick = TickCall(self)
         self._tick.compile()  # here, not in the first tick
+        self._warm_first_law_tick()
         self._refresh_device_view()
         self.keep_alive_until_exit()
 
@@ -216,18 +225,26 @@ class ControlLoop(LoopLifecycle):
         if self.fault is not None and sup.values[LATCHED] == 0.0:
             sup.disarm()
         period = self.timing.tick(wall0, t)
+        stalls = self.timing.stalls
+        stalled = () if stalls is None or not period > stalls.threshold else (
+            FaultEvent(t_safe, Fault.LOOP_STALL, None, period, stalls.threshold, "wall time since the last tick [s]"),
+        )  # fmt: skip
         ring = self.ring
         slot = ring.next_slot()
         law, risen, adapted = tick(state, not self.paused, t_safe, self.freshness.last_valid(t_safe), slot, period,
                                    period - self.period / self.speed_factor)  # fmt: skip
         if risen:
-            sup.record(step_events(risen, t_safe, tick.event_in, sup, self.period, tick.joint, tick.target))
+            sup.record(stalled + step_events(risen, t_safe, tick.event_in, sup, self.period, tick.joint, tick.target))
         else:
-            sup.record(())
+            sup.record(stalled)
         if law:
             self.controller.end_compiled_sample(tick.law_out, tick.Y, tick.a_dot, adapted=bool(adapted))
         if sup.values[LATCHED] != 0.0 and self.fault is None:
             self.fault = sup.cause or f"safety fault: {fault_names(int(sup.values[LATCHED]))}"
+            if plant.capabilities.device:
+                stall_summary = None if stalls is None else stalls.summary(wall0)
+                if why := link_fault_text(sup.cause_event, plant.link_status(), stall_summary, period):
+                    self.fault += f" — {why}"
         if not tick.simulated:
             plant.enable = sup.armed
             plant.stop = self.stop_latched
@@ -251,6 +268,15 @@ class ControlLoop(LoopLifecycle):
         self.tick_count += 1
         if self.tick_count % STATUS_EVERY == 1 or self._view_key != (self.armed, self.fault):
             self._refresh_device_view()
+
+    def _warm_first_law_tick(self) -> None:
+        """Load now what the first tick that runs the law calls for the first time: the phase seed
+        (``control.law.start_phase``: ``kinematics.jacobian``) and the cycle metrics (``metrics_kernel.accumulate``).
+        Numba loads each from its cache on its first call, 13–175 ms on this project's machine: an Arm on
+        hardware must not wait for that (the device's watchdog trips at 20 ms). Nothing is kept."""
+        start_phase(self.controller.path, np.array([np.pi, 0.3]), None, np.zeros(2))
+        row = np.zeros(ROW_WIDTH)
+        CycleTracker(self.controller.path.length).update(row, self.period)
 
     def _refresh_device_view(self) -> None:
         """The device part of ``status``, on the loop's thread (the link's socket belongs to it)."""

@@ -91,8 +91,8 @@ LAW_OUT = 23
 @njit
 def loop_tick(simulate, advance, law_wanted, sensor, rate, alpha, l1, l2, a_law, a_hat, s0, track, table, field,
               adaptation, switches, blend_from, dt, t_safe, t_valid, sup, stop, device_stop, device_fault, q_min,
-              q_max, velocity, band_lo, band_hi, tau_limit, rate_limit, timeout, ramp_s, bits, W, Y, a_dot, joint,
-              target, law_out, event_in, leg_x, leg_counter, noise0, noise1, patient, theta, leg_l1, leg_l2,
+              q_max, velocity, band_lo, band_hi, tau_limit, rate_limit, timeout, lost_after, ramp_s, bits, W, Y, a_dot,
+              joint, target, law_out, event_in, leg_x, leg_counter, noise0, noise1, patient, theta, leg_l1, leg_l2,
               substeps, end_stops, stop_min, stop_max, sensor_noise, draw0, draw1, resolution, ring, slot, unwrap,
               phase_table, tick, a_true, settings, flags_in, faulted_before):  # fmt: skip
     """One tick (module docstring). ``dt`` is the tick period T [s]; the law's, the supervisor's and the plant's
@@ -116,8 +116,8 @@ def loop_tick(simulate, advance, law_wanted, sensor, rate, alpha, l1, l2, a_law,
     r, v, law = supervised_step(q0, q1, w0, w1, m0, m1, law_wanted, l1, l2, a_law, a_hat, s0, track, table, field,
                                 adaptation, switches, blend_from, dt, t_safe, t_valid, sup[0] != 0.0, sup[1],
                                 int(sup[2]), last0, last1, stop, device_stop, device_fault, q_min, q_max, velocity,
-                                band_lo, band_hi, tau_limit, rate_limit, timeout, ramp_s, bits, W, Y, a_dot, joint,
-                                target)  # fmt: skip
+                                band_lo, band_hi, tau_limit, rate_limit, timeout, lost_after, ramp_s, bits, W, Y,
+                                a_dot, joint, target)  # fmt: skip
     risen = keep_leg(sup, v)
     tau0, tau1 = v[0], v[1]
     c0, c1 = (r.tau_hip, r.tau_knee) if law else (0.0, 0.0)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from exoffc_core.gaps import GapRecord
+
 
 @dataclasses.dataclass
 class LoopTiming:
@@ -15,6 +17,9 @@ class LoopTiming:
     """Plant time over wall time, measured over the last second or more (1 = real time)."""
     realtime: bool = False
     """True when the loop thread got SCHED_FIFO."""
+    stalls: GapRecord | None = None
+    """The loop's own stalls: wall gaps between tick starts longer than the watchdog time (None: not recorded: a
+    simulation only pauses while the host stalls, and a lockstep device waits for its commands)."""
     _last_wall: float | None = None
     _speed_ref: tuple[float, float] | None = None
 
@@ -23,6 +28,8 @@ class LoopTiming:
         wall time since the previous tick [s] (NaN for the first)."""
         period = math.nan if self._last_wall is None else wall - self._last_wall
         self._last_wall = wall
+        if self.stalls is not None:
+            self.stalls.event(wall)
         ref = self._speed_ref
         if ref is None or wall - ref[0] >= 1.0:
             if ref is not None:

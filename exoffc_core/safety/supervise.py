@@ -9,16 +9,18 @@ zero torque.
 
 Checks, in order (signs from ``conventions``: τ_j > 0 drives q_j up):
 
-1. non-finite q, q̇ or τ_cmd; watchdog (t − t_valid > max(3 T, 10 ms by default)); STOP, device stop,
-   device fault → zero torque, latched (checked armed or not);
-2. disarmed or any fault latched → zero torque;
+1. non-finite q, q̇ or τ_cmd; a lost link (t − t_valid > ``lost_after``: max(the watchdog time, a
+   device's declared state gap)); STOP, device stop, device fault → zero torque, latched (checked armed or
+   not);
+2. disarmed or any fault latched → zero torque; a late state (t − t_valid past the watchdog time, max(3 T,
+   10 ms by default), but not lost) → zero torque, ``STALE`` reported, nothing latched;
 3. q outside [q_min, q_max] (protective stop) or |q̇| > velocity limit → zero torque, latched;
 4. within ``rom_margin`` of a joint limit, that joint's torque pushing further out is removed;
 5. |τ_j| clipped to the torque limit;
 6. arming ramp: τ scaled by min(1, (t − t_arm) / 0.5 s);
 7. rate limit |τ_j − τ_j,prev| ≤ rate_j · T; then the torque limit and the ROM band once more.
 
-Steps 4, 5 and 7 are reported (``TORQUE_LIMIT``, ``RATE_LIMIT``, ``ROM_NEAR``) and freeze
+Steps 4, 5 and 7 (and step 2's ``STALE``) are reported (``TORQUE_LIMIT``, ``RATE_LIMIT``, ``ROM_NEAR``) and freeze
 adaptation (``saturated``); they do not latch. The ramp sits before the rate limit so that the
 limit compares the torque actually sent with the one sent before (scaling after it would drag
 the ramp below its own slope). Step 7's second pass keeps two promises whatever ``last_tau``
@@ -64,6 +66,12 @@ class Fault(enum.IntFlag):
     STOP = enum.auto()
     DEVICE_STOP = enum.auto()
     DEVICE_FAULT = enum.auto()
+    STALE = enum.auto()
+    """The last valid state is older than the watchdog time but not yet lost (a device that declares gaps up to
+    its ``state_gap``): zero torque this tick, nothing latched."""
+    LOOP_STALL = enum.auto()
+    """The loop's own tick started later than the watchdog time after the one before (a stalled host, not a late
+    device): logged by a loop on a device plant, never set by the supervisor's core, never latched."""
 
 
 LATCHING: frozenset[Fault] = frozenset(
@@ -71,8 +79,8 @@ LATCHING: frozenset[Fault] = frozenset(
      Fault.STOP, Fault.DEVICE_STOP, Fault.DEVICE_FAULT}
 )  # fmt: skip
 """Faults that hold (zero torque, disarmed) until ``reset``, then ``arm``."""
-REPORTED: frozenset[Fault] = frozenset({Fault.TORQUE_LIMIT, Fault.RATE_LIMIT, Fault.ROM_NEAR})
-"""Limits engaged: reported and adaptation frozen, not latched."""
+REPORTED: frozenset[Fault] = frozenset({Fault.TORQUE_LIMIT, Fault.RATE_LIMIT, Fault.ROM_NEAR, Fault.STALE})
+"""Limits engaged or a late state: reported and adaptation frozen, not latched (STALE also zeroes the torque)."""
 
 
 def fault_names(faults: int) -> str:
@@ -377,6 +385,7 @@ def supervise(
     device_stop: bool | np.ndarray = False,
     device_fault: bool | np.ndarray = False,
     tau_measured: np.ndarray | None = None,
+    lost_after: float | None = None,
 ) -> Verdict:
     """The torque to send this tick and the faults found (module docstring for the order of checks).
 
@@ -394,6 +403,9 @@ def supervise(
         device_fault: The device reports a fault.
         tau_measured: The torque the actuators report [N·m], shape (..., 2) (None: what was sent last tick);
             not finite, it is a sensor fault (NONFINITE_STATE), as a non-finite q or q̇ is.
+        lost_after: [s] how old the last valid state may grow before WATCHDOG latches (None: the watchdog time
+            ``limits.watchdog_timeout(period)``). Older than the watchdog time but not than this, the state is
+            STALE: zero torque, nothing latched (a device that declares longer gaps in its CONFIG).
 
     Returns:
         The verdict, with the new state to pass to the next tick.
@@ -407,6 +419,7 @@ def supervise(
     measured = np.broadcast_to(last_tau, q.shape) if tau_measured is None else np.asarray(tau_measured, dtype=float)
     latched_in = np.asarray(state.latched, dtype=np.int64)
     timeout = limits.watchdog_timeout(period)
+    lost = timeout if lost_after is None else max(timeout, float(lost_after))
 
     # What the kernel writes, per leg (flat); reshaped to the batch's shape below.
     tau: np.ndarray = np.empty((m, 2))
@@ -427,19 +440,21 @@ def supervise(
                    _per_leg(latched_in, j, batch, m), _per_joint(last_tau, batch, m),
                    _per_leg(stop_requested, b, batch, m), _per_leg(device_stop, b, batch, m),
                    _per_leg(device_fault, b, batch, m), L.q_min, L.q_max, L.velocity, L.band_lo, L.band_hi, L.tau,
-                   L.rate, float(timeout), float(period), ARM_RAMP_S, CORE_BITS,
+                   L.rate, float(timeout), lost, float(period), ARM_RAMP_S, CORE_BITS,
                    tau, faults, latched, saturated, adapt, ramp, armed, joint, target, age)  # fmt: skip
     return verdict_of(q, qd, tau_cmd, t, state, limits, period, tau, faults, latched, saturated, adapt, ramp, armed,
-                      joint, target, age, tau_measured=measured)  # fmt: skip
+                      joint, target, age, tau_measured=measured, lost_after=lost)  # fmt: skip
 
 
 def verdict_of(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float | np.ndarray, state: SupervisorState,
                limits: SafetyLimits, period: float, tau: np.ndarray, faults: np.ndarray, latched: np.ndarray,
                saturated: np.ndarray, adapt: np.ndarray, ramp: np.ndarray, armed: np.ndarray, joint: np.ndarray,
-               target: np.ndarray, age: np.ndarray, tau_measured: np.ndarray | None = None) -> Verdict:  # fmt: skip
+               target: np.ndarray, age: np.ndarray, tau_measured: np.ndarray | None = None,
+               lost_after: float | None = None) -> Verdict:  # fmt: skip
     """The verdict from what the compiled core wrote for M legs (flat: (M, 2) and (M,) arrays), in the batch's
     shape (that of q without its last axis), with the events of the faults that rose (``tau_measured``: the
-    torque the actuators reported, for a sensor fault's event; None: the torque sent last tick)."""
+    torque the actuators reported, for a sensor fault's event; None: the torque sent last tick; ``lost_after``:
+    the watchdog's latching age, ``supervise``'s)."""
     batch = np.shape(q)[:-1]
     tau = tau.reshape(*batch, 2)
     tau.setflags(write=False)
@@ -451,7 +466,7 @@ def verdict_of(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float | np
     if new.any():
         events = fault_events(new, np.asarray(t, dtype=float), q, qd, tau_cmd, limits, period, state.last_tau,
                               joint.reshape(*batch, 2), target.reshape(*batch, 2), age.reshape(batch),
-                              tau_measured=tau_measured)  # fmt: skip
+                              tau_measured=tau_measured, lost_after=lost_after)  # fmt: skip
     if tau.ndim == 1:
         return _one_leg(tau, faults, latched, saturated, adapt, ramp, armed, state, events)
     return Verdict(
@@ -462,12 +477,15 @@ def verdict_of(q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray, t: float | np
 
 def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, tau_cmd: np.ndarray,
                  limits: SafetyLimits, period: float, last_tau: np.ndarray, joint: np.ndarray, target: np.ndarray,
-                 age: np.ndarray, tau_measured: np.ndarray | None = None) -> tuple[FaultEvent, ...]:  # fmt: skip
+                 age: np.ndarray, tau_measured: np.ndarray | None = None,
+                 lost_after: float | None = None) -> tuple[FaultEvent, ...]:  # fmt: skip
     """The events of the faults that rose this tick (``new``: their bits per leg), from the compiled core's
-    per-joint bits ``joint``, its torque before the rate limit ``target``, the state's age ``age`` and the
-    measured torque ``tau_measured`` (None: the torque sent last tick)."""
+    per-joint bits ``joint``, its torque before the rate limit ``target``, the state's age ``age``, the
+    measured torque ``tau_measured`` (None: the torque sent last tick) and the watchdog's latching age
+    ``lost_after`` [s] (None: the watchdog time)."""
     L = limits.arrays
     timeout = limits.watchdog_timeout(period)
+    lost = timeout if lost_after is None else max(timeout, float(lost_after))
 
     def hit(fault: Fault | int) -> np.ndarray:
         return (joint & int(fault)) != 0
@@ -492,7 +510,8 @@ def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, 
         ),
     }
     per_leg = {
-        Fault.WATCHDOG: (age, timeout, "t - last_valid_state_t [s]"),
+        Fault.WATCHDOG: (age, lost, "t - last_valid_state_t [s]"),
+        Fault.STALE: (age, timeout, "t - last_valid_state_t [s]"),
         Fault.STOP: (1.0, None, "stop_requested"),
         Fault.DEVICE_STOP: (1.0, None, "device_stop"),
         Fault.DEVICE_FAULT: (1.0, None, "device_fault"),
@@ -502,9 +521,11 @@ def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, 
 
 def leg_verdict(q: np.ndarray, qd: np.ndarray, tau_cmd: tuple[float, float], t: float, state: SupervisorState,
                 limits: SafetyLimits, period: float, core: tuple, joint: np.ndarray,
-                target: np.ndarray, tau_measured: np.ndarray | None = None) -> Verdict:  # fmt: skip
+                target: np.ndarray, tau_measured: np.ndarray | None = None,
+                lost_after: float | None = None) -> Verdict:  # fmt: skip
     """``supervise``'s verdict for one leg from what its compiled core (``supervise_kernel.supervise_leg``)
-    returned (``core``) and wrote (``joint``, ``target``), for a caller that ran the core itself."""
+    returned (``core``) and wrote (``joint``, ``target``), for a caller that ran the core itself (``lost_after``:
+    the latching age it was given)."""
     tau0, tau1, faults, latched, saturated, adapt, ramp, armed, age = core
     tau = np.array((tau0, tau1))
     tau.setflags(write=False)
@@ -514,7 +535,7 @@ def leg_verdict(q: np.ndarray, qd: np.ndarray, tau_cmd: tuple[float, float], t: 
         events = fault_events(np.asarray(new, dtype=np.int64), np.asarray(t, dtype=float), np.asarray(q, dtype=float),
                               np.asarray(qd, dtype=float), np.asarray(tau_cmd, dtype=float), limits, period,
                               state.last_tau, joint, target, np.asarray(age, dtype=float),
-                              tau_measured=tau_measured)  # fmt: skip
+                              tau_measured=tau_measured, lost_after=lost_after)  # fmt: skip
     return _one_leg(tau, faults, latched, saturated, adapt, ramp, armed, state, events)
 
 

@@ -22,7 +22,7 @@ import math
 from exoffc_core.jit import njit
 
 BITS = ("NONFINITE_STATE", "NONFINITE_COMMAND", "TORQUE_LIMIT", "RATE_LIMIT", "ROM_NEAR", "ROM_PAST", "VELOCITY",
-        "WATCHDOG", "STOP", "DEVICE_STOP", "DEVICE_FAULT")  # fmt: skip
+        "WATCHDOG", "STOP", "DEVICE_STOP", "DEVICE_FAULT", "STALE")  # fmt: skip
 """The ``Fault`` members whose values ``bits`` holds, in this order."""
 BAD_Q, PAST_LOW, BAND_LOW, BAD_TAU = 1 << 40, 1 << 41, 1 << 42, 1 << 43
 """Details in the per-joint bits (above every ``Fault`` bit)."""
@@ -46,8 +46,8 @@ def keep_leg(values, v):
 
 @njit
 def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
-                  device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, period,
-                  ramp_s, bits, joint_out, target_out):  # fmt: skip
+                  device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
+                  lost_after, period, ramp_s, bits, joint_out, target_out):  # fmt: skip
     """One leg (angles q, rates w, command c, measured torque m per joint): ``supervise``'s steps 1–7.
 
     Writes the per-joint bits into ``joint_out`` (2,) and the torque before the rate limit into
@@ -55,7 +55,7 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time
     """
     nonfinite_state, nonfinite_command, torque_limit, rate_limit = bits[0], bits[1], bits[2], bits[3]
     rom_near, rom_past, too_fast, watchdog = bits[4], bits[5], bits[6], bits[7]
-    stop_bit, device_stop_bit, device_fault_bit = bits[8], bits[9], bits[10]
+    stop_bit, device_stop_bit, device_fault_bit, stale_bit = bits[8], bits[9], bits[10], bits[11]
     # 1. Faults that latch whatever the arming.
     first = 0
     for j in range(2):
@@ -72,8 +72,11 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time
         joint_out[j] = jb
         first |= jb & (nonfinite_state | nonfinite_command)
     age = t - t_valid if (math.isfinite(t) and math.isfinite(t_valid)) else math.nan
-    if not (age <= timeout):
+    stale = 0
+    if not (age <= max(timeout, lost_after)):
         first |= watchdog
+    elif not (age <= timeout):
+        stale = stale_bit  # late, not lost (yet): zero torque, nothing latched
     if stop:
         first |= stop_bit
     if device_stop:
@@ -95,9 +98,10 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time
             second |= too_fast
     latched = latched_in | first | second
     armed = armed and second == 0
-    # 4–7. Limits on the torque of an active leg.
+    # 4–7. Limits on the torque of an active leg: armed, with a state that is not late.
+    active = armed and stale == 0
     ramp = min(max((t - arm_time) / ramp_s, 0.0), 1.0)
-    reported = 0
+    reported = stale if armed else 0
     tau0 = tau1 = 0.0
     for j in range(2):
         qj, c, last = (q0, c0, last0) if j == 0 else (q1, c1, last1)
@@ -115,37 +119,37 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time
         rate_hit = y != target
         y = min(max(y, -lim), lim)
         out_after = (in_lo and y < 0.0) or (in_hi and y > 0.0)
-        rate_hit = rate_hit and not (over_after or out_after) and armed
-        sent = 0.0 if (out_after or not armed) else y
+        rate_hit = rate_hit and not (over_after or out_after) and active
+        sent = 0.0 if (out_after or not active) else y
         if j == 0:
             tau0 = sent
         else:
             tau1 = sent
         jb = BAND_LOW if in_lo else 0
-        if (out_cmd or out_after) and armed:
+        if (out_cmd or out_after) and active:
             jb |= rom_near
-        if (over or over_after) and armed:
+        if (over or over_after) and active:
             jb |= torque_limit
         if rate_hit:
             jb |= rate_limit
         joint_out[j] |= jb
         reported |= jb & (rom_near | torque_limit | rate_limit)
     faults = first | second | reported
-    return (tau0, tau1, faults, latched, reported != 0, armed and reported == 0 and ramp >= 1.0,
-            ramp if armed else 0.0, armed, age)  # fmt: skip
+    return (tau0, tau1, faults, latched, reported != 0, active and reported == 0 and ramp >= 1.0,
+            ramp if active else 0.0, armed, age)  # fmt: skip
 
 
 @njit
 def supervise_legs(q, qd, tau_cmd, tau_measured, t, t_valid, armed_in, arm_time, latched_in, last_tau, stop,
                    device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
-                   period, ramp_s, bits, tau_out, faults_out, latched_out, saturated_out, adapt_out, ramp_out,
-                   armed_out, joint_out, target_out, age_out):  # fmt: skip
+                   lost_after, period, ramp_s, bits, tau_out, faults_out, latched_out, saturated_out, adapt_out,
+                   ramp_out, armed_out, joint_out, target_out, age_out):  # fmt: skip
     """Legs i of (M, 2) / (M,) arrays: ``supervise_leg`` for each."""
     for i in range(q.shape[0]):
         r = supervise_leg(q[i, 0], q[i, 1], qd[i, 0], qd[i, 1], tau_cmd[i, 0], tau_cmd[i, 1], tau_measured[i, 0],
                           tau_measured[i, 1], t[i], t_valid[i],
                           armed_in[i], arm_time[i], latched_in[i], last_tau[i, 0], last_tau[i, 1], stop[i],
                           device_stop[i], device_fault[i], q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate,
-                          timeout, period, ramp_s, bits, joint_out[i], target_out[i])  # fmt: skip
+                          timeout, lost_after, period, ramp_s, bits, joint_out[i], target_out[i])  # fmt: skip
         tau_out[i, 0], tau_out[i, 1], faults_out[i], latched_out[i] = r[0], r[1], r[2], r[3]
         saturated_out[i], adapt_out[i], ramp_out[i], armed_out[i], age_out[i] = r[4], r[5], r[6], r[7], r[8]

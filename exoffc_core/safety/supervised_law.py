@@ -35,7 +35,8 @@ def _arguments(q1: float, q2: float, w1: float, w2: float, m1: float, m2: float,
         path.spline_table, gains.field, gains.adaptation, switches, blend_from, float(period), float(t_safe),
         float(last_valid_t), bool(sup.armed), float(sup.arm_time), int(sup.latched), float(last_tau[0]),
         float(last_tau[1]), supervisor.stop_requested, device_stop, device_fault, L.q_min, L.q_max, L.velocity,
-        L.band_lo, L.band_hi, L.tau, L.rate, float(limits.watchdog_timeout(period)), ARM_RAMP_S, CORE_BITS, *buffers,
+        L.band_lo, L.band_hi, L.tau, L.rate, float(limits.watchdog_timeout(period)), supervisor.lost_after(),
+        ARM_RAMP_S, CORE_BITS, *buffers,
     )  # fmt: skip
 
 
@@ -116,7 +117,7 @@ def supervised_step_of(controller: AdaptiveFFC, supervisor: LoopSupervisor, stat
     r, core, law = _step(args)(*args)
     tau_cmd = (r.tau_hip, r.tau_knee) if law else (0.0, 0.0)  # an array only for a fault's event
     verdict = supervisor.take(leg_verdict(q, qd, tau_cmd, t_safe, sup, limits, period, core, joint, target,
-                                          tau_measured=m))  # fmt: skip
+                                          tau_measured=m, lost_after=supervisor.lost_after()))  # fmt: skip
     if not law:
         return verdict, None
     controller.end_compiled_sample(r, Y, a_dot, adapted=bool(verdict.adapt_allowed))
@@ -130,4 +131,5 @@ def step_events(risen: int, t: float, event_in: np.ndarray, supervisor: LoopSupe
     e = event_in
     return fault_events(np.asarray(risen, dtype=np.int64), np.asarray(t, dtype=float), e[0:2].copy(), e[2:4].copy(),
                         e[4:6].copy(), supervisor.limits, period, e[6:8].copy(), joint.copy(), target.copy(),
-                        np.asarray(e[8], dtype=float), tau_measured=e[9:11].copy())  # fmt: skip
+                        np.asarray(e[8], dtype=float), tau_measured=e[9:11].copy(),
+                        lost_after=supervisor.lost_after())  # fmt: skip

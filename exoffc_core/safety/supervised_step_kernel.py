@@ -53,7 +53,7 @@ def admits_law(q1, q2, w1, w2, q_min, q_max, velocity):
 def supervised_step(q1, q2, w1, w2, m1, m2, run_law, l1, l2, a_law, a_hat, s0, track, table, field, adaptation,
                     switches, blend_from, dt, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
                     device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
-                    ramp_s, bits, W, Y, a_dot, joint_out, target_out):  # fmt: skip
+                    lost_after, ramp_s, bits, W, Y, a_dot, joint_out, target_out):  # fmt: skip
     """The law, the supervisor and â's step for one leg (module docstring).
 
     Args:
@@ -81,8 +81,8 @@ def supervised_step(q1, q2, w1, w2, m1, m2, run_law, l1, l2, a_law, a_hat, s0, t
         r = LawResult(n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n, n)
         c0 = c1 = 0.0
     v = supervise_leg(q1, q2, w1, w2, c0, c1, m1, m2, t, t_valid, armed_in, arm_time, latched_in, last0, last1, stop,
-                      device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout, dt,
-                      ramp_s, bits, joint_out, target_out)  # fmt: skip
+                      device_stop, device_fault, q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate, timeout,
+                      lost_after, dt, ramp_s, bits, joint_out, target_out)  # fmt: skip
     if law and v[5]:
         euler_step(a_hat, a_dot, dt, adaptation)
     return r, v, law

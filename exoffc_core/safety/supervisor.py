@@ -60,7 +60,9 @@ class SafetyStatus(BaseModel):
     limits: SafetyLimits
     """The limits in force."""
     watchdog_s: float
-    """[s] the longest gap between valid states before WATCHDOG latches."""
+    """[s] the longest gap between valid states before the torque is zeroed (STALE, nothing latched)."""
+    lost_after_s: float
+    """[s] the longest gap before WATCHDOG latches: max(``watchdog_s``, the device's declared ``state_gap``)."""
     events_recorded: int
     event_counts: dict[str, int]
     log_write_errors: int
@@ -90,9 +92,15 @@ class LoopSupervisor:
             if armed_at is None
             else SupervisorState(armed=True, arm_time=armed_at, last_tau=np.zeros(2))
         )
+        self.link_tolerance = 0.0
+        """[s] how late the device declares its states may come (its CONFIG's ``state_gap``; 0 for a plant with no
+        link): a state older than the watchdog time is STALE (zero torque), and only older than ``lost_after()``
+        does WATCHDOG latch."""
         self.log = FaultLog()
         self.cause: str | None = None
         """The first latching fault since the last reset, as text (None: none)."""
+        self.cause_event: FaultEvent | None = None
+        """That fault's event (None: none)."""
         self._stop_request = False
         # The compiled core (supervise_kernel) compiles, or loads from numba's cache, on its first call: here,
         # before any tick. A disarmed leg at rest; the verdict is discarded.
@@ -114,8 +122,13 @@ class LoopSupervisor:
         v = supervise(
             q, qd, tau_cmd, t, last_valid_state_t, self.state, self.limits, self.period,
             stop_requested=self._stop_request, device_stop=device_stop, device_fault=device_fault,
+            lost_after=self.lost_after(),
         )  # fmt: skip
         return self.take(v)
+
+    def lost_after(self) -> float:
+        """[s] the age of the last valid state at which WATCHDOG latches: max(watchdog time, ``link_tolerance``)."""
+        return max(self.limits.watchdog_timeout(self.period), self.link_tolerance)
 
     @property
     def state(self) -> SupervisorState:
@@ -153,7 +166,7 @@ class LoopSupervisor:
             if self.cause is None:
                 first = next((e for e in events if e.cause in LATCHING), None)
                 if first is not None:
-                    self.cause = str(first)
+                    self.cause, self.cause_event = str(first), first
 
     # -- operators' acts (at a tick boundary) ------------------------------------------------------
     def request_stop(self) -> None:
@@ -172,7 +185,7 @@ class LoopSupervisor:
     def reset(self) -> None:
         """Clear every latched fault; stays disarmed."""
         self.state = reset(self.state)
-        self.cause = None
+        self.cause = self.cause_event = None
 
     def set_limits(self, new: SafetyLimits) -> LimitsChange:
         change = set_limits(self.state, self.limits, new)
@@ -205,6 +218,7 @@ class LoopSupervisor:
             arm_ramp_s=ARM_RAMP_S,
             limits=self.limits,
             watchdog_s=self.limits.watchdog_timeout(self.period),
+            lost_after_s=self.lost_after(),
             events_recorded=self.log.recorded,
             event_counts=dict(self.log.counts),
             log_write_errors=self.log.write_errors,

@@ -57,8 +57,8 @@ def sampled_ticks(k_from, k_to, advance, x, plant_a, plant_l1, plant_l2, substep
         r, v, law = supervised_step(q0, q1, w0, w1, last0, last1, wanted, l1, l2, a_law, a_hat, phase[0],
                                     phase[1] != 0.0, table, field, adaptation, switches, blend_from, dt, t, t,
                                     sup[ARMED] != 0.0, sup[1], int(sup[LATCHED]), last0, last1, False, False, False,
-                                    q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate_limit, timeout, ramp_s,
-                                    bits, W, Y, a_dot, joint, target)  # fmt: skip
+                                    q_min, q_max, velocity, band_lo, band_hi, tau_limit, rate_limit, timeout, timeout,
+                                    ramp_s, bits, W, Y, a_dot, joint, target)  # fmt: skip
         risen = keep_leg(sup, v)
         tau0, tau1 = v[0], v[1]
         rec_q[k, 0], rec_q[k, 1], rec_qd[k, 0], rec_qd[k, 1] = q0, q1, w0, w1

@@ -23,7 +23,10 @@ LINK = {
                 "sent": 5000, "accepted": 4987},
     "counters": {"sent": 5000, "accepted": 4987, "bad_crc": 3, "duplicate": 2, "out_of_order": 1},
     "device": {"rate_hz": 1000.0, "joint_order": ["hip", "knee"], "signs": [1, -1], "offsets_deg": [180.0, 0.5],
-               "q_min_deg": [120.0, 0.0], "q_max_deg": [200.0, 95.0], "torque_limit_Nm": [40.0, 30.0]},
+               "q_min_deg": [120.0, 0.0], "q_max_deg": [200.0, 95.0], "torque_limit_Nm": [40.0, 30.0],
+               "state_gap_ms": 100.0, "command_timeout_ms": 20.0},
+    "gaps": {"over_ms": 10.0, "window_s": 60.0, "count": 3, "longest_ms": 13.14, "last_ms": 11.0, "last_ago_s": 4.2,
+             "longest_ever_ms": 27.5},
     "status_bits": ["ENABLED", "CALIBRATED"], "fault_bits": [],
 }  # fmt: skip
 HW_STATUS = fake_status(source="hardware", armed=False, link=LINK)
@@ -40,7 +43,10 @@ def test_link_status_shows_quality_counters_and_the_device() -> None:
     for part in ("udp://127.0.0.1:9000", "lockstep", "4242", "connected", "0.8 ms", "998.6", "0.25", "0.31 / 1.27",
                  "0.08", "5000 / 4987", "bad_crc 3", "duplicate 2", "out_of_order 1", "joint order hip, knee",
                  "signs +1, -1", "offsets [deg] 180.0, 0.5", "hip [120.0, 200.0]", "knee [0.0, 95.0]",
-                 "torque [N·m] 40.0, 30.0", "ENABLED, CALIBRATED", "device faults: none"):  # fmt: skip
+                 "torque [N·m] 40.0, 30.0", "ENABLED, CALIBRATED", "device faults: none",
+                 "State gaps over 10 ms in the last 60 s: **3** · longest 13.1 ms · last 4 s ago",
+                 "longest since the link opened 27.5 ms", "declares state gaps up to **100 ms**",
+                 "its own watchdog 20 ms"):  # fmt: skip
         assert part in text, part
     assert "sent 5000" not in text, "sent and accepted are not rejection reasons"
 

@@ -1,4 +1,4 @@
-"""The host UDP link (``HardwareLink``, protocol v2) against the device emulator, over real sockets on 127.0.0.1.
+"""The host UDP link (``HardwareLink``, protocol v3) against the device emulator, over real sockets on 127.0.0.1.
 
 No sleep is an assertion and no wall-clock figure is asserted: every wait polls a condition with
 a deadline; timings are printed (and recorded as properties) only.
@@ -389,6 +389,28 @@ def test_silent_device_goes_stale(free):
     assert sum(link.counters[r] for r in DECODER_REASONS) == 0
 
 
+def test_a_silence_is_a_gap_of_the_stream_and_a_host_that_looked_away_is_not(free):
+    """The link's gap record (shown on the dashboard, quoted when the watchdog latches): a device silent for 60 ms
+    is one gap over the 10 ms watchdog time; a host that did not read for 60 ms finds the states waiting in its
+    socket, and that gap is the host's, so it is not the stream's."""
+    link = link_to(free)
+    drive(link, 50)
+    away_from = time.monotonic()
+    time.sleep(0.06)  # the host looks away: the device streams on
+    drive(link, 50)
+    g = link.link_status()["gaps"]
+    assert g["count"] == 0 and g["longest_ever_ms"] < 60.0, g
+    assert link.last_valid_time > away_from
+    free.set_faults(silent=True)
+    t0 = time.monotonic()
+    until(lambda: time.monotonic() - t0 > 0.06, 1.0, step=lambda: drive(link, 1))
+    free.set_faults(silent=False)
+    assert until(lambda: not link.stale(), 1.0, step=lambda: drive(link, 1))
+    g = link.link_status()["gaps"]
+    assert g["count"] >= 1 and g["longest_ms"] >= 55.0 and g["over_ms"] == pytest.approx(10.0), g
+    assert g["last_ago_s"] < 1.0
+
+
 def test_nan_state_is_passed_through_not_rejected(free):
     link = link_to(free)
     free.set_faults(nan=True)
@@ -502,7 +524,7 @@ def test_a_device_of_another_rate_is_refused(free):
 
 
 def test_a_device_of_another_protocol_version_is_refused():
-    """A fake device answering every hello with a CONFIG of version 3 (resealed)."""
+    """A fake device answering every hello with a CONFIG of version 4 (resealed)."""
     import threading
     import zlib
 
@@ -519,14 +541,14 @@ def test_a_device_of_another_protocol_version_is_refused():
                 continue
             hello = dc.decode_hello(data)
             cfg = bytearray(dc.encode_config(dc.DeviceConfig(hello.session_id, "lockstep", 1000.0)))
-            cfg[4] = 3
+            cfg[4] = 4
             cfg[-4:] = zlib.crc32(bytes(cfg[:-4])).to_bytes(4, "little")
             dev.sendto(bytes(cfg), addr)
 
     th = threading.Thread(target=serve, daemon=True)
     th.start()
     try:
-        with pytest.raises(LinkError, match=r"protocol version \[3\], exoffc speaks 2"):
+        with pytest.raises(LinkError, match=r"protocol version \[4\], exoffc speaks 3"):
             HardwareLink("127.0.0.1", dev.getsockname()[1], connect_timeout=0.2)
     finally:
         stop.set()

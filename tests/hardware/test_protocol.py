@@ -1,4 +1,4 @@
-"""Wire protocol v2 (``hardware_protocol``, ``device_config``): round trips, documented layout, rejection reasons,
+"""Wire protocol v3 (``hardware_protocol``, ``device_config``): round trips, documented layout, rejection reasons,
 fuzzing, the channel mapping and limits, seq_newer, the host watchdog."""
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ EXAMPLE_HELLO = dc.HelloFrame(SESSION, 999_000_000, 1000.0)
 EXAMPLE_CONFIG = dc.DeviceConfig(
     SESSION, "free-running", 1000.0, ("knee", "hip"), (-1, 1), (math.pi, 0.0),
     (math.radians(60.0), math.radians(90.0)), (math.radians(180.0), math.radians(270.0)), (80.0, 100.0), 42,
+    state_gap=0.1, command_timeout=0.02,
 )  # fmt: skip
 
 
@@ -88,7 +89,7 @@ def pack_from_doc(marker: str, values: dict[str, object]) -> bytes:
 
 
 def state_values(f: StateFrame) -> dict[str, object]:
-    v: dict[str, object] = {"magic": b"EXOS", "version": 2, "kind": 0x01, "reserved": 0, "session_id": f.session_id,
+    v: dict[str, object] = {"magic": b"EXOS", "version": 3, "kind": 0x01, "reserved": 0, "session_id": f.session_id,
                             "seq": f.seq, "echo_seq": f.echo_seq, "status": f.status, "faults": f.faults,
                             "device_time_us": f.device_time_us, "echo_host_time_us": f.echo_host_time_us}  # fmt: skip
     for name in ("q", "qd", "tau_measured"):
@@ -98,20 +99,21 @@ def state_values(f: StateFrame) -> dict[str, object]:
 
 def command_values(f: CommandFrame) -> dict[str, object]:
     tau = (0.0, 0.0) if f.heartbeat else f.tau
-    return {"magic": b"EXOC", "version": 2, "kind": 0x03 if f.heartbeat else 0x02,
+    return {"magic": b"EXOC", "version": 3, "kind": 0x03 if f.heartbeat else 0x02,
             "flags": int(f.enable) | int(f.stop) << 1, "reserved": 0, "session_id": f.session_id, "seq": f.seq,
             "host_time_us": f.host_time_us, "tau[0]": tau[0], "tau[1]": tau[1]}  # fmt: skip
 
 
 def hello_values(f: dc.HelloFrame) -> dict[str, object]:
-    return {"magic": b"EXOH", "version": 2, "kind": 0x04, "reserved": 0, "session_id": f.session_id,
+    return {"magic": b"EXOH", "version": 3, "kind": 0x04, "reserved": 0, "session_id": f.session_id,
             "reserved2": 0, "host_time_us": f.host_time_us, "rate_hz": f.rate_hz}  # fmt: skip
 
 
 def config_values(c: dc.DeviceConfig) -> dict[str, object]:
-    v: dict[str, object] = {"magic": b"EXOF", "version": 2, "kind": 0x05, "mode": dc.LINK_MODES.index(c.mode),
+    v: dict[str, object] = {"magic": b"EXOF", "version": 3, "kind": 0x05, "mode": dc.LINK_MODES.index(c.mode),
                             "reserved": 0, "session_id": c.session_id, "device_time_us": c.device_time_us,
-                            "rate_hz": c.rate_hz}  # fmt: skip
+                            "rate_hz": c.rate_hz, "state_gap_us": round(c.state_gap * 1e6),
+                            "command_timeout_us": round(c.command_timeout * 1e6)}  # fmt: skip
     for name in ("joint", "sign", "offset", "q_min", "q_max", "torque_limit"):
         values = {"joint": [dc.JOINTS.index(j) for j in c.joint_order], "sign": c.signs, "offset": c.offsets}.get(
             name, getattr(c, name, None)
@@ -172,6 +174,7 @@ def configs(draw) -> dc.DeviceConfig:
         draw(st.sampled_from([("hip", "knee"), ("knee", "hip")])),
         (draw(st.sampled_from([1, -1])), draw(st.sampled_from([1, -1]))), (draw(angles), draw(angles)), lo, hi,
         (draw(st.floats(1e-3, 1e4)), draw(st.floats(1e-3, 1e4))), draw(u64),
+        draw(st.integers(0, 500_000)) / 1e6, draw(st.integers(20_000, 1_000_000)) / 1e6,
     )  # fmt: skip
 
 
@@ -179,14 +182,14 @@ def configs(draw) -> dc.DeviceConfig:
 
 
 def test_frame_sizes_are_fixed_and_documented() -> None:
-    assert (hp.STATE_SIZE, hp.COMMAND_SIZE, dc.HELLO_SIZE, dc.CONFIG_SIZE) == (92, 44, 36, 100)
+    assert (hp.STATE_SIZE, hp.COMMAND_SIZE, dc.HELLO_SIZE, dc.CONFIG_SIZE) == (92, 44, 36, 108)
     assert (
         len(dc.encode_hello(EXAMPLE_HELLO)) == dc.HELLO_SIZE and len(dc.encode_config(EXAMPLE_CONFIG)) == dc.CONFIG_SIZE
     )
     assert len(hp.encode_state(EXAMPLE_STATE)) == hp.STATE_SIZE
     assert len(hp.encode_command(EXAMPLE_COMMAND)) == len(hp.encode_command(EXAMPLE_HEARTBEAT)) == hp.COMMAND_SIZE
     assert hp.STATE_FORMAT.startswith("<") and hp.COMMAND_FORMAT.startswith("<")
-    for marker, size in (("table:state", 92), ("table:command", 44), ("table:hello", 36), ("table:config", 100)):
+    for marker, size in (("table:state", 92), ("table:command", 44), ("table:hello", 36), ("table:config", 108)):
         rows = doc_table(marker)
         assert rows[0][0] == 0 and rows[-1][3] == "crc" and rows[-1][0] + rows[-1][1] == size
         for (o, s, _, _), (o_next, _, _, _) in itertools.pairwise(rows):
@@ -339,7 +342,7 @@ def test_wrong_magic_is_magic_even_when_resealed(decode, data: bytes) -> None:
 
 
 @pytest.mark.parametrize(("decode", "data"), DECODERS)
-@pytest.mark.parametrize("version", [0, 1, 3, 255])
+@pytest.mark.parametrize("version", [0, 1, 2, 4, 255])
 def test_wrong_version_is_version_even_when_resealed(decode, data: bytes, version: int) -> None:
     b = bytearray(data)
     b[4] = version
@@ -522,7 +525,7 @@ def _random_config(rng: random.Random) -> dc.DeviceConfig:
         rng.choice([("hip", "knee"), ("knee", "hip")]),
         (rng.choice([1, -1]), rng.choice([1, -1])), (rng.uniform(-4, 4), rng.uniform(-4, 4)), lo,
         (lo[0] + rng.uniform(0.1, 3), lo[1] + rng.uniform(0.1, 3)), (rng.uniform(1, 200), rng.uniform(1, 200)),
-        rng.getrandbits(64),
+        rng.getrandbits(64), rng.randint(0, 500_000) / 1e6, rng.randint(20_000, 1_000_000) / 1e6,
     )  # fmt: skip
 
 
@@ -764,7 +767,9 @@ def test_check_limits_names_the_joint_and_the_values() -> None:
 @pytest.mark.parametrize(
     "change",
     [{"mode": "fast"}, {"rate_hz": 0.0}, {"joint_order": ("hip", "hip")}, {"signs": (1, 0)}, {"signs": (True, 1)},
-     {"offsets": (math.nan, 0.0)}, {"q_min": (5.0, 0.0)}, {"torque_limit": (0.0, 1.0)}, {"session_id": 0}],
+     {"offsets": (math.nan, 0.0)}, {"q_min": (5.0, 0.0)}, {"torque_limit": (0.0, 1.0)}, {"session_id": 0},
+     {"state_gap": -1e-6}, {"state_gap": 0.500001}, {"state_gap": math.nan}, {"command_timeout": 0.019999},
+     {"command_timeout": 1.000001}, {"command_timeout": math.inf}],
 )  # fmt: skip
 def test_bad_config_field_raises(change) -> None:
     with pytest.raises(ProtocolError) as e:

@@ -110,6 +110,42 @@ def test_a_raised_watchdog_floor_fires_just_past_it():
     assert past.faults == Fault.WATCHDOG and not past.tau.any()
 
 
+def test_a_late_state_is_stale_zero_torque_unlatched_and_lost_only_past_the_declared_gap():
+    """Stale versus lost: past the watchdog time (10 ms) the torque is zero at once, nothing latches and the leg
+    stays armed; only past ``lost_after`` (a device's declared state gap, here 0.1 s) does WATCHDOG latch."""
+    lost = 0.1
+    boundary = LIM.watchdog_timeout(T)
+    on = tick(running(), t=boundary, t_valid=0.0, lost_after=lost)
+    assert on.faults == Fault.NONE and np.array_equal(on.tau, CMD)
+    stale = tick(running(), t=np.nextafter(boundary, np.inf), t_valid=0.0, lost_after=lost)
+    np.testing.assert_array_equal(stale.tau, [0.0, 0.0])
+    assert stale.faults == Fault.STALE and stale.latched == Fault.NONE and stale.state.armed
+    assert stale.saturated and not stale.adapt_allowed, "a late state does not adapt"
+    (event,) = stale.events
+    assert event.cause == Fault.STALE and event.limit == boundary and event.value > boundary
+    # Still late at the declared gap: zero torque, no new event, nothing latched.
+    at_gap = tick(stale.state, t=lost, t_valid=0.0, lost_after=lost)
+    assert at_gap.faults == Fault.STALE and at_gap.events == () and at_gap.latched == Fault.NONE
+    assert not at_gap.tau.any()
+    # A fresh state: torque comes back through the rate limit, from the zero sent while stale.
+    fresh = tick(at_gap.state, t=lost + T, lost_after=lost)
+    assert fresh.faults & Fault.RATE_LIMIT and not fresh.latched and fresh.state.armed
+    np.testing.assert_allclose(np.abs(fresh.tau), np.minimum(np.abs(CMD), np.array(LIM.torque_rate_limit) * T))
+    # Past the declared gap: lost, latched.
+    past = tick(stale.state, t=np.nextafter(lost, np.inf), t_valid=0.0, lost_after=lost)
+    assert past.latched == Fault.WATCHDOG and not past.tau.any() and not past.state.armed
+    (event,) = past.events
+    assert event.cause == Fault.WATCHDOG and event.limit == lost
+    # A declared gap below the watchdog time changes nothing: the link is lost at the watchdog time.
+    tight = tick(running(), t=np.nextafter(boundary, np.inf), t_valid=0.0, lost_after=0.0)
+    assert tight.latched == Fault.WATCHDOG
+
+
+def test_a_disarmed_leg_with_a_late_state_reports_nothing():
+    v = tick(SupervisorState.initial(), t=0.05, t_valid=0.0, lost_after=0.1)
+    assert v.faults == Fault.NONE and v.latched == Fault.NONE and not v.tau.any()
+
+
 @pytest.mark.parametrize(("t", "t_valid"), [(np.nan, 1.0), (1.0, np.nan), (np.inf, np.inf), (1.0, -np.inf)])
 def test_watchdog_fails_closed_on_a_non_finite_time(t, t_valid):
     v = tick(running(), t=t, t_valid=t_valid)

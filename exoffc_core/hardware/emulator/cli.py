@@ -20,7 +20,7 @@ from typing import IO, Any
 from pydantic import ValidationError
 
 from exoffc_core.hardware import protocol as hp
-from exoffc_core.hardware.emulator.device import DEFAULT_PATIENT, Emulator
+from exoffc_core.hardware.emulator.device import DEFAULT_PATIENT, EMULATOR_STATE_GAP, Emulator
 from exoffc_core.hardware.emulator.faults import FaultInjection
 from exoffc_core.realtime import DEVICE_PRIORITY, LOOP_PRIORITY, request_fifo
 from exoffc_core.sim.patient import PatientModel
@@ -141,7 +141,7 @@ def _join_lists(argv: list[str]) -> list[str]:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="exoffc emulate",
-        description="Serve the simulated leg over the exoffc UDP protocol (v2). Fault commands on stdin: " + HELP,
+        description="Serve the simulated leg over the exoffc UDP protocol (v3). Fault commands on stdin: " + HELP,
     )
     p.add_argument("--port", type=int, default=0, help="UDP port (0: a free one, printed)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind")
@@ -168,6 +168,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--command-timeout", type=float, default=hp.DEVICE_COMMAND_TIMEOUT,
                    help="device watchdog T_dev [s] "
                         "(default 0.02; a lockstep run on a busy machine may raise it)")  # fmt: skip
+    p.add_argument("--state-gap", type=float, default=EMULATOR_STATE_GAP,
+                   help="the longest gap between state frames the emulator declares in its CONFIG [s] (0-0.5, "
+                        f"default {EMULATOR_STATE_GAP:g}): the host zeroes the torque on a late state and latches "
+                        "a lost link only after this")  # fmt: skip
     p.add_argument("--realtime-priority", type=int, default=None, metavar="1-99",
                    help="serve at SCHED_FIFO priority N, as a device's own processor would not be held up by "
                         "other work (Linux; root or CAP_SYS_NICE; refused, it says so and runs as is). "
@@ -204,6 +208,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             })  # fmt: skip
             PatientModel.model_validate(kwargs["patient"].model_dump())
         kwargs["command_timeout"] = a.command_timeout
+        kwargs["state_gap"] = a.state_gap
         # A priority outside 1–99 raises ValueError here, refused like every other option.
         if a.realtime_priority is not None and (refused := request_fifo(a.realtime_priority, whole_process=True)):
             print(f"exoffc emulate: real-time priority refused ({refused}); serving at normal priority",

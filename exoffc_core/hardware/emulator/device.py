@@ -1,4 +1,4 @@
-"""A device emulator: the simulated leg behind the UDP wire protocol, version 2 (docs/hardware-protocol.md).
+"""A device emulator: the simulated leg behind the UDP wire protocol, version 3 (docs/hardware-protocol.md).
 
 ``Emulator`` binds a UDP socket and serves a ``SimulatedLeg`` from a thread of this process;
 ``emulator_cli`` runs it as a process (``exoffc emulate``). A session opens with the host's
@@ -60,6 +60,12 @@ Q_MIN = tuple(math.radians(r[0]) for r in DEVICE_RANGE_DEG)
 Q_MAX = tuple(math.radians(r[1]) for r in DEVICE_RANGE_DEG)
 
 
+EMULATOR_STATE_GAP = 0.1
+"""[s] the gap between its state frames the emulator declares in its CONFIG: a desktop process, not a real-time
+controller. On this project's 2-core test machine its stream had gaps of up to 13 ms in 30 s with two CPU-bound
+processes beside it, and 27 gaps over 10 ms in 8 s in a slow phase; 0.1 s is the honest figure, with margin."""
+
+
 DEFAULT_PATIENT = PatientModel(effort=0.5, passive_damping=1.0)
 """A patient who walks with half the healthy gait torque, with some joint damping: the leg stays in
 its range while the device is disarmed (a passive, undamped leg would swing on for ever). The
@@ -86,6 +92,8 @@ class Emulator:
         command_timeout: The device watchdog's T_dev [s] (``DEVICE_COMMAND_TIMEOUT``). Only a test of
             something other than the watchdog loosens it (a lockstep leg stands still between
             commands, so there a host's pause moves nothing; on a loaded machine it would trip).
+            In its CONFIG, so 0.02–1 s (``device_config.COMMAND_TIMEOUT_RANGE``).
+        state_gap: The longest gap between its state frames it declares in its CONFIG [s] (``EMULATOR_STATE_GAP``).
     """
 
     def __init__(
@@ -104,6 +112,7 @@ class Emulator:
         q_max: Sequence[float] = Q_MAX,
         torque_limit: Sequence[float] = DEVICE_TORQUE_LIMIT,
         command_timeout: float = hp.DEVICE_COMMAND_TIMEOUT,
+        state_gap: float = EMULATOR_STATE_GAP,
     ) -> None:
         patient = patient if patient is not None else DEFAULT_PATIENT
         gains = FieldGains()
@@ -125,7 +134,7 @@ class Emulator:
         self._timeout_us = round(command_timeout * 1e6)
         self.mapping = dc.DeviceConfig.from_formulation(
             1, "lockstep" if lockstep else "free-running", rate_hz, q_min, q_max, torque_limit,
-            tuple(joint_order), tuple(signs), tuple(offsets),
+            tuple(joint_order), tuple(signs), tuple(offsets), state_gap=state_gap, command_timeout=command_timeout,
         )  # fmt: skip
         """The device's CONFIG, but for its session id and clock (``config`` has those)."""
         self.counters: Counter[str] = Counter()
