@@ -9,21 +9,19 @@ import itertools
 import math
 import pickle
 import random
-import re
 import struct
 import zlib
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from protocol_doc import DOC, DOC_TYPES, doc_reason, doc_section, doc_table
 
 from exoffc_core.errors import ExoffcError
 from exoffc_core.hardware import device_config as dc
 from exoffc_core.hardware import protocol as hp
 from exoffc_core.hardware.protocol import CommandFrame, ProtocolError, StateFrame
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "hardware-protocol.md"
 M32 = 2**32
 
 # The worked examples of docs/hardware-protocol.md, with the values its text gives.
@@ -45,13 +43,6 @@ EXAMPLE_CONFIG = dc.DeviceConfig(
 # -- helpers ----------------------------------------------------------------------------------
 
 
-def doc_section(marker: str) -> str:
-    text = DOC.read_text(encoding="utf-8")
-    m = re.search(rf"<!-- {re.escape(marker)} -->\n(.*?)<!-- /{re.escape(marker)} -->", text, re.DOTALL)
-    assert m, f"marker {marker!r} not found in {DOC}"
-    return m.group(1)
-
-
 def doc_hex(marker: str) -> bytes:
     """The bytes of a hex dump ``OFFSET: xx xx ...`` between the doc's markers; checks the offsets too."""
     out = bytearray()
@@ -62,19 +53,6 @@ def doc_hex(marker: str) -> bytes:
         assert int(offset, 16) == len(out), f"{marker}: line offset {offset} but {len(out)} bytes so far"
         out += bytes.fromhex(hexpart)
     return bytes(out)
-
-
-def doc_table(marker: str) -> list[tuple[int, int, str, str]]:
-    """(offset, size, type, field) rows of a frame table in the doc."""
-    rows = []
-    for line in doc_section(marker).splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) >= 4 and cells[0].isdigit():
-            rows.append((int(cells[0]), int(cells[1]), cells[2], cells[3]))
-    return rows
-
-
-DOC_TYPES = {"char[4]": "4s", "int8": "b", "uint8": "B", "uint16": "H", "uint32": "I", "uint64": "Q", "float64": "d"}
 
 
 def pack_from_doc(marker: str, values: dict[str, object]) -> bytes:
@@ -584,17 +562,25 @@ def _mutate(rng: random.Random, frames: list[bytes]) -> tuple[bytes, int | None,
     return bytes(b), None, k
 
 
+ORACLE_NAMES = ("state", "command", "hello", "config")
+"""The doc's frame of each of ``CODECS``' decoders."""
+
+
 def _feed(data: bytes, counts: collections.Counter) -> list[bool]:
-    """Run ``data`` through every decoder; count outcomes; anything but a ProtocolError propagates."""
+    """Run ``data`` through every decoder; count outcomes; anything but a ProtocolError propagates. Each verdict
+    is the doc's (``protocol_doc.doc_reason``): what it accepts and no more, rejected for the doc's reason."""
     decoded = []
-    for decode, encode, _ in CODECS:
+    for (decode, encode, _), name in zip(CODECS, ORACLE_NAMES):
+        expected = doc_reason(name, data)
         try:
             frame = decode(data)
         except ProtocolError as e:
             assert e.reason in hp.REASONS[:5], e.reason  # "session" is the link's, never a decoder's
+            assert e.reason == expected, f"{name}: the decoder says {e.reason!r}, the doc {expected!r}: {data.hex()}"
             counts[e.reason] += 1
             decoded.append(False)
             continue
+        assert expected is None, f"{name}: decoded, but the doc rejects it ({expected}): {data.hex()}"
         counts["decoded"] += 1
         assert encode(frame) == data  # what decodes is canonical: it re-encodes to the same bytes
         decoded.append(True)
@@ -618,10 +604,15 @@ def test_fuzzed_bytes_and_mutated_frames_never_crash_the_decoders(record_propert
         frames = [encode(make(rng)) for _, encode, make in CODECS for _ in range(2)]
         for _ in range(200):
             data, bit, _ = _mutate(rng, frames)
+            resealed = bit is None and len(data) in SIZES and rng.random() < 0.5
+            if resealed:  # a corruption with its CRC recomputed: only the field checks can catch it
+                data, bit = reseal(data), None
             before = sum(counts[r] for r in hp.REASONS)
             decoded = _feed(data, counts)
             # a mutation without a recomputed CRC decodes only to a frame it came from
-            assert not any(decoded) or data in frames, "a corrupted frame decoded to a frame that was never sent"
+            assert resealed or not any(decoded) or data in frames, "a corrupted frame decoded to one never sent"
+            flips["resealed"] += resealed
+            flips["resealed_decoded"] += resealed and any(decoded)
             if bit is not None:  # one bit flipped: its own decoder rejects it, by magic, version or CRC
                 assert not any(decoded)
                 flips["single"] += 1
@@ -637,6 +628,11 @@ def test_fuzzed_bytes_and_mutated_frames_never_crash_the_decoders(record_propert
     assert all(counts[r] + random_counts.get(r, 0) > 0 for r in hp.REASONS[:5])  # every decoder reason is reached
     assert all(counts[r] > 0 for r in ("size", "magic", "version", "crc"))  # unsealed mutations never reach "value"
     assert flips["single"] > FUZZ_MUTATED // 10 and flips["crc"] + flips["header"] == flips["single"]
+    # The doc's field rules were exercised both ways: resealed corruptions it refuses by value, and some it accepts.
+    assert counts["value"] + random_counts["value"] > 10_000 and 0 < flips["resealed_decoded"] < flips["resealed"], (
+        dict(counts),
+        flips,
+    )
 
 
 @settings(max_examples=2000, deadline=None)
