@@ -32,11 +32,19 @@ import numpy as np
 
 from exoffc_core.errors import ExoffcError
 from exoffc_core.runtime.telemetry import FIELDS, OFFSETS, ROW_WIDTH, column
+from exoffc_core.user_files import UnreadableFile, parse_json, read_regular_file
 
 log = logging.getLogger(__name__)
 
 FORMAT = "exoffc-recording"
 VERSION = 1
+SIDECAR_MAX_BYTES = 64 * 2**20
+"""A sidecar is read only when at most this long (its events are kept in it: 64 MiB is some 10⁵ of them)."""
+CSV_BYTES_PER_VALUE = 32
+"""A recorded value takes at most this much of its CSV line: the repr of a float64 (24 characters at most) and its
+comma, with margin; a finished recording's CSV is refused when longer than its rows could be."""
+UNFINISHED_MAX_BYTES = 8 * 2**30
+"""The CSV of a recording that is still running (or was interrupted) is read only up to this (about 1.5 h at 1 kHz)."""
 HEADER: tuple[str, ...] = tuple(n if w == 1 else f"{n}_{i}" for n, w in FIELDS for i in range(w))
 """CSV column names, one per float of a telemetry row."""
 _BATCH = 32  # rows formatted per GIL hold (~30 µs each with repr)
@@ -320,14 +328,14 @@ def load_recording(csv_path: str | Path) -> Recording:
     """
     csv_path = Path(csv_path)
     sidecar = csv_path.with_suffix(".json")
-    if not csv_path.is_file():
+    if not csv_path.exists():
         raise RecordingError(f"no recording file {str(csv_path)!r}")
-    if not sidecar.is_file():
+    if not sidecar.exists():
         raise RecordingError(f"sidecar {str(sidecar)!r} is missing; a recording is <name>.csv plus <name>.json")
-    try:
-        meta = json.loads(sidecar.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise RecordingError(f"sidecar {str(sidecar)!r} is not valid JSON: {exc}") from exc
+    try:  # a regular file only, capped, JSON bounded in depth with no key twice (``user_files``)
+        meta = parse_json(read_regular_file(sidecar, SIDECAR_MAX_BYTES), str(sidecar))
+    except UnreadableFile as exc:
+        raise RecordingError(f"sidecar {exc}" if "not valid JSON" in str(exc) else str(exc)) from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise RecordingError(f"sidecar {str(sidecar)!r} has format {got!r}, expected {FORMAT!r}")
@@ -341,19 +349,31 @@ def load_recording(csv_path: str | Path) -> Recording:
     for key in ("settings", "events", "rows"):
         if key not in meta:
             raise RecordingError(f"sidecar {str(sidecar)!r} lacks {key!r}")
-    with open(csv_path, encoding="utf-8", newline="") as fh:
-        header = fh.readline().rstrip("\r\n").split(",")
-        if header != own_header:
-            bad = next((i for i, (a, b) in enumerate(zip(header, own_header)) if a != b),
-                       min(len(header), width))  # fmt: skip
-            got = header[bad] if bad < len(header) else "<end of line>"
-            want = own_header[bad] if bad < width else "<end of line>"
-            raise RecordingError(
-                f"CSV header of {str(csv_path)!r} does not match its sidecar's fields: column {bad} is {got!r}, "
-                f"expected {want!r} ({len(header)} columns, expected {width})"
-            )
-        lines = fh.read().split("\n")
+    rows_said = meta["rows"]
     finished = meta.get("stopped_wall") is not None
+    # A finished recording's CSV is no longer than its rows of repr'd floats can be; an unfinished one is capped.
+    if finished and isinstance(rows_said, int) and not isinstance(rows_said, bool) and rows_said >= 0:
+        cap = len(",".join(own_header)) + 2 + rows_said * (width * CSV_BYTES_PER_VALUE + 1)
+    else:
+        cap = UNFINISHED_MAX_BYTES
+    try:
+        text = read_regular_file(csv_path, cap).decode("utf-8")
+    except UnreadableFile as exc:
+        raise RecordingError(str(exc)) from None
+    except UnicodeDecodeError as exc:
+        raise RecordingError(f"{str(csv_path)!r} is not UTF-8 text: {exc}") from None
+    first, _, body = text.partition("\n")
+    header = first.rstrip("\r").split(",")
+    if header != own_header:
+        bad = next((i for i, (a, b) in enumerate(zip(header, own_header)) if a != b),
+                   min(len(header), width))  # fmt: skip
+        got = header[bad] if bad < len(header) else "<end of line>"
+        want = own_header[bad] if bad < width else "<end of line>"
+        raise RecordingError(
+            f"CSV header of {str(csv_path)!r} does not match its sidecar's fields: column {bad} is {got!r}, "
+            f"expected {want!r} ({len(header)} columns, expected {width})"
+        )
+    lines = body.split("\n")
     # The last element is "" after a final newline, or a partial line of an interrupted recording.
     if lines and (lines[-1] == "" or not finished):
         lines.pop()

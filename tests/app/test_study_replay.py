@@ -15,11 +15,11 @@ import dataclasses
 import math
 import os
 import shutil
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
+from blocking import returns_within
 from stand_ins import edit, fake_status
 
 from exoffc_app.logic.session import Session
@@ -315,16 +315,6 @@ def test_serve_takes_a_studies_dir_and_refuses_one_that_is_not_a_directory(tmp_p
 
 
 # -- files that are not what they claim (a FIFO, a huge field, a huge spec, a key twice) ---------------
-def within(call, seconds: float = 60.0):
-    """``call()``'s result, or AssertionError if it still runs after ``seconds`` (a blocked read fails, not hangs)."""
-    box: dict = {}
-    th = threading.Thread(target=lambda: box.setdefault("value", call()), daemon=True)
-    th.start()
-    th.join(seconds)
-    assert not th.is_alive(), "the call blocked"
-    return box["value"]
-
-
 def _fifo_instead(path: Path) -> None:
     path.unlink()
     os.mkfifo(path)
@@ -346,7 +336,7 @@ def test_a_fifo_a_huge_field_a_huge_spec_or_a_key_twice_is_refused_at_once_with_
     """A rows.csv field over csv's 128 KiB limit raised an uncaught csv.Error; a FIFO hung the reader; a 100 MB
     sweep.json was read whole on every listing (every browser connect); a key given twice was taken silently."""
     damage(rig.root / "alpha")
-    loaded = within(lambda: rig.replay.load("alpha"))
+    loaded = returns_within(lambda: rig.replay.load("alpha"))
     assert not loaded.outcome.ok and says in loaded.outcome.message, loaded.outcome.message
     assert rig.restarts == []
 
@@ -356,4 +346,4 @@ def test_the_listing_skips_a_study_whose_spec_is_a_fifo_or_too_large_and_lists_t
         shutil.copytree(made, rig.root / name)
     _fifo_instead(rig.root / "fifo" / "sweep.json")
     (rig.root / "huge" / "sweep.json").write_text((made / "sweep.json").read_text() + " " * (100 << 20))
-    assert within(rig.replay.studies) == ["alpha"]
+    assert returns_within(rig.replay.studies) == ["alpha"]

@@ -9,39 +9,17 @@ import json
 import os
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
+from blocking import WAIT, returns_within
 
 from exoffc_core.presets.schema import Preset, PresetError, dump_preset
 from exoffc_core.presets.store import PresetStore
 
-WAIT = 60.0
-"""[s] only so that a call that blocks fails instead of hanging the suite (not a timing assert)."""
-
 
 def good_text() -> str:
     return dump_preset(Preset(patient_id="p1", display_name="Patient one"))
-
-
-def returns_within(call, seconds: float = WAIT):
-    """``call()``'s result or exception, or AssertionError if it is still running after ``seconds``."""
-    box: dict = {}
-
-    def run() -> None:
-        try:
-            box["value"] = call()
-        except BaseException as exc:  # handed to the test, whatever it is
-            box["error"] = exc
-
-    th = threading.Thread(target=run, daemon=True)
-    th.start()
-    th.join(seconds)
-    assert not th.is_alive(), "the call blocked"
-    if "error" in box:
-        raise box["error"]
-    return box["value"]
 
 
 @pytest.fixture

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
+from blocking import returns_within
 
 from exoffc_core.errors import ExoffcError
 from exoffc_core.runtime.recording import HEADER, Recorder, RecordingError, load_recording
@@ -373,3 +376,35 @@ def test_bad_number_in_a_row_raises(tmp_path: Path) -> None:
     csv_path.write_text("\n".join(lines))
     with pytest.raises(RecordingError, match="bad row"):
         load_recording(csv_path)
+
+
+# -- files that are not what they claim (issue 17: every file read from a user's directory) ---------------------
+def _fifo_instead(path: Path) -> None:
+    path.unlink()
+    os.mkfifo(path)
+
+
+@pytest.mark.parametrize("damage, says", [
+    (lambda csv: _fifo_instead(csv.with_suffix(".json")), r"session\.json: not a regular file \(a FIFO\)"),
+    (lambda csv: _fifo_instead(csv), r"session\.csv: not a regular file \(a FIFO\)"),
+    (lambda csv: csv.with_suffix(".json").write_text(
+        csv.with_suffix(".json").read_text().replace("{", '{"rows": 0, ', 1)), "the key 'rows' appears twice"),
+    (lambda csv: csv.with_suffix(".json").write_text('{"format": ' + "[" * 100 + "]" * 100 + "}"),
+     "nested 101 levels deep"),
+    (lambda csv: csv.write_text(csv.read_text() + ("1," * 200 + "\n") * 200), "larger than the .* bytes allowed"),
+])  # fmt: skip
+def test_a_fifo_a_key_twice_deep_nesting_or_an_oversized_csv_is_refused_at_once_naming_the_file(
+    tmp_path: Path, damage, says: str
+) -> None:
+    """Each read at once (a FIFO would block a plain open for ever), capped before parsing (a finished recording's
+    CSV can be no longer than its sidecar's row count allows), JSON bounded in depth with no key twice."""
+    csv_path = recorded(tmp_path)
+    damage(csv_path)
+    try:
+        with pytest.raises(RecordingError, match=says):
+            returns_within(lambda: load_recording(csv_path))
+    finally:
+        for p in (csv_path, csv_path.with_suffix(".json")):  # a reader still blocked (a failing test) returns
+            if p.exists() and not p.is_file():
+                with contextlib.suppress(OSError):
+                    os.close(os.open(p, os.O_WRONLY | os.O_NONBLOCK))
