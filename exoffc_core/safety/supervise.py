@@ -9,7 +9,8 @@ zero torque.
 
 Checks, in order (signs from ``conventions``: τ_j > 0 drives q_j up):
 
-1. non-finite q, q̇ or τ_cmd; a lost link (t − t_valid > ``lost_after``: max(the watchdog time, a
+1. non-finite q, q̇, τ_measured or τ_cmd, or |τ_measured| above twice the torque limit (no working
+   sensor's reading: IMPLAUSIBLE_STATE); a lost link (t − t_valid > ``lost_after``: max(the watchdog time, a
    device's declared state gap)); STOP, device stop, device fault → zero torque, latched (checked armed or
    not);
 2. disarmed or any fault latched → zero torque; a late state (t − t_valid past the watchdog time, max(3 T,
@@ -40,7 +41,15 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from exoffc_core.errors import InvalidParameter
-from exoffc_core.safety.supervise_kernel import BAD_Q, BAD_TAU, BAND_LOW, BITS, PAST_LOW, supervise_legs
+from exoffc_core.safety.supervise_kernel import (
+    BAD_Q,
+    BAD_TAU,
+    BAND_LOW,
+    BITS,
+    MEASURED_TORQUE_FACTOR,
+    PAST_LOW,
+    supervise_legs,
+)
 
 ARM_RAMP_S = 0.5
 """[s] arming ramps the torque in from zero over this time; adaptation is held until it ends."""
@@ -69,6 +78,9 @@ class Fault(enum.IntFlag):
     STALE = enum.auto()
     """The last valid state is older than the watchdog time but not yet lost (a device that declares gaps up to
     its ``state_gap``): zero torque this tick, nothing latched."""
+    IMPLAUSIBLE_STATE = enum.auto()
+    """A finite reading no working sensor gives: a measured torque above ``MEASURED_TORQUE_FACTOR`` (2) times the
+    joint's torque limit. Latched, as a non-finite one is."""
     LOOP_STALL = enum.auto()
     """The loop's own tick started later than the watchdog time after the one before (a stalled host, not a late
     device): logged by a loop on a device plant, never set by the supervisor's core, never latched."""
@@ -76,7 +88,7 @@ class Fault(enum.IntFlag):
 
 LATCHING: frozenset[Fault] = frozenset(
     {Fault.NONFINITE_STATE, Fault.NONFINITE_COMMAND, Fault.ROM_PAST, Fault.VELOCITY, Fault.WATCHDOG,
-     Fault.STOP, Fault.DEVICE_STOP, Fault.DEVICE_FAULT}
+     Fault.STOP, Fault.DEVICE_STOP, Fault.DEVICE_FAULT, Fault.IMPLAUSIBLE_STATE}
 )  # fmt: skip
 """Faults that hold (zero torque, disarmed) until ``reset``, then ``arm``."""
 REPORTED: frozenset[Fault] = frozenset({Fault.TORQUE_LIMIT, Fault.RATE_LIMIT, Fault.ROM_NEAR, Fault.STALE})
@@ -498,6 +510,12 @@ def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, 
             "q, qd or tau_measured",
         ),
         Fault.NONFINITE_COMMAND: (hit(Fault.NONFINITE_COMMAND), tau_cmd, None, "tau_cmd"),
+        Fault.IMPLAUSIBLE_STATE: (
+            hit(Fault.IMPLAUSIBLE_STATE),
+            last_tau if tau_measured is None else tau_measured,
+            MEASURED_TORQUE_FACTOR * L.tau,
+            "tau_measured [N·m]",
+        ),
         Fault.ROM_PAST: (hit(Fault.ROM_PAST), q, np.where(hit(PAST_LOW), L.q_min, L.q_max), "q [rad]"),
         Fault.VELOCITY: (hit(Fault.VELOCITY), qd, L.velocity, "qd [rad/s]"),
         Fault.ROM_NEAR: (hit(Fault.ROM_NEAR), q, np.where(hit(BAND_LOW), L.q_min, L.q_max), "q [rad]"),

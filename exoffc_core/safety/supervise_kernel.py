@@ -22,10 +22,13 @@ import math
 from exoffc_core.jit import njit
 
 BITS = ("NONFINITE_STATE", "NONFINITE_COMMAND", "TORQUE_LIMIT", "RATE_LIMIT", "ROM_NEAR", "ROM_PAST", "VELOCITY",
-        "WATCHDOG", "STOP", "DEVICE_STOP", "DEVICE_FAULT", "STALE")  # fmt: skip
+        "WATCHDOG", "STOP", "DEVICE_STOP", "DEVICE_FAULT", "STALE", "IMPLAUSIBLE_STATE")  # fmt: skip
 """The ``Fault`` members whose values ``bits`` holds, in this order."""
 BAD_Q, PAST_LOW, BAND_LOW, BAD_TAU = 1 << 40, 1 << 41, 1 << 42, 1 << 43
 """Details in the per-joint bits (above every ``Fault`` bit)."""
+MEASURED_TORQUE_FACTOR = 2.0
+"""A finite measured torque above this many times the joint's torque limit is no working sensor's reading (the
+drive applies at most the limit the host commands): IMPLAUSIBLE_STATE, latched."""
 ARMED, ARM_TIME, LATCHED, LAST_FAULTS, LAST_TAU0, LAST_TAU1, RAMP = range(7)
 """One leg's supervisor state between ticks as floats (``LoopSupervisor.values``): armed (1.0 / 0.0), the arm
 time [s], the latched faults and the last tick's faults (``Fault`` bits, exact in a float), the torque sent
@@ -55,7 +58,7 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time
     """
     nonfinite_state, nonfinite_command, torque_limit, rate_limit = bits[0], bits[1], bits[2], bits[3]
     rom_near, rom_past, too_fast, watchdog = bits[4], bits[5], bits[6], bits[7]
-    stop_bit, device_stop_bit, device_fault_bit, stale_bit = bits[8], bits[9], bits[10], bits[11]
+    stop_bit, device_stop_bit, device_fault_bit, stale_bit, implausible = bits[8], bits[9], bits[10], bits[11], bits[12]
     # 1. Faults that latch whatever the arming.
     first = 0
     for j in range(2):
@@ -67,10 +70,12 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time
             jb |= nonfinite_state
         if not math.isfinite(mj):
             jb |= nonfinite_state | BAD_TAU
+        elif abs(mj) > MEASURED_TORQUE_FACTOR * tau_limit[j]:
+            jb |= implausible | BAD_TAU
         if not math.isfinite(cj):
             jb |= nonfinite_command
         joint_out[j] = jb
-        first |= jb & (nonfinite_state | nonfinite_command)
+        first |= jb & (nonfinite_state | nonfinite_command | implausible)
     age = t - t_valid if (math.isfinite(t) and math.isfinite(t_valid)) else math.nan
     stale = 0
     if not (age <= max(timeout, lost_after)):

@@ -576,4 +576,24 @@ def test_a_non_finite_measured_torque_latches_a_sensor_fault_in_its_own_leg_only
     assert math.isnan(v.events[0].value) and v.events[1].value == -math.inf
     one = supervise(Q_MID, QD0, CMD, 1.0, 1.0, running(), LIM, T, tau_measured=np.array([1.0, math.inf]))
     assert one.latched == Fault.NONFINITE_STATE and np.all(one.tau == 0.0)
-    assert tick(running(), tau_measured=np.array([1e9, -1e9])).latched == Fault.NONE, "finite: no sensor fault"
+    assert tick(running(), tau_measured=np.array([1e9, -1e9])).latched == Fault.IMPLAUSIBLE_STATE, "absurd, not NaN"
+
+
+@pytest.mark.parametrize("joint", [0, 1])
+def test_a_measured_torque_beyond_twice_the_limit_is_implausible_and_latches_naming_it(joint):
+    """Absurd, not only non-finite: the drive applies at most the limit the host commands, so a finite reading above
+    twice it is no working sensor's (IMPLAUSIBLE_STATE, latched, zero torque in that tick, armed or not); at twice
+    the limit it is still taken."""
+    bound = 2.0 * LIM.torque_limit[joint]
+    at = np.zeros(2)
+    at[joint] = -bound
+    assert tick(running(), tau_measured=at).latched == Fault.NONE
+    past = at.copy()
+    past[joint] = np.nextafter(-bound, -np.inf)
+    v = tick(running(), tau_measured=past)
+    assert v.latched == Fault.IMPLAUSIBLE_STATE and not v.tau.any() and not v.state.armed
+    (event,) = v.events
+    assert (event.cause, event.joint, event.quantity) == (Fault.IMPLAUSIBLE_STATE, joint, "tau_measured [N·m]")
+    assert event.value == past[joint] and event.limit == bound
+    disarmed = tick(SupervisorState.initial(), tau_measured=past)
+    assert disarmed.latched == Fault.IMPLAUSIBLE_STATE, "a sensor fault latches armed or not"

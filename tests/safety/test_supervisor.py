@@ -132,12 +132,26 @@ def test_a_state_outside_the_range_is_judged_before_the_law_computes_with_it(q, 
     assert not loop.dead and np.all(column(loop.history(0.1), "tau") == 0.0)
 
 
-def test_a_finite_measured_torque_raises_no_fault():
-    """The check is on finiteness only: a large but finite reading (a saturated sensor) is no sensor fault."""
+def test_an_absurd_finite_measured_torque_is_a_latched_fault_naming_it_and_a_plausible_one_is_none():
+    """Absurd as well as non-finite (issue 17): a finite reading above twice the torque limit (1e6 N·m) latches
+    IMPLAUSIBLE_STATE in that very tick, naming the measured torque, and the loop ticks on at zero torque; a large
+    reading within twice the limit (a drive at its limit, a sensor near its range's end) is no fault. Before, the
+    check was on finiteness only and 1e6 N·m went unremarked."""
     loop, plant = armed_hardware()
+    plant.tau_measured = np.array([190.0, -190.0])  # within twice the 100 N·m limit
+    loop.run_for(0.05)
+    assert loop.armed and loop.fault is None
     plant.tau_measured = np.array([1e6, -1e6])
+    loop.step()
+    np.testing.assert_array_equal(plant.sent[-1], [0.0, 0.0])
+    assert int(loop.latest().latched) & Fault.IMPLAUSIBLE_STATE and "IMPLAUSIBLE_STATE" in loop.fault
+    events = [e for e in loop.supervisor.log.recent() if e["cause"] == "IMPLAUSIBLE_STATE"]
+    assert [(e["joint"], e["quantity"], e["value"]) for e in events] == [
+        ("hip", "tau_measured [N·m]", 1e6),
+        ("knee", "tau_measured [N·m]", -1e6),
+    ]
     loop.run_for(0.2)
-    assert loop.armed and loop.fault is None and int(loop.latest().latched) == 0
+    assert not loop.dead and np.all(np.array(plant.sent[-200:]) == 0.0)
 
 
 @pytest.mark.parametrize(("bit", "fault"), [("device_stop", Fault.DEVICE_STOP), ("device_fault", Fault.DEVICE_FAULT)])
