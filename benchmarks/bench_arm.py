@@ -76,6 +76,7 @@ def one_try(base, hold: float) -> dict:
         reader = threading.Thread(target=dashboard_reader, args=(client, stop), daemon=True)
         reader.start()
         time.sleep(0.3)
+        trips_before = len(emulator_status(proc)["watchdog_trips"])  # the connect's: the loop process was compiling
         result = client.submit(C.Arm())
         out: dict = {"accepted": result.accepted, "reason": result.reason, "tripped_s": None, "fault": None}
         t0 = time.monotonic()
@@ -93,7 +94,7 @@ def one_try(base, hold: float) -> dict:
         out.update(stale=counts.get("STALE", 0), loop_stalls=counts.get("LOOP_STALL", 0),
                    longest_gap_ms=(link.get("gaps") or {}).get("longest_ever_ms", float("nan")),
                    gaps_over_10ms=(link.get("gaps") or {}).get("count", 0),
-                   device_trips=len(emulator_status(proc)["watchdog_trips"]))  # fmt: skip
+                   device_trips=len(emulator_status(proc)["watchdog_trips"]) - trips_before)  # fmt: skip
         return out
     finally:
         if client is not None:
@@ -122,7 +123,8 @@ def main() -> None:
                 else f"Arm refused: {r['reason']}"  # fmt: skip
             print(f"try {i + 1}/{a.tries}: {what}; STALE {r['stale']}, LOOP_STALL {r['loop_stalls']}, "
                   f"state gaps over 10 ms in the last minute {r['gaps_over_10ms']}, longest gap "
-                  f"{r['longest_gap_ms']:.1f} ms, device watchdog trips {r['device_trips']}", flush=True)  # fmt: skip
+                  f"{r['longest_gap_ms']:.1f} ms, device watchdog trips after Arm {r['device_trips']}",
+                  flush=True)  # fmt: skip
     finally:
         for h in hogs:
             h.terminate()

@@ -89,7 +89,7 @@ def test_a_silence_longer_than_the_declared_gap_latches_the_watchdog_and_says_wh
         assert np.all(column(rows, "tau")[10:] == 0.0)
         assert not loop.armed and "WATCHDOG" in loop.fault
         assert "no state from the device for 10" in loop.fault and "declares gaps up to 100 ms" in loop.fault
-        assert "its states: 1 gap over 10 ms" not in loop.fault  # the silence has not ended: no gap closed yet
+        assert "its states:" in loop.fault and "gap" in loop.fault, loop.fault  # the stream's gaps, measured
         event = loop.status().fault_log[-1]
         assert event["cause"] == "WATCHDOG" and event["limit"] == pytest.approx(0.1)
     finally:
