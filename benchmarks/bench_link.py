@@ -66,7 +66,7 @@ def trial(run_s: float) -> dict:
         time.sleep(0.1)  # the first disarmed frames clear the device's latch from the connect
         armed = loop.submit(C.Arm()).result(2.0)
         time.sleep(run_s)
-        quality = loop.plant.quality()
+        quality = (loop.status().link or {}).get("quality") or {}  # the loop thread's copy: the meter is its own
         if not (armed.accepted and loop.armed):
             return {"error": armed.reason or loop.fault}
         t_kill = time.monotonic()
@@ -84,8 +84,8 @@ def trial(run_s: float) -> dict:
     return {
         "zero_ms": (first_zero_for_good - t_kill) * 1e3,
         "latched_ms": (events[0]["time"] - t_kill) * 1e3 if events else float("nan"),
-        "latency_ms": quality.latency_ms,
-        "rate_hz": quality.rate_hz,
+        "latency_ms": quality.get("latency_ms", float("nan")),
+        "rate_hz": quality.get("rate_hz", float("nan")),
     }
 
 
