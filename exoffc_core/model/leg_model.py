@@ -17,6 +17,9 @@ from exoffc_core.model.regressor_kernel import regressor_into
 
 N_PARAMS = 8
 """Size of the parameter vector a of Eq. 27."""
+PARAMETER_LIMIT = 1e4
+"""|a_i| above this is no leg's (a1–a4 [kg·m²] are below 10 for any adult leg, a5–a8 [N·m] below 1000): an
+estimate given beyond it (a command's, a preset's) is refused as absurd."""
 
 
 class LegParams(BaseModel):

@@ -11,7 +11,6 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
-import math
 from typing import Any, Literal
 
 import numpy as np
@@ -22,6 +21,7 @@ from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import ExoffcError
 from exoffc_core.hardware.device_limits import DEVICE_RANGE_DEG, DEVICE_TORQUE_LIMIT
 from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.leg_model import PARAMETER_LIMIT
 from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.sim.patient import PatientModel
@@ -91,8 +91,8 @@ class LearnedCompensation(_Strict):
     @field_validator("a_hat")
     @classmethod
     def _eight(cls, v: tuple[float, ...]) -> tuple[float, ...]:
-        if len(v) != 8 or not all(math.isfinite(x) for x in v):
-            raise ValueError(f"a_hat must be 8 finite numbers, got {len(v)}")
+        if len(v) != 8 or not all(abs(x) <= PARAMETER_LIMIT for x in v):  # NaN fails too
+            raise ValueError(f"a_hat must be 8 finite numbers within ±{PARAMETER_LIMIT:g}, got {v}")
         return v
 
     def matches(self, l1: float, l2: float, path: GaitPath) -> list[str]:

@@ -18,6 +18,7 @@ from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.law import CONTROL_MODES, Mode
 from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import InvalidParameter
+from exoffc_core.model.leg_model import PARAMETER_LIMIT
 from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
@@ -125,9 +126,13 @@ class ResetPose(Command):
     simulation_only: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        if len(self.q) != 2 or not all(math.isfinite(float(v)) for v in self.q):
-            raise InvalidParameter(f"q must be two finite angles [rad], got {self.q!r}")
-        object.__setattr__(self, "q", (float(self.q[0]), float(self.q[1])))
+        try:
+            q = tuple(float(v) for v in self.q)
+        except (TypeError, ValueError):
+            q = ()
+        if len(q) != 2 or not all(math.isfinite(v) for v in q):
+            raise InvalidParameter(f"q must be two finite joint angles [rad], got {self.q!r}")
+        object.__setattr__(self, "q", q)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,9 +143,14 @@ class ResetAdaptation(Command):
 
     def __post_init__(self) -> None:
         if self.a_hat is not None:
-            arr = np.asarray(self.a_hat, dtype=float)
-            if arr.shape != (8,) or not np.all(np.isfinite(arr)):
-                raise InvalidParameter(f"a_hat must be 8 finite numbers, got {self.a_hat!r}")
+            try:
+                arr = np.asarray(self.a_hat, dtype=float)
+            except (TypeError, ValueError):
+                arr = np.empty(0)
+            if arr.shape != (8,) or not np.all(np.abs(arr) <= PARAMETER_LIMIT):  # NaN fails too
+                raise InvalidParameter(
+                    f"a_hat must be 8 finite numbers within ±{PARAMETER_LIMIT:g}, got {self.a_hat!r}"
+                )
             object.__setattr__(self, "a_hat", tuple(float(v) for v in arr))
 
 

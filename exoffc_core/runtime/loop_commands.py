@@ -101,6 +101,9 @@ def apply(loop: ControlLoop, pending: PendingCommand) -> C.CommandResult:
     ok, reason = (True, "") if loop.plant.capabilities.simulated_patient else C.applies_to_hardware(cmd)
     if ok:
         try:
+            # Judged again here, whatever its way in: a command that came by pickle (the loop process's pipe) or
+            # was edited after it was built skipped its constructor's checks (a NaN level, an absurd pose).
+            dataclasses.replace(cmd)
             execute(loop, cmd, pending.prepared)
         except (ExoffcError, ValueError) as exc:
             ok, reason = False, str(exc)
@@ -156,6 +159,13 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
     elif isinstance(cmd, C.Resume):
         loop.paused = False
     elif isinstance(cmd, C.ResetPose):
+        lim = loop.supervisor.limits
+        if not all(lo <= x <= hi for x, lo, hi in zip(cmd.q, lim.q_min, lim.q_max)):
+            raise InvalidParameter(
+                f"q = ({math.degrees(cmd.q[0]):.4g}, {math.degrees(cmd.q[1]):.4g}) deg lies outside the safety range "
+                f"hip {math.degrees(lim.q_min[0]):.0f}..{math.degrees(lim.q_max[0]):.0f} deg, knee "
+                f"{math.degrees(lim.q_min[1]):.0f}..{math.degrees(lim.q_max[1]):.0f} deg"
+            )
         loop.plant.reset(np.asarray(cmd.q))
         loop.velocity.reset(loop.plant.read().q)
         _restart_phase(loop)
