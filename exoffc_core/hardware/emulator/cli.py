@@ -168,10 +168,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--command-timeout", type=float, default=hp.DEVICE_COMMAND_TIMEOUT,
                    help="device watchdog T_dev [s] "
                         "(default 0.02; a lockstep run on a busy machine may raise it)")  # fmt: skip
-    p.add_argument("--state-gap", type=float, default=EMULATOR_STATE_GAP,
-                   help="the longest gap between state frames the emulator declares in its CONFIG [s] (0-0.5, "
-                        f"default {EMULATOR_STATE_GAP:g}): the host zeroes the torque on a late state and latches "
-                        "a lost link only after this")  # fmt: skip
+    p.add_argument("--state-gap", type=float, default=None,
+                   help="the longest gap between state frames the emulator declares in its CONFIG [s] (0-0.5; "
+                        f"default {EMULATOR_STATE_GAP:g} free-running, 0 --lockstep): the host zeroes the torque on "
+                        "a late state and latches a lost link only after this")  # fmt: skip
     p.add_argument("--realtime-priority", type=int, default=None, metavar="1-99",
                    help="serve at SCHED_FIFO priority N, as a device's own processor would not be held up by "
                         "other work (Linux; root or CAP_SYS_NICE; refused, it says so and runs as is). "

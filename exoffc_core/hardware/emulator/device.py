@@ -93,7 +93,9 @@ class Emulator:
             something other than the watchdog loosens it (a lockstep leg stands still between
             commands, so there a host's pause moves nothing; on a loaded machine it would trip).
             In its CONFIG, so 0.02–1 s (``device_config.COMMAND_TIMEOUT_RANGE``).
-        state_gap: The longest gap between its state frames it declares in its CONFIG [s] (``EMULATOR_STATE_GAP``).
+        state_gap: The longest gap between its state frames it declares in its CONFIG [s] (None:
+            ``EMULATOR_STATE_GAP`` free-running, 0 lockstep: a lockstep device answers each command at once, and
+            the host waits for that reply, so a late one costs wall time, not a gap in the device's time).
     """
 
     def __init__(
@@ -112,7 +114,7 @@ class Emulator:
         q_max: Sequence[float] = Q_MAX,
         torque_limit: Sequence[float] = DEVICE_TORQUE_LIMIT,
         command_timeout: float = hp.DEVICE_COMMAND_TIMEOUT,
-        state_gap: float = EMULATOR_STATE_GAP,
+        state_gap: float | None = None,
     ) -> None:
         patient = patient if patient is not None else DEFAULT_PATIENT
         gains = FieldGains()
@@ -134,7 +136,8 @@ class Emulator:
         self._timeout_us = round(command_timeout * 1e6)
         self.mapping = dc.DeviceConfig.from_formulation(
             1, "lockstep" if lockstep else "free-running", rate_hz, q_min, q_max, torque_limit,
-            tuple(joint_order), tuple(signs), tuple(offsets), state_gap=state_gap, command_timeout=command_timeout,
+            tuple(joint_order), tuple(signs), tuple(offsets), command_timeout=command_timeout,
+            state_gap=(0.0 if lockstep else EMULATOR_STATE_GAP) if state_gap is None else state_gap,
         )  # fmt: skip
         """The device's CONFIG, but for its session id and clock (``config`` has those)."""
         self.counters: Counter[str] = Counter()
