@@ -21,7 +21,8 @@ def _gaps(summary: dict | None, what: str) -> str:
             f"the longest {summary['longest_ms']:.0f} ms")  # fmt: skip
 
 
-def link_fault_text(event: FaultEvent | None, link: dict | None, stalls: dict | None, tick_gap: float) -> str:
+def link_fault_text(event: FaultEvent | None, link: dict | None, stalls: dict | None, tick_gap: float,
+                    host_stalled: bool) -> str:  # fmt: skip
     """The explanation to add to a latched fault on a device plant ("" when there is none to give).
 
     Args:
@@ -29,6 +30,7 @@ def link_fault_text(event: FaultEvent | None, link: dict | None, stalls: dict | 
         link: ``HardwareLink.link_status()`` (its ``gaps`` and ``device`` entries are read).
         stalls: ``LoopTiming.stalls.summary(now)``: the loop's own late ticks.
         tick_gap: [s] wall time between the start of the tick that latched it and the tick before.
+        host_stalled: That tick was a LOOP_STALL (the loop's decision).
     """
     if event is None or link is None:
         return ""
@@ -51,7 +53,7 @@ def link_fault_text(event: FaultEvent | None, link: dict | None, stalls: dict | 
     else:
         return ""
     parts.append(_gaps(stalls, "this loop's own ticks"))
-    if stalls and tick_gap * 1e3 > stalls["over_ms"]:
+    if host_stalled:
         parts.append(f"this tick came {tick_gap * 1e3:.0f} ms after the last one: the host itself had stalled")
     return "; ".join(p for p in parts if p)
 

@@ -243,7 +243,7 @@ class ControlLoop(LoopLifecycle):
             self.fault = sup.cause or f"safety fault: {fault_names(int(sup.values[LATCHED]))}"
             if plant.capabilities.device:
                 stall_summary = None if stalls is None else stalls.summary(wall0)
-                if why := link_fault_text(sup.cause_event, plant.link_status(), stall_summary, period):
+                if why := link_fault_text(sup.cause_event, plant.link_status(), stall_summary, period, bool(stalled)):
                     self.fault += f" — {why}"
         if not tick.simulated:
             plant.enable = sup.armed

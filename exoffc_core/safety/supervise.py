@@ -216,6 +216,12 @@ class SafetyLimits(BaseModel):
         return bool(self.raised_fields(other))
 
 
+def lost_after_time(timeout: float, declared: float | None) -> float:
+    """[s] the age of the last valid state at which WATCHDOG latches: the watchdog time ``timeout``, or a device's
+    declared gap when longer (None: none declared). Younger than it but older than ``timeout``: STALE."""
+    return timeout if declared is None else max(timeout, float(declared))
+
+
 def _explain(exc: ValidationError) -> str:
     parts = []
     for e in exc.errors():
@@ -431,7 +437,7 @@ def supervise(
     measured = np.broadcast_to(last_tau, q.shape) if tau_measured is None else np.asarray(tau_measured, dtype=float)
     latched_in = np.asarray(state.latched, dtype=np.int64)
     timeout = limits.watchdog_timeout(period)
-    lost = timeout if lost_after is None else max(timeout, float(lost_after))
+    lost = lost_after_time(timeout, lost_after)
 
     # What the kernel writes, per leg (flat); reshaped to the batch's shape below.
     tau: np.ndarray = np.empty((m, 2))
@@ -497,7 +503,7 @@ def fault_events(new: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray, 
     ``lost_after`` [s] (None: the watchdog time)."""
     L = limits.arrays
     timeout = limits.watchdog_timeout(period)
-    lost = timeout if lost_after is None else max(timeout, float(lost_after))
+    lost = lost_after_time(timeout, lost_after)
 
     def hit(fault: Fault | int) -> np.ndarray:
         return (joint & int(fault)) != 0

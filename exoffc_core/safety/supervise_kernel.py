@@ -71,7 +71,7 @@ def supervise_leg(q0, q1, w0, w1, c0, c1, m0, m1, t, t_valid, armed_in, arm_time
         if not math.isfinite(mj):
             jb |= nonfinite_state | BAD_TAU
         elif abs(mj) > MEASURED_TORQUE_FACTOR * tau_limit[j]:
-            jb |= implausible | BAD_TAU
+            jb |= implausible
         if not math.isfinite(cj):
             jb |= nonfinite_command
         joint_out[j] = jb

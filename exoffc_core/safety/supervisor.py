@@ -28,6 +28,7 @@ from exoffc_core.safety.supervise import (
     arm,
     disarm,
     fault_names,
+    lost_after_time,
     reset,
     set_limits,
     supervise,
@@ -128,7 +129,7 @@ class LoopSupervisor:
 
     def lost_after(self) -> float:
         """[s] the age of the last valid state at which WATCHDOG latches: max(watchdog time, ``link_tolerance``)."""
-        return max(self.limits.watchdog_timeout(self.period), self.link_tolerance)
+        return lost_after_time(self.limits.watchdog_timeout(self.period), self.link_tolerance)
 
     @property
     def state(self) -> SupervisorState:

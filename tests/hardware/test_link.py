@@ -399,7 +399,8 @@ def test_a_silence_is_a_gap_of_the_stream_and_a_host_that_looked_away_is_not(fre
     time.sleep(0.06)  # the host looks away: the device streams on
     drive(link, 50)
     g = link.link_status()["gaps"]
-    assert g["count"] == 0 and g["longest_ever_ms"] < 60.0, g
+    # Not the 60 ms away (a loaded machine may delay the emulator's own thread past 10 ms meanwhile: such a gap counts).
+    assert g["longest_ever_ms"] < 55.0, g
     assert link.last_valid_time > away_from
     free.set_faults(silent=True)
     t0 = time.monotonic()

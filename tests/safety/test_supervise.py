@@ -597,3 +597,11 @@ def test_a_measured_torque_beyond_twice_the_limit_is_implausible_and_latches_nam
     assert event.value == past[joint] and event.limit == bound
     disarmed = tick(SupervisorState.initial(), tau_measured=past)
     assert disarmed.latched == Fault.IMPLAUSIBLE_STATE, "a sensor fault latches armed or not"
+
+
+def test_a_joint_with_a_nan_rate_and_an_implausible_torque_gets_both_events_each_with_its_own_value():
+    """The implausible torque's event reads tau_measured itself; the non-finite event still names the NaN rate."""
+    v = tick(running(), qd=np.array([math.nan, 0.0]), tau_measured=np.array([1e6, 0.0]))
+    by_cause = {e.cause: e for e in v.events}
+    assert v.latched == Fault.NONFINITE_STATE | Fault.IMPLAUSIBLE_STATE
+    assert math.isnan(by_cause[Fault.NONFINITE_STATE].value) and by_cause[Fault.IMPLAUSIBLE_STATE].value == 1e6
