@@ -56,6 +56,10 @@ def _add_serve(sub) -> None:
     s.add_argument("--scene-hz", type=float, default=FRAME_HZ, metavar="HZ",
                    help=f"how often the 3D scene moves [Hz] (default {FRAME_HZ:g}; 5-10 on a computer without a "
                         "graphics card, where the browser draws it in software)")  # fmt: skip
+    s.add_argument("--patient-port", type=int, default=None, metavar="PORT",
+                   help="port of the patient's screen, a read-only page for a display in front of the patient "
+                        "(default: the dashboard's port + 1; 0: any free port)")  # fmt: skip
+    s.add_argument("--no-patient-screen", action="store_true", help="do not serve the patient's screen")
     s.add_argument("--allow-remote", action="store_true",
                    help="allow binding an address other than loopback (the dashboard has no login)")  # fmt: skip
 
@@ -118,10 +122,18 @@ def serve(args: argparse.Namespace) -> int:
         return 1
     dashboard = None
     try:
-        dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=config.path_choice().speed_group,
-                              store=store, preset_name=args.preset, preset=preset,
-                              studies_dir=args.studies_dir, frame_hz=FRAME_HZ, scene_hz=args.scene_hz)  # fmt: skip
+        patient_port = None if args.no_patient_screen else ("next" if args.patient_port is None else args.patient_port)
+        try:
+            dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=config.path_choice().speed_group,
+                                  store=store, preset_name=args.preset, preset=preset, studies_dir=args.studies_dir,
+                                  frame_hz=FRAME_HZ, scene_hz=args.scene_hz, patient_port=patient_port)  # fmt: skip
+        except ExoffcError as exc:  # the patient's screen's port is taken
+            print(f"exoffc serve: error: {exc}", file=sys.stderr)
+            return 2
         print(f"exoffc dashboard: {dashboard.url}  (Ctrl-C to stop)", flush=True)
+        if dashboard.patient_url is not None:
+            print(f"exoffc patient screen: {dashboard.patient_url}  (read-only: for a display in front of the patient)",
+                  flush=True)  # fmt: skip
         while not done.wait(0.5):
             # The dashboard's client: a rebuilt session (another source, leg or path) has a new one.
             if not dashboard.client.process.is_alive():  # type: ignore[attr-defined]  # serve builds ProcessClients, which have their process

@@ -17,11 +17,13 @@ import math
 import threading
 import time
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import viser
 
 from exoffc_app import viser_wakeup
+from exoffc_app.logic.goal_state import GoalState
 from exoffc_app.logic.loop_processes import LoopProcesses
 from exoffc_app.logic.preset_session import PresetSession
 from exoffc_app.logic.session import LoopClient, Session
@@ -31,7 +33,12 @@ from exoffc_app.panels.client_panel import ClientPanel
 from exoffc_app.panels.hardware_panel import HardwarePanel
 from exoffc_app.panels.preset_panel import PresetPanel
 from exoffc_app.panels.study_panel import StudyPanel
+from exoffc_app.patient_page import PatientPage
 from exoffc_app.rates import FRAME_HZ, REFRESH_HZ
+from exoffc_app.views.camera import DEFAULT_FOV, DEFAULT_WINDOW, framing, leg_box
+from exoffc_app.views.cycle_trends import CycleTrends
+from exoffc_app.views.exoskeleton import pelvis_box
+from exoffc_app.views.glance import Glance, glance, glance_html
 from exoffc_app.views.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
 from exoffc_app.views.scene import SceneView
 from exoffc_core.control.law import CONTROL_MODES, adaptation_held
@@ -57,10 +64,6 @@ from exoffc_core.runtime.telemetry import (
 
 log = logging.getLogger(__name__)
 
-CAMERA_POSITION = (0.12, -1.7, -0.45)
-CAMERA_LOOK_AT = (0.12, 0.0, -0.45)
-"""The camera on −y looking along +y: the sagittal plane faces it, walking goes to the right."""
-
 
 @dataclasses.dataclass(frozen=True)
 class Browser:
@@ -72,6 +75,7 @@ class Browser:
     panel: ClientPanel
     plots: PlotsPanel
     metrics: viser.GuiMarkdownHandle
+    trends: CycleTrends
     presets: PresetPanel
     hardware: HardwarePanel
     studies: StudyPanel
@@ -90,12 +94,15 @@ class Dashboard:
             card renders the scene in software, and each change of it costs the browser a quarter of a
             second of frames (viser's settle window): there a lower rate keeps the page responsive.
         studies_dir: Where the Studies tab looks for studies (``exoffc sweep --out``; default: the current directory).
+        patient_port: Port of the patient's screen (``patient_page``; 0: any free port; "next": the dashboard's
+            port + 1; None: no patient's screen). A port that is taken raises ``ExoffcError``.
     """
 
     def __init__(self, client: LoopClient, host: str = "127.0.0.1", port: int = 8080,
                  speed_group: str = "Free", frame_hz: float = FRAME_HZ, rate_hz: float = 1000.0,
                  store: PresetStore | None = None, preset_name: str = "default", preset: Preset | None = None,
-                 studies_dir: str | Path | None = None, scene_hz: float | None = None) -> None:  # fmt: skip
+                 studies_dir: str | Path | None = None, scene_hz: float | None = None,
+                 patient_port: int | Literal["next"] | None = 0) -> None:  # fmt: skip
         scene_hz = frame_hz if scene_hz is None else scene_hz
         if not (np.isfinite(frame_hz) and frame_hz > 0.0 and np.isfinite(scene_hz) and 0.0 < scene_hz <= frame_hz):
             raise InvalidParameter(f"scene rate {scene_hz} Hz: it must be > 0 and at most the frame rate {frame_hz} Hz")
@@ -120,16 +127,19 @@ class Dashboard:
             titlebar_content=None, control_width="large", show_share_button=False,
             dark_mode=False, brand_color=(40, 90, 160),
         )  # fmt: skip
-        self.server.initial_camera.position = CAMERA_POSITION
-        self.server.initial_camera.look_at = CAMERA_LOOK_AT
-        self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.session = Session(client, rate_hz)
         self.config: LoopConfig | None = getattr(client, "config", None)
         """The configuration of the running loop (None: a client that does not say; no source switch)."""
         self.path = _loop_path(self.session.status.path, (preset.path, PathChoice(speed_group=speed_group)))
-        self.scene = SceneView(self.server, self.path)
+        self.scene = self._scene()
+        position, look_at = self.camera_for(*DEFAULT_WINDOW, DEFAULT_FOV)
+        self.server.initial_camera.position, self.server.initial_camera.look_at = position, look_at
+        self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self._shape_range: tuple[object, tuple[float, float]] = (None, (math.nan, math.nan))
-        self.presets = PresetSession(self.session, self.store, preset_name, preset, self._restart_on_same_source)
+        self.goal = GoalState(self.session, preset.session_goal)
+        """The session goal (steps or time): the screens' alone, saved with the preset."""
+        self.presets = PresetSession(self.session, self.store, preset_name, preset, self._restart_on_same_source,
+                                     self.goal)  # fmt: skip
         self.source = SourceSwitch(self.session, lambda: self.config, self.restart)
         self.studies = StudyReplay(self.session, Path.cwd() if studies_dir is None else studies_dir, self.restart,
                                    lambda: self.config)  # fmt: skip
@@ -141,6 +151,8 @@ class Dashboard:
         """Frames drawn since the start (the benchmark reads it); none while no browser is connected."""
         self._idle = 0
         self._stop = threading.Event()
+        self.patient = self._patient_page(host, patient_port)
+        """The patient's screen (read-only, its own port); None when not served."""
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self._thread = threading.Thread(target=self._frames, name="exoffc-dashboard-frames", daemon=True)
@@ -154,13 +166,40 @@ class Dashboard:
     def url(self) -> str:
         return f"http://{self.server.get_host()}:{self.port}/"
 
+    def _patient_page(self, host: str, port: int | Literal["next"] | None) -> PatientPage | None:
+        if port is None:
+            return None
+        number = self.port + 1 if port == "next" else port
+        try:
+            return PatientPage(host, number)
+        except OSError as exc:
+            self.server.stop()
+            raise ExoffcError(f"the patient's screen cannot listen on {host}:{number}: {exc.strerror or exc}") from None
+
+    def _scene(self) -> SceneView:
+        limit = self.session.status.safety.limits.torque_limit
+        return SceneView(self.server, self.path, (float(limit[0]), float(limit[1])))
+
+    def camera_for(self, width_px: int, height_px: int, fov: float) -> tuple[np.ndarray, np.ndarray]:
+        """(position, look-at) that frame the leg, its path and the pelvis in a window's free part (``camera``)."""
+        centre, size = pelvis_box(self.path.l1)
+        return framing(width_px, height_px, fov, leg_box(self.scene.drawing.points, centre[2] + size[2] / 2))
+
     # -- browsers ------------------------------------------------------------------------------
     def _connect(self, client: viser.ClientHandle) -> None:
         self.session.connect(client.client_id)
-        panel = ClientPanel(client, self.session, lambda: self.shape_range)
+        try:  # the leg in the part of this browser's window the panel leaves free
+            cam = client.camera
+            position, look_at = self.camera_for(cam.image_width, cam.image_height, cam.fov)
+            with client.atomic():
+                cam.position, cam.look_at = position, look_at
+        except Exception:  # a camera that has not reported its size: the server's initial camera holds
+            log.exception("could not frame the camera of browser %d", client.client_id)
+        panel = ClientPanel(client, self.session, lambda: self.shape_range, self.goal, self.patient_url)
         with panel.tabs["Plots"]:
             plots = PlotsPanel(client.gui, self.speed_group)
         with panel.tabs["Metrics"]:
+            trends = CycleTrends(client.gui)
             metrics = client.gui.add_markdown(metrics_markdown(self._cycles))
         with panel.tabs["Presets"]:
             presets = PresetPanel(client, self.presets)
@@ -169,7 +208,7 @@ class Dashboard:
         with panel.tabs["Studies"]:
             studies = StudyPanel(client, self.studies)
         with self._clients_lock:
-            self.browsers[client.client_id] = Browser(panel, plots, metrics, presets, hardware, studies)
+            self.browsers[client.client_id] = Browser(panel, plots, metrics, trends, presets, hardware, studies)
         log.info("browser %d connected (%d now)", client.client_id, len(self.browsers))
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
@@ -214,7 +253,7 @@ class Dashboard:
             self.session.refresh()
             p = self.session.status.path
             self.path = _loop_path(p, (config.path_choice(),))
-            self.scene = SceneView(self.server, self.path)
+            self.scene = self._scene()
             self._cycles = []
         self.loops.retire(old)
         source = getattr(config, "hardware", None) or "simulated leg"
@@ -237,6 +276,10 @@ class Dashboard:
             self._idle += 1
             if self._idle % self._every["status"] == 0:
                 self.session.refresh()
+            if self.patient is not None and self.patient.watched:  # but a patient's screen has its state
+                t = self.client.latest()
+                if t is not None:
+                    self._publish(t, cycles_due=self._idle % self._every["text"] == 0)
             return
         t = self.client.latest()
         if t is None:
@@ -261,15 +304,17 @@ class Dashboard:
         plots = [b.plots for b in browsers]
         # The text at its own rate (each update re-lays out every page), but a change of state at once.
         text_due = k % every["text"] == 0 or int(t.flags) != self._shown_flags
+        at_a_glance = self._publish(t, cycles_due=text_due)
         if text_due:
             self._shown_flags = int(t.flags)
             banner, estimates = banner_text(t, self.session.status), estimates_text(t)
+            glance_text = glance_html(at_a_glance)
         for b in browsers:
             if b.panel.id not in self.browsers:
                 continue  # gone since the copy above (its connection is closed)
             b.panel.sync()
             if text_due:
-                b.panel.show(banner, estimates)
+                b.panel.show(banner, estimates, glance_text)
             for tab in (b.presets, b.hardware, b.studies):
                 if tab.dirty:  # a callback acted in this tab: show its outcome now, not at the next 1 Hz refresh
                     tab.refresh()
@@ -285,10 +330,8 @@ class Dashboard:
                     by_window[w] = time_series(h, 1.0 / self.rate_hz, w)
                 plot.show(by_window[w], w)
         if k % every["tabs"] == every["tabs"] // 2:
-            new = self.client.query("cycles", len(self._cycles))
-            if new:
-                self._cycles.extend(new)  # type: ignore[arg-type]  # the answer to the cycles query is a list of CycleMetrics
             text = metrics_markdown(self._cycles)
+            target = self.session.status.progression_settings.rms_target
             angles = (
                 last_cycle_angles(self.client.history(8.0, stride=4), plots[0].grid, self.speed_group)
                 if plots
@@ -300,16 +343,36 @@ class Dashboard:
                 if b.metrics.content != text:
                     b.metrics.content = text
                 b.plots.show_gait(angles, len(self._cycles))
+                b.trends.show(self._cycles, target)
                 b.panel.show_cycles(self._cycles)
                 b.presets.refresh()
                 b.hardware.refresh()
                 b.studies.refresh()
 
+    def _publish(self, t: Telemetry, cycles_due: bool) -> Glance:
+        """The session at a glance for snapshot ``t`` (the completed cycles fetched first when ``cycles_due``),
+        published to the patient's screen."""
+        if cycles_due:
+            new = self.client.query("cycles", len(self._cycles))
+            if new:
+                self._cycles.extend(new)  # type: ignore[arg-type]  # the answer to the cycles query is a list of CycleMetrics
+        g = glance(t, self._cycles, self.session.status.progression_settings.rms_target, self.goal.goal)
+        if self.patient is not None:
+            self.patient.publish(g.for_patient())
+        return g
+
+    @property
+    def patient_url(self) -> str | None:
+        """The patient's screen's address (None: not served)."""
+        return None if self.patient is None else self.patient.url
+
     def close(self) -> None:
-        """Stop the frame thread and the viser server (the loop client is the caller's to close)."""
+        """Stop the frame thread, the viser server and the patient's page (the loop client is the caller's to close)."""
         self._stop.set()
         self._thread.join(timeout=5.0)
         self.server.stop()
+        if self.patient is not None:
+            self.patient.close()
         self.loops.close()
 
 
@@ -345,9 +408,7 @@ def banner_text(t: Telemetry, status: LoopStatus) -> str:
         extra.append(held)
     d = f"{t.d * 1e3:+.1f} mm" if np.isfinite(t.d) else "—"
     return (
-        f"{state}{' · ' + ', '.join(extra) if extra else ''}\n\n"
-        f"Session time **{t.t:.1f} s** · d {d} · tunnel ±{t.tunnel_half_width * 100:.1f} cm · "
-        f"field {100 * t.assistance:.0f} % · compensation {100 * t.compensation:.0f} %"
+        f"{state}{' · ' + ', '.join(extra) if extra else ''}\n\nd now {d} · tunnel ±{t.tunnel_half_width * 100:.1f} cm"
     )
 
 

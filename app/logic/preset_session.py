@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from exoffc_app.logic.goal_state import GoalState
 from exoffc_app.logic.session import Outcome, Session
 from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import ExoffcError
@@ -43,11 +44,12 @@ class PresetSession:
         name: The preset the session was started from.
         preset: That preset as loaded.
         restart: Rebuilds the session from a loop configuration (a different leg, path or limits).
+        goal: The session goal the dashboard holds (saved with the preset, set when one loads; None: not kept).
     """
 
     def __init__(self, session: Session, store: PresetStore, name: str, preset: Preset,
-                 restart: Callable[[LoopConfig], None]) -> None:  # fmt: skip
-        self.session, self.store, self.restart = session, store, restart
+                 restart: Callable[[LoopConfig], None], goal: GoalState | None = None) -> None:  # fmt: skip
+        self.session, self.store, self.restart, self.goal = session, store, restart, goal
         self.name, self.saved = name, preset
         self._lock = threading.Lock()
         self.revision = 0
@@ -63,6 +65,8 @@ class PresetSession:
             "progression": status.progression_settings,
             "catch_cycles": status.catch_settings,
         }
+        if self.goal is not None:
+            update["session_goal"] = self.goal.goal
         if status.patient is not None and self.saved.simulated_patient is not None:
             update["simulated_patient"] = status.patient
         return self.saved.model_copy(update=update)
@@ -183,6 +187,8 @@ class PresetSession:
             {"base_P": preset.gains.adaptation.P.tolist(), "P_scale": 1.0, "P_factors": (1.0,) * 8}
         )
         self.session.refresh()
+        if self.goal is not None:
+            self.goal.set(preset.session_goal)
         self.session.revision += 1
         with self._lock:
             self.name, self.saved = name, preset

@@ -14,6 +14,7 @@ from typing import Any
 
 import viser
 
+from exoffc_app.logic.goal_state import GOAL_INPUTS, GOAL_LABELS, GoalState
 from exoffc_app.logic.session import Outcome, Session
 from exoffc_app.logic.settings import BY_KEY, SETTINGS
 from exoffc_app.views.assistance_plot import AssistancePlot
@@ -37,16 +38,20 @@ class ClientPanel:
     """The GUI of one connected browser."""
 
     def __init__(self, client: viser.ClientHandle, session: Session,
-                 shape_range: Callable[[], tuple[float, float]] = lambda: (math.nan, math.nan)) -> None:  # fmt: skip
+                 shape_range: Callable[[], tuple[float, float]] = lambda: (math.nan, math.nan),
+                 goal: GoalState | None = None, patient_url: str | None = None) -> None:  # fmt: skip
         # ``shape_range``: min and max of the loop's path's speed profile shape g(σ) [m per cycle] now (the natural
-        # timing's speed range is cadence × these).
+        # timing's speed range is cadence × these). ``goal``: the session goal (its inputs in the Session tab).
         self.client, self.session, self.id = client, session, client.client_id
         self.shape_range = shape_range
-        self.synced_revision = -1
+        self.goal = goal if goal is not None else GoalState(session)
+        self.synced_revision = (-1, -1)
         gui = client.gui
         self.stop = gui.add_button("STOP", color="red", icon=viser.Icon.HAND_STOP,
                                    hint="Zero torque now, latched (every browser can press it)")  # fmt: skip
         self.stop.on_click(lambda e: self._stop(e))
+        self.glance = gui.add_html("")
+        """The session at a glance (``views.glance``), right under STOP."""
         self.buttons: list[viser.GuiButtonHandle] = []
         self.sim_buttons: list[viser.GuiButtonHandle] = []
         # Beside STOP: the latched fault and the safety buttons, whatever tab is open.
@@ -66,6 +71,7 @@ class ClientPanel:
         names = (*FOLDERS, "Plots", "Metrics", "Presets", "Hardware", "Studies")
         self.tabs = {name: tabs.add_tab(name) for name in names}
         self.inputs: dict[str, viser.GuiInputHandle] = {}
+        self.goal_inputs: dict[str, viser.GuiInputHandle] = {}
         with self.tabs["Session"]:
             for label, action, icon in (
                 ("Start", "start", viser.Icon.PLAYER_PLAY), ("Pause", "pause", viser.Icon.PLAYER_PAUSE),
@@ -73,6 +79,13 @@ class ClientPanel:
             ):  # fmt: skip
                 self._button(label, action, icon)
         self._build_inputs("Session")
+        self._build_goal_inputs()
+        with self.tabs["Session"]:
+            gui.add_markdown(
+                f"**Patient's screen**: open [{patient_url}]({patient_url}) on the display in front of the patient "
+                "(read-only: the deviation, the steps and the goal, large)" if patient_url else
+                "No patient's screen is served (`exoffc serve --patient-port`)."
+            )  # fmt: skip
         with self.tabs["Assistance"]:
             self.free_speed = gui.add_markdown("")
         self._build_inputs("Assistance")
@@ -138,7 +151,33 @@ class ClientPanel:
                 h.on_update(self._on_edit(s.key))
                 self.inputs[s.key] = h
 
+    def _build_goal_inputs(self) -> None:
+        gui = self.client.gui
+        with self.tabs["Session"]:
+            for g in GOAL_INPUTS:
+                value = self.goal.display(g.key)
+                if g.key == "goal_kind":
+                    h: viser.GuiInputHandle[Any] = gui.add_dropdown(
+                        g.label, tuple(GOAL_LABELS.values()), initial_value=value,
+                        hint="what the at-a-glance panel and the patient's screen count toward (saved with the preset)",
+                    )  # fmt: skip
+                else:
+                    h = gui.add_number(g.label, float(value), step=1.0 if g.field == "steps" else 0.5)
+                h.on_update(self._on_goal_edit(g.key))
+                self.goal_inputs[g.key] = h
+
     # -- callbacks (on viser's thread pool) ----------------------------------------------------
+    def _on_goal_edit(self, key: str):
+        def callback(event) -> None:
+            if event.client is None:
+                return  # set from Python (a resync)
+            outcome = self.goal.edit(self.id, key, event.target.value)
+            if not outcome.ok:
+                self._notify("Refused", outcome.message)
+            self.dirty = True
+
+        return callback
+
     def _on_edit(self, key: str):
         def callback(event) -> None:
             if event.client is None:
@@ -182,9 +221,10 @@ class ClientPanel:
         """
         s = self.session
         force, self.dirty = force or self.dirty, False
-        if not force and self.synced_revision == s.revision:
+        revision = (s.revision, self.goal.revision)
+        if not force and self.synced_revision == revision:
             return
-        self.synced_revision = s.revision
+        self.synced_revision = revision
         holds = s.can_edit(self.id)
         status = s.status
         hardware = status.on_hardware
@@ -193,6 +233,11 @@ class ClientPanel:
             if h.value != value:
                 h.value = value  # type: ignore[misc]  # viser 1.1.1 types value read-only; assigning it is its API
             h.disabled = not holds or (hardware and BY_KEY[key].simulated_only)
+        for key, h in self.goal_inputs.items():
+            value = self.goal.display(key)
+            if h.value != value:
+                h.value = value  # type: ignore[misc]  # viser 1.1.1 types value read-only; assigning it is its API
+            h.disabled = not holds
         for b in self.buttons:
             b.disabled = not holds or (hardware and b in self.sim_buttons)
         self._sync_safety(status)
@@ -220,8 +265,10 @@ class ClientPanel:
         if self.arm_note.content != note:
             self.arm_note.content = note
 
-    def show(self, banner: str, estimates: str) -> None:
-        """Per-frame text: the status banner and the estimates table."""
+    def show(self, banner: str, estimates: str, glance: str | None = None) -> None:
+        """Per-frame text: the status banner, the estimates table and the at-a-glance panel (``glance_html``)."""
+        if glance is not None and self.glance.content != glance:
+            self.glance.content = glance
         if self.banner.content != banner:
             self.banner.content = banner
         if self.estimates.content != estimates:

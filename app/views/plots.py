@@ -3,6 +3,10 @@
 uPlot needs a fixed x grid (see the viser notes): every time plot is on x = linspace(−T, 0, N)
 seconds before now, the data resampled onto it; before the session has T seconds, the start is
 padded with the first value. Rows without a controller output (paused, stopped) hold the last value.
+
+The distance plot is scaled to its data (``deviation_scale``): a 2 mm error in a ±50 mm tunnel is not a
+flat line. The tunnel's ±D_t lines are in range when showing them keeps the scale within 5× the data's
+peak; otherwise the title says the tunnel is off the scale.
 """
 
 from __future__ import annotations
@@ -15,6 +19,13 @@ from viser import uplot
 from exoffc_core.model.gait_data import normative_table
 from exoffc_core.runtime.telemetry import column
 
+D_SCALE_FLOOR_MM = 0.2
+"""The distance plot's smallest half-range [mm] (a still leg's sub-millimetre noise is not magnified)."""
+D_SCALE_MARGIN = 1.2
+"""The half-range is this × the window's peak |d| (or × D_t when the tunnel's lines are in range)."""
+D_SCALE_MAX_FACTOR = 5.0
+"""The tunnel's lines are drawn only while the half-range they need is at most this × the peak |d|."""
+D_TITLE = "Distance d [mm] to the path, in the tunnel ±D_t"
 POINTS = 300
 """Points per time plot."""
 WINDOWS_S = ("5", "10", "30", "60")
@@ -53,12 +64,39 @@ def time_series(history: np.ndarray, period: float, window: float) -> dict[str, 
     d_mm = r(column(history, "d") * 1e3)
     w_mm = r(column(history, "tunnel_half_width") * 1e3)
     F, tau, a = column(history, "F_total"), column(history, "tau"), column(history, "a_hat")
+    q = column(history, "q")
     return {
         "d": (x, d_mm, w_mm, -w_mm),
+        "angles": (x, r(np.degrees(np.pi - q[:, 0])), r(np.degrees(q[:, 1]))),
         "force": (x, r(F[:, 0]), r(F[:, 1])),
         "torque": (x, r(tau[:, 0]), r(tau[:, 1])),
         "estimates": (x, *(r(a[:, i]) for i in range(8))),
     }
+
+
+def deviation_scale(d_mm: np.ndarray, w_mm: np.ndarray) -> tuple[float, bool]:
+    """(half-range [mm], whether the ±D_t lines are in range) of the distance plot for its data.
+
+    The half-range is ``D_SCALE_MARGIN`` × the peak |d| (at least ``D_SCALE_FLOOR_MM``), widened to
+    ``D_SCALE_MARGIN`` × D_t when that stays within ``D_SCALE_MAX_FACTOR`` × the peak: the y range always holds the
+    data, and the tunnel's lines only when they do not flatten it.
+    """
+    d, w = np.abs(np.asarray(d_mm, dtype=float)), np.asarray(w_mm, dtype=float)
+    d, w = d[np.isfinite(d)], w[np.isfinite(w)]
+    peak = float(d.max()) if len(d) else 0.0
+    half = max(D_SCALE_MARGIN * peak, D_SCALE_FLOOR_MM)
+    tunnel = float(w.max()) if len(w) else math.inf
+    with_band = max(half, D_SCALE_MARGIN * tunnel)
+    if with_band <= max(D_SCALE_MAX_FACTOR * peak, D_SCALE_FLOOR_MM):
+        return with_band, True
+    return half, False
+
+
+def deviation_title(tunnel_mm: float, in_range: bool) -> str:
+    """The distance plot's title: the tunnel's half-width, and when it is off the scale, a marker saying so."""
+    if in_range or not math.isfinite(tunnel_mm):
+        return D_TITLE
+    return f"Distance d [mm] to the path · tunnel ±{tunnel_mm:.0f} mm is off this scale (↕ beyond the edges)"
 
 
 def last_cycle_angles(
@@ -117,8 +155,9 @@ class PlotsPanel:
             )  # fmt: skip
 
         self.plots = {
-            "d": plot("Distance d [mm] in the tunnel ±D_t", ("d [mm]", "+D_t [mm]", "−D_t [mm]"),
-                      ("#000000", "#2ca02c", "#2ca02c")),
+            "d": plot(D_TITLE, ("d [mm]", "+D_t [mm]", "−D_t [mm]"), ("#000000", "#2ca02c", "#2ca02c")),
+            "angles": plot("Joint angles [deg]", ("thigh from vertical, flexion + [deg]", "knee flexion [deg]"),
+                           ("#08519c", "#a63603")),
             "force": plot("Field force [N]", ("F_t [N]", "F_n [N]"), ("#1e78ff", "#ff8c00")),
             "torque": plot("Joint torque [N·m]", ("τ1 hip [N·m]", "τ2 knee [N·m]"), PALETTE[2:4]),
             "estimates": plot("Estimates â (a1–a4 [kg·m²], a5–a8 [N·m])", tuple(f"â{i + 1}" for i in range(8)),
@@ -160,8 +199,16 @@ class PlotsPanel:
         for key, handle in self.plots.items():
             # float32 halves what each browser receives; a plot needs no more digits.
             handle.data = tuple(np.asarray(a, dtype=np.float32) for a in series[key])
-            if handle.scales.get("x", {}).get("range") != (-window, 0.0):
-                handle.scales = {"x": uplot.Scale(time=False, range=(-window, 0.0))}
+            scales = {"x": uplot.Scale(time=False, range=(-window, 0.0))}
+            if key == "d":
+                _, d_mm, w_mm, _ = series["d"]
+                half, in_range = deviation_scale(d_mm, w_mm)
+                scales["y"] = uplot.Scale(auto=False, range=(-half, half))
+                title = deviation_title(float(np.nanmax(w_mm)) if np.isfinite(w_mm).any() else math.nan, in_range)
+                if handle.title != title:
+                    handle.title = title
+            if handle.scales != scales:
+                handle.scales = scales
 
     def show_gait(self, angles: tuple[np.ndarray, np.ndarray] | None, cycles: int) -> None:
         if angles is None:
@@ -193,22 +240,9 @@ def metrics_markdown(cycles: list, max_rows: int = 8) -> str:
         f"robot work {first.robot_positive_work_total:.1f} → {last.robot_positive_work_total:.1f} J, "
         f"assistance ratio {100 * first.assistance_ratio:.0f} → {100 * last.assistance_ratio:.0f} %."
     )
-    rms = [c.rms_abs_d * 1e3 for c in cycles]
-    spark = sparkline(rms)
     return (
         f"**Last cycle** ({last.cycle}): {last.duration:.2f} s, RMS |d| {last.rms_abs_d * 1e3:.2f} mm, "
         f"{100 * last.fraction_in_tunnel:.0f} % in the tunnel, robot {last.robot_positive_work_total:.1f} J vs "
         f"patient {last.patient_positive_work_total:.1f} J, assistance ratio {100 * last.assistance_ratio:.0f} %.\n\n"
-        f"{trend}\n\nRMS |d| per cycle: `{spark}`\n\n{head}\n" + "\n".join(row(c) for c in cycles[-max_rows:][::-1])
+        f"{trend}\n\n{head}\n" + "\n".join(row(c) for c in cycles[-max_rows:][::-1])
     )
-
-
-def sparkline(values: list[float]) -> str:
-    """A text trend of ``values`` (the last 40), one block character each."""
-    blocks = "▁▂▃▄▅▆▇█"
-    v = [x for x in values[-40:] if math.isfinite(x)]
-    if not v:
-        return ""
-    lo, hi = min(v), max(v)
-    span = hi - lo or 1.0
-    return "".join(blocks[min(7, int((x - lo) / span * 7.999))] for x in v)

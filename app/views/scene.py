@@ -3,7 +3,10 @@
 Nodes are made once and then moved by assigning props (re-adding a node would break its handle).
 Names, for tests and for the browser's scene tree: /leg/thigh, /leg/shank, /leg/hip, /leg/knee,
 /leg/foot, /path, /tunnel/band, /tunnel/inner, /tunnel/outer, /closest_point, /forces/F_t,
-/forces/F_n, /forces/F, /trace, /ghost/thigh, /ghost/shank, /status_label.
+/forces/F_n, /forces/F, /trace, /ghost/thigh, /ghost/shank, /status_label; the robot
+(``views.exoskeleton``): /leg/thigh/cuff, /leg/shank/cuff, /leg/thigh/link, /leg/shank/link (children of the
+segments, so they move with them), /exo/hip, /exo/knee (the actuators), /exo/hip_torque, /exo/knee_torque
+(their torque), /pelvis, /ground.
 """
 
 from __future__ import annotations
@@ -11,6 +14,19 @@ from __future__ import annotations
 import numpy as np
 import viser
 
+from exoffc_app.views.exoskeleton import (
+    ACTUATOR_LENGTH,
+    ACTUATOR_RADIUS,
+    CUFF_COLOR,
+    EXO_SIDE_Y,
+    GROUND_COLOR,
+    IDLE_COLOR,
+    LINK_COLOR,
+    PELVIS_COLOR,
+    actuator_look,
+    ground_line,
+    pelvis_box,
+)
 from exoffc_app.views.geometry import (
     ARROW_COLORS,
     PathDrawing,
@@ -36,8 +52,10 @@ SEGMENT_RADIUS = 0.03
 class SceneView:
     """Builds the scene for one leg and path, and moves it to each telemetry snapshot."""
 
-    def __init__(self, server: viser.ViserServer, path: GaitPath) -> None:
-        self.server, self.path = server, path
+    def __init__(self, server: viser.ViserServer, path: GaitPath,
+                 torque_limit: tuple[float, float] = (100.0, 100.0)) -> None:  # fmt: skip
+        # ``torque_limit``: |τ| [N·m] at which each actuator is drawn full (red, largest).
+        self.server, self.path, self.torque_limit = server, path, torque_limit
         self.drawing = PathDrawing.of(path)
         self.half_width: float | None = None
         sc = server.scene
@@ -66,6 +84,7 @@ class SceneView:
         self.knee = sc.add_icosphere("/leg/knee", radius=0.04, color=(60, 60, 70))
         self.foot = sc.add_icosphere("/leg/foot", radius=0.035, color=(30, 30, 30))
         self.closest = sc.add_icosphere("/closest_point", radius=0.012, color=(230, 30, 30))
+        self._build_robot(l1, l2)
         self.ghost = [
             sc.add_cylinder("/ghost/thigh", radius=SEGMENT_RADIUS * 0.7, height=l1, color=(150, 150, 150), opacity=0.3),
             sc.add_cylinder("/ghost/shank", radius=SEGMENT_RADIUS * 0.6, height=l2, color=(150, 150, 150), opacity=0.3),
@@ -81,6 +100,29 @@ class SceneView:
         self.trace = sc.add_line_segments("/trace", np.zeros((1, 2, 3)), (20, 20, 20), thickness=0.003, visible=False)
         self.label = sc.add_label("/status_label", "", position=(0.0, 0.0, 0.18))
         self.set_tunnel(0.05)
+
+    def _build_robot(self, l1: float, l2: float) -> None:
+        """The exoskeleton: cuffs and links on the segments, actuators at hip and knee, the pelvis, the ground."""
+        sc = self.server.scene
+        side = (0.0, EXO_SIDE_Y, 0.0)
+        for name, length, cuff_at in (("thigh", l1, 0.12), ("shank", l2, -0.05)):
+            # A segment's local +z runs along it from its centre (``segment_pose``); local y is world y.
+            sc.add_cylinder(f"/leg/{name}/cuff", radius=SEGMENT_RADIUS * 1.75, height=0.09 * length / 0.45,
+                            color=CUFF_COLOR, position=(0.0, 0.0, cuff_at * length))  # fmt: skip
+            sc.add_cylinder(f"/leg/{name}/link", radius=0.011, height=0.92 * length, color=LINK_COLOR, position=side)
+        axis = viser.transforms.SO3.from_x_radians(np.pi / 2).wxyz  # the cylinder's +z onto the joint's axis (y)
+        self.actuators = [
+            sc.add_cylinder(f"/exo/{joint}", radius=ACTUATOR_RADIUS, height=ACTUATOR_LENGTH, color=IDLE_COLOR,
+                            wxyz=axis, position=side)
+            for joint in ("hip", "knee")
+        ]  # fmt: skip
+        self.torque_labels = [
+            sc.add_label(f"/exo/{joint}_torque", "", position=(0.0, EXO_SIDE_Y, 0.0)) for joint in ("hip", "knee")
+        ]
+        centre, size = pelvis_box(l1)
+        sc.add_box("/pelvis", dimensions=size, position=centre, color=PELVIS_COLOR)
+        self.ground_points = ground_line(self.drawing.points)
+        sc.add_line_segments("/ground", self.ground_points, GROUND_COLOR, thickness=0.006)
 
     def set_tunnel(self, half_width: float) -> None:
         """Redraw the tunnel's walls and band at D_t [m] (only when it changed)."""
@@ -137,6 +179,15 @@ class SceneView:
             for g in self.ghost:
                 g.visible = show_ghost and np.isfinite(phase)
             self.label.text = state_word(flags)
+            for i, (joint_xy, actuator, label) in enumerate(
+                zip((np.zeros(2), knee), self.actuators, self.torque_labels)
+            ):
+                tau = float(t.tau[i])
+                scale, look = actuator_look(tau, self.torque_limit[i])
+                actuator.position = to_world(joint_xy) + (0.0, EXO_SIDE_Y, 0.0)
+                actuator.scale, actuator.color = scale, look
+                label.position = to_world(joint_xy) + (0.07, EXO_SIDE_Y, 0.05)
+                label.text = f"{tau:+.0f} N·m" if np.isfinite(tau) else "—"
 
 
 def state_word(flags: int) -> str:

@@ -23,6 +23,7 @@ from exoffc_core.hardware.device_limits import DEVICE_RANGE_DEG, DEVICE_TORQUE_L
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.leg_model import PARAMETER_LIMIT
 from exoffc_core.model.path_choice import PathChoice
+from exoffc_core.presets.session_goal import SessionGoal
 from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.sim.patient import PatientModel
 from exoffc_core.user_files import UnreadableFile, parse_json
@@ -119,8 +120,8 @@ class LearnedCompensation(_Strict):
 
 
 class Preset(_Strict):
-    """One patient's tuning (schema version 2; ``progression`` and ``catch_cycles`` came later in version 2, with
-    defaults, so files without them load unchanged)."""
+    """One patient's tuning (schema version 2; ``progression``, ``catch_cycles`` and ``session_goal`` came later in
+    version 2, with defaults, so files without them load unchanged)."""
 
     schema_version: Literal[2] = 2
     patient_id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="pseudonymous id (no names)")
@@ -139,6 +140,9 @@ class Preset(_Strict):
     catch_cycles: CatchSettings = Field(
         default_factory=CatchSettings, description="catch cycles' period and level (off until the holder turns "
         "them on; on hardware only with on_hardware)")  # fmt: skip
+    session_goal: SessionGoal = Field(
+        default_factory=SessionGoal, description="the session's goal in steps or time, for the screens (the loop "
+        "never reads it)")  # fmt: skip
     simulated_patient: PatientModel | None = Field(None, description="the simulated leg's patient (simulation only)")
     notes: str = Field("", max_length=4000)
     created: dt.datetime = Field(default_factory=_now)

@@ -16,6 +16,7 @@ Per cycle (rows i in the cycle, dt_i the step given with each row):
     assistance_ratio = ΣW_robot / (ΣW_robot + ΣW_patient)   (NaN when both are 0)
     a_hat_error = ‖â − a‖ at the cycle's last row, a_hat_error_relative = ‖â − a‖ / ‖a‖
     field_level = mean_i (field assistance level)_i;  catch: most of its rows carry FLAG_CATCH (a catch cycle)
+    compensation_level = mean_i (model compensation level)_i
 
 All quantities SI; the tracker does O(1) pure-Python float work per row and allocates no array.
 """
@@ -32,6 +33,7 @@ import numpy as np
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.runtime.metrics_kernel import (
     CATCH_ROWS,
+    COMPENSATION_SUM,
     IN_TUNNEL,
     LEVEL_SUM,
     PATIENT0,
@@ -89,6 +91,8 @@ class CycleMetrics:
     catch: bool = False
     """A catch cycle (``runtime.catch_cycles``: run at a reduced field level, left out of the progression): most of
     its rows carry ``FLAG_CATCH``, so a recording gives the same (``cycles_from_history``)."""
+    compensation_level: float = math.nan
+    """Mean model compensation level over the cycle's rows, in [0, 1]."""
 
     @property
     def robot_positive_work_total(self) -> float:
@@ -220,6 +224,7 @@ class CycleTracker:
             a_hat_error_relative=err / norm_a if norm_a > 0.0 else math.nan,
             field_level=float(u[LEVEL_SUM]) / n,
             catch=2 * float(u[CATCH_ROWS]) > n,
+            compensation_level=float(u[COMPENSATION_SUM]) / n,
         )
         with self._lock:
             self._completed.append(m)

@@ -4,7 +4,8 @@
 (``metrics`` module docstring); ``CycleTracker`` calls it for every row and reads the sums when a
 cycle ends. The sums, ``SUMS`` floats: samples, Σ d², peak |d| (NaN sticks: a cycle with a NaN d
 has no peak), samples inside the tunnel, the robot's positive work at hip and knee and the
-patient's [J] (Σ max(τ q̇, 0) dt per joint), Σ field level, and the rows that carry ``FLAG_CATCH``.
+patient's [J] (Σ max(τ q̇, 0) dt per joint), Σ field level, the rows that carry ``FLAG_CATCH``, and Σ
+compensation level.
 """
 
 from __future__ import annotations
@@ -14,12 +15,14 @@ import math
 from exoffc_core.jit import njit
 from exoffc_core.runtime.telemetry import FLAG_CATCH, OFFSETS
 
-SAMPLES, SUM_D2, PEAK, IN_TUNNEL, ROBOT0, ROBOT1, PATIENT0, PATIENT1, LEVEL_SUM, CATCH_ROWS = range(10)
-SUMS = 10
+SAMPLES, SUM_D2, PEAK, IN_TUNNEL, ROBOT0, ROBOT1, PATIENT0, PATIENT1 = range(8)
+LEVEL_SUM, CATCH_ROWS, COMPENSATION_SUM = range(8, 11)
+SUMS = 11
 """Floats of a cycle's sums (the names above are their positions)."""
 _D, _DT, _QD = OFFSETS["d"].start, OFFSETS["tunnel_half_width"].start, OFFSETS["qd"].start
 _TAU, _TAU_P = OFFSETS["tau"].start, OFFSETS["tau_patient"].start
 _LEVEL, _FLAGS = OFFSETS["assistance"].start, OFFSETS["flags"].start
+_COMPENSATION = OFFSETS["compensation"].start
 
 
 @njit
@@ -44,5 +47,6 @@ def accumulate(sums, last, row, dt):
     sums[LEVEL_SUM] += row[_LEVEL]
     if int(row[_FLAGS]) & FLAG_CATCH:
         sums[CATCH_ROWS] += 1.0
+    sums[COMPENSATION_SUM] += row[_COMPENSATION]
     for i in range(row.shape[0]):
         last[i] = row[i]

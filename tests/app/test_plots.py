@@ -16,12 +16,15 @@ from stand_ins import fake_status
 
 from exoffc_app.server import banner_text, estimates_text
 from exoffc_app.views.plots import (
+    D_SCALE_FLOOR_MM,
+    D_TITLE,
     POINTS,
+    deviation_scale,
+    deviation_title,
     hold_nan,
     last_cycle_angles,
     metrics_markdown,
     resample,
-    sparkline,
     time_series,
 )
 from exoffc_core.control.law import CONTROL_MODES
@@ -117,11 +120,12 @@ def test_time_series_shapes_units_and_values() -> None:
     F = np.stack([10 * t, -5 * t], axis=1)
     tau = np.stack([t + 1, 2 * t], axis=1)
     a = np.outer(t, np.arange(1, 9))
-    h = rows(n, d=d, tunnel_half_width=0.025, F_total=F, tau=tau, a_hat=a)
+    q = np.stack([np.pi - 0.1 * t, 0.2 * t], axis=1)  # thigh 0.1 rad/s forward of vertical, knee 0.2 rad/s
+    h = rows(n, d=d, tunnel_half_width=0.025, F_total=F, tau=tau, a_hat=a, q=q)
     window = 2.0
     series = time_series(h, PERIOD, window)
-    assert set(series) == {"d", "force", "torque", "estimates"}
-    assert [len(series[k]) for k in ("d", "force", "torque", "estimates")] == [4, 3, 3, 9]
+    assert set(series) == {"d", "angles", "force", "torque", "estimates"}
+    assert [len(series[k]) for k in ("d", "angles", "force", "torque", "estimates")] == [4, 3, 3, 3, 9]
     x = np.linspace(-window, 0.0, POINTS)
     at = x + t[-1]
     for k, arrays in series.items():
@@ -132,6 +136,8 @@ def test_time_series_shapes_units_and_values() -> None:
     np.testing.assert_allclose(d_mm, at, atol=1e-9)  # d [mm] = t [s] here
     np.testing.assert_allclose(plus, 25.0, atol=1e-12)  # ±D_t [mm]
     np.testing.assert_allclose(minus, -25.0, atol=1e-12)
+    np.testing.assert_allclose(series["angles"][1], np.degrees(0.1 * at), atol=1e-9)  # thigh flexion [deg]
+    np.testing.assert_allclose(series["angles"][2], np.degrees(0.2 * at), atol=1e-9)  # knee flexion [deg]
     np.testing.assert_allclose(series["force"][1], 10 * at, atol=1e-9)
     np.testing.assert_allclose(series["force"][2], -5 * at, atol=1e-9)
     np.testing.assert_allclose(series["torque"][1], at + 1, atol=1e-9)
@@ -150,6 +156,34 @@ def test_time_series_with_a_short_history_and_a_stride() -> None:
     at = x + t[::10][-1]
     np.testing.assert_allclose(d_mm, np.where(at < 0, 2.0, 2.0 + np.clip(at, 0, None)), atol=1e-9)
     np.testing.assert_allclose(plus, 50.0)
+
+
+# -- the distance plot's scale ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("peak_mm", [0.5, 2.0, 7.5, 30.0])
+@pytest.mark.parametrize("tunnel_mm", [5.0, 25.0, 50.0, 100.0])
+def test_the_distance_scale_holds_the_data_and_shows_the_tunnel_only_within_5x_the_peak(peak_mm, tunnel_mm) -> None:
+    d = peak_mm * np.sin(np.linspace(0.0, 6.0, POINTS))
+    d[17] = -peak_mm  # the peak reached on the negative side
+    w = np.full(POINTS, tunnel_mm)
+    half, in_range = deviation_scale(d, w)
+    assert half >= peak_mm, "the y range holds every sample"
+    assert in_range == (1.2 * tunnel_mm <= 5.0 * peak_mm)
+    if in_range:
+        assert half == pytest.approx(max(1.2 * peak_mm, 1.2 * tunnel_mm)) and half >= tunnel_mm
+        assert deviation_title(tunnel_mm, True) == D_TITLE
+    else:
+        assert half == pytest.approx(1.2 * peak_mm)
+        assert half <= 5.0 * peak_mm, "a wider tunnel does not flatten the data"
+        assert f"±{tunnel_mm:.0f} mm is off this scale" in deviation_title(tunnel_mm, False)
+
+
+def test_the_distance_scale_of_a_still_leg_and_of_no_data() -> None:
+    assert deviation_scale(np.zeros(POINTS), np.full(POINTS, 50.0)) == (D_SCALE_FLOOR_MM, False)
+    assert deviation_scale(np.full(POINTS, np.nan), np.full(POINTS, np.nan)) == (D_SCALE_FLOOR_MM, False)
+    half, in_range = deviation_scale(np.array([np.nan, 3.0, -4.0]), np.array([4.0, np.nan, 4.0]))
+    assert half == pytest.approx(4.8) and in_range
 
 
 # -- the gait plot ------------------------------------------------------------------------------
@@ -268,45 +302,21 @@ def test_metrics_markdown_keeps_the_last_rows_only() -> None:
     numbers = [int(line.split("|")[1]) for line in md.splitlines() if line.startswith("| ") and line[2].isdigit()]
     assert numbers == list(range(19, 11, -1))
     assert "over 20 cycles" in md
-    assert f"`{sparkline([c.rms_abs_d * 1e3 for c in cycles])}`" in md
 
 
-def test_sparkline_length_and_monotone_mapping() -> None:
-    blocks = "▁▂▃▄▅▆▇█"
-    assert sparkline([]) == "" and sparkline([math.nan]) == ""
-    s = sparkline(list(np.linspace(0.0, 1.0, 8)))
-    assert s == blocks
-    rng = np.random.default_rng(4)
-    v = list(rng.normal(size=30))
-    s = sparkline(v)
-    assert len(s) == 30
-    order = np.argsort(v)
-    levels = [blocks.index(s[i]) for i in order]
-    assert levels == sorted(levels), "a larger value never gets a lower block"
-    assert s[int(np.argmin(v))] == "▁" and s[int(np.argmax(v))] == "█"
-    assert len(sparkline(list(range(100)))) == 40  # the last 40
-    assert sparkline(list(range(100)))[0] == "▁"  # scaled over those 40 (60 → lowest)
-    assert sparkline([2.0, 2.0, 2.0]) == "▁▁▁"
-    assert sparkline([1.0, math.nan, 3.0]) == "▁█"
-
-
-# -- the banner and the estimates table ----------------------------------------------------------
 def test_banner_states() -> None:
     stopped = banner_text(snapshot(flags=FLAG_STOP | FLAG_FAULT | FLAG_DISARMED, t=12.34),
                           fake_status(fault="STOP pressed by client-2"))  # fmt: skip
     assert "STOPPED (latched)" in stopped and "STOP pressed by client-2" in stopped
     assert "RUNNING" not in stopped and "PAUSED" not in stopped
-    assert "Session time **12.3 s**" in stopped
     fault = banner_text(snapshot(flags=FLAG_FAULT | FLAG_DISARMED), fake_status(fault="client lost"))
     assert "FAULT" in fault and "client lost" in fault and "STOPPED" not in fault
     paused = banner_text(snapshot(flags=FLAG_PAUSED, t=3.0), fake_status())
     assert "PAUSED" in paused and "RUNNING" not in paused and "STOPPED" not in paused
-    assert "Session time **3.0 s**" in paused
     disarmed = banner_text(snapshot(flags=FLAG_DISARMED), fake_status())
     assert "DISARMED" in disarmed and "RUNNING" not in disarmed
     running = banner_text(snapshot(flags=0, t=61.0), fake_status())
     assert "RUNNING" in running and "PAUSED" not in running and "STOPPED" not in running
-    assert "Session time **61.0 s**" in running
     assert "adaptation holds" not in running
 
 
@@ -314,7 +324,7 @@ def test_the_banner_says_when_adaptation_holds_at_the_levels_set() -> None:
     """Mode adaptive (index 0): a compensation level below 100 % holds adaptation, and so does a field level below
     the gain set's floor (20 % by default); other modes learn nothing anyway, so the banner says nothing."""
     half = banner_text(snapshot(flags=0, compensation=0.5, mode=0), fake_status())
-    assert "adaptation holds: the compensation level is below 100 %" in half and "compensation 50 %" in half
+    assert "adaptation holds: the compensation level is below 100 %" in half
     low = banner_text(snapshot(flags=0, assistance=0.1, mode=0), fake_status())
     assert "adaptation holds: the field's level is below 20 %" in low
     assert "adaptation holds" not in banner_text(snapshot(flags=0, assistance=0.2, mode=0), fake_status())
@@ -325,10 +335,10 @@ def test_the_banner_says_when_adaptation_holds_at_the_levels_set() -> None:
 def test_banner_figures() -> None:
     text = banner_text(snapshot(d=-0.0123, tunnel_half_width=0.025, assistance=0.8, compensation=0.35,
                                 flags=FLAG_SATURATED | FLAG_RAMPING), fake_status())  # fmt: skip
-    assert "d -12.3 mm" in text and "tunnel ±2.5 cm" in text
-    assert "field 80 %" in text and "compensation 35 %" in text
+    assert "d now -12.3 mm" in text and "tunnel ±2.5 cm" in text
+    assert "field" not in text and "Session time" not in text, "the levels and the time are the at-a-glance panel's"
     assert "torque limited" in text and "ramping" in text
-    assert "d —" in banner_text(snapshot(d=np.nan, flags=FLAG_PAUSED), fake_status())
+    assert "d now —" in banner_text(snapshot(d=np.nan, flags=FLAG_PAUSED), fake_status())
     assert "torque limited" not in banner_text(snapshot(), fake_status())
 
 

@@ -252,3 +252,11 @@ def test_history_shape_raises() -> None:
 def test_history_period_raises() -> None:
     with pytest.raises(InvalidParameter, match="period"):
         cycles_from_history(np.zeros((3, ROW_WIDTH)), L, 0.0)
+
+
+def test_levels_are_the_means_over_the_cycles_rows() -> None:
+    """Field and compensation levels ramping linearly within each cycle: each cycle's level is that ramp's mean."""
+    rows = [make_row(i, assistance=(i % N) / (N - 1), compensation=1.0 - 0.5 * (i // N)) for i in range(2 * N + 1)]
+    cycles, _ = run(rows)
+    assert [c.field_level for c in cycles] == pytest.approx([0.5, 0.5])
+    assert [c.compensation_level for c in cycles] == pytest.approx([1.0, 0.5])
