@@ -16,6 +16,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import Literal
 
 from pydantic import ValidationError
 
@@ -122,7 +123,9 @@ def serve(args: argparse.Namespace) -> int:
         return 1
     dashboard = None
     try:
-        patient_port = None if args.no_patient_screen else ("next" if args.patient_port is None else args.patient_port)
+        patient_port: int | Literal["next"] | None = (
+            None if args.no_patient_screen else "next" if args.patient_port is None else int(args.patient_port)
+        )
         try:
             dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=config.path_choice().speed_group,
                                   store=store, preset_name=args.preset, preset=preset, studies_dir=args.studies_dir,

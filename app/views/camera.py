@@ -17,7 +17,7 @@ import numpy as np
 
 PANEL_PX = 24 * 16 + 24
 """Width of viser's floating control panel (``control_width="large"``) with its margin [px]."""
-MARGIN = 1.15
+MARGIN = 1.3
 """The leg's box fills at most 1/MARGIN of the free part's width and of the window's height."""
 MIN_FREE_FRACTION = 0.45
 """Below this fraction of the window left free, the panel is not framed around."""

@@ -18,6 +18,15 @@ from viser import uplot
 
 CYCLES = 200
 """Cycles the trend plots show (the newest)."""
+MIN_SPAN = 20
+"""Before there are ``CYCLES``, the x axis spans the cycles so far, at least this many."""
+
+
+def x_range(cycles: list, x: np.ndarray) -> tuple[float, float]:
+    """The x axis's range: the grid's first number to its newest cycle (at least ``MIN_SPAN`` wide, at most the
+    grid), so a young session's cycles are not squeezed into the left of the plot."""
+    newest = cycles[-1].cycle if cycles else x[0]
+    return float(x[0]), float(min(x[-1], max(newest, x[0] + MIN_SPAN - 1)))
 
 
 def trend_grid(cycles: list, n: int = CYCLES) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, ...]]]:
@@ -68,8 +77,7 @@ class CycleTrends:
             )
             data = (x, *ys[key], *([np.full(len(x), math.nan)] * len(extra)))
             return gui.add_uplot(
-                data=data, series=series, title=title,
-                scales={"x": uplot.Scale(time=False, range=(float(x[0]), float(x[-1])))},
+                data=data, series=series, title=title, scales={"x": uplot.Scale(time=False, range=x_range([], x))},
                 axes=(axis_x, uplot.Axis(label=y_label)), aspect=2.0,
             )  # fmt: skip
 
@@ -91,7 +99,7 @@ class CycleTrends:
             return
         self.shown = (len(cycles), target_rms_d)
         x, ys = trend_grid(cycles)
-        scales = {"x": uplot.Scale(time=False, range=(float(x[0]), float(x[-1])))}
+        scales = {"x": uplot.Scale(time=False, range=x_range(cycles, x))}
         for key, handle in self.plots.items():
             series = ys[key] + ((np.full(len(x), 1e3 * target_rms_d),) if key == "tracking" else ())
             handle.data = tuple(np.asarray(a, dtype=np.float32) for a in (x, *series))

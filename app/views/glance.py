@@ -73,7 +73,6 @@ class Glance:
             "target_mm": mm(self.target_rms_d),
             "last_rms_mm": mm(self.last_rms_d),
             "verdict": self.verdict,
-            "color": VERDICT_COLORS[self.verdict],
             "message": ENCOURAGEMENT[self.verdict] if running else _stopped_message(self.state),
             "steps": self.steps,
             "goal": self.goal,
@@ -114,9 +113,9 @@ def glance(t: Telemetry, cycles: list, target_rms_d: float, goal: SessionGoal) -
     )  # fmt: skip
 
 
-def _tile(label: str, value: str, unit: str = "", color: str = "#1a1a1a", key: str = "") -> str:
+def _tile(label: str, value: str, unit: str = "", color: str = "#1a1a1a", key: str = "", data: str = "") -> str:
     return (
-        f"<div data-glance='{key}' style='flex:1 1 30%;min-width:6.5em;padding:2px 4px'>"
+        f"<div data-glance='{key}'{data} style='flex:1 1 30%;min-width:6.5em;padding:2px 4px'>"
         f"<div style='font-size:0.72em;color:#555;text-transform:uppercase;letter-spacing:0.04em'>{label}</div>"
         f"<div style='font-size:1.9em;font-weight:700;line-height:1.1;color:{color}'>{value}"
         f"<span style='font-size:0.45em;font-weight:500;color:#555'> {unit}</span></div></div>"
@@ -134,7 +133,13 @@ def glance_html(g: Glance) -> str:
     tiles = [
         _tile("Steps", f"{g.steps}", f"({g.cycles} cycles)", key="steps"),
         _tile("Cadence", _fmt(g.cadence_steps_per_min, ".0f"), "steps/min", key="cadence"),
-        _tile("Session time", f"{minutes}:{seconds:02d}", f"({g.session_time_s:.1f} s)", key="time"),
+        _tile(
+            "Session time",
+            f"{minutes}:{seconds:02d}",
+            "min:s",
+            key="time",
+            data=f" data-seconds='{g.session_time_s:.1f}'",
+        ),
         _tile("Last cycle RMS |d|", _fmt(1e3 * g.last_rms_d, ".1f"), "mm", color=color, key="rms"),
         _tile("Field", f"{100 * g.field_level:.0f}", "%", key="field"),
         _tile("Compensation", f"{100 * g.compensation_level:.0f}", "%", key="compensation"),

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from exoffc_app.logic.goal_state import GoalState
 from exoffc_app.logic.preset_session import PresetSession
 from exoffc_app.logic.session import Session
 from exoffc_core.control.gains import FieldGains
@@ -29,6 +30,7 @@ from exoffc_core.presets.apply import learned_now, loop_config, warm_start
 from exoffc_core.presets.schema import (
     path_hash,
 )
+from exoffc_core.presets.session_goal import SessionGoal
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.process import InThreadClient, LoopConfig, build_loop
 from exoffc_core.runtime.telemetry import FLAG_FROZEN, FLAG_PAUSED
@@ -57,6 +59,7 @@ class Rig:
     presets: PresetSession
     restarts: list[LoopConfig]
     clients: list[InThreadClient]
+    goal: GoalState | None = None
     swap: bool = False
     """When True the restart callback really rebuilds the session (as ``exoffc_app.server.Dashboard.restart``)."""
 
@@ -93,7 +96,8 @@ def rig(store: PresetStore) -> Iterator[Rig]:
         session.connect(1)
         session.connect(2)
         r = Rig(store, session, None, [], [client])  # type: ignore[arg-type]
-        r.presets = PresetSession(session, store, "default", preset, r.restart)
+        r.goal = GoalState(session, preset.session_goal)
+        r.presets = PresetSession(session, store, "default", preset, r.restart, r.goal)
         yield r
     finally:
         for c in r.clients if r is not None else [client]:
@@ -525,3 +529,16 @@ def test_progression_and_catch_settings_are_saved_with_the_preset_and_loaded_int
     st = status(rig)
     assert st.progression_settings == saved.progression and st.catch_settings == saved.catch_cycles
     assert st.progression is None and st.catch is None, "a load turns neither on"
+
+
+def test_the_session_goal_is_saved_with_the_preset_and_set_by_a_load(rig: Rig) -> None:
+    """Set in the session, it differs from the saved preset until saved; a preset's goal comes back with it."""
+    goal = rig.goal
+    assert goal is not None and goal.goal.kind == "none"
+    assert goal.edit(1, "goal_kind", "steps").ok and goal.edit(1, "goal_steps", 640).ok
+    assert [d[0] for d in rig.presets.differences()] == ["session_goal.kind", "session_goal.steps"]
+    assert rig.presets.save(1, "with-goal", as_new=True).ok
+    assert rig.store.load("with-goal").session_goal == SessionGoal(kind="steps", steps=640)
+    assert rig.presets.differences() == []
+    assert rig.presets.load(1, "default").ok and goal.goal == SessionGoal()
+    assert rig.presets.load(1, "with-goal").ok and goal.goal == SessionGoal(kind="steps", steps=640)

@@ -35,6 +35,7 @@ from exoffc_core.presets.schema import (
     parse_preset,
     path_hash,
 )
+from exoffc_core.presets.session_goal import SessionGoal
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.sim.patient import PatientModel
@@ -85,6 +86,7 @@ def full_preset() -> Preset:
                                         step=0.1, floor=0.3, ceiling=0.9, safety_peak=0.025, settle_cycles=3,
                                         settle_after_up=8, retry_after=5, on_hardware=True),
         catch_cycles=CatchSettings(every=8, level=0.2, abort_d=0.012, min_ramp_seconds=1.5, on_hardware=True),
+        session_goal=SessionGoal(kind="time", steps=250, time_s=900.0),
         simulated_patient=patient, notes='Ünïcødé notes: "quoted", tab\tand\nnewline — 足 ✓',
         created=dt.datetime(2025, 1, 2, 3, 4, 5, tzinfo=UTC), modified=dt.datetime(2026, 2, 3, 4, 5, 6, tzinfo=UTC),
     )  # fmt: skip
@@ -257,6 +259,16 @@ def test_lengths_inside_range_pass():
 def test_levels_outside_zero_to_one(field, value):
     """assistance and compensation are fractions in [0, 1] (not percent)."""
     refused(with_(field, value), field)
+
+
+def test_a_file_without_a_session_goal_loads_with_none_and_a_bad_goal_is_refused_naming_it():
+    data = shipped_dict()
+    data.pop("session_goal", None)
+    assert parse_preset(json.dumps(data)).session_goal == SessionGoal()
+    refused(with_("session_goal", {"kind": "laps"}), "session_goal.kind")
+    refused(with_("session_goal", {"kind": "steps", "steps": 0}), "session_goal.steps")
+    refused(with_("session_goal", {"kind": "time", "time_s": 1e9}), "session_goal.time_s")
+    refused(with_("session_goal", {"kind": "time", "minutes": 20}), "session_goal.minutes")
 
 
 def test_path_choice_rules():
