@@ -1,4 +1,4 @@
-# exoffc dashboard: `exoffc serve` on port 8080, reachable from outside the container.
+# exoffc dashboard: `exoffc serve` on port 8080 (the patient's screen on 8081), reachable from outside the container.
 #
 # Research software, not a medical device; the dashboard has no login and its STOP button is not
 # an emergency stop. Read docs/safety.md before running this image anywhere but a lab network.
@@ -38,10 +38,10 @@ RUN python -m venv /opt/venv \
     && pip install --no-cache-dir . \
     && /opt/venv/bin/python -I -m exoffc_core.cli.warm
 
-EXPOSE 8080
+EXPOSE 8080 8081
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \
     CMD ["python", "-m", "exoffc_app.healthcheck", "--port", "8080"]
 
 # Binding 0.0.0.0 is what makes the port reachable through `docker run -p`; serve refuses it
 # without --allow-remote, and with it prints a warning on stderr that the dashboard has no login.
-CMD ["exoffc", "serve", "--host", "0.0.0.0", "--port", "8080", "--allow-remote"]
+CMD ["exoffc", "serve", "--host", "0.0.0.0", "--port", "8080", "--patient-port", "8081", "--allow-remote"]

@@ -356,7 +356,8 @@ class Dashboard:
             new = self.client.query("cycles", len(self._cycles))
             if new:
                 self._cycles.extend(new)  # type: ignore[arg-type]  # the answer to the cycles query is a list of CycleMetrics
-        g = glance(t, self._cycles, self.session.status.progression_settings.rms_target, self.goal.goal)
+        g = glance(t, self._cycles, self.session.status.progression_settings.rms_target, self.goal.goal,
+                   1.0 / self.rate_hz)  # fmt: skip
         if self.patient is not None:
             self.patient.publish(g.for_patient())
         return g

@@ -26,8 +26,11 @@ def test_pyproject_lists_every_package_folder_and_maps_app_to_exoffc_app() -> No
     setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert set(setuptools["packages"]) == folder_packages() | {"exoffc_core.data"}, "every package, and the data"
     assert setuptools["package-data"]["exoffc_core.data"] == ["*.csv", "*.md"]
+    extra = {"exoffc_app": ["static/*.html"]}  # the patient's screen's page (patient_page.page_html)
     for package, folder in FOLDER_OF.items():
-        assert setuptools["package-data"][package] == ["py.typed"] and (folder / "py.typed").exists(), package
+        assert setuptools["package-data"][package] == ["py.typed", *extra.get(package, [])], package
+        assert (folder / "py.typed").exists(), package
+    assert (ROOT / "app" / "static" / "patient.html").is_file()
     assert setuptools["package-dir"] == {"exoffc_app": "app"}
 
 

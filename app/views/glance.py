@@ -96,20 +96,25 @@ def verdict(rms_d: float, target: float) -> str:
     return "near" if rms_d <= NEAR_FACTOR * target else "off"
 
 
-def glance(t: Telemetry, cycles: list, target_rms_d: float, goal: SessionGoal) -> Glance:
-    """The figures of snapshot ``t`` with the session's completed ``cycles`` (``CycleMetrics``, oldest first)."""
+def glance(t: Telemetry, cycles: list, target_rms_d: float, goal: SessionGoal, period: float = 0.001) -> Glance:
+    """The figures of snapshot ``t`` with the session's completed ``cycles`` (``CycleMetrics``, oldest first).
+
+    The session time is the loop's clock, ticks × ``period`` [s]: it runs from the session's start, pauses
+    included, and unlike the plant's own time (telemetry ``t``) it does not restart on Reset pose.
+    """
     n = len(cycles)
     steps = 2 * n
     last = cycles[-1] if cycles else None
     cadence = 120.0 / last.duration if last is not None and last.duration > 0.0 else math.nan
     rms = last.rms_abs_d if last is not None else math.nan
     word = state_word(int(t.flags)) or "RUNNING"
+    session_time = float(t.tick) * period
     return Glance(
-        state=word, session_time_s=float(t.t), cycles=n, steps=steps, cadence_steps_per_min=cadence,
+        state=word, session_time_s=session_time, cycles=n, steps=steps, cadence_steps_per_min=cadence,
         last_rms_d=rms, target_rms_d=target_rms_d, verdict=verdict(rms, target_rms_d),
         field_level=float(t.assistance), compensation_level=float(t.compensation), d=float(t.d),
         tunnel_half_width=float(t.tunnel_half_width), goal=goal.describe(),
-        goal_progress=goal.progress(steps, float(t.t)),
+        goal_progress=goal.progress(steps, session_time),
     )  # fmt: skip
 
 

@@ -17,6 +17,7 @@ Also: ``exoffc serve`` refuses a non-loopback bind without ``--allow-remote``, a
 from __future__ import annotations
 
 import contextlib
+import http.client
 import http.server
 import itertools
 import json
@@ -46,6 +47,8 @@ DOCKERFILE = ROOT / "Dockerfile"
 VENV_BIN = Path(sys.executable).parent
 CI_USER = "exoffc-ci"
 IMAGE_PORT = "8080"
+PATIENT_PORT = "8081"
+"""The patient's screen (``exoffc serve --patient-port``)."""
 # What the image must contain to install and serve: the build metadata, the code and the presets.
 REQUIRED_SOURCES = {"pyproject.toml", "README.md", "exoffc_core", "app", "presets"}
 
@@ -170,11 +173,11 @@ def dockerfile() -> Dockerfile:
     return Dockerfile.read()
 
 
-def with_port(argv: list[str], port: int) -> list[str]:
-    """argv with the value after ``--port`` replaced."""
-    assert "--port" in argv, argv
-    k = argv.index("--port")
-    assert argv[k + 1] == IMAGE_PORT, argv
+def with_port(argv: list[str], port: int, flag: str = "--port", image_port: str = IMAGE_PORT) -> list[str]:
+    """argv with the value after ``flag`` (``--port``; ``image_port`` in the image) replaced."""
+    assert flag in argv, argv
+    k = argv.index(flag)
+    assert argv[k + 1] == image_port, argv
     return [*argv[: k + 1], str(port), *argv[k + 2 :]]
 
 
@@ -233,11 +236,12 @@ def test_runs_as_a_fixed_non_root_user(dockerfile):
 
 
 def test_exposes_8080_and_serves_remotely_only_with_the_explicit_flag(dockerfile):
-    assert dockerfile.one("EXPOSE").value.split() == [IMAGE_PORT]
+    assert dockerfile.one("EXPOSE").value.split() == [IMAGE_PORT, PATIENT_PORT]
     cmd = dockerfile.cmd()
     assert cmd[:2] == ["exoffc", "serve"], cmd
     pairs = list(itertools.pairwise(cmd))
     assert ("--host", "0.0.0.0") in pairs and ("--port", IMAGE_PORT) in pairs, cmd
+    assert ("--patient-port", PATIENT_PORT) in pairs, cmd
     assert "--allow-remote" in cmd, cmd
 
 
@@ -529,8 +533,8 @@ def test_replayed_image_serves_passes_its_healthcheck_and_stops_on_sigterm(docke
     exoffc = Path(replay.env["VIRTUAL_ENV"]) / "bin" / "exoffc"
     assert exoffc.exists(), "pip install . did not install the exoffc command"
 
-    port = free_port()
-    cmd = with_port(dockerfile.cmd(), port)
+    port, patient_port = free_port(), free_port()
+    cmd = with_port(with_port(dockerfile.cmd(), port), patient_port, "--patient-port", PATIENT_PORT)
     check_cmd = with_port(dockerfile.healthcheck()[1], port)
     server = replay.popen(cmd)
     out, err = _Drain(server.stdout), _Drain(server.stderr)
@@ -552,6 +556,14 @@ def test_replayed_image_serves_passes_its_healthcheck_and_stops_on_sigterm(docke
             time.sleep(0.5)
         assert check.returncode == 0, f"healthcheck {check_cmd}: {check.stdout}{check.stderr}\nserve:\n{err.text}"
         assert "200" in check.stdout
+        assert re.search(rf"exoffc patient screen: http://\S+:{patient_port}/", out.text), out.text
+        conn = http.client.HTTPConnection("127.0.0.1", patient_port, timeout=10)  # no proxy, as the check
+        try:
+            conn.request("GET", "/state")
+            answer = conn.getresponse()
+            assert answer.status == 200 and "state" in json.loads(answer.read()), "the patient's screen answers"
+        finally:
+            conn.close()
 
         assert re.search(r"warning", err.text, re.IGNORECASE) and re.search(r"no login", err.text, re.IGNORECASE), (
             f"no warning on stderr that the dashboard has no login, for --host 0.0.0.0:\n{err.text}"

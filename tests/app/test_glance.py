@@ -49,16 +49,17 @@ def cycle(k: int, duration: float, rms: float) -> CycleMetrics:
 
 def test_steps_are_two_per_cycle_and_the_cadence_is_the_last_cycles() -> None:
     cycles = [cycle(0, 2.0, 0.006), cycle(1, 1.25, 0.003)]
-    g = glance(snapshot(t=61.5, d=-0.002, assistance=0.8, compensation=0.6), cycles, 0.004, SessionGoal())
+    g = glance(snapshot(tick=61500, t=3.0, d=-0.002, assistance=0.8, compensation=0.6), cycles, 0.004, SessionGoal())
     assert (g.cycles, g.steps) == (2, 4)
     assert g.cadence_steps_per_min == pytest.approx(2 * 60.0 / 1.25)  # 96 steps/min: 2 steps in 1.25 s
     assert g.last_rms_d == 0.003 and g.verdict == "on"
+    # The loop's clock (ticks × 1 ms), not the plant's own time, which restarts on Reset pose.
     assert (g.session_time_s, g.field_level, g.compensation_level, g.d) == (61.5, 0.8, 0.6, -0.002)
     assert g.state == "RUNNING" and g.goal_progress is None
 
 
 def test_before_the_first_cycle_nothing_is_judged() -> None:
-    g = glance(snapshot(t=3.0), [], 0.004, SessionGoal())
+    g = glance(snapshot(tick=3000), [], 0.004, SessionGoal())
     assert g.steps == 0 and math.isnan(g.cadence_steps_per_min) and g.verdict == "none"
     text = glance_html(g)
     assert "no cycle yet" in text and "—" in text
@@ -78,7 +79,7 @@ def test_the_rms_tile_changes_colour_when_the_target_is_crossed() -> None:
     cycles = [cycle(0, 1.0, 0.005)]
     colours = {}
     for target in (0.006, 0.004, 0.003):
-        text = glance_html(glance(snapshot(t=10.0), cycles, target, SessionGoal()))
+        text = glance_html(glance(snapshot(tick=10000), cycles, target, SessionGoal()))
         tile = re.search(r"data-glance='rms'.*?color:(#[0-9a-f]{6})'>5\.0", text)
         assert tile, "the RMS tile shows 5.0 mm in a colour"
         colours[target] = tile.group(1)
@@ -87,7 +88,12 @@ def test_the_rms_tile_changes_colour_when_the_target_is_crossed() -> None:
 
 def test_the_panel_shows_every_figure() -> None:
     cycles = [cycle(k, 1.2, 0.002) for k in range(30)]
-    g = glance(snapshot(t=125.4, assistance=0.65, compensation=0.4), cycles, 0.004, SessionGoal(kind="steps", steps=80))
+    g = glance(
+        snapshot(tick=125400, t=2.0, assistance=0.65, compensation=0.4),
+        cycles,
+        0.004,
+        SessionGoal(kind="steps", steps=80),
+    )
     text = glance_html(g)
     assert ">60<" in text and "(30 cycles)" in text  # steps
     assert ">100<" in text and "steps/min" in text  # 120 / 1.2 s
@@ -103,7 +109,7 @@ def test_the_panel_shows_every_figure() -> None:
      (FLAG_STOP | FLAG_FAULT | FLAG_DISARMED, "STOPPED (latched)")],
 )  # fmt: skip
 def test_the_state_and_what_the_patient_reads(flags: int, state: str) -> None:
-    g = glance(snapshot(t=5.0, flags=flags, d=np.nan), [cycle(0, 1.0, 0.002)], 0.004, SessionGoal())
+    g = glance(snapshot(tick=5000, flags=flags, d=np.nan), [cycle(0, 1.0, 0.002)], 0.004, SessionGoal())
     p = g.for_patient()
     assert g.state == state and p["state"] == state and p["running"] == (state == "RUNNING")
     json.dumps(p, allow_nan=False)  # no NaN reaches the page: what is unknown is null

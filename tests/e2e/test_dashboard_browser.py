@@ -156,9 +156,10 @@ def status(session) -> dict:
 
 
 def session_time(page: Page) -> float:
-    m = re.search(r"Session time ([0-9.]+) s", page.locator("body").inner_text())
-    assert m, "the banner shows the session time"
-    return float(m.group(1))
+    """The session time the figures at a glance show [s] (the loop's clock: pauses included)."""
+    seconds = page.locator("[data-glance='time']").get_attribute("data-seconds", timeout=10_000)
+    assert seconds, "the figures at a glance show the session time"
+    return float(seconds)
 
 
 # -- the tests, in order ----------------------------------------------------------------------
@@ -231,17 +232,21 @@ def test_tunnel_half_width_typed_in_the_browser_reaches_the_loop_and_the_scene(s
     assert run[full_in].sum() > 0.9 * run.sum() and full_out.all()
 
 
-def test_pause_stops_and_start_resumes_the_displayed_session_time(session) -> None:
+def test_pause_holds_the_leg_and_start_resumes_while_the_session_time_runs_on(session) -> None:
+    """Paused, the simulated leg stands still (its own time holds) and no step is counted; the session time at a
+    glance is the session's clock and runs on (a pause is part of the session); Start walks again."""
     page = session["pages"]["holder"]
+    client = session["client"]
     click_tab(page, "Session")
     page.get_by_role("button", name="Pause").click()
     wait_until(lambda: status(session).paused, "paused in the loop")
     expect(page.get_by_text("PAUSED", exact=False).first).to_be_visible(timeout=10_000)
-    t1 = session_time(page)
+    t1, plant_t1, cycles = session_time(page), client.latest().t, status(session).cycles_completed
     time.sleep(1.5)
-    assert session_time(page) == t1, "paused: the session time holds"
+    assert client.latest().t == plant_t1 and status(session).cycles_completed == cycles, "paused: the leg holds"
+    wait_until(lambda: session_time(page) > t1 + 0.5, "the session time running on while paused", 10.0)
     page.get_by_role("button", name="Start").click()
-    wait_until(lambda: session_time(page) > t1 + 0.5, "the session time advancing again", 10.0)
+    wait_until(lambda: client.latest().t > plant_t1 + 0.5, "the leg walking again", 10.0)
 
 
 def test_an_invalid_value_is_refused_and_the_previous_value_restored(session) -> None:
