@@ -18,6 +18,7 @@ from exoffc_app.logic.goal_state import GOAL_INPUTS, GOAL_LABELS, GoalState
 from exoffc_app.logic.session import Outcome, Session
 from exoffc_app.logic.settings import BY_KEY, SETTINGS
 from exoffc_app.views.assistance_plot import AssistancePlot
+from exoffc_app.views.exoskeleton import ACTUATOR_LEGEND
 from exoffc_app.views.geometry import ARROW_LEGEND
 from exoffc_app.views.progression_text import catch_markdown, progression_markdown
 from exoffc_app.views.status_text import arm_note, fault_banner_html, fault_is_latched, timing_text
@@ -61,7 +62,7 @@ class ClientPanel:
         self.disarm = self._button("Disarm", "disarm", viser.Icon.PLAYER_STOP, color="yellow")
         self.arm_note = gui.add_markdown("")
         self.banner = gui.add_markdown("")
-        gui.add_markdown(ARROW_LEGEND)
+        gui.add_markdown(f"{ARROW_LEGEND}\n\n{ACTUATOR_LEGEND}")
         self.role = gui.add_markdown("")
         self.take = gui.add_button("Take control", icon=viser.Icon.LOCK_OPEN)
         self.take.on_click(lambda e: self._report(session.take_control(self.id), "Take control", ok_note=True))

@@ -233,6 +233,11 @@ CAMERA_PIXELS = """(names) => { const m = window.__viserMutable; const cam = m.c
 
 def test_the_camera_frames_the_leg_left_of_the_panel(rig) -> None:
     page = clinician(rig)
+    nodes = page.evaluate("() => Object.keys(window.__viserMutable.nodeRefFromName)")
+    for name in ("/leg/thigh/cuff", "/leg/shank/cuff", "/leg/thigh/link", "/leg/shank/link", "/exo/hip", "/exo/knee",
+                 "/exo/hip_torque", "/exo/knee_torque", "/pelvis", "/ground"):  # fmt: skip
+        assert name in nodes, f"the exoskeleton's {name} is in the page's scene"
+    expect(page.get_by_text("Actuators").first).to_be_visible()  # the legend of their size and colour
     panel_left = page.get_by_role("button", name="STOP").bounding_box()["x"]
     names = ["/leg/foot", "/leg/knee", "/exo/hip", "/pelvis"]
     seen = []
