@@ -29,7 +29,8 @@ from exoffc_core.errors import ExoffcError, InvalidParameter
 LOOPBACK_NAMES = ("localhost",)
 NO_LOGIN_WARNING = (
     "WARNING: the exoffc dashboard has no login. Anyone who can reach {host}:{port} can watch the session, "
-    "take control and change the assistance. Bind it to 127.0.0.1 unless the network is trusted."
+    "take control and change the assistance (and read the patient's screen on its port). Bind it to 127.0.0.1 "
+    "unless the network is trusted."
 )
 
 

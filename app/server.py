@@ -3,10 +3,12 @@
 The frame thread reads the loop's telemetry at ``frame_hz`` (30 Hz) and moves the shared scene at
 ``scene_hz`` (the frame rate unless lowered, and at once when the loop's state changes);
 at the lower rates of ``REFRESH_HZ``, whatever the scene rate, it refreshes the loop status, the
-status text and estimates (5 Hz, and at once when the loop's state changes), the plots (5 Hz), the
-per-cycle metrics and the link status (1 Hz) of every connected browser. With no browser connected it
-draws nothing and only keeps the loop status fresh (5 Hz). It never writes to the loop: edits go through
-``Session``; a switch of source (simulated leg or a device over UDP) rebuilds the session.
+status text, the figures at a glance and estimates (5 Hz, and at once when the loop's state changes; the
+completed cycles are fetched at that rate too), the plots (5 Hz), the per-cycle metrics and trends and the link
+status (1 Hz) of every connected browser, and it publishes the patient's screen's state every frame
+(``patient_page``). With no browser connected it draws nothing and only keeps the loop status fresh (5 Hz), and
+the patient's screen's state while one is open. It never writes to the loop: edits go through ``Session``; a
+switch of source (simulated leg or a device over UDP) rebuilds the session.
 """
 
 from __future__ import annotations
