@@ -19,8 +19,9 @@ from exoffc_core.cli.startup import announce_start
 from exoffc_core.control.gains import CADENCE_RANGE_STEPS_PER_MIN, FieldGains, cycles_per_second
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.anthropometry import Anthropometry
-from exoffc_core.model.gait_path import DEFAULT_REGULARIZATION, GaitPath
+from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.leg_model import LegModel, LegParams
+from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.process import LoopConfig, build_loop
@@ -85,6 +86,11 @@ def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.Argumen
     s.add_argument("--torque-limit", type=float, default=100.0, help="per-joint torque limit of the sampled loop [N·m]")
     s.add_argument("--speed-group", default="Free", help="normative speed group of the path")
     s.add_argument("--raw-path", action="store_true", help="use the raw normative path (not regularized)")
+    s.add_argument(
+        "--reference", choices=("rounded", "whole_step"), default="rounded",
+        help="how the path is made from the angles: rounded (version 1) or whole_step (version 2, the normative step "
+        "kept, for natural timing; docs/path.md)",
+    )  # fmt: skip
     s.add_argument("--thigh-length", type=float, default=LegParams().thigh_length, help="l1 [m]")
     s.add_argument("--shank-length", type=float, default=LegParams().shank_length, help="l2 [m]")
     pat = s.add_argument_group("simulated patient (sampled kind: the run goes through ControlLoop on a fast clock)")
@@ -164,11 +170,15 @@ def _patient(args: argparse.Namespace) -> PatientModel:
     )  # fmt: skip
 
 
+def _path_choice(args: argparse.Namespace) -> PathChoice:
+    return PathChoice(speed_group=args.speed_group, reference=args.reference)
+
+
 def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientModel, q0: np.ndarray):
     """The sampled run as the product runs it: ``ControlLoop`` with the simulated patient, on a fast clock."""
     cfg = LoopConfig(
         gains=gains, patient=patient, q0=(float(q0[0]), float(q0[1])), mode=args.mode, rate_hz=args.rate_hz,
-        history_seconds=args.duration + 1.0, torque_limit=args.torque_limit, speed_group=args.speed_group,
+        history_seconds=args.duration + 1.0, torque_limit=args.torque_limit, path=_path_choice(args),
     )  # fmt: skip
     with announce_start("exoffc simulate", sys.stderr):
         loop = build_loop(cfg, clock=FakeClock())
@@ -213,7 +223,7 @@ def run_simulate(
     if preset is not None:
         if preset.simulated_patient is not None and patient == PatientModel():
             patient = preset.simulated_patient
-        args.speed_group = preset.path.speed_group
+        args.speed_group, args.reference = preset.path.speed_group, preset.path.reference
         if patient.anthropometry is None:
             args.thigh_length, args.shank_length = preset.thigh_length, preset.shank_length
     if patient.anthropometry is not None:
@@ -222,9 +232,10 @@ def run_simulate(
         params = LegParams(thigh_length=args.thigh_length, shank_length=args.shank_length)
         patient = patient.model_copy(update={"anthropometry": None})
     leg = LegModel(params)
-    path = GaitPath.normative(
-        leg.l1, leg.l2, speed_group=args.speed_group, regularization=None if args.raw_path else DEFAULT_REGULARIZATION
-    )
+    if args.raw_path:
+        path = GaitPath.normative(leg.l1, leg.l2, speed_group=args.speed_group, regularization=None)
+    else:
+        path = build_path(_path_choice(args), leg.l1, leg.l2)
     gains = _gains(args) if gains is None else gains
     kind = args.kind or gains.study
     q0 = np.radians(np.asarray(args.q0_deg, dtype=float))

@@ -24,6 +24,8 @@ STEPS_PER_CYCLE = 2
 """A gait cycle (a stride) is two steps: cadence [steps/min] = 120 × [gait cycles/s]."""
 DEFAULT_CADENCE_STEPS_PER_MIN = 42.0
 """The ``natural`` set's cadence: a 2.86 s cycle, about the default set's (L / c = 2.85 s on the default path)."""
+NATURAL_CURVATURE_CAP = 200.0
+"""[1/m]: the ``natural`` set's cap on the κ of Ω, above the whole-step reference's turn (docs/path.md)."""
 CADENCE_RANGE_STEPS_PER_MIN = (12.0, 180.0)
 """The cadences natural timing accepts [steps/min] (``FieldGains.cadence``: 0.1–1.5 gait cycles/s)."""
 
@@ -271,8 +273,10 @@ class FieldGains(BaseModel):
     def natural(cls, steps_per_min: float = DEFAULT_CADENCE_STEPS_PER_MIN) -> FieldGains:
         """The default set with natural timing (formulation §Extension 1) at a cadence [steps/min]: the field pushes
         toward c(σ) = f g(σ), f = steps_per_min / 120 gait cycles per second. The default cadence gives about the
-        default set's cycle on the default path (2.86 s against 2.85 s), so the two compare."""
-        return cls(name="natural", cadence=cycles_per_second(steps_per_min))
+        default set's cycle on the default path (2.86 s against 2.85 s), so the two compare. Its cap on the κ of Ω,
+        200 1/m, lies above the whole-step reference's heel-strike turn (150 1/m), so Ω is exact on both references
+        (the rounded one's |κ| ≤ 50 1/m never reaches a cap)."""
+        return cls(name="natural", cadence=cycles_per_second(steps_per_min), curvature_cap=NATURAL_CURVATURE_CAP)
 
     @classmethod
     def named(cls, name: str) -> FieldGains:

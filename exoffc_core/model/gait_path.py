@@ -33,6 +33,7 @@ from exoffc_core.model import gait_data, path_kernels, speed_profile
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.path_geometry import Regularization, RegularizationReport, reference_curve, segments_cross
 from exoffc_core.model.path_kernels import MIN_FOCUS
+from exoffc_core.model.whole_step import WholeStep, whole_step_curve
 
 AMBIGUITY_SEPARATION = 0.005
 """[m] along the path: a local minimum of the distance farther than this from the closest point
@@ -40,7 +41,10 @@ is another stretch (a smooth stretch has one minimum; the knots near it are with
 AMBIGUITY_MARGIN = 0.005
 """[m]: a second stretch this much farther than the closest point still makes the point ambiguous."""
 DEFAULT_REGULARIZATION = Regularization()
-"""Knee floor 10°, |κ| ≤ 50 1/m (docs/path.md §Regularization)."""
+"""The rounded reference (version 1): knee floor 10°, |κ| ≤ 50 1/m (docs/path.md §Regularization)."""
+WHOLE_STEP = WholeStep()
+"""The whole-step reference (version 2): the knee floor in task space at 13°, one heel-strike turn of |κ| ≤ 150 1/m
+(docs/path.md §The whole-step reference)."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -78,6 +82,7 @@ class GaitPath:
         l2: Shank length the path was built for [m].
         source: Provenance text.
         report: What regularization did (None for a raw path).
+        profile: How the natural speed profile is made from the path's timing (``model.speed_profile``).
     """
 
     def __init__(
@@ -88,6 +93,7 @@ class GaitPath:
         l2: float,
         source: str,
         report: RegularizationReport | None = None,
+        profile: speed_profile.SpeedProfileSettings = speed_profile.DEFAULT_SETTINGS,
     ) -> None:
         pts = np.asarray(points, dtype=float)
         closed = np.vstack([pts, pts[:1]])
@@ -100,7 +106,8 @@ class GaitPath:
         self._h = self.length / len(pts)
         phase_offset = np.append(np.asarray(gait_phase) - knots[:-1] / self.length, gait_phase[0])
         self._phase = CubicSpline(knots, phase_offset, bc_type="periodic")
-        self.speed_shape_spline = speed_profile.shape_spline(knots, self._phase(knots[:-1], 1) + 1.0 / self.length)
+        self.speed_shape_spline = speed_profile.shape_spline(knots, self._phase(knots[:-1], 1) + 1.0 / self.length,
+                                                             profile)  # fmt: skip
         """g(σ) [m per cycle]: the shape of the natural speed profile c = cadence · g (``model.speed_profile``)."""
         position = np.transpose(spline.c, (1, 2, 0)).reshape(len(pts), 8)  # [x c0..c3, y c0..c3]
         coef = np.ascontiguousarray(np.hstack([position, speed_profile.profile_columns(self.speed_shape_spline)]))
@@ -124,7 +131,7 @@ class GaitPath:
         l2: float = 0.405,
         speed_group: str = "Free",
         thigh_convention: gait_data.ThighConvention = "thigh_vs_vertical",
-        regularization: Regularization | None = DEFAULT_REGULARIZATION,
+        regularization: Regularization | WholeStep | None = DEFAULT_REGULARIZATION,
     ) -> GaitPath:
         """Reference path from the shipped normative angles (Schwartz 2008) for a leg l1, l2 [m].
 
@@ -141,7 +148,7 @@ class GaitPath:
         path: str | Path,
         l1: float = 0.494,
         l2: float = 0.405,
-        regularization: Regularization | None = DEFAULT_REGULARIZATION,
+        regularization: Regularization | WholeStep | None = DEFAULT_REGULARIZATION,
     ) -> GaitPath:
         """Path from a user CSV of (cycle_pct, hip_flexion_deg, knee_flexion_deg) or of foot (x_m, y_m).
 
@@ -180,13 +187,20 @@ class GaitPath:
 
     @classmethod
     def from_angles(
-        cls, angles: gait_data.GaitAngles, l1: float, l2: float, regularization: Regularization | None
+        cls, angles: gait_data.GaitAngles, l1: float, l2: float, regularization: Regularization | WholeStep | None
     ) -> GaitPath:
         """Path of the foot for joint angles over one gait cycle, for a leg l1, l2 [m], regularized."""
-        pts, phase, report = reference_curve(angles, l1, l2, regularization)
+        report: RegularizationReport | None
+        if isinstance(regularization, WholeStep):
+            pts, phase, report = whole_step_curve(angles, l1, l2, regularization)
+        else:
+            pts, phase, report = reference_curve(angles, l1, l2, regularization)
         if regularization is not None and segments_cross(pts):
             raise PathError(f"{angles.source}: the regularized path crosses itself; it cannot serve as a reference")
         label = angles.source + ("" if regularization is None else ", regularized")
+        if isinstance(regularization, WholeStep):
+            profile = speed_profile.SpeedProfileSettings(smoothing=regularization.profile_smoothing)
+            return cls(pts, phase, l1, l2, label + " (whole step)", report, profile)
         return cls(pts, phase, l1, l2, label, report)
 
     @property

@@ -12,7 +12,14 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from exoffc_core.model import gait_data
 from exoffc_core.model.gait_data import SPEED_GROUPS
-from exoffc_core.model.gait_path import DEFAULT_REGULARIZATION, GaitPath
+from exoffc_core.model.gait_path import DEFAULT_REGULARIZATION, WHOLE_STEP, GaitPath
+from exoffc_core.model.path_geometry import Regularization
+from exoffc_core.model.whole_step import WholeStep
+
+Reference = Literal["rounded", "whole_step"]
+REFERENCES: dict[str, Regularization | WholeStep] = {"rounded": DEFAULT_REGULARIZATION, "whole_step": WHOLE_STEP}
+"""How each reference is made from the angles: ``rounded`` (regularization version 1, for constant speed) and
+``whole_step`` (version 2, for natural timing; docs/path.md)."""
 
 
 class PathChoice(BaseModel):
@@ -24,6 +31,10 @@ class PathChoice(BaseModel):
     thigh_convention: Literal["thigh_vs_vertical", "hip_flexion"] = "thigh_vs_vertical"
     scaling: float = Field(1.0, ge=0.5, le=1.5, description="amplitude scaling of the angles about their mean")
     custom_file: str | None = Field(None, max_length=255, description="a user CSV instead of the normative data")
+    reference: Reference = Field(
+        "rounded", description="how the reference is made: 'rounded' (version 1, |κ| ≤ 50 1/m, for constant speed; "
+        "files without the field) or 'whole_step' (version 2: the normative step kept, for natural timing)"
+    )  # fmt: skip
 
     @field_validator("speed_group")
     @classmethod
@@ -35,13 +46,14 @@ class PathChoice(BaseModel):
     @property
     def path_id(self) -> str:
         """A readable id of the choice (the hash of the built path is in ``path_hash``)."""
-        return self.custom_file or f"normative:{self.speed_group}:{self.thigh_convention}:x{self.scaling:g}"
+        base = self.custom_file or f"normative:{self.speed_group}:{self.thigh_convention}:x{self.scaling:g}"
+        return base if self.reference == "rounded" else f"{base}:{self.reference}"
 
 
 def build_path(choice: PathChoice, l1: float, l2: float) -> GaitPath:
     """The regularized reference path of ``choice`` for a leg l1, l2 [m]."""
     if choice.custom_file is not None:
-        return GaitPath.from_csv(choice.custom_file, l1, l2)
+        return GaitPath.from_csv(choice.custom_file, l1, l2, REFERENCES[choice.reference])
     angles = gait_data.normative_angles(choice.speed_group, choice.thigh_convention)
     if choice.scaling != 1.0:
         s = choice.scaling
@@ -50,4 +62,4 @@ def build_path(choice: PathChoice, l1: float, l2: float) -> GaitPath:
             angles.knee.mean() + s * (angles.knee - angles.knee.mean()), angles.closure_gap,
             f"{angles.source}, amplitude × {s:g}",
         )  # fmt: skip
-    return GaitPath.from_angles(angles, l1, l2, DEFAULT_REGULARIZATION)
+    return GaitPath.from_angles(angles, l1, l2, REFERENCES[choice.reference])

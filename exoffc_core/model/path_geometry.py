@@ -33,6 +33,8 @@ from exoffc_core.model.kinematics import inverse_kinematics
 
 DENSE_SAMPLES = 4000
 ARC_SAMPLES = 1024
+BRANCH_SEPARATION = 0.10
+"""[m] along the loop: two samples this far apart belong to different stretches (``branch_gap``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,14 +152,41 @@ def unwrapped_tangent_angle(seg: np.ndarray) -> np.ndarray:
     return theta
 
 
+def gaussian_smooth_periodic(values: np.ndarray, spacing: float, width: float | np.ndarray) -> np.ndarray:
+    """Circular Gaussian smoothing of samples ``spacing`` [m] apart, of standard deviation ``width`` [m].
+
+    A float smooths every sample alike (by FFT). An array (one width per sample) smooths each sample with its own
+    width, normalised over the loop, and leaves unchanged the samples whose width is below a fifth of the spacing.
+    """
+    n = len(values)
+    if np.ndim(width) == 0:
+        k = np.fft.fftfreq(n, d=spacing) * 2 * np.pi
+        return np.real(np.fft.ifft(np.fft.fft(values) * np.exp(-0.5 * (k * float(width)) ** 2)))
+    widths = np.asarray(width, dtype=float)
+    out = np.array(values, dtype=float)
+    rows = np.flatnonzero(widths > 0.2 * spacing)
+    if rows.size:
+        offset = (np.arange(n)[None, :] - rows[:, None]) * spacing
+        offset = (offset + 0.5 * n * spacing) % (n * spacing) - 0.5 * n * spacing
+        weights = np.exp(-0.5 * (offset / widths[rows, None]) ** 2)
+        out[rows] = weights @ values / np.sum(weights, axis=1)
+    return out
+
+
 def smooth_turning(
-    points: np.ndarray, phase: np.ndarray, length: float, width: float, anchor: float, absorb: tuple[float, float]
+    points: np.ndarray,
+    phase: np.ndarray,
+    length: float,
+    width: float | np.ndarray,
+    anchor: float,
+    absorb: tuple[float, float],
 ) -> np.ndarray:
     """Gaussian smoothing of the tangent angle θ(s) (std ``width`` [m] of arc length), curve rebuilt from it.
 
     Smoothing θ (rather than positions) bounds κ = dθ/ds even across a reversal of direction,
-    where position smoothing would make the speed vanish. The curve is re-integrated from the
-    point at gait phase ``anchor``, which keeps its place; the closure gap that the smoothing
+    where position smoothing would make the speed vanish. ``width`` is one width for the whole loop, or one per
+    sample of ``points`` (``gaussian_smooth_periodic``), which smooths one stretch only. The curve is re-integrated
+    from the point at gait phase ``anchor``, which keeps its place; the closure gap that the smoothing
     leaves is removed by a cosine ramp over the gait phases ``absorb`` (in integration order), so
     every point outside the ramp keeps its shape and only the stretch inside it is displaced.
     """
@@ -170,11 +199,9 @@ def smooth_turning(
     theta = unwrapped_tangent_angle(seg)
     turns = np.round((theta[-1] - theta[0]) / (2 * np.pi))
     s = np.arange(n) * h
-    k = np.fft.fftfreq(n, d=h) * 2 * np.pi
     periodic = theta - 2 * np.pi * turns * s / length
-    smoothed = (
-        np.real(np.fft.ifft(np.fft.fft(periodic) * np.exp(-0.5 * (k * width) ** 2))) + 2 * np.pi * turns * s / length
-    )
+    rolled_width = width if np.ndim(width) == 0 else np.roll(np.asarray(width, dtype=float), -i0)
+    smoothed = gaussian_smooth_periodic(periodic, h, rolled_width) + 2 * np.pi * turns * s / length
     steps = h * np.stack([np.sin(smoothed), np.cos(smoothed)], axis=-1)
     rebuilt = pts[0] + np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
     gap = rebuilt[-1] - pts[0]
@@ -305,14 +332,21 @@ def reference_curve(
         return pts, ph, None
     floored = foot_curve(l1, l2, thigh, soft_floor(knee, reg.knee_floor, reg.knee_floor_softness))
     pts, ph, width = smooth_to_curvature(floored, phase, reg)
-    raw_pts, _, raw_len = resample_by_arc_length(raw, phase, ARC_SAMPLES)
-    report = RegularizationReport(
-        min_knee_raw=float(np.min(knee)),
+    return pts, ph, regularization_report(raw, knee, pts, l1, l2, width)
+
+
+def regularization_report(
+    raw: np.ndarray, raw_knee: np.ndarray, pts: np.ndarray, l1: float, l2: float, width: float
+) -> RegularizationReport:
+    """What a regularization did: the raw curve (dense, in gait order) and its knee [rad] against the reference
+    ``pts`` (uniform in arc length), for a leg l1, l2 [m]; ``width`` is the smoothing's [m]."""
+    raw_pts, _, raw_len = resample_by_arc_length(raw, np.arange(len(raw)) / len(raw), ARC_SAMPLES)
+    return RegularizationReport(
+        min_knee_raw=float(np.min(raw_knee)),
         min_knee=float(np.min(inverse_kinematics(l1, l2, pts)[:, 1])),
         smoothing_width=width,
         max_curvature_raw=float(np.max(np.abs(spectral_curvature(raw_pts, raw_len)))),
         max_deviation_from_raw=float(np.max(distance_to_polyline(pts, raw))),
         min_reach_margin=float(np.min(l1 + l2 - np.linalg.norm(pts, axis=1))),
-        min_branch_gap=branch_gap(pts, 0.10),
+        min_branch_gap=branch_gap(pts, BRANCH_SEPARATION),
     )
-    return pts, ph, report

@@ -52,6 +52,10 @@ class SpeedProfileSettings:
             raise InvalidParameter(f"smoothing must be in [0, 0.2] m, got {self.smoothing!r}")
 
 
+DEFAULT_SETTINGS = SpeedProfileSettings()
+"""The rounded reference's profile: floor 20 % of the mean, 2 cm smoothing."""
+
+
 def _smooth_periodic(values: np.ndarray, spacing: float, sigma: float) -> np.ndarray:
     # Circular convolution with a Gaussian of standard deviation sigma [m] on samples ``spacing`` apart.
     if sigma == 0.0:
@@ -71,7 +75,7 @@ def _inverse_integral(spline: CubicSpline, knots: np.ndarray) -> float:
 
 
 def shape_spline(knots: np.ndarray, phase_rate: np.ndarray,
-                 settings: SpeedProfileSettings = SpeedProfileSettings()) -> CubicSpline:  # fmt: skip
+                 settings: SpeedProfileSettings = DEFAULT_SETTINGS) -> CubicSpline:  # fmt: skip
     """g(σ) [m per cycle] as a periodic cubic spline on ``knots`` (segments + 1, the last = L), from the reference's
     dϕ/dσ [cycles per m] at the segments' starts ``knots[:-1]`` (module docstring, steps 1–4)."""
     rate = np.asarray(phase_rate, dtype=float)

@@ -79,7 +79,8 @@ def full_preset() -> Preset:
     return Preset(
         patient_id="P-007_b", display_name="Patientin Zoë — 膝 ✓", thigh_length=leg.thigh_length,
         shank_length=leg.shank_length,
-        path=PathChoice(speed_group="Slow", thigh_convention="hip_flexion", scaling=0.9, custom_file="my_gait.csv"),
+        path=PathChoice(speed_group="Slow", thigh_convention="hip_flexion", scaling=0.9, custom_file="my_gait.csv",
+                        reference="whole_step"),
         gains=gains, assistance=0.6, compensation=0.35, learned=learned,
         safety=PresetLimits(q1_range_deg=(95.0, 250.0), q2_range_deg=(5.0, 100.0), torque_limit_Nm=(60.0, 45.0)),
         progression=ProgressionSettings(rms_target=0.003, peak_target=0.008, cycles_on_target=6, cycles_off_target=3,

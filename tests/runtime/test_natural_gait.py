@@ -12,7 +12,11 @@ import numpy as np
 import pytest
 
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.model import gait_data
 from exoffc_core.model.gait_data import FOOT_OFF
+from exoffc_core.model.path_choice import PathChoice
+from exoffc_core.model.path_geometry import foot_curve
+from exoffc_core.model.whole_step import WholeStep
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.runtime.telemetry import column
@@ -21,9 +25,10 @@ from exoffc_core.sim.patient import PatientModel
 SECONDS = 28.0
 
 
-def session(gains: FieldGains, speed_group: str = "Free"):
+def session(gains: FieldGains, speed_group: str = "Free", reference: str = "rounded"):
     cfg = LoopConfig(gains=gains, patient=PatientModel(effort=0.0), q0=(np.radians(170.0), np.radians(25.0)),
-                     history_seconds=SECONDS + 1.0, speed_group=speed_group)  # fmt: skip
+                     history_seconds=SECONDS + 1.0,
+                     path=PathChoice(speed_group=speed_group, reference=reference))  # type: ignore[arg-type]  # fmt: skip
     loop = build_loop(cfg, clock=FakeClock())
     loop.run_for(SECONDS)
     loop.step()
@@ -32,7 +37,8 @@ def session(gains: FieldGains, speed_group: str = "Free"):
 
 @pytest.fixture(scope="module")
 def runs():
-    return {"constant": session(FieldGains()), "natural": session(FieldGains.natural())}
+    return {"constant": session(FieldGains()), "natural": session(FieldGains.natural()),
+            "whole_step": session(FieldGains.natural(), reference="whole_step")}  # fmt: skip
 
 
 def _window(history, cycles, first: int, last: int) -> np.ndarray:
@@ -87,7 +93,8 @@ def test_stance_takes_each_speed_group_s_normative_share(group, record_property)
 
 def test_less_torque_less_ripple_and_closer_tracking_than_at_constant_speed(runs):
     figures = {}
-    for name, (cycles, history) in runs.items():
+    for name in ("natural", "constant"):
+        cycles, history = runs[name]
         after3 = column(history, "t") >= cycles[3].t_start
         figures[name] = {
             "peak_cmd": float(np.abs(column(history, "tau_cmd")[after3]).max()),
@@ -98,3 +105,31 @@ def test_less_torque_less_ripple_and_closer_tracking_than_at_constant_speed(runs
     assert natural["peak_cmd"] <= 100.0 and natural["peak_cmd"] < 0.7 * constant["peak_cmd"], figures
     assert natural["ripple"] < 0.5 * constant["ripple"], figures
     assert np.all(np.array(natural["rms"]) < np.array(constant["rms"])), figures
+
+
+def test_on_the_whole_step_reference_the_foot_reaches_the_normative_heel_strike_and_the_knee_stays_out_of_the_guard(
+    runs,
+):
+    """Issue 15 items 2 and 3 walked: with natural timing on the whole-step reference the tracked foot passes within
+    10 mm of the normative heel-strike point (the rounded reference's keeps it ~5 cm away), the knee stays at least
+    5° above the 6° where the singularity fade and the knee guard begin, stance keeps its normative share, and the
+    torque stays under 100 N·m."""
+    angles = gait_data.normative_angles("Free")
+    heel_strike = foot_curve(0.494, 0.405, angles.thigh[:1], angles.knee[:1])[0]
+    reach = {}
+    for name in ("whole_step", "natural"):
+        cycles, history = runs[name]
+        window = _window(history, cycles, 4, 7)
+        reach[name] = float(np.min(np.linalg.norm(column(history, "foot")[window] - heel_strike, axis=1)))
+    assert reach["whole_step"] <= 0.010 and reach["natural"] > 0.040, reach
+    cycles, history = runs["whole_step"]
+    t = column(history, "t")
+    steady = t >= cycles[4].t_start
+    q2_min = float(np.degrees(column(history, "q")[steady, 1].min()))
+    assert q2_min >= 6.0 + 5.0, q2_min
+    assert np.degrees(WholeStep().knee_floor) - q2_min < 3.0, q2_min  # it tracks the floor, not far above it
+    assert float(np.abs(column(history, "tau_cmd")[t >= cycles[3].t_start]).max()) <= 100.0
+    assert abs(_stance_share(history, cycles) - FOOT_OFF["Free"]) <= 0.03
+    assert max(c.rms_abs_d for c in cycles[4:9]) <= 0.0025
+    durations = np.array([c.duration for c in cycles[2:]])
+    assert np.all(np.abs(durations * 42.0 / 120.0 - 1.0) <= 0.03), durations

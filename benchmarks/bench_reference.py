@@ -1,0 +1,84 @@
+"""The two references side by side (docs/path.md): the normative knots each keeps, its turn and gap, and the leg
+walking it with natural timing (the loop's q̇ estimator, ideal encoders, a passive patient, 28 s on a fake clock).
+
+    .venv/bin/python benchmarks/bench_reference.py [--loop]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from exoffc_core.control.gains import FieldGains
+from exoffc_core.model import gait_data
+from exoffc_core.model.gait_data import FOOT_OFF, SPEED_GROUPS
+from exoffc_core.model.path_choice import PathChoice, build_path
+from exoffc_core.model.path_geometry import distance_to_polyline, foot_curve
+from exoffc_core.runtime.loop import FakeClock
+from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.runtime.telemetry import column
+from exoffc_core.sim.patient import PatientModel
+
+L1, L2 = 0.494, 0.405
+
+
+def geometry(reference: str, group: str) -> str:
+    path = build_path(PathChoice(speed_group=group, reference=reference), L1, L2)  # type: ignore[arg-type]
+    angles = gait_data.normative_angles(group)
+    dist = distance_to_polyline(foot_curve(L1, L2, angles.thigh, angles.knee), path.sample(4096)) * 1e3
+    stance = angles.phase < FOOT_OFF[group]
+    kappa = max(abs(path.curvature(s)) for s in np.linspace(0.0, path.length, 2048, endpoint=False))
+    rep = path.report
+    assert rep is not None
+    return (f"| {reference} | {group} | {dist[0]:.1f} | {dist[stance].max():.1f} | {dist[~stance].max():.1f} | "
+            f"{int(np.sum(dist > 10.0))} of {len(dist)} | {kappa:.0f} | {rep.min_branch_gap * 1e3:.1f} | "
+            f"{math.degrees(rep.min_knee):.1f} | {rep.min_reach_margin * 1e3:.1f} | {path.length:.3f} |")  # fmt: skip
+
+
+def walk(reference: str, curvature_cap: float) -> str:
+    gains = FieldGains.natural().model_copy(update={"curvature_cap": curvature_cap})
+    cfg = LoopConfig(gains=gains, patient=PatientModel(effort=0.0), q0=(math.radians(170.0), math.radians(25.0)),
+                     history_seconds=29.0, path=PathChoice(reference=reference))  # type: ignore[arg-type]  # fmt: skip
+    loop = build_loop(cfg, clock=FakeClock())
+    loop.run_for(28.0)
+    loop.step()
+    cycles, history = loop.cycles.completed, loop.history()
+    t = column(history, "t")
+    after = t >= cycles[4].t_start
+    q2 = np.degrees(column(history, "q")[after, 1])
+    window = after & (t < cycles[7].t_start + cycles[7].duration)
+    peak = float(np.abs(column(history, "tau_cmd")[t >= cycles[3].t_start]).max())
+    stance = float(np.mean(column(history, "gait_phase")[(t >= cycles[3].t_start) & window] < FOOT_OFF["Free"]))
+    knee = column(history, "q")[window, 1]
+    power = np.abs(np.fft.rfft((knee - knee.mean()) * np.hanning(len(knee)))) ** 2
+    freq = np.fft.rfftfreq(len(knee), 1e-3)
+    rms = " ".join(f"{c.rms_abs_d * 1e3:.2f}" for c in cycles[4:9])
+    peak_d = max(c.peak_abs_d for c in cycles[4:9]) * 1e3
+    share = power[freq > 4].sum() / power[1:].sum()
+    return (f"| {reference} | {curvature_cap:g} | {rms} | {peak_d:.1f} | {peak:.0f} | {q2.min():.1f} | "
+            f"{100 * stance:.1f} | {share:.2e} |")  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--loop", action="store_true", help="also walk the Free path with natural timing (about 1 min)")
+    args = ap.parse_args()
+    print("| reference | group | heel strike [mm] | stance max [mm] | swing max [mm] | knots > 10 mm | max |κ| [1/m] "
+          "| branch gap [mm] | min knee [°] | reach margin [mm] | L [m] |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for reference in ("rounded", "whole_step"):
+        for group in SPEED_GROUPS:
+            print(geometry(reference, group))
+    if args.loop:
+        print()
+        print("| reference | Ω's κ cap [1/m] | RMS |d| cycles 5–9 [mm] | peak |d| [mm] | peak τ after cycle 3 [N·m] "
+              "| min knee, cycles 5+ [°] | stance | knee power > 4 Hz (share) |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|---|")
+        for reference, cap in (("rounded", 50.0), ("whole_step", 50.0), ("whole_step", 200.0)):
+            print(walk(reference, cap))
+
+
+if __name__ == "__main__":
+    main()
