@@ -21,7 +21,7 @@ from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.law import ControlSettings, control_law
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.model import leg_model
-from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.gait_path import WHOLE_STEP, GaitPath
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.leg_model import LegModel
 from exoffc_core.model.speed_profile import SpeedProfileSettings, cycle_time, shape_spline
@@ -196,3 +196,39 @@ def test_natural_field_pushes_toward_the_profile(path):
         force_field(0.01, np.zeros(2), gains)
     constant = FieldGains()
     assert force_field(0.0, np.array([0.2, 0.0]), constant)[0] == constant.tangential_push - 100.0 * 0.2
+
+
+def test_lyapunov_rate_over_the_whole_cycle_of_the_whole_step_reference(theta):
+    """Issue 15 item 3: on the whole-step reference the identity holds over the whole cycle. 64 states, one in each
+    64th of the loop, the foot up to ±4 mm off the path (about three times the tracking target): none is left out,
+    and the knee stays out of the band below 6° where the fade and the guard act, by the reference's own margin."""
+    path = GaitPath.normative(L1, L2, regularization=WHOLE_STEP)
+    gains = FieldGains.natural(steps_per_min=120.0 * CADENCE)  # its κ cap lies above the reference's turn
+    assert gains.curvature_cap >= max(abs(path.curvature(s)) for s in np.linspace(0, path.length, 2048))
+    settings = ControlSettings(path, gains, mode="known")
+    rng = np.random.default_rng(43)
+    worst, q2_min, off = 0.0, math.inf, []
+    for k in range(64):
+        base = path.project(path.point((k + rng.uniform()) * path.length / 64))
+        q = inverse_kinematics(L1, L2, base.point + rng.uniform(-0.004, 0.004) * base.n)
+        qd = rng.uniform(-3.0, 3.0, 2)
+        out = control_law(q, qd, None, theta, settings)
+        q2_min = min(q2_min, float(q[1]))
+        assert out.beta == 1.0 and out.tau_knee_guard == 0.0, (k, math.degrees(q[1]))
+        pr = out.projection
+        assert 1.0 - pr.kappa * pr.d >= 0.2  # clear of the centre of curvature: by κ ≤ 150 1/m and |d| ≤ 4 mm
+        c, dc = gains.cadence * np.array(path.speed_shape(pr.s))
+        v_t, v_n = out.v_m
+        phi = 1.0 if abs(pr.d) <= gains.tunnel_half_width else 0.0
+        want = -gains.tangential_damping * phi * (v_t - c) ** 2 - gains.normal_damping * v_n**2
+        worst = max(worst, abs(_v_dot(path, gains, theta, q, qd, out.tau) - want) / abs(want))
+        if abs(dc) > 0.3:  # where c' matters, the law without A [c'σ̇, 0] misses
+            R = np.column_stack([pr.t, pr.n])
+            Ji = np.linalg.inv(_jac(q))
+            A = R.T @ Ji.T @ leg_model.mass_matrix(theta, L1, q) @ Ji @ R
+            tau_without = out.tau - _jac(q).T @ R @ (A @ np.array([dc * out.s_dot, 0.0]))
+            off.append(abs(_v_dot(path, gains, theta, q, qd, tau_without) - want) / abs(want))
+    print(f"\nwhole cycle: V̇ worst {worst:.2e}, knee ≥ {math.degrees(q2_min):.1f}°, {len(off)} states with |c'| > 0.3")
+    assert worst <= 1e-5
+    assert q2_min > 6.0 * DEG + math.radians(2.0)  # 8.6° measured: 13° less what 4 mm off the path takes
+    assert len(off) >= 10 and np.median(off) > 1e-3
