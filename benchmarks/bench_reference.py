@@ -14,6 +14,7 @@ import numpy as np
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.model import gait_data
 from exoffc_core.model.gait_data import FOOT_OFF, SPEED_GROUPS
+from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.model.path_geometry import distance_to_polyline, foot_curve
 from exoffc_core.runtime.loop import FakeClock
@@ -37,8 +38,8 @@ def geometry(reference: str, group: str) -> str:
             f"{math.degrees(rep.min_knee):.1f} | {rep.min_reach_margin * 1e3:.1f} | {path.length:.3f} |")  # fmt: skip
 
 
-def walk(reference: str, curvature_cap: float) -> str:
-    gains = FieldGains.natural().model_copy(update={"curvature_cap": curvature_cap})
+def walk(reference: str, name: str) -> str:
+    gains = FieldGains.named(name)
     cfg = LoopConfig(gains=gains, patient=PatientModel(effort=0.0), q0=(math.radians(170.0), math.radians(25.0)),
                      history_seconds=29.0, path=PathChoice(reference=reference))  # type: ignore[arg-type]  # fmt: skip
     loop = build_loop(cfg, clock=FakeClock())
@@ -52,13 +53,19 @@ def walk(reference: str, curvature_cap: float) -> str:
     peak = float(np.abs(column(history, "tau_cmd")[t >= cycles[3].t_start]).max())
     stance = float(np.mean(column(history, "gait_phase")[(t >= cycles[3].t_start) & window] < FOOT_OFF["Free"]))
     knee = column(history, "q")[window, 1]
-    power = np.abs(np.fft.rfft((knee - knee.mean()) * np.hanning(len(knee)))) ** 2
-    freq = np.fft.rfftfreq(len(knee), 1e-3)
+    reference_knee = inverse_kinematics(L1, L2, column(history, "p_d")[window])[:, 1]
+    high = [_power_above_4_hz(x) for x in (knee, reference_knee, knee - reference_knee)]
     rms = " ".join(f"{c.rms_abs_d * 1e3:.2f}" for c in cycles[4:9])
     peak_d = max(c.peak_abs_d for c in cycles[4:9]) * 1e3
-    share = power[freq > 4].sum() / power[1:].sum()
-    return (f"| {reference} | {curvature_cap:g} | {rms} | {peak_d:.1f} | {peak:.0f} | {q2.min():.1f} | "
-            f"{100 * stance:.1f} | {share:.2e} |")  # fmt: skip
+    return (f"| {reference} | {name} | {rms} | {peak_d:.1f} | {peak:.0f} | {q2.min():.1f} | {100 * stance:.1f} | "
+            f"{high[0][0]:.0f} ({high[0][1]:.1e}) | {high[1][0]:.0f} | {high[2][0]:.0f} |")  # fmt: skip
+
+
+def _power_above_4_hz(x: np.ndarray) -> tuple[float, float]:
+    # Power above 4 Hz (Hann window, 1 kHz rows) [rad² per bin, summed] and its share of the power above DC.
+    power = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(len(x)))) ** 2
+    freq = np.fft.rfftfreq(len(x), 1e-3)
+    return float(power[freq > 4].sum()), float(power[freq > 4].sum() / power[1:].sum())
 
 
 def main() -> None:
@@ -73,11 +80,12 @@ def main() -> None:
             print(geometry(reference, group))
     if args.loop:
         print()
-        print("| reference | Ω's κ cap [1/m] | RMS |d| cycles 5–9 [mm] | peak |d| [mm] | peak τ after cycle 3 [N·m] "
-              "| min knee, cycles 5+ [°] | stance | knee power > 4 Hz (share) |")  # fmt: skip
-        print("|---|---|---|---|---|---|---|---|")
-        for reference, cap in (("rounded", 50.0), ("whole_step", 50.0), ("whole_step", 200.0)):
-            print(walk(reference, cap))
+        print("| reference | gains | RMS |d| cycles 5–9 [mm] | peak |d| [mm] | peak τ after cycle 3 [N·m] "
+              "| min knee, cycles 5+ [°] | stance [%] | knee power > 4 Hz (share) | its reference's "
+              "| knee − reference |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for reference, name in (("rounded", "default"), ("rounded", "natural"), ("whole_step", "natural")):
+            print(walk(reference, name))
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ from exoffc_core.batch.metrics import BatchCycles, CycleAccumulator
 from exoffc_core.batch.path import BatchPaths
 from exoffc_core.batch.plant import BatchPatient, BatchVelocity, plant_period
 from exoffc_core.batch.step import supervised_step_batch
-from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.control.gains import FieldGains, check_sampled, check_timing
 from exoffc_core.control.law import adaptation_held
 from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.control.ramp import level_rate, level_step
@@ -140,6 +140,8 @@ class LegBatch:
             if isinstance(v, np.ndarray):
                 v.setflags(write=False)
             object.__setattr__(self, name, v)
+        if paths:  # one PathChoice, one reference for every leg
+            check_timing(self.gains, paths[0].natural_timing_only)
         object.__setattr__(self, "paths", BatchPaths(paths))
         # build_loop's patient clock: one cycle per L / c where the model gives no cycle time.
         cycle = np.array([self.gains.cycle_time(pa.length) for pa in paths])

@@ -87,9 +87,9 @@ def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.Argumen
     s.add_argument("--speed-group", default="Free", help="normative speed group of the path")
     s.add_argument("--raw-path", action="store_true", help="use the raw normative path (not regularized)")
     s.add_argument(
-        "--reference", choices=("rounded", "whole_step"), default="rounded",
+        "--reference", choices=("rounded", "whole_step"), default=None,
         help="how the path is made from the angles: rounded (version 1) or whole_step (version 2, the normative step "
-        "kept, for natural timing; docs/path.md)",
+        "kept, natural timing only; docs/path.md). Default: the preset's, else the one made for the run's timing",
     )  # fmt: skip
     s.add_argument("--thigh-length", type=float, default=LegParams().thigh_length, help="l1 [m]")
     s.add_argument("--shank-length", type=float, default=LegParams().shank_length, help="l2 [m]")
@@ -170,15 +170,23 @@ def _patient(args: argparse.Namespace) -> PatientModel:
     )  # fmt: skip
 
 
-def _path_choice(args: argparse.Namespace) -> PathChoice:
-    return PathChoice(speed_group=args.speed_group, reference=args.reference)
+def _path_choice(args: argparse.Namespace, gains: FieldGains, preset_reference: str | None) -> PathChoice:
+    """The path: ``--reference`` when given; else the preset's, unless it is the whole-step reference and the run is
+    at constant speed; else the one made for the timing (whole step for natural timing, rounded for constant)."""
+    reference = args.reference
+    if reference is None and preset_reference is not None:
+        reference = None if preset_reference == "whole_step" and not gains.natural_timing else preset_reference
+    if reference is None:
+        reference = "whole_step" if gains.natural_timing else "rounded"
+    return PathChoice(speed_group=args.speed_group, reference=reference)
 
 
-def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientModel, q0: np.ndarray):
+def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientModel, q0: np.ndarray,
+                  choice: PathChoice):  # fmt: skip
     """The sampled run as the product runs it: ``ControlLoop`` with the simulated patient, on a fast clock."""
     cfg = LoopConfig(
         gains=gains, patient=patient, q0=(float(q0[0]), float(q0[1])), mode=args.mode, rate_hz=args.rate_hz,
-        history_seconds=args.duration + 1.0, torque_limit=args.torque_limit, path=_path_choice(args),
+        history_seconds=args.duration + 1.0, torque_limit=args.torque_limit, path=choice,
     )  # fmt: skip
     with announce_start("exoffc simulate", sys.stderr):
         loop = build_loop(cfg, clock=FakeClock())
@@ -223,7 +231,7 @@ def run_simulate(
     if preset is not None:
         if preset.simulated_patient is not None and patient == PatientModel():
             patient = preset.simulated_patient
-        args.speed_group, args.reference = preset.path.speed_group, preset.path.reference
+        args.speed_group = preset.path.speed_group
         if patient.anthropometry is None:
             args.thigh_length, args.shank_length = preset.thigh_length, preset.shank_length
     if patient.anthropometry is not None:
@@ -232,11 +240,12 @@ def run_simulate(
         params = LegParams(thigh_length=args.thigh_length, shank_length=args.shank_length)
         patient = patient.model_copy(update={"anthropometry": None})
     leg = LegModel(params)
+    gains = _gains(args) if gains is None else gains
+    choice = _path_choice(args, gains, None if preset is None else preset.path.reference)
     if args.raw_path:
         path = GaitPath.normative(leg.l1, leg.l2, speed_group=args.speed_group, regularization=None)
     else:
-        path = build_path(_path_choice(args), leg.l1, leg.l2)
-    gains = _gains(args) if gains is None else gains
+        path = build_path(choice, leg.l1, leg.l2)
     kind = args.kind or gains.study
     q0 = np.radians(np.asarray(args.q0_deg, dtype=float))
     if not (math.isfinite(args.duration) and 0 < args.duration <= 3600):
@@ -263,7 +272,7 @@ def run_simulate(
         result = simulate_sampled(leg, path, gains, q0, args.duration, rate_hz=args.rate_hz, safety_limits=limits,
                                   **common)  # fmt: skip
         return result, path, None
-    return _through_loop(args, gains, patient, q0)
+    return _through_loop(args, gains, patient, q0, choice)
 
 
 def format_timing(gains: FieldGains, path_length: float) -> str:
@@ -378,6 +387,7 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
         print(format_cycles(cycles))
     print(format_summary(result))
     print(format_timing(gains, path.length))
+    print(f"path                     {path.source}")
     print(f"wrote {args.out}")
     if args.plot is not None:
         try:

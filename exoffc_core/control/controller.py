@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from exoffc_core.control.gains import FieldGains, check_sampled
+from exoffc_core.control.gains import FieldGains, check_sampled, check_timing
 from exoffc_core.control.law import (
     CONTROL_MODES,
     ControlOutput,
@@ -69,6 +69,7 @@ class AdaptiveFFC:
             raise InvalidParameter(f"torque_limit must be a finite positive torque [N·m], got {torque_limit!r}")
         self.path = path
         self.gains = gains if gains is not None else FieldGains()
+        check_timing(self.gains, path.natural_timing_only)
         self.mode: Mode = mode
         self.exact_frame = exact_frame
         self.torque_limit = torque_limit
@@ -145,7 +146,9 @@ class AdaptiveFFC:
         return self._ramp is not None or self._assistance.ramping or self._compensation.ramping
 
     def ramp_gains(self, gains: FieldGains, duration: float) -> None:
-        """Move to ``gains`` over ``duration`` [s] (``ramp.GainRamp``); raises if an n change is still ramping."""
+        """Move to ``gains`` over ``duration`` [s] (``ramp.GainRamp``); raises if an n change is still ramping, or if
+        ``gains`` push at a constant speed on a reference made for natural timing (``check_timing``)."""
+        check_timing(gains, self.path.natural_timing_only)
         ramp = GainRamp(self.gains, gains, duration) if self._ramp is None else self._ramp.retarget(gains)
         self.gains = gains
         self._ramp = None if duration <= 0.0 else ramp

@@ -293,6 +293,17 @@ class FieldGains(BaseModel):
         return sets[name]()
 
 
+def check_timing(gains: FieldGains, natural_timing_only: bool) -> None:
+    """Refuse (``GainSetNotAllowed``) a constant speed on a reference made for natural timing (docs/path.md): at
+    0.5 m/s its heel-strike turn of |κ| ≤ 150 1/m asks c² κ ≈ 37 m/s², three times what the rounded one was made for."""
+    if natural_timing_only and gains.cadence is None:
+        raise GainSetNotAllowed(
+            f"gain set {gains.name!r} pushes at a constant speed, and this path is the whole-step reference, made for "
+            "natural timing (its heel-strike turn would ask about 37 m/s² at 0.5 m/s): give a cadence, or use the "
+            "rounded reference"
+        )
+
+
 def check_sampled(gains: FieldGains, rate_hz: float, m_min: float = 1.0, d_max: float | None = None) -> None:
     """Refuse a gain set that is not safe in a sampled loop at ``rate_hz`` (raises ``GainSetNotAllowed``).
 

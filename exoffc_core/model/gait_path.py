@@ -83,6 +83,8 @@ class GaitPath:
         source: Provenance text.
         report: What regularization did (None for a raw path).
         profile: How the natural speed profile is made from the path's timing (``model.speed_profile``).
+        natural_timing_only: The reference is made for natural timing only (the whole-step reference): the law
+            refuses a constant speed on it (``control.gains.check_timing``).
     """
 
     def __init__(
@@ -94,7 +96,10 @@ class GaitPath:
         source: str,
         report: RegularizationReport | None = None,
         profile: speed_profile.SpeedProfileSettings = speed_profile.DEFAULT_SETTINGS,
+        natural_timing_only: bool = False,
     ) -> None:
+        self.natural_timing_only = natural_timing_only
+        """Made for natural timing only (the whole-step reference): a constant speed is refused on it."""
         pts = np.asarray(points, dtype=float)
         closed = np.vstack([pts, pts[:1]])
         knots = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
@@ -200,7 +205,7 @@ class GaitPath:
         label = angles.source + ("" if regularization is None else ", regularized")
         if isinstance(regularization, WholeStep):
             profile = speed_profile.SpeedProfileSettings(smoothing=regularization.profile_smoothing)
-            return cls(pts, phase, l1, l2, label + " (whole step)", report, profile)
+            return cls(pts, phase, l1, l2, label + " (whole step)", report, profile, natural_timing_only=True)
         return cls(pts, phase, l1, l2, label, report)
 
     @property

@@ -18,6 +18,7 @@ from exoffc_app.logic.settings import BY_KEY, MODE_LABELS, SETTINGS, TIMING_LABE
 from exoffc_core.control.gains import FieldGains, check_sampled
 from exoffc_core.errors import ExoffcError, GainSetNotAllowed, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
@@ -388,6 +389,20 @@ def test_timing_and_cadence_in_steps_per_minute(loop) -> None:
     assert_same(before, settled(loop.status()))
     assert apply(loop, BY_KEY["timing"].command(TIMING_LABELS["constant"], status, local, RATE)).accepted
     assert loop.status().gains.cadence is None
+
+
+def test_constant_speed_is_refused_on_the_whole_step_reference_with_the_reason() -> None:
+    """The natural preset's path (the whole-step reference) is made for natural timing: the Timing control's constant
+    speed is refused by the loop, which says why and keeps walking at its cadence."""
+    loop = build_loop(LoopConfig(gains=FieldGains.natural(), path=PathChoice(reference="whole_step"),
+                                 history_seconds=2.0), clock=FakeClock())  # fmt: skip
+    try:
+        status = loop.status()
+        refused = apply(loop, BY_KEY["timing"].command(TIMING_LABELS["constant"], status, local_of(status), RATE))
+        assert not refused.accepted and "made for natural timing" in refused.reason
+        assert loop.status().gains == FieldGains.natural()
+    finally:
+        loop.close()
 
 
 def test_forgetting_rate_sets_the_gravity_estimates_and_keeps_the_inertial_ones(loop) -> None:

@@ -82,18 +82,23 @@ def test_simulate_rejects_bad_input_with_a_clear_error(tmp_path, args, message):
 
 
 def test_simulate_with_natural_timing_at_a_cadence(tmp_path):
-    """--cadence 60: the loop's gait cycle is 2 s (within 3 % once walking), and the summary says the timing; a
-    preset with natural timing runs at constant speed with --constant-speed."""
+    """--cadence 60: the loop's gait cycle is 2 s (within 3 % once walking) on the whole-step reference, made for
+    natural timing, and the summary says the timing and the path; the natural preset (whole step) runs at constant
+    speed with --constant-speed on the rounded reference, and the whole step asked for at constant speed is refused."""
     out = tmp_path / "natural.csv"
     proc = run_cli("--cadence", "60", "--duration", "7", "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "timing                   natural, 60 steps/min (gait cycle 2.00 s)" in proc.stdout
+    assert "regularized (whole step)" in proc.stdout
     rows = [line.split() for line in proc.stdout.splitlines() if line.strip()[:1].isdigit() and len(line.split()) >= 9]
     durations = [float(r[2]) for r in rows[1:]]
     assert len(durations) >= 2 and all(abs(d / 2.0 - 1.0) <= 0.03 for d in durations), proc.stdout
     proc = run_cli("--preset", "natural", "--constant-speed", "--duration", "0.5", "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "constant speed c = 0.500 m/s" in proc.stdout
+    assert "regularized\n" in proc.stdout and "whole step" not in proc.stdout
+    proc = run_cli("--reference", "whole_step", "--duration", "0.5", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode != 0 and "made for natural timing" in proc.stderr, proc.stderr
 
 
 @pytest.mark.slow
