@@ -21,9 +21,11 @@ import numpy as np
 import pytest
 
 from exoffc_core import GaitPath, LegParams
+from exoffc_core.control.gains import FieldGains
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.kinematics import foot_position
 from exoffc_core.model.leg_model import coriolis_matrix, forward_dynamics, gravity_vector, mass_matrix, parameter_vector
+from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.plant import check_plant
 from exoffc_core.runtime.clock import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
@@ -231,3 +233,30 @@ def test_closed_loop_converges_alike_with_mujoco():
     assert float(np.abs(qa - qb).max()) < 1e-6
     for loop in (ours, theirs):
         loop.close()
+
+
+def _heavier(p: LegParams) -> LegParams:
+    """30 % more mass and inertia in both segments, the centres of mass 15 % farther along them and half as far off
+    their axes: a patient nobody tuned for."""
+    return p.model_copy(update={
+        "thigh_mass": 1.3 * p.thigh_mass, "shank_mass": 1.3 * p.shank_mass, "thigh_inertia": 1.3 * p.thigh_inertia,
+        "shank_inertia": 1.3 * p.shank_inertia, "thigh_com_along": 1.15 * p.thigh_com_along,
+        "shank_com_along": 1.15 * p.shank_com_along, "thigh_com_perp": 0.5 * p.thigh_com_perp,
+        "shank_com_perp": 0.5 * p.shank_com_perp,
+    })  # fmt: skip
+
+
+@pytest.mark.slow
+def test_a_heavier_patient_walks_the_whole_step_within_3_mm_by_cycle_8_on_mujoco():
+    """Issue 15's untuned patient on the independent engine: the ``natural`` set on the whole-step reference, â(0) = 0
+    (adaptive mode), the loop's q̇ estimator, from (170°, 25°). Measured: 2.12 mm in cycle 8 (Table 1's leg 2.03)."""
+    config = LoopConfig(gains=FieldGains.natural(), path=PathChoice(reference="whole_step"), history_seconds=2.0)
+    heavy = _heavier(LegParams())
+    assert heavy.thigh_mass == pytest.approx(12.94, abs=0.01)
+    loop = build_loop(config, clock=FakeClock(), plant=MujocoLeg(heavy, config.rate_hz, np.asarray(config.q0), 4))
+    assert np.abs(loop.controller.a_hat).max() == 0.0
+    loop.run_for(24.0)
+    rms = [c.rms_abs_d for c in loop.completed_cycles]
+    loop.close()
+    assert len(rms) >= 8
+    assert max(rms[7:]) <= 3e-3, rms
