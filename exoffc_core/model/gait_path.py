@@ -196,17 +196,17 @@ class GaitPath:
     ) -> GaitPath:
         """Path of the foot for joint angles over one gait cycle, for a leg l1, l2 [m], regularized."""
         report: RegularizationReport | None
+        whole_step = isinstance(regularization, WholeStep)
         if isinstance(regularization, WholeStep):
             pts, phase, report = whole_step_curve(angles, l1, l2, regularization)
+            profile = speed_profile.SpeedProfileSettings(smoothing=regularization.profile_smoothing)
         else:
             pts, phase, report = reference_curve(angles, l1, l2, regularization)
+            profile = speed_profile.DEFAULT_SETTINGS
         if regularization is not None and segments_cross(pts):
             raise PathError(f"{angles.source}: the regularized path crosses itself; it cannot serve as a reference")
-        label = angles.source + ("" if regularization is None else ", regularized")
-        if isinstance(regularization, WholeStep):
-            profile = speed_profile.SpeedProfileSettings(smoothing=regularization.profile_smoothing)
-            return cls(pts, phase, l1, l2, label + " (whole step)", report, profile, natural_timing_only=True)
-        return cls(pts, phase, l1, l2, label, report)
+        label = angles.source + ("" if regularization is None else ", regularized") + (" (whole step)" * whole_step)
+        return cls(pts, phase, l1, l2, label, report, profile, natural_timing_only=whole_step)
 
     @property
     def segment_count(self) -> int:

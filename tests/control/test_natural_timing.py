@@ -159,6 +159,22 @@ def _v_dot(path, gains, theta, q, qd, tau, h=1e-6) -> float:
     return (up - down) / (2 * h)
 
 
+def _rate_errors(path, gains, theta, q, qd, out) -> tuple[float, float, float]:
+    """At one state: V̇ of the law against −K_dt φ (v_t − c)² − K_dn ḋ², relative; the same for the law without
+    A [c'σ̇, 0] (τ less Jᵀ R A [c' σ̇, 0], the negative control); and c'(σ) [1/s] there."""
+    pr = out.projection
+    c, dc = gains.cadence * np.array(path.speed_shape(pr.s))
+    v_t, v_n = out.v_m
+    phi = 1.0 if abs(pr.d) <= gains.tunnel_half_width else 0.0
+    want = -gains.tangential_damping * phi * (v_t - c) ** 2 - gains.normal_damping * v_n**2
+    R = np.column_stack([pr.t, pr.n])
+    Ji = np.linalg.inv(_jac(q))
+    A = R.T @ Ji.T @ leg_model.mass_matrix(theta, L1, q) @ Ji @ R
+    tau_without = out.tau - _jac(q).T @ R @ (A @ np.array([dc * out.s_dot, 0.0]))
+    with_term = abs(_v_dot(path, gains, theta, q, qd, out.tau) - want) / abs(want)
+    return with_term, abs(_v_dot(path, gains, theta, q, qd, tau_without) - want) / abs(want), float(dc)
+
+
 def test_lyapunov_rate_with_natural_timing_and_its_negative_control(path, theta):
     gains = natural()
     settings = ControlSettings(path, gains, mode="known")
@@ -167,19 +183,9 @@ def test_lyapunov_rate_with_natural_timing_and_its_negative_control(path, theta)
     for q, qd in _states(path, rng, 32):
         out = control_law(q, qd, None, theta, settings)
         assert out.beta == 1.0 and out.tau_knee_guard == 0.0
-        pr = out.projection
-        c, dc = gains.cadence * np.array(path.speed_shape(pr.s))
-        v_t, v_n = out.v_m
-        phi = 1.0 if abs(pr.d) <= gains.tunnel_half_width else 0.0
-        want = -gains.tangential_damping * phi * (v_t - c) ** 2 - gains.normal_damping * v_n**2
-        got = _v_dot(path, gains, theta, q, qd, out.tau)
-        worst = max(worst, abs(got - want) / abs(want))
-        # The same law without A [c'σ̇, 0]: τ less Jᵀ R A [c' σ̇, 0].
-        R = np.column_stack([pr.t, pr.n])
-        Ji = np.linalg.inv(_jac(q))
-        A = R.T @ Ji.T @ leg_model.mass_matrix(theta, L1, q) @ Ji @ R
-        tau_without = out.tau - _jac(q).T @ R @ (A @ np.array([dc * out.s_dot, 0.0]))
-        off.append(abs(_v_dot(path, gains, theta, q, qd, tau_without) - want) / abs(want))
+        with_term, without, _ = _rate_errors(path, gains, theta, q, qd, out)
+        worst = max(worst, with_term)
+        off.append(without)
     print(f"\nV̇ worst relative error {worst:.2e}; without the term: median {np.median(off):.2e}, min {min(off):.2e}")
     assert worst <= 1e-5
     assert np.median(off) > 1e-3, "the new term matters at these states"
@@ -217,17 +223,10 @@ def test_lyapunov_rate_over_the_whole_cycle_of_the_whole_step_reference(theta):
         assert out.beta == 1.0 and out.tau_knee_guard == 0.0, (k, math.degrees(q[1]))
         pr = out.projection
         assert 1.0 - pr.kappa * pr.d >= 0.2  # clear of the centre of curvature: by κ ≤ 150 1/m and |d| ≤ 4 mm
-        c, dc = gains.cadence * np.array(path.speed_shape(pr.s))
-        v_t, v_n = out.v_m
-        phi = 1.0 if abs(pr.d) <= gains.tunnel_half_width else 0.0
-        want = -gains.tangential_damping * phi * (v_t - c) ** 2 - gains.normal_damping * v_n**2
-        worst = max(worst, abs(_v_dot(path, gains, theta, q, qd, out.tau) - want) / abs(want))
+        with_term, without, dc = _rate_errors(path, gains, theta, q, qd, out)
+        worst = max(worst, with_term)
         if abs(dc) > 0.3:  # where c' matters, the law without A [c'σ̇, 0] misses
-            R = np.column_stack([pr.t, pr.n])
-            Ji = np.linalg.inv(_jac(q))
-            A = R.T @ Ji.T @ leg_model.mass_matrix(theta, L1, q) @ Ji @ R
-            tau_without = out.tau - _jac(q).T @ R @ (A @ np.array([dc * out.s_dot, 0.0]))
-            off.append(abs(_v_dot(path, gains, theta, q, qd, tau_without) - want) / abs(want))
+            off.append(without)
     print(f"\nwhole cycle: V̇ worst {worst:.2e}, knee ≥ {math.degrees(q2_min):.1f}°, {len(off)} states with |c'| > 0.3")
     assert worst <= 1e-5
     assert q2_min > 6.0 * DEG + math.radians(2.0)  # 8.6° measured: 13° less what 4 mm off the path takes

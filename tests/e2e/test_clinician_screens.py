@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 from playwright.sync_api import Page, expect, sync_playwright
+from test_dashboard_browser import ARGS, CHROMIUM, click_tab, press, settle, type_into, wait_until
 
 from exoffc_app.server import Dashboard
 from exoffc_app.views.plots import D_SCALE_FLOOR_MM, D_TITLE
@@ -30,10 +31,6 @@ from exoffc_core.runtime.process import LoopConfig, ProcessClient
 pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parents[2]
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-        "--webgl-antialiasing-mode=none"]  # fmt: skip
 CLINICIAN_WINDOW = {"width": 1500, "height": 950}
 PATIENT_WINDOW = {"width": 1920, "height": 1080}
 TABS = ("Session", "Assistance", "Adaptation", "Patient", "Progression", "Plots", "Metrics", "Presets", "Hardware",
@@ -41,16 +38,6 @@ TABS = ("Session", "Assistance", "Adaptation", "Patient", "Progression", "Plots"
 STOP_SHOWN_WITHIN_S = 2.0
 """A STOP reaches the patient's page within a dashboard frame (0.1 s here) and a poll (0.1 s); this bound leaves
 room for a page rendering in software on two loaded cores."""
-
-
-def wait_until(predicate, what: str, timeout: float = 30.0, every: float = 0.1):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")
@@ -67,21 +54,6 @@ def rig(tmp_path_factory):
             client.close()
 
 
-def settle(page: Page, quiet: float = 4.0, timeout: float = 120.0) -> None:
-    """Until the page's shader programs have stopped changing for ``quiet`` s (it has built its scene)."""
-    probe = "() => window.__viserTestpoints?.rendererInfo?.programs?.length ?? -1"
-    deadline = time.monotonic() + timeout
-    last, since = None, time.monotonic()
-    while time.monotonic() < deadline:
-        programs = page.evaluate(probe)
-        if programs != last:
-            last, since = programs, time.monotonic()
-        elif programs > 0 and time.monotonic() - since >= quiet:
-            return
-        time.sleep(0.25)
-    raise AssertionError(f"the page did not settle within {timeout} s")
-
-
 def clinician(rig) -> Page:
     if "clinician" not in rig["pages"]:
         page = rig["browser"].new_context(viewport=CLINICIAN_WINDOW).new_page()
@@ -91,37 +63,6 @@ def clinician(rig) -> Page:
         settle(page)
         rig["pages"]["clinician"] = page
     return rig["pages"]["clinician"]
-
-
-def click_tab(page: Page, name: str) -> None:
-    tab = page.get_by_role("tab", name=name)
-    for event in ("pointerdown", "mousedown", "pointerup", "mouseup", "click"):
-        tab.dispatch_event(event)
-    expect(tab).to_have_attribute("aria-selected", "true", timeout=10_000)
-
-
-def press(page: Page, name: str) -> None:
-    button = page.get_by_role("button", name=name, exact=True)
-    expect(button).to_be_enabled(timeout=30_000)
-    for event in ("pointerdown", "mousedown", "pointerup", "mouseup", "click"):
-        button.dispatch_event(event, timeout=90_000)
-
-
-def gui_input(page: Page, label: str):
-    return (
-        page.locator("label", has_text=re.compile(rf"^\s*{re.escape(label)}\s*$"))
-        .first.locator("xpath=ancestor::div[contains(@class, 'Flex-root')][1]")
-        .locator("input:not([type='hidden'])")
-        .first
-    )
-
-
-def type_into(page: Page, label: str, text: str) -> None:
-    box = gui_input(page, label)
-    box.click()
-    box.press("Control+a")
-    box.fill(text)
-    box.press("Enter")
 
 
 def status(rig):
@@ -145,7 +86,7 @@ def test_the_glance_figures_equal_the_loops_and_the_rms_tile_follows_the_target(
     page = clinician(rig)
     wait_until(lambda: status(rig).cycles_completed >= 3, "three completed gait cycles", 60.0)
     press(page, "Pause")
-    wait_until(lambda: status(rig).paused, "paused")
+    wait_until(lambda: status(rig).paused, "paused", 30.0)
     cycles = rig["client"].query("cycles", 0)
     steps, cadence = 2 * len(cycles), 120.0 / cycles[-1].duration
     assert len(cycles) == status(rig).cycles_completed
@@ -165,7 +106,7 @@ def test_the_glance_figures_equal_the_loops_and_the_rms_tile_follows_the_target(
         expect(page.locator("[data-glance='verdict']")).to_have_attribute("data-verdict", verdict, timeout=10_000)
         expect(rms_figure(page)).to_have_css("color", colour, timeout=10_000)  # red off target, green on it
     type_into(page, "Target: RMS |d| per cycle [mm]", "4")
-    wait_until(lambda: status(rig).progression_settings.rms_target == pytest.approx(0.004), "the target back")
+    wait_until(lambda: status(rig).progression_settings.rms_target == pytest.approx(0.004), "the target back", 30.0)
     # A goal of 1000 steps: its progress is the steps so far.
     click_tab(page, "Session")
     page.get_by_label("Session goal").click()
@@ -175,7 +116,7 @@ def test_the_glance_figures_equal_the_loops_and_the_rms_tile_follows_the_target(
     expect(goal).to_have_attribute("data-progress", f"{100.0 * steps / 1000:.1f}", timeout=10_000)
     assert "Goal 1000 steps" in goal.inner_text()
     press(page, "Start")
-    wait_until(lambda: not status(rig).paused, "running again")
+    wait_until(lambda: not status(rig).paused, "running again", 30.0)
 
 
 DISTANCE_PLOT = """() => { const r = window.__viserTestpoints?.uplots ?? {};
@@ -203,7 +144,7 @@ def test_the_distance_plot_is_scaled_to_its_data_with_the_tunnel_when_in_range(r
     page = clinician(rig)
     click_tab(page, "Plots")
     time.sleep(11.0)  # a whole 10 s window of walking since the start above
-    plot = wait_until(lambda: page.evaluate(DISTANCE_PLOT), "the distance plot")
+    plot = wait_until(lambda: page.evaluate(DISTANCE_PLOT), "the distance plot", 30.0)
     check_distance_scale(plot)
     assert max(abs(v) for v in plot["d"]) > 0.5, "the leg walks: a deviation of a few millimetres"
     assert "off this scale" in plot["title"], "the default ±50 mm tunnel is far beyond a few millimetres"
@@ -216,7 +157,7 @@ def test_the_distance_plot_is_scaled_to_its_data_with_the_tunnel_when_in_range(r
     check_distance_scale(narrow)
     click_tab(page, "Assistance")
     type_into(page, "Tunnel half-width D_t [cm]", "5")
-    wait_until(lambda: status(rig).gains.tunnel_half_width == pytest.approx(0.05), "D_t back at 5 cm")
+    wait_until(lambda: status(rig).gains.tunnel_half_width == pytest.approx(0.05), "D_t back at 5 cm", 30.0)
 
 
 CAMERA_PIXELS = """(names) => { const m = window.__viserMutable; const cam = m.camera; const out = {};
@@ -274,14 +215,14 @@ def test_the_patient_view_shows_deviation_and_steps_has_no_control_and_shows_a_s
     print(f"STOP shown on the patient's page {1e3 * shown_after:.0f} ms after it was pressed")
     expect(patient.locator("#state")).to_have_text("STOPPED")
     press(page, "Reset fault")
-    wait_until(lambda: not status(rig).stop_latched, "STOP cleared")
+    wait_until(lambda: not status(rig).stop_latched, "STOP cleared", 30.0)
     click_tab(page, "Session")
     press(page, "Pause")
-    wait_until(lambda: status(rig).paused, "paused")
+    wait_until(lambda: status(rig).paused, "paused", 30.0)
     press(page, "Reset pose")
     wait_until(lambda: status(rig).safety.arm_block == "", "the leg back inside its range", 5.0)
     press(page, "Arm")
-    wait_until(lambda: status(rig).armed, "armed")
+    wait_until(lambda: status(rig).armed, "armed", 30.0)
     press(page, "Start")
     expect(patient.locator("#state")).to_have_attribute("data-state", "RUNNING", timeout=15_000)
 
