@@ -1,9 +1,10 @@
 """Assist-as-needed figures: robot and patient work against effort, and a patient faster than the field.
 
-Run: ``python benchmarks/bench_assist.py`` (about 1 min). Every run goes through ``ControlLoop``
+Run: ``python benchmarks/bench_assist.py`` (about 2 min). Every run goes through ``ControlLoop``
 with the simulated patient (entrained, the default K_e) on a fast clock, â(0) = 0; cycles 3 and later are
-averaged. The adaptive rows come with the default forgetting and without it (Γ = 0: Eq. 33), at constant speed
-(the default set) and with natural timing (``natural``).
+averaged. The adaptive rows (30 s, as ``tests/control/test_assist_as_needed.py``) come with the default forgetting
+and without it (Γ = 0: Eq. 33), at constant speed (the default set, rounded reference) and with natural timing (the
+``natural`` set on the whole step: the ``natural`` preset); the field-only rows run 20 s.
 """
 
 from __future__ import annotations
@@ -11,13 +12,16 @@ from __future__ import annotations
 import numpy as np
 
 from exoffc_core import FieldGains, GaitPath
+from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.sim.patient import PatientModel
 
 
 def steady(mode: str, seconds: float = 20.0, gains: FieldGains | None = None, **patient) -> dict[str, float]:
-    config = LoopConfig(gains=gains or FieldGains(), patient=PatientModel(**patient), mode=mode, history_seconds=2.0)
+    gains = gains or FieldGains()
+    path = PathChoice(reference="whole_step" if gains.natural_timing else "rounded")
+    config = LoopConfig(gains=gains, patient=PatientModel(**patient), mode=mode, history_seconds=2.0, path=path)
     loop = build_loop(config, clock=FakeClock())
     loop.run_for(seconds)
     cycles = loop.completed_cycles[3:]
@@ -48,7 +52,7 @@ def main() -> None:
         print(f"\nmode {mode}, gains {label}: effort → robot and patient positive work per cycle")
         print("  effort  robot+ [J]  patient+ [J]  assistance ratio  RMS |d| [mm]  cycle 5 [mm]")
         for effort in (0.0, 0.25, 0.5, 0.75, 1.0):
-            r = steady(mode, gains=gains, effort=effort)
+            r = steady(mode, seconds=30.0 if mode == "adaptive" else 20.0, gains=gains, effort=effort)
             print(
                 f"  {effort * 100:5.0f}%  {r['robot_J']:10.2f}  {r['patient_J']:12.2f}  "
                 f"{r['ratio']:16.2f}  {r['rms_mm']:12.2f}  {r['rms5_mm']:12.2f}"

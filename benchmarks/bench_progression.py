@@ -1,12 +1,14 @@
 """Progressive assistance and catch cycles on the simulated patient: the figures of docs/loop.md and the README's.
 
 Run: ``python benchmarks/bench_progression.py [--plot docs/progression.png]`` (about 2 min; the plot needs
-matplotlib). Adaptive mode, the default set and targets, the patient entrained (the default K_e), on a fast clock:
+matplotlib). Adaptive mode, the default targets, the patient entrained (the default K_e), on a fast clock:
 
-- **effort rising** 20 → 80 % over 10 minutes of loop time (5 points every 50 s) with progressive assistance on:
-  the field level every 50 s, the longest run of cycles above the RMS target, the robot's positive work;
-- **catch cycles** every 10 cycles at 30 % for patients at 0, 50 and 100 % effort (progressive assistance off): the
-  catch cycles' RMS and peak |d| beside the ordinary cycles'.
+- **effort rising** 20 → 80 % over 10 minutes of loop time (5 points every 50 s) with progressive assistance on,
+  for the ``natural`` set on the whole step (the ``natural`` preset; the plot) and the default set on the rounded
+  reference: the field level and the robot's positive work every 50 s, the longest run of cycles above the RMS
+  target;
+- **catch cycles** every 10 cycles at 30 % for patients at 0, 50 and 100 % effort (the default set, progressive
+  assistance off): the catch cycles' RMS and peak |d| beside the ordinary cycles'.
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.progression import ProgressionSettings
+from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.catch_cycles import CatchSettings
 from exoffc_core.runtime.loop import FakeClock
@@ -27,10 +31,15 @@ STEP_S = 50.0
 EFFORTS = np.linspace(0.2, 0.8, 13)
 
 
-def effort_ramp(settings: ProgressionSettings | None = None) -> dict:
-    """The 10-minute run: per-cycle figures and the level and effort at each 50 s (default targets if None)."""
+def effort_ramp(settings: ProgressionSettings | None = None, gains_name: str = "natural") -> dict:
+    """The 10-minute run: per-cycle figures and the level, effort and robot work (mean of the cycles that ended in
+    it) at each 50 s (default targets if None). Natural timing on the whole step, constant speed on the rounded
+    reference."""
     settings = settings if settings is not None else ProgressionSettings()
-    loop = build_loop(LoopConfig(patient=PatientModel(effort=0.2), history_seconds=2.0), clock=FakeClock())
+    gains = FieldGains.named(gains_name)
+    path = PathChoice(reference="whole_step" if gains.natural_timing else "rounded")
+    config = LoopConfig(gains=gains, path=path, patient=PatientModel(effort=0.2), history_seconds=2.0)
+    loop = build_loop(config, clock=FakeClock())
     loop.run_for(5.0)
     loop.submit(C.StartProgression(settings))
     marks = []
@@ -38,9 +47,10 @@ def effort_ramp(settings: ProgressionSettings | None = None) -> dict:
         if k:
             loop.submit(C.SetPatient(PatientModel(effort=float(effort))))
         loop.run_for(STEP_S)
-        marks.append((loop.loop_time, float(effort), loop.status().progression.level))
+        recent = [c.robot_positive_work_total for c in loop.completed_cycles if c.t_start >= loop.loop_time - STEP_S]
+        marks.append((loop.loop_time, float(effort), loop.status().progression.level, float(np.mean(recent))))
     cycles = loop.completed_cycles
-    return {"cycles": cycles, "marks": marks, "steps": loop.status().progression.steps}
+    return {"cycles": cycles, "marks": marks, "steps": loop.status().progression.steps, "gains": gains_name}
 
 
 def catch_table(efforts=(0.0, 0.5, 1.0), seconds: float = 150.0) -> list[dict]:
@@ -90,7 +100,7 @@ def plot(ramp: dict, out: Path) -> None:
     a.set_ylabel("%")
     a.set_ylim(0, 105)
     a.legend(loc="center right", fontsize=8)
-    a.set_title("Progressive assistance, simulated patient whose effort rises 20 → 80 % over 10 min")
+    a.set_title(f"Progressive assistance ({ramp['gains']} set), simulated patient, effort 20 → 80 % over 10 min")
     b.plot(t, [1e3 * c.rms_abs_d for c in cycles], "k-", lw=0.8, label="RMS |d| per cycle [mm]")
     b.axhline(4.0, color="r", lw=0.8, ls=":", label="RMS target (4 mm)")
     b.set_ylabel("mm")
@@ -108,17 +118,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plot", type=Path, default=None, help="PNG of the effort-rising run (needs matplotlib)")
     args = parser.parse_args()
-    ramp = effort_ramp()
-    cycles = ramp["cycles"]
-    print("Progressive assistance, effort 20 → 80 % over 10 min (adaptive, default set and targets, entrained)")
-    print("| loop time [s] | effort | field level |\n|---|---|---|")
-    for t, effort, level in ramp["marks"]:
-        print(f"| {t:.0f} | {100 * effort:.0f} % | {100 * level:.0f} % |")
-    off = [c.rms_abs_d > ProgressionSettings().rms_target for c in cycles[3:]]
-    work = [c.robot_positive_work_total for c in cycles]
-    print(f"steps: {len(ramp['steps'])}; lowest level {100 * min(s['level'] for s in ramp['steps']):.0f} %; "
-          f"longest run above the RMS target: {longest_run(off)} cycles; robot work, cycles 3–22 "
-          f"{np.mean(work[3:23]):.1f} J → last 20 {np.mean(work[-20:]):.1f} J")  # fmt: skip
+    ramps = {name: effort_ramp(gains_name=name) for name in ("natural", "default")}
+    for name, ramp in ramps.items():
+        cycles = ramp["cycles"]
+        print(f"Progressive assistance, effort 20 → 80 % over 10 min (adaptive, the {name} set, default targets, "
+              "entrained)")  # fmt: skip
+        print("| loop time [s] | effort | field level | robot work per cycle [J] |\n|---|---|---|---|")
+        for t, effort, level, work in ramp["marks"]:
+            print(f"| {t:.0f} | {100 * effort:.0f} % | {100 * level:.0f} % | {work:.1f} |")
+        off = [c.rms_abs_d > ProgressionSettings().rms_target for c in cycles[3:]]
+        work = [c.robot_positive_work_total for c in cycles]
+        print(f"steps: {len(ramp['steps'])}; lowest level {100 * min(s['level'] for s in ramp['steps']):.0f} %; "
+              f"longest run above the RMS target: {longest_run(off)} cycles; robot work, cycles 3–22 "
+              f"{np.mean(work[3:23]):.1f} J → last 20 {np.mean(work[-20:]):.1f} J\n")  # fmt: skip
     print("\nCatch cycles every 10 cycles at 30 % (abort past 15 mm), 150 s each, progressive assistance off")
     print("| effort | catch cycles (aborted) | catch RMS / peak \\|d\\| | ordinary RMS / peak \\|d\\| | fault |")
     print("|---|---|---|---|---|")
@@ -127,7 +139,7 @@ def main() -> None:
               f"{r['catch_peak_mm']:.1f} mm | {r['ordinary_rms_mm']:.1f} / {r['ordinary_peak_mm']:.1f} mm | "
               f"{r['fault'] or 'none'} |")  # fmt: skip
     if args.plot is not None:
-        plot(ramp, args.plot)
+        plot(ramps["natural"], args.plot)
 
 
 if __name__ == "__main__":

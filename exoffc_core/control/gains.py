@@ -26,6 +26,17 @@ DEFAULT_CADENCE_STEPS_PER_MIN = 42.0
 """The ``natural`` set's cadence: a 2.86 s cycle, about the default set's (L / c = 2.85 s on the default path)."""
 NATURAL_CURVATURE_CAP = 200.0
 """[1/m]: the ``natural`` set's cap on the κ of Ω, above the whole-step reference's turn (docs/path.md)."""
+NATURAL_GRAVITY_GAIN = 2.5
+"""The ``natural`` set's P on the gravity estimates a5–a8 [a_nom²] (the default's is 10): slow enough that the
+compensation yields to a patient who walks (robot work at full effort 25 % of its 0 % value, against 42 %), fast
+enough that a passive leg from â = 0 tracks within 1.5 mm by its fifth cycle (docs/gains.md §Adaptation that
+yields)."""
+NATURAL_NORMAL_SCALE = 0.0001
+"""D_n [m] of the ``natural`` set: a normal pull of 1 N at 0.1 mm (K_n = 10⁴ N/m; the default's 0.25 mm), which
+holds the leg on the whole step while the slower gravity estimate is still learning."""
+NATURAL_NORMAL_DAMPING = 300.0
+"""K_dn [N·s/m] of the ``natural`` set (the default's 200): damps the stiffer pull's knee ripple; at 400 and above
+a 0.5 mrad encoder noise trips the knee's velocity limit (docs/gains.md)."""
 CADENCE_RANGE_STEPS_PER_MIN = (12.0, 180.0)
 """The cadences natural timing accepts [steps/min] (``FieldGains.cadence``: 0.1–1.5 gait cycles/s)."""
 
@@ -166,6 +177,12 @@ def _default_adaptation() -> AdaptationGains:
     return AdaptationGains.scaled(0.03, 10.0, box=3.0, dead_zone=0.005, forgetting_rate=DEFAULT_FORGETTING_RATE)
 
 
+def _natural_adaptation() -> AdaptationGains:
+    return AdaptationGains.scaled(
+        0.03, NATURAL_GRAVITY_GAIN, box=3.0, dead_zone=0.005, forgetting_rate=DEFAULT_FORGETTING_RATE
+    )
+
+
 def _paper_adaptation() -> AdaptationGains:
     # The paper gives no P: 5·diag(a_nom²), held while |p| > 0.02 m/s (docs/gains.md).
     return AdaptationGains.scaled(5.0, 5.0, error_gate=0.02, freeze_below_assistance=0.0)
@@ -271,12 +288,22 @@ class FieldGains(BaseModel):
 
     @classmethod
     def natural(cls, steps_per_min: float = DEFAULT_CADENCE_STEPS_PER_MIN) -> FieldGains:
-        """The default set with natural timing (formulation §Extension 1) at a cadence [steps/min]: the field pushes
-        toward c(σ) = f g(σ), f = steps_per_min / 120 gait cycles per second. The default cadence gives about the
-        default set's cycle on the default path (2.86 s against 2.85 s), so the two compare. Its cap on the κ of Ω,
-        200 1/m, lies above the whole-step reference's heel-strike turn (150 1/m), so Ω is exact on both references
-        (the rounded one's |κ| ≤ 50 1/m never reaches a cap)."""
-        return cls(name="natural", cadence=cycles_per_second(steps_per_min), curvature_cap=NATURAL_CURVATURE_CAP)
+        """The set for natural gait on the whole-step reference: natural timing (formulation §Extension 1) at a
+        cadence [steps/min], the field pushing toward c(σ) = f g(σ), f = steps_per_min / 120 gait cycles per second,
+        and an adaptation that yields (§Extension 2). The default cadence gives about the default set's cycle on the
+        default path (2.86 s against 2.85 s), so the two compare. Against the default set: a slower gravity gradient
+        (``NATURAL_GRAVITY_GAIN``), a stiffer and better damped normal pull (``NATURAL_NORMAL_SCALE``,
+        ``NATURAL_NORMAL_DAMPING``), and a cap on the κ of Ω,
+        200 1/m, above the whole-step reference's heel-strike turn (150 1/m), so Ω is exact on both references (the
+        rounded one's |κ| ≤ 50 1/m never reaches a cap)."""
+        return cls(
+            name="natural",
+            cadence=cycles_per_second(steps_per_min),
+            curvature_cap=NATURAL_CURVATURE_CAP,
+            normal_scale=NATURAL_NORMAL_SCALE,
+            normal_damping=NATURAL_NORMAL_DAMPING,
+            adaptation=_natural_adaptation(),
+        )
 
     @classmethod
     def named(cls, name: str) -> FieldGains:

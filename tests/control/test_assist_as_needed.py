@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.sim.patient import DEFAULT_ENTRAINMENT, PatientModel
@@ -20,8 +21,11 @@ EFFORTS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def steady(mode: str, effort: float, seconds: float = 20.0, gains: FieldGains | None = None, **patient):
-    config = LoopConfig(gains=gains or FieldGains(), patient=PatientModel(effort=effort, **patient), mode=mode,
-                        history_seconds=2.0)  # fmt: skip
+    """Natural timing on the whole-step reference (the ``natural`` preset), constant speed on the rounded one."""
+    gains = gains or FieldGains()
+    path = PathChoice(reference="whole_step" if gains.natural_timing else "rounded")
+    config = LoopConfig(gains=gains, patient=PatientModel(effort=effort, **patient), mode=mode, history_seconds=2.0,
+                        path=path)  # fmt: skip
     loop = build_loop(config, clock=FakeClock())
     loop.run_for(seconds)
     return loop.completed_cycles[3:]
@@ -58,17 +62,27 @@ def test_robot_work_falls_monotonically_with_effort(field_on_runs, record_proper
 
 @pytest.mark.parametrize("timing", ["constant", "natural"])
 def test_adaptive_mode_with_forgetting_hands_work_back_as_effort_rises(timing, record_property):
-    """The default forgetting, entrained patient: the robot's work falls with every step of effort and the passive
-    leg still tracks. The issue's target, 100 % effort at most 30 % of the 0 % work, is not met: the gradient of
-    Eq. 33 keeps a compensation that imposes the device's timing on the patient (docs/gains.md §Forgetting)."""
+    """Issue 16's first acceptance (the default forgetting, the patient entrained, 30 s, cycles 4 on averaged): the
+    robot's work falls with every step of effort and the passive leg tracks within 3 mm by cycle 5. The ``natural``
+    set on the whole step yields: at full effort the robot does at most 30 % of its 0 % work (24 % measured). The
+    constant-speed default does not (69 %): its fast gravity gradient holds a compensation that imposes the device's
+    timing on the patient (docs/gains.md §Adaptation that yields). Γ = 0 is reported beside it."""
     gains = FieldGains() if timing == "constant" else FieldGains.natural()
     assert gains.adaptation.forgets
-    runs = {e: steady("adaptive", e, gains=gains) for e in EFFORTS}
+    runs = {e: steady("adaptive", e, seconds=30.0, gains=gains) for e in EFFORTS}
     robot, _ = _work(runs)
+    without = gains.replace(adaptation=gains.adaptation.model_copy(update={"forgetting_rate": None}))
+    robot_gamma0, _ = _work({e: steady("adaptive", e, seconds=30.0, gains=without) for e in EFFORTS})
     record_property("robot_positive_work_J", [round(x, 2) for x in robot])
+    record_property("robot_positive_work_J_gamma0", [round(x, 2) for x in robot_gamma0])
     record_property("robot_work_at_100pct_over_0pct", round(robot[-1] / robot[0], 3))
+    record_property("cycle5_rms_mm", round(runs[0.0][2].rms_abs_d * 1e3, 2))
     assert all(b < a for a, b in zip(robot, robot[1:])), robot
     assert runs[0.0][2].cycle == 5 and runs[0.0][2].rms_abs_d <= 0.003, "passive: RMS |d| ≤ 3 mm by cycle 5"
+    if timing == "natural":
+        assert robot[-1] <= 0.30 * robot[0], robot
+    else:
+        assert robot[-1] > 0.5 * robot[0], robot  # the default set does not yield: the measure tells the two apart
 
 
 def test_healthy_patient_walks_the_path_without_the_robot():

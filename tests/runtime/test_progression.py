@@ -1,7 +1,8 @@
 """Progressive assistance (issue 16, item 4): the state machine by itself, then in the loop with the simulated patient.
 
-The loop runs adaptive mode with the default set on a fake clock, the patient entrained, the default targets
-(per-cycle RMS |d| ≤ 4 mm, peak ≤ 10 mm; N = 5, M = 2, 5-point steps, floor 20 %).
+The loop runs adaptive mode on a fake clock, the patient entrained, the default targets (per-cycle RMS |d| ≤ 4 mm,
+peak ≤ 10 mm; N = 5, M = 2, 5-point steps, floor 20 %), with the default set on its rounded reference and, where
+said, the ``natural`` set on the whole step (the shipped ``natural`` preset), whose compensation yields.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from stand_ins import HardwareStandIn
 
 from exoffc_core import GaitPath
 from exoffc_core.control.controller import AdaptiveFFC
+from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.progression import Progression, ProgressionSettings
+from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import ControlLoop, FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
@@ -24,6 +27,13 @@ from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.sim.patient import PatientModel
 
 DEFAULT = ProgressionSettings()
+SETS = {"default": FieldGains(), "natural": FieldGains.natural()}
+
+
+def config(effort: float, gains_name: str = "default") -> LoopConfig:
+    gains = SETS[gains_name]
+    path = PathChoice(reference="whole_step" if gains.natural_timing else "rounded")
+    return LoopConfig(gains=gains, path=path, patient=PatientModel(effort=effort), history_seconds=2.0)
 
 
 def cycle(k: int, rms: float, peak: float | None = None) -> CycleMetrics:
@@ -123,8 +133,9 @@ def test_settings_are_checked():
 # ---------------------------------------------------------------------------------------------- in the loop
 
 
-def progressing(effort: float, seconds: float, settings: ProgressionSettings = DEFAULT, tmp_path=None):
-    loop = build_loop(LoopConfig(patient=PatientModel(effort=effort), history_seconds=2.0), clock=FakeClock())
+def progressing(effort: float, seconds: float, settings: ProgressionSettings = DEFAULT, tmp_path=None,
+                gains_name: str = "default"):  # fmt: skip
+    loop = build_loop(config(effort, gains_name), clock=FakeClock())
     if tmp_path is not None:
         loop.submit(C.StartRecording(str(tmp_path), "session"))
     loop.run_for(5.0)
@@ -142,10 +153,10 @@ def _levels(loop: ControlLoop) -> list[tuple[int, float]]:
 
 @pytest.mark.slow
 def test_a_passive_patient_the_level_comes_down_while_on_target_and_never_below_the_floor(record_property):
-    """A passive patient: the level comes down from 100 % while the leg tracks on target, never below the floor;
-    where it fails, it goes back up. The issue's "settles within one step" is not met: the leg drifts off target
+    """The default set, a passive patient: the level comes down from 100 % while the leg tracks on target, never
+    below the floor; where it fails, it goes back up. It does not settle within one step: the leg drifts off target
     slowly at low levels (over tens of cycles) and takes as long to come back, so the level wanders over about four
-    steps (recorded here; docs/loop.md)."""
+    steps (recorded here; docs/loop.md). The natural set settles (below)."""
     loop = progressing(0.0, 800.0)
     steps = _levels(loop)
     levels = [level for _, level in steps]
@@ -156,6 +167,23 @@ def test_a_passive_patient_the_level_comes_down_while_on_target_and_never_below_
     assert levels[:8] == pytest.approx([0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6]), "down while on target"
     assert min(levels) >= DEFAULT.floor
     assert any(b > a for a, b in zip(levels, levels[1:])), "where it fails, it steps back up"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effort", [0.0, 0.5])
+def test_with_the_natural_set_a_patient_of_constant_effort_settles(effort, record_property):
+    """Issue 16's control: a patient of constant effort settles, no oscillation wider than one step. With the natural
+    set the learned compensation carries the leg on target at every level, so the level comes down one step per
+    N + settle cycles to the floor and stays there for the rest of the 800 s (about 280 cycles)."""
+    loop = progressing(effort, 800.0, gains_name="natural")
+    steps = _levels(loop)
+    record_property("steps", steps)
+    levels = [level for _, level in steps] + [loop.status().progression.level]
+    last = loop.completed_cycles[-1].cycle
+    late = [level for k, level in steps if k > last - 100] + [loop.status().progression.level]
+    assert max(late) - min(late) <= DEFAULT.step + 1e-9, late
+    assert all(b <= a for a, b in zip(levels, levels[1:])), levels
+    assert levels[-1] == pytest.approx(DEFAULT.floor) and last >= 250, (levels[-1], last)
 
 
 @pytest.mark.slow
@@ -178,11 +206,14 @@ def test_a_patient_whose_effort_falls_gets_the_level_back_within_m_cycles(record
 
 
 @pytest.mark.slow
-def test_effort_rising_over_ten_minutes_hands_the_field_back(tmp_path, record_property):
+@pytest.mark.parametrize("gains_name", list(SETS))
+def test_effort_rising_over_ten_minutes_hands_the_field_back(gains_name, tmp_path, record_property):
     """Effort from 20 % to 80 % over 10 minutes of loop time (a step of 5 points every 50 s): the field's level
-    falls as effort rises, the leg is off its RMS target no more than M cycles in a row, the level never below the
-    floor, and every change is in the recording's event log with its reason."""
-    loop = build_loop(LoopConfig(patient=PatientModel(effort=0.2), history_seconds=2.0), clock=FakeClock())
+    falls as effort rises, the level never below the floor, and every change is in the recording's event log with
+    its reason. With the natural set the robot's work falls too (it hands work back) and the leg is off its RMS
+    target no more than M cycles in a row; with the default set both are recorded, not met (docs/loop.md): its
+    compensation takes over what the field hands back."""
+    loop = build_loop(config(0.2, gains_name), clock=FakeClock())
     loop.submit(C.StartRecording(str(tmp_path), "session"))
     loop.run_for(5.0)
     loop.submit(C.StartProgression(DEFAULT))
@@ -196,17 +227,18 @@ def test_effort_rising_over_ten_minutes_hands_the_field_back(tmp_path, record_pr
     steps = loop.status().progression.steps
     assert levels[-1] < levels[0] and levels[-1] <= 0.5, levels
     assert min(s["level"] for s in steps) >= DEFAULT.floor
-    # Recorded, not met (docs/loop.md): the longest run of cycles above the RMS target (the issue: at most M), and
-    # the robot's work, which does not fall in adaptive mode: the compensation takes over what the field hands back.
     off = [c.rms_abs_d > DEFAULT.rms_target for c in loop.completed_cycles[3:]]
     run = longest = 0
     for o in off:
         run = run + 1 if o else 0
         longest = max(longest, run)
     work = [c.robot_positive_work_total for c in loop.completed_cycles]
+    first, last = float(np.mean(work[3:23])), float(np.mean(work[-20:]))
     record_property("longest_run_off_rms_target", longest)
-    record_property("robot_work_J_first_and_last_20_cycles", [round(float(np.mean(work[3:23])), 2),
-                                                             round(float(np.mean(work[-20:])), 2)])  # fmt: skip
+    record_property("robot_work_J_first_and_last_20_cycles", [round(first, 2), round(last, 2)])
+    if gains_name == "natural":
+        assert longest <= DEFAULT.cycles_off_target, longest
+        assert last < 0.5 * first, (first, last)
     logged = [e for e in stop_and_load(loop, tmp_path).events if e["kind"] == "progression"]
     assert [e["detail"]["level"] for e in logged] == [s["level"] for s in steps]
     assert all(e["detail"]["reason"] for e in logged)

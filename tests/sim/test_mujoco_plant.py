@@ -249,7 +249,7 @@ def _heavier(p: LegParams) -> LegParams:
 @pytest.mark.slow
 def test_a_heavier_patient_walks_the_whole_step_within_3_mm_by_cycle_8_on_mujoco():
     """Issue 15's untuned patient on the independent engine: the ``natural`` set on the whole-step reference, â(0) = 0
-    (adaptive mode), the loop's q̇ estimator, from (170°, 25°). Measured: 2.12 mm in cycle 8 (Table 1's leg 2.03)."""
+    (adaptive mode), the loop's q̇ estimator, from (170°, 25°). Measured: 1.40 mm in cycle 8 (Table 1's leg 1.08)."""
     config = LoopConfig(gains=FieldGains.natural(), path=PathChoice(reference="whole_step"), history_seconds=2.0)
     heavy = _heavier(LegParams())
     assert heavy.thigh_mass == pytest.approx(12.94, abs=0.01)
