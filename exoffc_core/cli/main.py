@@ -124,9 +124,11 @@ def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.Argumen
     pr.add_argument("action", choices=("list", "show", "validate"))
     pr.add_argument("target", nargs="?", help="NAME for show, FILE for validate")
     pr.add_argument("--presets-dir", type=Path, default=None, help="preset directory (default: the shipped presets/)")
+    from exoffc_core.cli.export import add_parser as add_export
     from exoffc_core.cli.sweep import add_parser as add_sweep
 
     add_sweep(sub)
+    add_export(sub)
     return p
 
 
@@ -376,6 +378,10 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
         from exoffc_core.cli.sweep import run as sweep
 
         return sweep(args)
+    if args.command == "export":
+        from exoffc_core.cli.export import run as export
+
+        return export(args)
     try:
         gains = _gains(args)
         result, path, cycles = run_simulate(args, gains)

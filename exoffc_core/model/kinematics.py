@@ -22,8 +22,9 @@ def foot_position(l1: float, l2: float, q: np.ndarray) -> np.ndarray:
 
 
 def knee_position(l1: float, q: np.ndarray) -> np.ndarray:
-    """Knee in frame 0 [m], shape (2,)."""
-    return np.array([l1 * math.sin(q[0]), l1 * math.cos(q[0])])
+    """Knee in frame 0 [m]: l1 (sin q1, cos q1). q of shape (2,) gives (2,); (N, 2) gives (N, 2)."""
+    q1 = np.asarray(q, dtype=float)[..., 0]
+    return np.stack([l1 * np.sin(q1), l1 * np.cos(q1)], axis=-1)
 
 
 def jacobian(l1: float, l2: float, q: np.ndarray) -> np.ndarray:
