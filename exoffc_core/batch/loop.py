@@ -12,7 +12,8 @@ Scope: what ``build_loop(LoopConfig(...))`` runs for a simulated leg with no com
 "adaptive", compensation 1, armed from the start with the arming ramp done; the field's level 1, or with
 ``progression`` each leg's own, stepped after each of its cycles by the single-leg loop's rule
 (``control.progression``) and ramped over ``ramp_seconds`` as the single-leg loop ramps it (progressive assistance
-turned on at the first tick). The simulated patient is modelled whole (effort, gait clock,
+turned on at the first tick); a leg whose fault latches has its progression paused and its level back at 1, as the
+single-leg loop returns to the clinician's level (``hold_faulted``). The simulated patient is modelled whole (effort, gait clock,
 impairments, passive damping) except its noise: torque and sensor noise and encoder
 quantization are refused. Legs may differ in every parameter of their ``PatientModel`` (body,
 lengths, effort) and in start pose; each gets the path built for its own (l1, l2), legs of
@@ -262,6 +263,7 @@ def run_batch(
         target = np.array([p.level for p in schedules])
         rate = np.asarray(level_rate(level, target, batch.ramp_seconds))
 
+    held = np.zeros(n, dtype=bool)  # legs whose progression a fault paused
     for k in range(ticks):
         if progress is not None and k and k % progress_every == 0:
             progress(progress_every)
@@ -288,6 +290,8 @@ def run_batch(
             if step is not None:  # ramped as ``ControlLoop`` ramps a step (``runtime.progression_loop``)
                 target[i], rate[i] = step.level, level_rate(level[i], step.level, batch.ramp_seconds)
 
+        if schedules:
+            hold_faulted(schedules, np.asarray(state.latched), held, level, target, rate)
         faults = np.asarray(verdict.faults)
         faults_seen |= faults
         saturated_ticks += np.asarray(verdict.saturated)
@@ -312,3 +316,15 @@ def run_batch(
         saturated_ticks=saturated_ticks, cycles=cycles.result(), field_level=level.copy(),
         steps=tuple(tuple(e.event() for e in p.steps) for p in schedules) if schedules else ((),) * n,
     )  # fmt: skip
+
+
+def hold_faulted(schedules: list[Progression], latched: np.ndarray, held: np.ndarray, level: np.ndarray,
+                 target: np.ndarray, rate: np.ndarray) -> None:  # fmt: skip
+    """Legs whose fault has just latched (``latched`` ≠ 0, not yet ``held``): their progression pauses and their field
+    level returns to the clinician's, 1 in a study (``Progression.hold_for_fault``, as the single-leg loop's
+    ``progression_loop.on_fault``); the arrays change in place. A Python loop over the newly faulted legs only."""
+    for i in np.flatnonzero((latched != 0) & ~held).tolist():
+        schedules[i].hold_for_fault(1.0)
+        level[i] = target[i] = 1.0
+        rate[i] = 0.0
+        held[i] = True

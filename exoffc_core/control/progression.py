@@ -202,3 +202,9 @@ class Progression:
     def override(self, level: float) -> None:
         """The holder set the field level by hand: the progression goes on from it (counts restarted)."""
         self.level, self.on_count, self.off_count, self.streak, self.failed = level, 0, 0, 0, None
+
+    def hold_for_fault(self, clinician_level: float) -> None:
+        """A fault latched: the progression pauses, and the session goes on (re-armed) at the clinician's level, not
+        the progression's (the single-leg loop and the batched loop both call this)."""
+        self.paused = True
+        self.override(clinician_level)

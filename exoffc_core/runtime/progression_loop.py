@@ -97,7 +97,6 @@ def on_fault(loop: ProgressingLoop) -> None:
     """A fault latched: the progression pauses and the field's level returns to the clinician's."""
     if loop.progression is None or loop.progression.paused:
         return
-    loop.progression.paused = True
-    loop.progression.override(loop.clinician_level)
+    loop.progression.hold_for_fault(loop.clinician_level)
     loop.controller.assistance = loop.clinician_level  # disarmed now: no torque to ramp
     loop.log_event("progression", "loop", {"paused": True, "level": loop.clinician_level, "reason": "fault"})

@@ -277,3 +277,39 @@ def test_a_ceiling_below_one_is_ramped_to_at_the_start_as_in_the_single_leg_loop
 def test_a_progression_floor_that_would_hold_adaptation_is_refused():
     with pytest.raises(InvalidParameter, match="freeze level"):
         LegBatch((PatientModel(),), progression=ProgressionSettings(floor=0.1))
+
+
+def test_a_leg_whose_fault_latches_gets_its_progression_paused_at_the_clinician_s_level():
+    """The fault injected as the supervisor's latched state: only that leg's progression pauses and returns to the
+    clinician's level (1 in a study), at once and once, as ``progression_loop.on_fault`` does in the single-leg
+    loop; the other legs keep their level and go on stepping."""
+    from types import SimpleNamespace
+
+    from exoffc_core.batch.loop import hold_faulted
+    from exoffc_core.control.progression import Progression
+
+    settings = ProgressionSettings()
+    schedules = [Progression(settings, 1.0) for _ in range(3)]
+    cycle = iter(range(1, 10_000))
+
+    def on_target():
+        return SimpleNamespace(cycle=next(cycle), rms_abs_d=0.001, peak_abs_d=0.002)
+
+    for _ in range(12):  # two steps down each
+        for p in schedules:
+            p.after_cycle(on_target())
+    assert [p.level for p in schedules] == pytest.approx([0.9, 0.9, 0.9])
+    level, target, rate = np.full(3, 0.9), np.full(3, 0.9), np.full(3, 0.05)
+    held = np.zeros(3, dtype=bool)
+    hold_faulted(schedules, np.array([0, 4, 0]), held, level, target, rate)
+    assert held.tolist() == [False, True, False]
+    assert level.tolist() == [0.9, 1.0, 0.9] and target.tolist() == [0.9, 1.0, 0.9] and rate[1] == 0.0
+    assert schedules[1].paused and schedules[1].level == 1.0
+    assert schedules[1].after_cycle(on_target()) is None, "paused: no more steps for the faulted leg"
+    steps = len(schedules[1].steps)
+    schedules[1].level = 0.5  # a second call must not reset a leg already held
+    hold_faulted(schedules, np.array([0, 4, 0]), held, level, target, rate)
+    assert schedules[1].level == 0.5 and len(schedules[1].steps) == steps
+    for _ in range(7):
+        schedules[0].after_cycle(on_target())
+    assert schedules[0].level == pytest.approx(0.85) and not schedules[0].paused
