@@ -13,8 +13,8 @@ Scope: what ``build_loop(LoopConfig(...))`` runs for a simulated leg with no com
 ``progression`` each leg's own, stepped after each of its cycles by the single-leg loop's rule
 (``control.progression``) and ramped over ``ramp_seconds`` as the single-leg loop ramps it (progressive assistance
 turned on at the first tick); a leg whose fault latches has its progression paused and its level back at 1, as the
-single-leg loop returns to the clinician's level (``hold_faulted``). The simulated patient is modelled whole (effort, gait clock,
-impairments, passive damping) except its noise: torque and sensor noise and encoder
+single-leg loop returns to the clinician's level (``hold_faulted``). The simulated patient is modelled whole
+(effort, gait clock, impairments, passive damping) except its noise: torque and sensor noise and encoder
 quantization are refused. Legs may differ in every parameter of their ``PatientModel`` (body,
 lengths, effort) and in start pose; each gets the path built for its own (l1, l2), legs of
 equal lengths sharing one. Gains and safety limits are shared by the batch.

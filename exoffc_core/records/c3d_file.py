@@ -42,7 +42,7 @@ def analogs_per_frame(rate_hz: float) -> int:
 
 def write_c3d(data: SessionData, out: Path) -> None:
     """Write ``data`` to the C3D file ``out`` (the caller makes it atomic)."""
-    import ezc3d  # the gait lab's own C3D library; imported here so the core loads without it
+    import ezc3d  # the gait lab's own C3D library (compiled): loaded only when a C3D file is written
 
     ratio = analogs_per_frame(data.rate_hz)
     frames = len(data.time) // ratio
