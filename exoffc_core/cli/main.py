@@ -22,6 +22,7 @@ from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.leg_model import LegModel, LegParams
 from exoffc_core.model.path_choice import PathChoice, build_path
+from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.process import LoopConfig, build_loop
@@ -116,6 +117,10 @@ def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.Argumen
     pat.add_argument("--seed", type=int, default=0, help="seed of the patient's noise")
     s.add_argument("--out", type=Path, default=Path("simulation.csv"), help="CSV to write (default simulation.csv)")
     s.add_argument("--plot", type=Path, default=None, help="PNG of the paper's Fig. 6–8 (needs matplotlib)")
+    s.add_argument("--record", type=Path, default=None, metavar="DIR",
+                   help="also record the session (every tick and the event log) as DIR/NAME.csv and .json, "
+                        "the recording exoffc export reads (the run through the control loop only)")  # fmt: skip
+    s.add_argument("--record-name", default="session", metavar="NAME", help="the recording's name (default session)")
     em = sub.add_parser("emulate", add_help=False,
                         help="run the simulated leg behind the hardware UDP protocol "
                              "(exoffc emulate --help)")  # fmt: skip
@@ -183,6 +188,15 @@ def _path_choice(args: argparse.Namespace, gains: FieldGains, preset_reference: 
     return PathChoice(speed_group=args.speed_group, reference=reference)
 
 
+def _start_recording(loop: Any, directory: Path, name: str):
+    """StartRecording into ``directory`` (made if missing), refused before the run if its files exist."""
+    directory.mkdir(parents=True, exist_ok=True)
+    for suffix in (".csv", ".json"):
+        if (directory / f"{name}{suffix}").exists():
+            raise ExoffcError(f"{str(directory / (name + suffix))!r} exists: a recording is never overwritten")
+    return loop.submit(C.StartRecording(str(directory), name))
+
+
 def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientModel, q0: np.ndarray,
                   choice: PathChoice):  # fmt: skip
     """The sampled run as the product runs it: ``ControlLoop`` with the simulated patient, on a fast clock."""
@@ -193,9 +207,16 @@ def _through_loop(args: argparse.Namespace, gains: FieldGains, patient: PatientM
     with announce_start("exoffc simulate", sys.stderr):
         loop = build_loop(cfg, clock=FakeClock())
     loop.controller.exact_frame = not args.omega_zero
+    recording = _start_recording(loop, args.record, args.record_name) if args.record is not None else None
     loop.run_for(args.duration)
     loop.step()
     h = loop.history()
+    if recording is not None:
+        stopping = loop.submit(C.StopRecording())
+        loop.step()  # the files are finished on a thread of their own, which the process waits for
+        for done in (recording, stopping):
+            if not done.result(0).accepted:
+                raise ExoffcError(f"the recording: {done.result(0).reason}")
 
     def col(name):
         return column(h, name)
@@ -263,6 +284,8 @@ def run_simulate(
             "the patient options need the sampled kind on the regularized path, with the patient's body given by "
             "--body-mass/--height (they run through the control loop); drop them or those other options"
         )
+    if args.record is not None and not loop_run:
+        raise ExoffcError("--record needs the run through the control loop (the sampled kind on the regularized path)")
     if kind == "continuous":
         return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common), path, None
     if not loop_run:
@@ -395,6 +418,8 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
     print(format_timing(gains, path.length))
     print(f"path                     {path.source}")
     print(f"wrote {args.out}")
+    if args.record is not None:
+        print(f"recorded {args.record / (args.record_name + '.csv')} (and its .json)")
     if args.plot is not None:
         try:
             plot_figures(result, path, args.plot)

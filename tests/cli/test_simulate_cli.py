@@ -146,3 +146,29 @@ def test_simulate_on_a_cold_cache_says_it_compiles_and_how_long_it_took(tmp_path
     assert ticks >= 1 or ready < 6.0, proc.stderr
     assert "final |d|" in proc.stdout and "starting" not in proc.stdout
     print(f"\ncold compile of the loop: {ready:.1f} s")
+
+
+@pytest.mark.slow
+def test_simulate_records_the_session_for_exoffc_export(tmp_path):
+    """``--record DIR``: the run through the loop is also a recording (real files, real processes), which
+    ``exoffc export`` turns into a C3D file; a second run into the same name is refused before it runs."""
+    import ezc3d
+
+    from exoffc_core.runtime.recording import load_recording
+
+    r = run_cli("--duration", "7", "--cadence", "42", "--record", "rec", "--out", "sim.csv", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "recorded rec/session.csv" in r.stdout
+    rec = load_recording(tmp_path / "rec" / "session.csv")
+    assert rec.meta["stopped_wall"] is not None and rec.meta["dropped_rows"] == 0
+    assert len(rec.rows) >= 7000 and rec.settings["gains"]["cadence"] == pytest.approx(0.35)
+    with open(tmp_path / "sim.csv") as fh:
+        assert sum(1 for _ in fh) - 1 == 7001  # the simulation's own CSV, beside it
+    e = subprocess.run([sys.executable, "-m", "exoffc_core.cli.main", "export", "rec", "--format", "c3d"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert e.returncode == 0, e.stderr
+    c = ezc3d.c3d(str(tmp_path / "rec" / "session.c3d"))
+    assert c["data"]["points"].shape[2] == len(rec.rows) // 10
+    again = run_cli("--duration", "7", "--record", "rec", "--out", "sim2.csv", cwd=tmp_path)
+    assert again.returncode == 2 and "never overwritten" in again.stderr
+    assert not (tmp_path / "sim2.csv").exists()
