@@ -155,13 +155,17 @@ def unwrapped_tangent_angle(seg: np.ndarray) -> np.ndarray:
 def gaussian_smooth_periodic(values: np.ndarray, spacing: float, width: float | np.ndarray) -> np.ndarray:
     """Circular Gaussian smoothing of samples ``spacing`` [m] apart, of standard deviation ``width`` [m].
 
-    A float smooths every sample alike (by FFT). An array (one width per sample) smooths each sample with its own
-    width, normalised over the loop, and leaves unchanged the samples whose width is below a fifth of the spacing.
+    A float smooths every sample alike (by FFT; 0 returns a copy). An array (one width per sample) smooths each
+    sample with its own width, normalised over the loop, and leaves unchanged the samples whose width is below a
+    fifth of the spacing. The one implementation: the paths' tangent angle and the speed profile both call it.
     """
     n = len(values)
     if np.ndim(width) == 0:
-        k = np.fft.fftfreq(n, d=spacing) * 2 * np.pi
-        return np.real(np.fft.ifft(np.fft.fft(values) * np.exp(-0.5 * (k * float(width)) ** 2)))
+        if float(width) == 0.0:
+            return np.array(values, dtype=float)
+        freq = np.fft.rfftfreq(n, d=spacing)
+        kernel = np.exp(-0.5 * (2.0 * np.pi * freq * float(width)) ** 2)  # the Gaussian's Fourier transform
+        return np.fft.irfft(np.fft.rfft(values) * kernel, n)
     widths = np.asarray(width, dtype=float)
     out = np.array(values, dtype=float)
     rows = np.flatnonzero(widths > 0.2 * spacing)

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from exoffc_core.errors import InvalidParameter
+from exoffc_core.model.path_geometry import gaussian_smooth_periodic
 
 FLOOR_FRACTION = 0.2
 """The smooth floor of g as a fraction of its mean (``SpeedProfileSettings.floor_fraction``)."""
@@ -56,16 +57,6 @@ DEFAULT_SETTINGS = SpeedProfileSettings()
 """The rounded reference's profile: floor 20 % of the mean, 2 cm smoothing."""
 
 
-def _smooth_periodic(values: np.ndarray, spacing: float, sigma: float) -> np.ndarray:
-    # Circular convolution with a Gaussian of standard deviation sigma [m] on samples ``spacing`` apart.
-    if sigma == 0.0:
-        return values.copy()
-    n = len(values)
-    freq = np.fft.rfftfreq(n, d=spacing)
-    kernel = np.exp(-0.5 * (2.0 * np.pi * freq * sigma) ** 2)  # the Gaussian's Fourier transform
-    return np.fft.irfft(np.fft.rfft(values) * kernel, n)
-
-
 def _inverse_integral(spline: CubicSpline, knots: np.ndarray) -> float:
     # ∫ dσ / g(σ) over the loop, Gauss–Legendre on every segment.
     x, w = np.polynomial.legendre.leggauss(QUADRATURE_POINTS)
@@ -87,7 +78,7 @@ def shape_spline(knots: np.ndarray, phase_rate: np.ndarray,
     eps = 0.25 * v_min
     floored = 0.5 * (speed + v_min + np.sqrt((speed - v_min) ** 2 + eps**2))
     spacing = float(knots[-1]) / len(rate)  # the knots are uniform in arc length up to interpolation error
-    smooth = _smooth_periodic(floored, spacing, settings.smoothing)
+    smooth = gaussian_smooth_periodic(floored, spacing, settings.smoothing)
     spline = CubicSpline(knots, np.append(smooth, smooth[0]), bc_type="periodic")
     k = _inverse_integral(spline, knots)  # ∫ dσ / g before scaling [s at 1 cycle/s]
     return CubicSpline(knots, np.append(smooth, smooth[0]) * k, bc_type="periodic")

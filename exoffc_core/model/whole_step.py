@@ -65,7 +65,7 @@ class WholeStep:
     """[m]: the least distance between stretches of the loop more than 10 cm apart along it."""
     profile_smoothing: float = 0.0
     """[m of σ]: the natural speed profile's smoothing on this reference (``SpeedProfileSettings.smoothing``; the
-    rounded reference's is 20 mm). None: the foot stays as slow through the tight turn as the data. Smoothed over
+    rounded reference's is 20 mm). 0: the foot stays as slow through the tight turn as the data. Smoothed over
     20 mm, the turn's speed rises, and the hip torque with it (170 against 66 N·m at 42 steps/min; docs/path.md)."""
     anchor_phase: float = 0.30
     """Gait phase (mid-stance) where the rebuilt curve starts, unmoved."""
