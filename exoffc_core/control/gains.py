@@ -28,7 +28,7 @@ NATURAL_CURVATURE_CAP = 200.0
 """[1/m]: the ``natural`` set's cap on the κ of Ω, above the whole-step reference's turn (docs/path.md)."""
 NATURAL_GRAVITY_GAIN = 2.5
 """The ``natural`` set's P on the gravity estimates a5–a8 [a_nom²] (the default's is 10): slow enough that the
-compensation yields to a patient who walks (robot work at full effort 25 % of its 0 % value, against 42 %), fast
+compensation yields to a patient who walks (robot work at full effort 24 % of its 0 % value, against 42 %), fast
 enough that a passive leg from â = 0 tracks within 1.5 mm by its fifth cycle (docs/gains.md §Adaptation that
 yields)."""
 NATURAL_NORMAL_SCALE = 0.0001
