@@ -20,11 +20,13 @@ from typing import Literal
 
 from pydantic import ValidationError
 
+from exoffc_app.logic.session_record import DEFAULT_MARKS
 from exoffc_app.rates import FRAME_HZ
 from exoffc_core.cli import main as core_cli
 from exoffc_core.cli.startup import announce_start
 from exoffc_core.control.gains import check_sampled
 from exoffc_core.errors import ExoffcError, InvalidParameter
+from exoffc_core.runtime import commands as C
 
 LOOPBACK_NAMES = ("localhost",)
 NO_LOGIN_WARNING = (
@@ -49,6 +51,12 @@ def _add_serve(sub) -> None:
     s.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
     s.add_argument("--preset", default="default", help="patient preset to start with (default: 'default')")
     s.add_argument("--presets-dir", default=None, help="preset directory (default: the shipped presets/)")
+    s.add_argument("--sessions-dir", default=None, metavar="DIR",
+                   help="where every session is recorded, one folder per preset (default: sessions/ in the "
+                        "current directory)")  # fmt: skip
+    s.add_argument("--no-record", action="store_true", help="record no session (the dashboard says so)")
+    s.add_argument("--marks", default=",".join(DEFAULT_MARKS), metavar="LABELS",
+                   help=f"the one-click marks, comma-separated (default: {', '.join(DEFAULT_MARKS)})")  # fmt: skip
     s.add_argument("--hardware", default=None, metavar="HOST:PORT",
                    help="drive the device at udp://HOST:PORT (e.g. `exoffc emulate`) instead of the simulated leg; "
                         "it starts disarmed")  # fmt: skip
@@ -108,6 +116,21 @@ def serve(args: argparse.Namespace) -> int:
         return 2
     for problem in ws.problems:
         print(f"exoffc serve: the preset's learned estimate is not used: {problem}", file=sys.stderr)
+    marks = tuple(m.strip() for m in str(args.marks).split(",") if m.strip())
+    try:
+        for m in marks:
+            C.Note(label=m)
+    except InvalidParameter as exc:
+        print(f"exoffc serve: error: --marks: {exc}", file=sys.stderr)
+        return 2
+    sessions_dir = None if args.no_record else Path(args.sessions_dir or "sessions")
+    if sessions_dir is not None:
+        try:
+            sessions_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f"exoffc serve: error: --sessions-dir {sessions_dir}: {exc}", file=sys.stderr)
+            return 2
+        print(f"exoffc serve: sessions are recorded in {sessions_dir}", flush=True)
     done = threading.Event()
 
     def _on_signal(signum, frame):
@@ -130,7 +153,8 @@ def serve(args: argparse.Namespace) -> int:
         try:
             dashboard = Dashboard(client, host=args.host, port=args.port, speed_group=config.path_choice().speed_group,
                                   store=store, preset_name=args.preset, preset=preset, studies_dir=args.studies_dir,
-                                  frame_hz=FRAME_HZ, scene_hz=args.scene_hz, patient_port=patient_port)  # fmt: skip
+                                  frame_hz=FRAME_HZ, scene_hz=args.scene_hz, patient_port=patient_port,
+                                  sessions_dir=sessions_dir, marks=marks)  # fmt: skip
         except ExoffcError as exc:  # the patient's screen's port is taken
             print(f"exoffc serve: error: {exc}", file=sys.stderr)
             return 2

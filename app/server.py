@@ -29,11 +29,13 @@ from exoffc_app.logic.goal_state import GoalState
 from exoffc_app.logic.loop_processes import LoopProcesses
 from exoffc_app.logic.preset_session import PresetSession
 from exoffc_app.logic.session import LoopClient, Session
+from exoffc_app.logic.session_record import DEFAULT_MARKS, SessionRecord
 from exoffc_app.logic.source_switch import SourceSwitch
 from exoffc_app.logic.study_replay import StudyReplay
 from exoffc_app.panels.client_panel import ClientPanel
 from exoffc_app.panels.hardware_panel import HardwarePanel
 from exoffc_app.panels.preset_panel import PresetPanel
+from exoffc_app.panels.session_panel import SessionPanel
 from exoffc_app.panels.study_panel import StudyPanel
 from exoffc_app.patient_page import PatientPage
 from exoffc_app.rates import FRAME_HZ, REFRESH_HZ
@@ -81,6 +83,7 @@ class Browser:
     presets: PresetPanel
     hardware: HardwarePanel
     studies: StudyPanel
+    record: SessionPanel
 
 
 class Dashboard:
@@ -98,13 +101,17 @@ class Dashboard:
         studies_dir: Where the Studies tab looks for studies (``exoffc sweep --out``; default: the current directory).
         patient_port: Port of the patient's screen (``patient_page``; 0: any free port; "next": the dashboard's
             port + 1; None: no patient's screen). A port that is taken raises ``ExoffcError``.
+        sessions_dir: Where sessions are recorded (``session_folders``; None: not recorded).
+        marks: The labels of the one-click marks.
+        recorder_options: Passed to each session's ``Recorder`` (``min_free_bytes`` ...).
     """
 
     def __init__(self, client: LoopClient, host: str = "127.0.0.1", port: int = 8080,
                  speed_group: str = "Free", frame_hz: float = FRAME_HZ, rate_hz: float = 1000.0,
                  store: PresetStore | None = None, preset_name: str = "default", preset: Preset | None = None,
                  studies_dir: str | Path | None = None, scene_hz: float | None = None,
-                 patient_port: int | Literal["next"] | None = 0) -> None:  # fmt: skip
+                 patient_port: int | Literal["next"] | None = 0, sessions_dir: str | Path | None = None,
+                 marks: tuple[str, ...] = DEFAULT_MARKS, recorder_options: dict | None = None) -> None:  # fmt: skip
         scene_hz = frame_hz if scene_hz is None else scene_hz
         if not (np.isfinite(frame_hz) and frame_hz > 0.0 and np.isfinite(scene_hz) and 0.0 < scene_hz <= frame_hz):
             raise InvalidParameter(f"scene rate {scene_hz} Hz: it must be > 0 and at most the frame rate {frame_hz} Hz")
@@ -141,7 +148,11 @@ class Dashboard:
         self.goal = GoalState(self.session, preset.session_goal)
         """The session goal (steps or time): the screens' alone, saved with the preset."""
         self.presets = PresetSession(self.session, self.store, preset_name, preset, self._restart_on_same_source,
-                                     self.goal)  # fmt: skip
+                                     self.goal, on_loaded=self._preset_loaded)  # fmt: skip
+        self.record = SessionRecord(self.session, None if sessions_dir is None else Path(sessions_dir),
+                                    lambda: (self.presets.name, self.presets.saved.patient_id), marks,
+                                    **(recorder_options or {}))  # fmt: skip
+        """The session's recording, notes and marks (``logic.session_record``)."""
         self.source = SourceSwitch(self.session, lambda: self.config, self.restart)
         self.studies = StudyReplay(self.session, Path.cwd() if studies_dir is None else studies_dir, self.restart,
                                    lambda: self.config)  # fmt: skip
@@ -159,6 +170,7 @@ class Dashboard:
         self.server.on_client_disconnect(self._disconnect)
         self._thread = threading.Thread(target=self._frames, name="exoffc-dashboard-frames", daemon=True)
         self._thread.start()
+        self.record.begin("the dashboard started")
 
     @property
     def port(self) -> int:
@@ -203,6 +215,8 @@ class Dashboard:
         with panel.tabs["Metrics"]:
             trends = CycleTrends(client.gui)
             metrics = client.gui.add_markdown(metrics_markdown(self._cycles))
+        with panel.tabs["Session"]:
+            record = SessionPanel(client, self.record)
         with panel.tabs["Presets"]:
             presets = PresetPanel(client, self.presets)
         with panel.tabs["Hardware"]:
@@ -210,7 +224,8 @@ class Dashboard:
         with panel.tabs["Studies"]:
             studies = StudyPanel(client, self.studies)
         with self._clients_lock:
-            self.browsers[client.client_id] = Browser(panel, plots, metrics, trends, presets, hardware, studies)
+            self.browsers[client.client_id] = Browser(panel, plots, metrics, trends, presets, hardware, studies,
+                                                      record)  # fmt: skip
         log.info("browser %d connected (%d now)", client.client_id, len(self.browsers))
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
@@ -242,12 +257,15 @@ class Dashboard:
             self._shape_range = (path, (float(g.min()), float(g.max())))
         return self._shape_range[1]
 
-    def restart(self, config: LoopConfig) -> None:
+    def restart(self, config: LoopConfig, begin_session: bool = True) -> None:
         """Rebuild the session for ``config`` (another leg, path, limits or source): a new loop process, a new scene.
+        The session under way ends (its recording finished before its loop goes); a new one begins unless
+        ``begin_session`` is False (a preset's load begins it, under the preset's name).
 
         Raises ``ExoffcError`` (``LinkError`` when the device does not answer) with the running session untouched.
         """
         new = self.loops.start(config)
+        self.record.close()
         with self._swap:
             old, self.client = self.client, new
             self.config = config
@@ -258,13 +276,20 @@ class Dashboard:
             self.scene = self._scene()
             self._cycles = []
         self.loops.retire(old)
+        if begin_session:
+            self.record.begin("the loop was rebuilt")
         source = getattr(config, "hardware", None) or "simulated leg"
         log.info("session rebuilt (l1 %.3f m, l2 %.3f m, %s)", p.l1_m, p.l2_m, source)
 
     def _restart_on_same_source(self, config: LoopConfig) -> None:
         """A rebuild for a preset (another leg or path) stays on the device the session drives."""
         current = getattr(self.config, "hardware", None)
-        self.restart(config if current is None else dataclasses.replace(config, hardware=current))
+        self.restart(config if current is None else dataclasses.replace(config, hardware=current), begin_session=False)
+
+    def _preset_loaded(self, name: str, renamed: bool) -> None:
+        """A preset of another name, or any preset after a rebuild, begins a session (``session_record``)."""
+        if renamed or not self.record.running:
+            self.record.begin(f"preset {name!r} loaded")
 
     def frame(self) -> None:
         """One frame: the scene every time; status, plots and metrics every few frames."""
@@ -317,7 +342,7 @@ class Dashboard:
             b.panel.sync()
             if text_due:
                 b.panel.show(banner, estimates, glance_text)
-            for tab in (b.presets, b.hardware, b.studies):
+            for tab in (b.presets, b.hardware, b.studies, b.record):
                 if tab.dirty:  # a callback acted in this tab: show its outcome now, not at the next 1 Hz refresh
                     tab.refresh()
         if k % every["plots"] == every["plots"] // 2 and plots:
@@ -348,6 +373,7 @@ class Dashboard:
                 b.trends.show(self._cycles, target)
                 b.panel.show_cycles(self._cycles)
                 b.presets.refresh()
+                b.record.refresh()
                 b.hardware.refresh()
                 b.studies.refresh()
 
@@ -373,6 +399,7 @@ class Dashboard:
         """Stop the frame thread, the viser server and the patient's page (the loop client is the caller's to close)."""
         self._stop.set()
         self._thread.join(timeout=5.0)
+        self.record.close()
         self.server.stop()
         if self.patient is not None:
             self.patient.close()

@@ -2,6 +2,9 @@
 
 Run: ``python benchmarks/bench_loop.py [--seconds 60]``.
 
+(c) repeats (b) with the session recorded as the dashboard records it by default (``LoopRecording`` in the
+parent process), and prints what the recording wrote.
+
 For each transport the loop runs at 1 kHz for ``--seconds`` while a reader polls ``latest()``
 and ``history(5.0)`` at 30 Hz, as the dashboard does. The rows the reader gets are merged by
 tick number, so the figures cover every tick of the run (a gap would be reported as dropped
@@ -18,13 +21,17 @@ import math
 import os
 import platform
 import sys
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 from exoffc_core.runtime.loop import FakeClock, MonotonicClock
+from exoffc_core.runtime.loop_recording import LoopRecording
 from exoffc_core.runtime.process import InThreadClient, LoopConfig, ProcessClient, build_loop
+from exoffc_core.runtime.recording_file import load_recording
 from exoffc_core.runtime.telemetry import column
 
 try:  # optional: used when installed, never required
@@ -176,23 +183,40 @@ def bench_in_thread(seconds: float) -> None:
            collector.dropped, wall, cpu, read_times)  # fmt: skip
 
 
-def bench_process(seconds: float) -> None:
-    with ProcessClient(LoopConfig()) as client:
+def bench_process(seconds: float, record: bool = False) -> None:
+    """(b) the loop in its own process; with ``record``, (c): the session recorded meanwhile, as the dashboard
+    does by default (``LoopRecording`` in this process reading the shared ring and the event journal)."""
+    with ProcessClient(LoopConfig()) as client, tempfile.TemporaryDirectory() as folder:
         pid = client.process.pid
+        wait_first(client.latest)
+        recording = LoopRecording(client, Path(folder), "session").start() if record else None
+        here0 = process_cpu(os.getpid())
         cpu0, th0, t0 = process_cpu(pid), thread_cpus(pid), time.monotonic()
         collector = Collector()
         read_times = poll(client, seconds, collector)
         cpu1, th1, wall = process_cpu(pid), thread_cpus(pid), time.monotonic() - t0
+        here1 = process_cpu(os.getpid())
         collector.add(client.history(5.0))
-    cpu = {"loop process, all threads (loop + command relay)": 100.0 * (cpu1 - cpu0) / wall}
+        if recording is not None:
+            recording.stop()
+            got = load_recording(Path(folder))
+            ticks = got.column("tick")
+            gaps = int(np.count_nonzero(np.diff(ticks) != 1.0))
+            print(f"\n   recording: {len(ticks)} rows ({got.paths.rows.stat().st_size / 1e6:.1f} MB, "
+                  f"{got.paths.rows.stat().st_size / wall * 3600 / 1e9:.2f} GB per hour), "
+                  f"{got.meta['dropped_rows']} dropped, {gaps} gaps in the ticks")  # fmt: skip
+    cpu = {"loop process, all threads (loop + command relay)": 100.0 * (cpu1 - cpu0) / wall,
+           "this process (the 30 Hz reader" + (" and the recording)" if record else ")"):
+           100.0 * (here1 - here0) / wall}  # fmt: skip
     per_thread = sorted(((th1[t] - th0[t]) / wall * 100.0 for t in th1 if t in th0), reverse=True)
     if per_thread:
         cpu["loop process, busiest thread"] = per_thread[0]
     if len(per_thread) > 1:
         cpu["loop process, second thread"] = per_thread[1]
-    report(f"(b) own process: ProcessClient (loop thread asks for SCHED_FIFO 50), 1 kHz, {seconds:g} s, "
-           "reader at 30 Hz in the parent", collector.rows(),
-           collector.dropped, wall, cpu, read_times)  # fmt: skip
+    title = "(c) recorded" if record else "(b)"
+    report(f"{title} own process: ProcessClient (loop thread asks for SCHED_FIFO 50), 1 kHz, {seconds:g} s, "
+           "reader at 30 Hz in the parent" + (", the session recorded from the parent" if record else ""),
+           collector.rows(), collector.dropped, wall, cpu, read_times)  # fmt: skip
 
 
 def bench_baseline(seconds: float) -> None:
@@ -295,6 +319,7 @@ def main(seconds: float = 60.0) -> None:
     bench_baseline(min(seconds, 20.0))
     bench_in_thread(seconds)
     bench_process(seconds)
+    bench_process(seconds, record=True)
     bench_fast_clock()
     bench_speed_factor()
 

@@ -26,7 +26,8 @@ from exoffc_core.runtime import commands
 from exoffc_core.runtime.loop import ControlLoop, FakeClock, MonotonicClock
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
 from exoffc_core.runtime.process import InThreadClient, LoopConfig, ProcessClient, build_loop
-from exoffc_core.runtime.recording import Recorder, load_recording
+from exoffc_core.runtime.recording import Recorder
+from exoffc_core.runtime.recording_file import load_recording
 from exoffc_core.runtime.telemetry import Telemetry, TelemetryRing
 from exoffc_core.sim.patient import PatientModel, SimulatedPatient
 from exoffc_core.sim.results import SimulationResult

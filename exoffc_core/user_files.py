@@ -23,6 +23,9 @@ import numpy as np
 
 from exoffc_core.errors import ExoffcError
 
+SAFE_NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,62}$")
+"""A name that is plainly one file or folder (a preset's, its sessions' folder): lower-case letters, digits, '-'
+and '_', starting with a letter or digit, at most 63 characters."""
 MAX_JSON_DEPTH = 64
 """Nesting of objects and arrays a file may have (a preset needs 4)."""
 _STRINGS = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)

@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 from exoffc_core.runtime import commands as C
-from exoffc_core.runtime.recording import Recording, load_recording
+from exoffc_core.runtime.recording_file import Recording, load_recording
 
 
 def stop_and_load(loop, directory: Path, name: str = "session") -> Recording:
@@ -15,7 +15,7 @@ def stop_and_load(loop, directory: Path, name: str = "session") -> Recording:
     loop.step()
     assert stopping.result(0).accepted
     for _ in range(500):  # the files are finished in the background
-        if (directory / f"{name}.json").exists() and load_recording(directory / f"{name}.csv").meta.get("stopped_wall"):
+        if (directory / f"{name}.json").exists() and load_recording(directory / f"{name}.json").finished:
             break
         time.sleep(0.02)
-    return load_recording(directory / f"{name}.csv")
+    return load_recording(directory / f"{name}.json")

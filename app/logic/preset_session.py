@@ -45,11 +45,14 @@ class PresetSession:
         preset: That preset as loaded.
         restart: Rebuilds the session from a loop configuration (a different leg, path or limits).
         goal: The session goal the dashboard holds (saved with the preset, set when one loads; None: not kept).
+        on_loaded: Told (name, whether it is another preset's) when a preset has loaded.
     """
 
     def __init__(self, session: Session, store: PresetStore, name: str, preset: Preset,
-                 restart: Callable[[LoopConfig], None], goal: GoalState | None = None) -> None:  # fmt: skip
+                 restart: Callable[[LoopConfig], None], goal: GoalState | None = None,
+                 on_loaded: Callable[[str, bool], None] | None = None) -> None:  # fmt: skip
         self.session, self.store, self.restart, self.goal = session, store, restart, goal
+        self.on_loaded = on_loaded
         self.name, self.saved = name, preset
         self._lock = threading.Lock()
         self.revision = 0
@@ -191,8 +194,11 @@ class PresetSession:
             self.goal.set(preset.session_goal)
         self.session.revision += 1
         with self._lock:
+            renamed = name != self.name
             self.name, self.saved = name, preset
             self.revision += 1
+        if self.on_loaded is not None:
+            self.on_loaded(name, renamed)
 
     def _same_leg_and_path(self, preset: Preset) -> bool:
         p = self.session.status.path

@@ -15,7 +15,7 @@ from exoffc_core.records.mot_file import MODEL
 
 def add_parser(sub) -> None:
     e = sub.add_parser("export", help="export a recorded session as C3D, OpenSim .mot or CSV")
-    e.add_argument("recording", type=Path, help="<name>.csv of a recording, or a folder holding one")
+    e.add_argument("recording", type=Path, help="a recording (its <name>.json or <name>.rows), or a folder holding one")
     e.add_argument("--format", choices=FORMATS, required=True,
                    help=f"c3d: points at {POINT_RATE_HZ:g} Hz, analogs and gait events; mot: {MODEL} joint angles; "
                         "csv: the recording's own table")  # fmt: skip

@@ -26,6 +26,7 @@ from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
 from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.runtime.recording_file import RecordingPaths
 from exoffc_core.runtime.telemetry import column
 from exoffc_core.safety.supervise import SafetyLimits
 from exoffc_core.sim.patient import PatientModel
@@ -118,8 +119,8 @@ def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.Argumen
     s.add_argument("--out", type=Path, default=Path("simulation.csv"), help="CSV to write (default simulation.csv)")
     s.add_argument("--plot", type=Path, default=None, help="PNG of the paper's Fig. 6–8 (needs matplotlib)")
     s.add_argument("--record", type=Path, default=None, metavar="DIR",
-                   help="also record the session (every tick and the event log) as DIR/NAME.csv and .json, "
-                        "the recording exoffc export reads (the run through the control loop only)")  # fmt: skip
+                   help="also record the session (every tick and the event log) as DIR/NAME.rows, .json and "
+                        ".events.jsonl, which exoffc export reads (the run through the control loop only)")  # fmt: skip
     s.add_argument("--record-name", default="session", metavar="NAME", help="the recording's name (default session)")
     em = sub.add_parser("emulate", add_help=False,
                         help="run the simulated leg behind the hardware UDP protocol "
@@ -191,9 +192,9 @@ def _path_choice(args: argparse.Namespace, gains: FieldGains, preset_reference: 
 def _start_recording(loop: Any, directory: Path, name: str):
     """StartRecording into ``directory`` (made if missing), refused before the run if its files exist."""
     directory.mkdir(parents=True, exist_ok=True)
-    for suffix in (".csv", ".json"):
-        if (directory / f"{name}{suffix}").exists():
-            raise ExoffcError(f"{str(directory / (name + suffix))!r} exists: a recording is never overwritten")
+    taken = RecordingPaths.of(directory, name).existing()
+    if taken:
+        raise ExoffcError(f"{str(taken[0])!r} exists: a recording is never overwritten")
     return loop.submit(C.StartRecording(str(directory), name))
 
 
@@ -419,7 +420,7 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
     print(f"path                     {path.source}")
     print(f"wrote {args.out}")
     if args.record is not None:
-        print(f"recorded {args.record / (args.record_name + '.csv')} (and its .json)")
+        print(f"recorded {args.record / (args.record_name + '.rows')} (its sidecar .json, its events .events.jsonl)")
     if args.plot is not None:
         try:
             plot_figures(result, path, args.plot)

@@ -19,7 +19,6 @@ import datetime as dt
 import fcntl
 import json
 import os
-import re
 import tempfile
 from pathlib import Path
 
@@ -31,10 +30,9 @@ from exoffc_core.presets.schema import (
     dump_preset,
     parse_preset,
 )
+from exoffc_core.user_files import SAFE_NAME as NAME_PATTERN
 from exoffc_core.user_files import UnreadableFile, parse_json, read_regular_file
 
-NAME_PATTERN = re.compile(r"^[a-z0-9][a-z0-9_-]{0,62}$")
-"""Lower-case letters, digits, '-' and '_', starting with a letter or digit, at most 63 characters."""
 ALIASES = {"paper": "paper-fig6"}
 """The core's gain-set names and the shipped presets share one namespace: ``paper`` is ``paper-fig6``."""
 SUFFIX = ".json"

@@ -17,7 +17,7 @@ import numpy as np
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.kinematics import knee_position
 from exoffc_core.records.gait_events import GaitEvent, foot_events, foot_off_for
-from exoffc_core.runtime.recording import Recording
+from exoffc_core.runtime.recording_file import Recording
 
 Side = Literal["right", "left"]
 

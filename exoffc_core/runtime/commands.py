@@ -324,7 +324,8 @@ class StopCatchCycles(Command):
 
 @dataclasses.dataclass(frozen=True)
 class StartRecording(Command):
-    """Record the session from the next tick: ``<directory>/<name>.csv`` and ``.json`` (recording.Recorder)."""
+    """Record the session from the next tick: ``<directory>/<name>.rows``, ``.json``, ``.events.jsonl``
+    (``recording.Recorder``)."""
 
     directory: str
     name: str
@@ -347,6 +348,27 @@ class CommandResult:
     reason: str = ""
     tick: int = -1
     """The tick at whose start it was applied (−1 if rejected)."""
+
+
+NOTE_MAX_CHARS = 500
+LABEL_MAX_CHARS = 40
+
+
+@dataclasses.dataclass(frozen=True)
+class Note(Command):
+    """A note or a one-click mark for the session's event log, at the tick it reaches the loop; it changes nothing
+    else. ``label`` is the mark's ("fatigue", "pain reported" ...), empty for a free-text note; ``text`` is the
+    note's (or a mark's comment). Printable text only, ``NOTE_MAX_CHARS`` and ``LABEL_MAX_CHARS`` at most."""
+
+    text: str = ""
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        for name, value, most in (("text", self.text, NOTE_MAX_CHARS), ("label", self.label, LABEL_MAX_CHARS)):
+            if not isinstance(value, str) or len(value) > most or not value.isprintable():
+                raise InvalidParameter(f"a note's {name} must be printable text of at most {most} characters")
+        if not (self.text.strip() or self.label.strip()):
+            raise InvalidParameter("a note needs a text or a mark's label")
 
 
 def applies_to_hardware(cmd: Command) -> tuple[bool, str]:

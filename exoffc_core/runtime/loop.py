@@ -30,6 +30,7 @@ from exoffc_core.runtime import catch_loop, progression_loop
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.catch_cycles import CatchCycles, CatchSettings
 from exoffc_core.runtime.clock import Clock, FakeClock, MonotonicClock  # noqa: F401  (FakeClock re-exported for callers)
+from exoffc_core.runtime.event_journal import EventJournal, event_record
 from exoffc_core.runtime.joint_velocity import JointVelocity
 from exoffc_core.runtime.link_fault_text import link_fault_text
 from exoffc_core.runtime.loop_commands import apply, arm_block, prepare
@@ -112,6 +113,8 @@ class ControlLoop(LoopLifecycle):
         self.ring = TelemetryRing(max(1, int(round(history_seconds * rate_hz))))
         self.cycles = CycleTracker(controller.path.length)
         self.recorder = recorder
+        self.journal = EventJournal()
+        """Every event logged (``event_journal``): a recording outside this process reads it (query "events")."""
         self.progression: Progression | None = None
         """Progressive assistance, while on (``runtime.progression_loop``)."""
         self.progression_settings = ProgressionSettings()
@@ -189,9 +192,14 @@ class ControlLoop(LoopLifecycle):
         return loop_status(self)
 
     def query(self, name: str, *args) -> object:
-        """Read-only questions a client may ask across a process boundary: "status", "cycles" (since index)."""
+        """Read-only questions a client may ask across a process boundary: "status", "cycles" (since index),
+        "events" (a ``JournalPage`` of the journal since a number), "settings" (what a recording keeps)."""
         if name == "status":
             return self.status()
+        if name == "events":
+            return self.journal.since(int(args[0]) if args else 0)
+        if name == "settings":
+            return self.settings()
         if name == "cycles":
             start = int(args[0]) if args else 0
             return list(self.cycles.completed[start:])
@@ -312,9 +320,11 @@ class ControlLoop(LoopLifecycle):
         return arm_block(self)
 
     def log_event(self, kind: str, sender: str, detail: dict | str) -> None:
-        """Add an event to the recording's log (if one runs), at loop time."""
+        """Log an event at loop time: to the journal, and to the recording the loop feeds (if one runs)."""
+        event = event_record(self.loop_time, kind, sender, detail)
+        self.journal.append(event)
         if self.recorder is not None:
-            self.recorder.event(self.loop_time, kind, sender, detail)
+            self.recorder.logged(event)
 
     # -- commands -----------------------------------------------------------------------------
     def restart_phase_unwrap(self) -> None:

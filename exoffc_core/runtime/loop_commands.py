@@ -195,6 +195,8 @@ def execute(loop: ControlLoop, cmd: C.Command, prepared: object = None) -> None:
         if not isinstance(prepared, Recorder):
             raise InvalidParameter(f"could not open the recording: {prepared}")
         loop.recorder = prepared
+    elif isinstance(cmd, C.Note):
+        pass  # logged, as every command is (``apply``): a note changes nothing else
     elif isinstance(cmd, C.StopRecording):
         if loop.recorder is None:
             raise InvalidParameter("no recording is running")

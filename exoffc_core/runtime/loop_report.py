@@ -13,6 +13,7 @@ from exoffc_core.runtime.metrics import CycleTracker
 from exoffc_core.runtime.recording import Recorder
 from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.safety.supervisor import LoopSupervisor
+from exoffc_core.version import code_version
 
 
 class ReportedLoop(Protocol):
@@ -59,6 +60,7 @@ def loop_status(loop: ReportedLoop) -> LoopStatus:
         compensation=ctrl.compensation_target,
         speed_factor=loop.speed_factor,
         recording=loop.recorder is not None and loop.recorder.running,
+        recording_note="" if loop.recorder is None else loop.recorder.stop_reason,
         source=loop.plant.capabilities.source,
         patient=loop.plant.describe_patient(),
         cycles_completed=len(loop.cycles.completed),
@@ -87,6 +89,7 @@ def loop_settings(loop: ReportedLoop) -> dict:
         "velocity_cutoff_hz": loop.velocity.cutoff_hz,
         "path": {"source": path.source, "l1_m": path.l1, "l2_m": path.l2, "length_m": path.length},
         "plant": loop.plant.capabilities.source,
+        "code_version": code_version(),
     }
     patient = loop.plant.describe_patient()
     if patient is not None:

@@ -197,12 +197,16 @@ class InThreadClient:
     def history(self, seconds: float | None = None, stride: int = 1) -> np.ndarray:
         return self.loop.history(seconds, stride)
 
+    def rows_since(self, start: int) -> tuple[int, np.ndarray]:
+        """``TelemetryRing.rows_since`` of the loop's ring."""
+        return self.loop.ring.rows_since(start)
+
     def cycles(self, seconds: float | None = None) -> list[CycleMetrics]:
         """Per-cycle metrics of the gait cycles completed within the last ``seconds`` of telemetry."""
         return cycles_from_history(self.history(seconds), self.loop.controller.path.length, self.loop.period)
 
     def query(self, name: str, *args, timeout: float = 5.0) -> object:
-        """``ControlLoop.query``: "status" (a ``LoopStatus``) or "cycles" (completed cycles since an index)."""
+        """``ControlLoop.query``: "status", "cycles", "events", "settings"."""
         return self.loop.query(name, *args)
 
     def close(self) -> None:
@@ -361,7 +365,7 @@ class ProcessClient:
         return answer  # type: ignore[return-value]  # the pipe's answer to a command is a CommandResult
 
     def query(self, name: str, *args, timeout: float = 5.0) -> object:
-        """``ControlLoop.query`` in the loop process: "status" (a ``LoopStatus``) or "cycles" (since an index)."""
+        """``ControlLoop.query`` in the loop process: "status", "cycles", "events", "settings"."""
         answer = self._ask("query", lambda rid: (rid, name, args), timeout)
         if answer is _GONE:
             raise ExoffcError("the loop process is gone")
@@ -394,6 +398,10 @@ class ProcessClient:
     def history(self, seconds: float | None = None, stride: int = 1) -> np.ndarray:
         """Telemetry rows of the last ``seconds`` (every ``stride``-th, the newest kept), oldest first."""
         return self._ring().history(None if seconds is None else round(seconds * self.config.rate_hz), stride)
+
+    def rows_since(self, start: int) -> tuple[int, np.ndarray]:
+        """``TelemetryRing.rows_since`` of the shared ring."""
+        return self._ring().rows_since(start)
 
     def cycles(self, seconds: float | None = None) -> list[CycleMetrics]:
         """Per-cycle metrics of the gait cycles completed within the last ``seconds`` of telemetry."""

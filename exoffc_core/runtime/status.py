@@ -61,6 +61,8 @@ class LoopStatus(_Frozen):
     speed_factor: float
     """Multiple of real time (simulated leg only; 1 on hardware)."""
     recording: bool
+    recording_note: str = ""
+    """Why the last recording stopped by itself (low disk space, a write error); "" while it runs or none did."""
     source: Literal["simulated", "hardware"]
     """What the loop drives: the simulated leg or a device."""
     patient: PatientModel | None

@@ -180,6 +180,17 @@ class TelemetryRing:
                 return out
         raise RuntimeError("telemetry reader could not keep up with the writer")
 
+    def rows_since(self, start: int) -> tuple[int, np.ndarray]:
+        """The rows counted ``start`` and later that the ring still holds, as (count of the first, rows), oldest
+        first (a copy): a first count above ``start`` says the rows between were overwritten before this read."""
+        for _ in range(100):
+            n = int(self._count[0])
+            first = min(max(int(start), n - self.window_rows), n)
+            out = self._buf[np.arange(first, n) % self.capacity].copy()
+            if first == n or int(self._count[0]) - n <= self.capacity - (n - first) - 1:
+                return first, out
+        raise RuntimeError("telemetry reader could not keep up with the writer")
+
 
 def column(history: np.ndarray, name: str) -> np.ndarray:
     """One field of a history array: shape (k,) for scalars, (k, w) for vectors."""

@@ -154,12 +154,12 @@ def test_simulate_records_the_session_for_exoffc_export(tmp_path):
     ``exoffc export`` turns into a C3D file; a second run into the same name is refused before it runs."""
     import ezc3d
 
-    from exoffc_core.runtime.recording import load_recording
+    from exoffc_core.runtime.recording_file import load_recording
 
     r = run_cli("--duration", "7", "--cadence", "42", "--record", "rec", "--out", "sim.csv", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert "recorded rec/session.csv" in r.stdout
-    rec = load_recording(tmp_path / "rec" / "session.csv")
+    assert "recorded rec/session.rows" in r.stdout
+    rec = load_recording(tmp_path / "rec" / "session.json")
     assert rec.meta["stopped_wall"] is not None and rec.meta["dropped_rows"] == 0
     assert len(rec.rows) >= 7000 and rec.settings["gains"]["cadence"] == pytest.approx(0.35)
     with open(tmp_path / "sim.csv") as fh:

@@ -9,6 +9,7 @@ patient's page at 1920 × 1080. The tests run in order:
 - the camera frames the leg left of the panel (the page's own camera, projected in the page);
 - the patient's page shows the deviation and the steps, has no control, and shows a STOP pressed in the
   clinician's page at once;
+- a note and a mark taken in the page are in the recording of the session ended there (recorded by default);
 - a screenshot of every tab and of the patient's page (``EXOFFC_SCREENSHOTS``: where; default build/screenshots;
   ``scripts/screenshots`` writes docs/screenshots).
 """
@@ -26,7 +27,9 @@ from test_dashboard_browser import ARGS, CHROMIUM, click_tab, press, settle, typ
 
 from exoffc_app.server import Dashboard
 from exoffc_app.views.plots import D_SCALE_FLOOR_MM, D_TITLE
+from exoffc_core.records.session_folders import read_index
 from exoffc_core.runtime.process import LoopConfig, ProcessClient
+from exoffc_core.runtime.recording_file import load_recording
 
 pytestmark = pytest.mark.browser
 
@@ -43,11 +46,13 @@ room for a page rendering in software on two loaded cores."""
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
     client = ProcessClient(LoopConfig(history_seconds=20.0))
-    dashboard = Dashboard(client, host="127.0.0.1", port=0, frame_hz=10.0, scene_hz=2.0, patient_port=0)
+    sessions = tmp_path_factory.mktemp("sessions")
+    dashboard = Dashboard(client, host="127.0.0.1", port=0, frame_hz=10.0, scene_hz=2.0, patient_port=0,
+                          sessions_dir=sessions)  # fmt: skip
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
-            yield {"client": client, "dashboard": dashboard, "browser": browser, "pages": {}}
+            yield {"client": client, "dashboard": dashboard, "browser": browser, "pages": {}, "sessions": sessions}
         finally:
             browser.close()
             dashboard.close()
@@ -72,6 +77,11 @@ def status(rig):
 def glance_value(page: Page, key: str) -> str:
     """The big figure of the at-a-glance tile ``key`` (its text before the unit)."""
     return page.locator(f"[data-glance='{key}'] > div").nth(1).evaluate("e => e.firstChild.textContent.trim()")
+
+
+def panel_text(page: Page, text: str):
+    """A markdown paragraph of the panel holding ``text`` (not a notification that repeats it)."""
+    return page.locator("p", has_text=text).first
 
 
 def rms_figure(page: Page):
@@ -225,6 +235,33 @@ def test_the_patient_view_shows_deviation_and_steps_has_no_control_and_shows_a_s
     wait_until(lambda: status(rig).armed, "armed", 30.0)
     press(page, "Start")
     expect(patient.locator("#state")).to_have_attribute("data-state", "RUNNING", timeout=15_000)
+
+
+def test_a_note_and_a_mark_taken_in_the_page_are_in_the_recording_of_the_session_ended_there(rig) -> None:
+    """Recorded by default since the dashboard started; the note and the mark reach the loop's event log with the
+    page's sender, "End session" finishes the files, and the session is in the preset's index."""
+    page = clinician(rig)
+    click_tab(page, "Session")
+    expect(panel_text(page, "● Recording to")).to_be_visible(timeout=20_000)
+    folder = rig["dashboard"].record.folder
+    type_into(page, "Note", "left strap loosened")
+    press(page, "Add note")
+    press(page, "fatigue")
+    wait_until(lambda: len([e for e in rig["client"].query("events", 0).events if e["kind"] == "Note"]) == 2,
+               "the note and the mark in the loop's event log", 30.0)  # fmt: skip
+    press(page, "End session")
+    expect(panel_text(page, "No session under way: press New session.")).to_be_visible(timeout=20_000)
+    got = load_recording(folder)
+    assert got.finished and got.meta["dropped_rows"] == 0 and len(got.rows) > 10_000
+    notes = [e["detail"]["command"] for e in got.events if e["kind"] == "Note"]
+    assert [(n["text"], n["label"]) for n in notes] == [("left strap loosened", ""), ("", "fatigue"),
+                                                         ("session ended", "session end")]  # fmt: skip
+    assert {n["sender"] for n in notes} == {f"client-{rig['dashboard'].session.holder}"}
+    (entry,) = read_index(rig["sessions"], "default")
+    assert entry["recorded"] and entry["folder"] == folder.name
+    press(page, "New session")  # recorded again, for the screenshots
+    expect(panel_text(page, "● Recording to")).to_be_visible(timeout=20_000)
+    assert rig["dashboard"].record.folder != folder
 
 
 def test_screenshots_of_every_tab_and_of_the_patients_screen(rig) -> None:

@@ -27,6 +27,7 @@ from exoffc_core.records.session_data import ExportError
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
+from exoffc_core.runtime.recording_file import load_recording
 
 SECONDS = 20.0
 
@@ -169,9 +170,13 @@ def test_a_left_leg_is_named_and_its_events_say_left(session, tmp_path):
 
 
 def test_the_csv_export_is_the_recording_s_own_table(session, tmp_path):
+    """Every row, every field (vectors expanded), read back bit-exact from the text."""
     folder, _, _ = session
     out = export_recording(folder, "csv", tmp_path / "copy.csv")
-    assert out.read_bytes() == (folder / "session.csv").read_bytes()
+    rec = load_recording(folder)
+    header = out.read_text().split("\n", 1)[0].split(",")
+    assert header[:4] == ["t", "tick", "q_0", "q_1"] and len(header) == rec.rows.shape[1]
+    np.testing.assert_array_equal(np.loadtxt(out, delimiter=",", skiprows=1), rec.rows)
 
 
 def test_an_existing_file_is_never_overwritten_and_a_failed_export_leaves_nothing(session, tmp_path, monkeypatch):
@@ -194,13 +199,14 @@ def test_an_existing_file_is_never_overwritten_and_a_failed_export_leaves_nothin
 def test_a_recording_with_dropped_rows_is_refused(session, tmp_path):
     """Rows the recorder dropped leave gaps in the ticks: an export needs every sample, so it says so."""
     folder, _, _ = session
-    lines = (folder / "session.csv").read_text().splitlines(keepends=True)
-    (tmp_path / "gappy.csv").write_text("".join(lines[:500] + lines[501:1200]))
+    rows = load_recording(folder).rows
+    (tmp_path / "gappy.rows").write_bytes(np.concatenate([rows[:499], rows[500:1199]]).tobytes())
+    (tmp_path / "gappy.events.jsonl").write_bytes((folder / "session.events.jsonl").read_bytes())
     meta = json.loads((folder / "session.json").read_text())
     meta["rows"], meta["dropped_rows"] = 1198, 1
     (tmp_path / "gappy.json").write_text(json.dumps(meta))
     with pytest.raises(ExportError, match="1 gaps"):
-        export_recording(tmp_path / "gappy.csv", "c3d")
+        export_recording(tmp_path / "gappy.json", "c3d")
     assert not (tmp_path / "gappy.c3d").exists()
 
 

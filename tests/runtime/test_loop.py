@@ -347,7 +347,7 @@ def test_simulated_leg_in_the_loop_is_the_core_plant(effort):
 
 
 def test_recording_through_the_loop_round_trips_rows_and_events(tmp_path):
-    from exoffc_core.runtime.recording import load_recording
+    from exoffc_core.runtime.recording_file import load_recording
 
     loop = fast_loop()
     loop.run_for(0.2)
@@ -365,10 +365,10 @@ def test_recording_through_the_loop_round_trips_rows_and_events(tmp_path):
     loop.step()
     assert stopping.result(0).accepted
     for _ in range(200):
-        if (tmp_path / "session1.json").exists() and load_recording(tmp_path / "session1.csv").meta.get("stopped_wall"):
+        if (tmp_path / "session1.json").exists() and load_recording(tmp_path / "session1.json").finished:
             break
         time.sleep(0.02)
-    rec = load_recording(tmp_path / "session1.csv")
+    rec = load_recording(tmp_path / "session1.json")
     assert rec.rows.shape[0] == 1000
     np.testing.assert_array_equal(rec.rows, expected)
     kinds = [(e["kind"], e["sender"]) for e in rec.events]

@@ -13,7 +13,8 @@ import pytest
 from blocking import returns_within
 
 from exoffc_core.errors import ExoffcError
-from exoffc_core.runtime.recording import HEADER, Recorder, RecordingError, load_recording
+from exoffc_core.runtime.recording import Recorder
+from exoffc_core.runtime.recording_file import ROW_BYTES, RecordingError, load_recording
 from exoffc_core.runtime.telemetry import FIELDS, OFFSETS, ROW_WIDTH, column
 
 SETTINGS = {"rate_hz": 1000, "gains": {"tunnel_half_width": 0.02, "K_ft": 5.0}, "patient": "passive", "list": [1, 2]}
@@ -40,7 +41,7 @@ def recorded(tmp_path: Path, name: str = "session", rows: np.ndarray | None = No
             rec.record(row)
         rec.event(0.0, "arm", "gui", "armed by the clinician")
         rec.event(0.01, "SetGains", "gui:client-3", {"accepted": True, "reason": ""})
-    return rec.csv_path
+    return rec.sidecar_path
 
 
 def test_round_trip_with_a_loop_thread_and_an_event_thread(tmp_path: Path) -> None:
@@ -69,7 +70,7 @@ def test_round_trip_with_a_loop_thread_and_an_event_thread(tmp_path: Path) -> No
     for th in threads:
         th.join()
     rec.stop()
-    got = load_recording(tmp_path / "round_trip.csv")
+    got = load_recording(tmp_path / "round_trip.json")
     assert got.rows.shape == (3000, ROW_WIDTH)
     np.testing.assert_array_equal(got.rows, rows)  # bit-exact; NaN compare equal here
     assert np.array_equal(np.isnan(got.rows), np.isnan(rows))
@@ -77,17 +78,29 @@ def test_round_trip_with_a_loop_thread_and_an_event_thread(tmp_path: Path) -> No
     assert got.events == [{"t": t, "kind": k, "sender": s, "detail": d} for t, k, s, d in events]
     assert got.settings == SETTINGS
     assert got.meta["rows"] == 3000 and got.meta["dropped_rows"] == 0
-    assert got.meta["format"] == "exoffc-recording" and got.meta["version"] == 1
+    assert got.meta["format"] == "exoffc-recording" and got.meta["version"] == 2
     assert got.meta["fields"] == [[n, w] for n, w in FIELDS]
     assert got.meta["started_wall"] <= got.meta["stopped_wall"]
 
 
-def test_csv_header_expands_vector_fields(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    header = csv_path.read_text().splitlines()[0].split(",")
-    assert header == list(HEADER) and len(header) == ROW_WIDTH
-    assert header[:6] == ["t", "tick", "q_0", "q_1", "qd_0", "qd_1"]
-    assert "a_hat_7" in header and "a_hat_8" not in header and "d" in header
+def test_the_rows_file_is_the_rows_as_little_endian_float64(tmp_path: Path) -> None:
+    rows = make_rows(20)
+    sidecar = recorded(tmp_path, rows=rows)
+    raw = sidecar.with_suffix(".rows").read_bytes()
+    assert len(raw) == 20 * ROW_BYTES == 20 * ROW_WIDTH * 8
+    assert np.frombuffer(raw, dtype="<f8").reshape(20, ROW_WIDTH).tobytes() == rows.astype("<f8").tobytes()
+    meta = json.loads(sidecar.read_text())
+    assert meta["dtype"] == "<f8" and meta["row_width"] == ROW_WIDTH and meta["stop_reason"] == ""
+    lines = sidecar.with_suffix(".events.jsonl").read_text().splitlines()
+    assert meta["events_in_file"] == 2 and meta["events"] == []  # the whole log reached its file, as it happened
+    assert [json.loads(x) for x in lines] == load_recording(sidecar).events
+
+
+def test_a_finished_recording_streams_from_disk(tmp_path: Path) -> None:
+    got = load_recording(recorded(tmp_path, rows=make_rows(50)))
+    assert isinstance(got.rows, np.memmap) and got.finished
+    assert load_recording(tmp_path).rows.shape == (50, ROW_WIDTH)  # the folder of one recording names it
+    assert load_recording(tmp_path / "session.rows").events == got.events
 
 
 def test_column_of_a_recording(tmp_path: Path) -> None:
@@ -118,7 +131,7 @@ def test_stop_is_idempotent(tmp_path: Path) -> None:
 def test_stop_before_start_does_nothing(tmp_path: Path) -> None:
     rec = Recorder(tmp_path, "never", SETTINGS)
     rec.stop()
-    assert not rec.csv_path.exists() and not rec.sidecar_path.exists()
+    assert not rec.rows_path.exists() and not rec.sidecar_path.exists()
 
 
 def test_record_and_event_outside_start_stop_are_ignored(tmp_path: Path) -> None:
@@ -132,7 +145,7 @@ def test_record_and_event_outside_start_stop_are_ignored(tmp_path: Path) -> None
     rec.stop()
     rec.record(rows[2])
     rec.event(2.0, "late", "test", "")
-    got = load_recording(rec.csv_path)
+    got = load_recording(rec.sidecar_path)
     np.testing.assert_array_equal(got.rows, rows[1:2])
     assert [e["kind"] for e in got.events] == ["inside"]
     assert rec.rows_written == 1 and rec.dropped_rows == 0
@@ -141,10 +154,10 @@ def test_record_and_event_outside_start_stop_are_ignored(tmp_path: Path) -> None
 def test_record_after_stop_leaves_the_files_alone(tmp_path: Path) -> None:
     rec = Recorder(tmp_path, "after", SETTINGS).start()
     rec.stop()
-    before = (rec.csv_path.read_bytes(), rec.sidecar_path.read_bytes())
+    before = (rec.rows_path.read_bytes(), rec.sidecar_path.read_bytes())
     for row in make_rows(100):
         rec.record(row)
-    assert (rec.csv_path.read_bytes(), rec.sidecar_path.read_bytes()) == before
+    assert (rec.rows_path.read_bytes(), rec.sidecar_path.read_bytes()) == before
 
 
 @pytest.mark.parametrize("buffer_rows", [60_000, 16, 1])
@@ -156,7 +169,7 @@ def test_record_never_blocks_and_drops_are_counted_exactly(tmp_path: Path, buffe
         row[OFFSETS["tick"]] = i
         rec.record(row)
     rec.stop()
-    got = load_recording(rec.csv_path)
+    got = load_recording(rec.sidecar_path)
     ticks = got.column("tick")
     assert len(ticks) + got.meta["dropped_rows"] == n
     assert rec.rows_written == len(ticks) and rec.dropped_rows == got.meta["dropped_rows"]
@@ -183,7 +196,7 @@ def test_event_detail_is_copied_and_made_json(tmp_path: Path) -> None:
     rec.event(0.5, "SetGains", "gui", detail)
     detail["nested"]["a"] = "changed"
     rec.stop()
-    (event,) = load_recording(rec.csv_path).events
+    (event,) = load_recording(rec.sidecar_path).events
     assert event == {
         "t": 0.5,
         "kind": "SetGains",
@@ -192,23 +205,37 @@ def test_event_detail_is_copied_and_made_json(tmp_path: Path) -> None:
     }
 
 
-def test_interrupted_recording_loads_its_complete_lines(tmp_path: Path) -> None:
+def test_a_recording_cut_short_loads_its_whole_rows_and_complete_event_lines(tmp_path: Path) -> None:
+    """As a crash leaves it: the first sidecar (no stop time, no events), a row and an event line cut short."""
     rows = make_rows(10)
-    csv_path = recorded(tmp_path, rows=rows)
-    meta = json.loads(csv_path.with_suffix(".json").read_text())
-    meta["stopped_wall"] = None  # as left by the sidecar written at start()
-    csv_path.with_suffix(".json").write_text(json.dumps(meta))
-    with open(csv_path, "a") as fh:
-        fh.write("0.5,1.0,2")  # a partial line cut by a crash
-    got = load_recording(csv_path)
+    sidecar = recorded(tmp_path, rows=rows)
+    meta = json.loads(sidecar.read_text())
+    meta["stopped_wall"] = None  # as written at start()
+    del meta["events"]
+    sidecar.write_text(json.dumps(meta))
+    with open(sidecar.with_suffix(".rows"), "ab") as fh:
+        fh.write(b"\x00" * (ROW_BYTES // 2))
+    with open(sidecar.with_suffix(".events.jsonl"), "a") as fh:
+        fh.write('{"t": 0.5, "kind": "cut')
+    got = load_recording(sidecar)
+    assert not got.finished
     np.testing.assert_array_equal(got.rows, rows)
+    assert [e["kind"] for e in got.events] == ["arm", "SetGains"]
+
+
+def test_a_finished_recording_whose_rows_are_not_all_there_is_refused(tmp_path: Path) -> None:
+    sidecar = recorded(tmp_path)
+    path = sidecar.with_suffix(".rows")
+    path.write_bytes(path.read_bytes()[: -ROW_BYTES - 3])
+    with pytest.raises(RecordingError, match="its sidecar says 20 rows .* the file is damaged"):
+        load_recording(sidecar)
 
 
 def test_sidecar_is_present_while_recording(tmp_path: Path) -> None:
     with Recorder(tmp_path, "live", SETTINGS) as rec:
         meta = json.loads(rec.sidecar_path.read_text())
         assert meta["stopped_wall"] is None and meta["settings"] == SETTINGS
-        load_recording(rec.csv_path)  # loadable while running
+        assert not load_recording(rec.sidecar_path).finished  # loadable while running
     assert json.loads(rec.sidecar_path.read_text())["stopped_wall"] is not None
 
 
@@ -233,12 +260,14 @@ def test_settings_not_json_raises(tmp_path: Path) -> None:
         Recorder(tmp_path, "x", {"gains": object()})
 
 
-def test_existing_recording_is_not_overwritten(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path, name="taken")
-    before = csv_path.read_bytes()
+@pytest.mark.parametrize("suffix", [".json", ".rows", ".events.jsonl", ".csv"])
+def test_existing_recording_is_not_overwritten(tmp_path: Path, suffix: str) -> None:
+    """Any file of the name, a version 1 recording's CSV too, keeps the name taken; nothing is touched."""
+    (tmp_path / f"taken{suffix}").write_bytes(b"before")
     with pytest.raises(RecordingError, match="already exists"):
         Recorder(tmp_path, "taken", {}).start()
-    assert csv_path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == [f"taken{suffix}"]
+    assert (tmp_path / f"taken{suffix}").read_bytes() == b"before"
 
 
 def test_start_after_stop_raises(tmp_path: Path) -> None:
@@ -248,56 +277,68 @@ def test_start_after_stop_raises(tmp_path: Path) -> None:
         rec.start()
 
 
-def test_missing_csv_raises(tmp_path: Path) -> None:
-    with pytest.raises(RecordingError, match="no recording file"):
-        load_recording(tmp_path / "absent.csv")
+def test_missing_rows_raise(tmp_path: Path) -> None:
+    sidecar = recorded(tmp_path)
+    sidecar.with_suffix(".rows").unlink()
+    with pytest.raises(RecordingError, match="no recording rows"):
+        load_recording(sidecar)
+
+
+def test_a_folder_without_exactly_one_recording_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(RecordingError, match="exactly one recording .* found none"):
+        load_recording(tmp_path)
+    recorded(tmp_path, name="a")
+    recorded(tmp_path, name="b")
+    with pytest.raises(RecordingError, match="found a.json, b.json"):
+        load_recording(tmp_path)
+    with pytest.raises(RecordingError, match="not a recording's file"):
+        load_recording(tmp_path / "a.txt")
 
 
 def test_missing_sidecar_raises(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    csv_path.with_suffix(".json").unlink()
+    sidecar = recorded(tmp_path)
+    sidecar.unlink()
     with pytest.raises(RecordingError, match="sidecar .* is missing"):
-        load_recording(csv_path)
+        load_recording(sidecar.with_suffix(".rows"))
 
 
-def edit_sidecar(csv_path: Path, **change) -> None:
-    sidecar = csv_path.with_suffix(".json")
+def edit_sidecar(sidecar: Path, **change) -> None:
     sidecar.write_text(json.dumps({**json.loads(sidecar.read_text()), **change}))
 
 
 def test_malformed_sidecar_raises(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    csv_path.with_suffix(".json").write_text('{"format": "exoffc-recording", "version": 1,')
+    sidecar = recorded(tmp_path)
+    sidecar.write_text('{"format": "exoffc-recording", "version": 1,')
     with pytest.raises(RecordingError, match="not valid JSON"):
-        load_recording(csv_path)
+        load_recording(sidecar)
 
 
 def test_sidecar_of_another_format_raises(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    edit_sidecar(csv_path, format="something-else")
+    sidecar = recorded(tmp_path)
+    edit_sidecar(sidecar, format="something-else")
     with pytest.raises(RecordingError, match="format 'something-else', expected 'exoffc-recording'"):
-        load_recording(csv_path)
+        load_recording(sidecar)
 
 
 def test_sidecar_that_is_not_an_object_raises(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    csv_path.with_suffix(".json").write_text("[1, 2]")
+    sidecar = recorded(tmp_path)
+    sidecar.write_text("[1, 2]")
     with pytest.raises(RecordingError, match="expected 'exoffc-recording'"):
-        load_recording(csv_path)
+        load_recording(sidecar)
 
 
 def test_wrong_version_raises(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    edit_sidecar(csv_path, version=2)
-    with pytest.raises(RecordingError, match="version 2; this exoffc reads version 1"):
-        load_recording(csv_path)
+    sidecar = recorded(tmp_path)
+    edit_sidecar(sidecar, version=3)
+    with pytest.raises(RecordingError, match="version 3; this exoffc reads versions 1, 2"):
+        load_recording(sidecar)
 
 
 def test_a_recording_of_another_telemetry_layout_loads_by_its_own_fields(tmp_path: Path) -> None:
     """A recording made before a telemetry change: fields in another order, one this version has that it lacks
     (NaN), one it has that this version does not know (kept apart), one at another width (both)."""
     rows = make_rows(20, seed=3)
-    csv_path = recorded(tmp_path, rows=rows)
+    sidecar = recorded(tmp_path, rows=rows)
     current = [[n, w] for n, w in FIELDS]
     old = [f for f in current if f[0] not in ("compensation", "q")]  # an older version without these two
     old = old[::-1] + [["legacy_gain", 1], ["q", 3]]  # reordered, an unknown field, q at another width
@@ -305,11 +346,9 @@ def test_a_recording_of_another_telemetry_layout_loads_by_its_own_fields(tmp_pat
     q3 = np.column_stack([rows[:, OFFSETS["q"]], np.arange(20.0)])
     parts = {n: rows[:, OFFSETS[n]].reshape(20, w) for n, w in FIELDS}
     stored = np.hstack([parts[n] for n, _ in old[:-2]] + [legacy[:, None], q3])
-    header = [n if w == 1 else f"{n}_{i}" for n, w in old for i in range(w)]
-    csv_path.write_text(",".join(header) + "\n" + "\n".join(",".join(repr(float(x)) for x in r) for r in stored)
-                        + "\n")  # fmt: skip
-    edit_sidecar(csv_path, fields=old)
-    rec = load_recording(csv_path)
+    sidecar.with_suffix(".rows").write_bytes(stored.astype("<f8").tobytes())
+    edit_sidecar(sidecar, fields=old)
+    rec = load_recording(sidecar)
     assert rec.meta["missing_fields"] == ["q", "compensation"] and rec.meta["extra_fields"] == ["legacy_gain", "q"]
     assert np.all(np.isnan(rec.column("q"))) and np.all(np.isnan(rec.column("compensation")))
     for name, _ in FIELDS:
@@ -323,59 +362,26 @@ def test_a_recording_of_another_telemetry_layout_loads_by_its_own_fields(tmp_pat
 @pytest.mark.parametrize("fields", [[], "q", [["q", 0]], [["q", 2], ["q", 2]], [["1q", 2]], [["q", 2.0]],
                                     [["q", True]]])  # fmt: skip
 def test_sidecar_fields_that_are_not_a_layout_raise(tmp_path: Path, fields) -> None:
-    csv_path = recorded(tmp_path)
-    edit_sidecar(csv_path, fields=fields)
+    sidecar = recorded(tmp_path)
+    edit_sidecar(sidecar, fields=fields)
     with pytest.raises(RecordingError, match="no valid 'fields'"):
-        load_recording(csv_path)
+        load_recording(sidecar)
 
 
-def test_sidecar_fields_that_do_not_match_the_csv_raise(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    edit_sidecar(csv_path, fields=[[n, w] for n, w in FIELDS][:-1])
-    with pytest.raises(RecordingError, match="does not match its sidecar's fields"):
-        load_recording(csv_path)
+def test_sidecar_fields_that_do_not_match_the_rows_raise(tmp_path: Path) -> None:
+    sidecar = recorded(tmp_path)
+    edit_sidecar(sidecar, fields=[[n, w] for n, w in FIELDS][:-1])
+    with pytest.raises(RecordingError, match="says 20 rows of 57 float64"):
+        load_recording(sidecar)
 
 
 def test_sidecar_without_events_raises(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    meta = json.loads(csv_path.with_suffix(".json").read_text())
+    sidecar = recorded(tmp_path)
+    meta = json.loads(sidecar.read_text())
     del meta["events"]
-    csv_path.with_suffix(".json").write_text(json.dumps(meta))
+    sidecar.write_text(json.dumps(meta))
     with pytest.raises(RecordingError, match="lacks 'events'"):
-        load_recording(csv_path)
-
-
-@pytest.mark.parametrize(
-    ("header", "message"),
-    [
-        (HEADER[:-1], rf"column {ROW_WIDTH - 1} is '<end of line>', expected '{HEADER[-1]}'"),
-        (("t", "tick", "q1", *HEADER[3:]), r"column 2 is 'q1', expected 'q_0'"),
-        ((*HEADER, "extra"), rf"column {ROW_WIDTH} is 'extra', expected '<end of line>'"),
-    ],
-)
-def test_csv_header_mismatch_raises(tmp_path: Path, header: tuple[str, ...], message: str) -> None:
-    csv_path = recorded(tmp_path)
-    lines = csv_path.read_text().split("\n")
-    csv_path.write_text("\n".join([",".join(header), *lines[1:]]))
-    with pytest.raises(RecordingError, match=f"does not match its sidecar's fields: {message}"):
-        load_recording(csv_path)
-
-
-def test_truncated_csv_of_a_finished_recording_raises(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    lines = csv_path.read_text().split("\n")
-    csv_path.write_text("\n".join(lines[:-3]) + "\n")
-    with pytest.raises(RecordingError, match="holds 18 rows but its sidecar says 20"):
-        load_recording(csv_path)
-
-
-def test_bad_number_in_a_row_raises(tmp_path: Path) -> None:
-    csv_path = recorded(tmp_path)
-    lines = csv_path.read_text().split("\n")
-    lines[2] = "oops," + lines[2].split(",", 1)[1]
-    csv_path.write_text("\n".join(lines))
-    with pytest.raises(RecordingError, match="bad row"):
-        load_recording(csv_path)
+        load_recording(sidecar)
 
 
 # -- files that are not what they claim (issue 17: every file read from a user's directory) ---------------------
@@ -385,26 +391,23 @@ def _fifo_instead(path: Path) -> None:
 
 
 @pytest.mark.parametrize("damage, says", [
-    (lambda csv: _fifo_instead(csv.with_suffix(".json")), r"session\.json: not a regular file \(a FIFO\)"),
-    (lambda csv: _fifo_instead(csv), r"session\.csv: not a regular file \(a FIFO\)"),
-    (lambda csv: csv.with_suffix(".json").write_text(
-        csv.with_suffix(".json").read_text().replace("{", '{"rows": 0, ', 1)), "the key 'rows' appears twice"),
-    (lambda csv: csv.with_suffix(".json").write_text('{"format": ' + "[" * 100 + "]" * 100 + "}"),
-     "nested 101 levels deep"),
-    (lambda csv: csv.write_text(csv.read_text() + ("1," * 200 + "\n") * 200), "larger than the .* bytes allowed"),
+    (lambda sidecar: _fifo_instead(sidecar), r"session\.json: not a regular file \(a FIFO\)"),
+    (lambda sidecar: _fifo_instead(sidecar.with_suffix(".rows")), r"session\.rows.* is not a regular file"),
+    (lambda sidecar: sidecar.write_text(sidecar.read_text().replace("{", '{"rows": 0, ', 1)),
+     "the key 'rows' appears twice"),
+    (lambda sidecar: sidecar.write_text('{"format": ' + "[" * 100 + "]" * 100 + "}"), "nested 101 levels deep"),
 ])  # fmt: skip
-def test_a_fifo_a_key_twice_deep_nesting_or_an_oversized_csv_is_refused_at_once_naming_the_file(
+def test_a_fifo_a_key_twice_or_deep_nesting_is_refused_at_once_naming_the_file(
     tmp_path: Path, damage, says: str
 ) -> None:
-    """Each read at once (a FIFO would block a plain open for ever), capped before parsing (a finished recording's
-    CSV can be no longer than its sidecar's row count allows), JSON bounded in depth with no key twice."""
-    csv_path = recorded(tmp_path)
-    damage(csv_path)
+    """Each read at once (a FIFO would block a plain open for ever), JSON bounded in depth with no key twice."""
+    sidecar = recorded(tmp_path)
+    damage(sidecar)
     try:
         with pytest.raises(RecordingError, match=says):
-            returns_within(lambda: load_recording(csv_path))
+            returns_within(lambda: load_recording(sidecar))
     finally:
-        for p in (csv_path, csv_path.with_suffix(".json")):  # a reader still blocked (a failing test) returns
+        for p in (sidecar.with_suffix(".rows"), sidecar):  # a reader still blocked (a failing test) returns
             if p.exists() and not p.is_file():
                 with contextlib.suppress(OSError):
                     os.close(os.open(p, os.O_WRONLY | os.O_NONBLOCK))

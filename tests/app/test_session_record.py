@@ -1,0 +1,105 @@
+"""The dashboard's session record without a browser: a running loop recorded by default into the preset's folder,
+notes and marks in its event log with their sender, recording turned off (logged), a disk without room, the index."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from exoffc_app.logic.session import Session
+from exoffc_app.logic.session_record import SessionRecord
+from exoffc_core.records.session_folders import read_index
+from exoffc_core.runtime.process import InThreadClient, LoopConfig, build_loop
+from exoffc_core.runtime.recording_file import load_recording
+
+HOLDER, WATCHER = 1, 2
+
+
+@pytest.fixture
+def session():
+    client = InThreadClient(build_loop(LoopConfig(history_seconds=5.0)))
+    try:
+        s = Session(client)
+        s.connect(HOLDER)  # the first to connect holds control
+        s.connect(WATCHER)
+        yield s
+    finally:
+        client.close()
+
+
+def record_of(session, root, **options) -> SessionRecord:
+    return SessionRecord(session, root, lambda: ("p-007", "P007"), ("fatigue", "pain reported"), **options)
+
+
+def test_a_session_is_recorded_by_default_with_its_notes_marks_and_who_wrote_them(session, tmp_path):
+    rec = record_of(session, tmp_path)
+    rec.begin("the dashboard started")
+    folder = rec.folder
+    assert folder is not None and folder.parent == tmp_path / "p-007" and folder.name.endswith("Z")
+    time.sleep(0.3)
+    assert rec.note(WATCHER, "  knee strap loosened  ").ok  # any browser may write a note
+    assert rec.mark(HOLDER, "fatigue").ok
+    assert not rec.mark(HOLDER, "bored").ok and not rec.note(HOLDER, "   ").ok and not rec.note(HOLDER, "x" * 501).ok
+    assert "● Recording to" in rec.describe()
+    assert not rec.end(WATCHER).ok  # ending is the holder's
+    time.sleep(0.3)
+    outcome = rec.end(HOLDER)
+    assert outcome.ok and str(folder) in outcome.message and not rec.running
+    got = load_recording(folder)
+    assert got.finished and got.meta["dropped_rows"] == 0
+    np.testing.assert_array_equal(np.diff(got.column("tick")), 1.0)
+    assert got.settings["preset"] == {"name": "p-007", "patient_id": "P007"}
+    assert got.settings["code_version"]["package"] == "0.1.0" and "display_name" not in json.dumps(got.settings)
+    notes = [(e["sender"], e["detail"]["command"]["text"], e["detail"]["command"]["label"]) for e in got.events
+             if e["kind"] == "Note"]  # fmt: skip
+    assert notes == [("client-2", "knee strap loosened", ""), ("client-1", "", "fatigue"),
+                     ("client-1", "session ended", "session end")]  # fmt: skip
+    t_note = next(e["t"] for e in got.events if e["kind"] == "Note")
+    assert got.column("t")[0] < t_note < got.column("t")[-1]  # on the recording's own clock
+    (entry,) = read_index(tmp_path, "p-007")
+    assert entry["recorded"] and entry["folder"] == folder.name and entry["rows"] == len(got.rows)
+    assert entry["why_ended"] == "ended by client-1" and entry["dropped_rows"] == 0
+
+
+def test_recording_turned_off_is_logged_in_the_recording_and_the_index(session, tmp_path):
+    rec = record_of(session, tmp_path)
+    rec.begin("the dashboard started")
+    folder = rec.folder
+    assert not rec.set_recording(WATCHER, False).ok and rec.recording is not None
+    time.sleep(0.2)
+    assert rec.set_recording(HOLDER, False).ok
+    assert rec.recording is None and rec.running and rec.describe() == "Not recording: turned off by client-1."
+    got = load_recording(folder)
+    assert got.finished and got.events[-1]["detail"]["command"]["label"] == "recording off"
+    assert rec.note(HOLDER, "not recorded, still logged by the loop").message.endswith("(the session is not recorded)")
+    rec.end(HOLDER)
+    (entry,) = read_index(tmp_path, "p-007")
+    assert entry["recording_turned_off_by"] == "client-1" and entry["recorded"] is False
+    rec.begin("the next patient")  # off holds for the sessions after, until turned on
+    assert rec.recording is None
+    assert rec.set_recording(HOLDER, True).ok and rec.recording is not None and rec.folder != folder
+    rec.close()
+    assert [e["recorded"] for e in read_index(tmp_path, "p-007")] == [False, False, True]
+
+
+def test_a_disk_without_room_leaves_the_session_unrecorded_and_says_so(session, tmp_path):
+    rec = record_of(session, tmp_path, min_free_bytes=2**62)
+    rec.begin("the dashboard started")
+    assert rec.running and rec.recording is None
+    assert rec.describe().startswith("⚠ the session is not recorded: only") and "free some space" in rec.describe()
+    assert rec.mark(HOLDER, "pain reported").ok
+    rec.end(HOLDER)
+    (entry,) = read_index(tmp_path, "p-007")
+    assert entry["recorded"] is False
+    assert [p.name for p in (tmp_path / "p-007").iterdir() if p.is_dir() and any(p.iterdir())] == []
+
+
+def test_without_a_sessions_folder_nothing_is_recorded_and_the_panel_says_so(session):
+    rec = record_of(session, None)
+    rec.begin("the dashboard started")
+    assert rec.recording is None and rec.describe() == "Sessions are not recorded (no sessions folder)."
+    assert not rec.set_recording(HOLDER, True).ok
+    assert rec.end(HOLDER).ok
