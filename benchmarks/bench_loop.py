@@ -197,14 +197,16 @@ def bench_process(seconds: float, record: bool = False) -> None:
         cpu1, th1, wall = process_cpu(pid), thread_cpus(pid), time.monotonic() - t0
         here1 = process_cpu(os.getpid())
         collector.add(client.history(5.0))
+        recorded = ""
         if recording is not None:
             recording.stop()
             got = load_recording(Path(folder))
             ticks = got.column("tick")
             gaps = int(np.count_nonzero(np.diff(ticks) != 1.0))
-            print(f"\n   recording: {len(ticks)} rows ({got.paths.rows.stat().st_size / 1e6:.1f} MB, "
-                  f"{got.paths.rows.stat().st_size / wall * 3600 / 1e9:.2f} GB per hour), "
-                  f"{got.meta['dropped_rows']} dropped, {gaps} gaps in the ticks")  # fmt: skip
+            size = got.paths.rows.stat().st_size
+            recorded = (f"  recording                 {len(ticks)} rows ({size / 1e6:.1f} MB, "
+                        f"{size / wall * 3600 / 1e9:.2f} GB per hour), "
+                        f"{got.meta['dropped_rows']} dropped, {gaps} gaps in the ticks")  # fmt: skip
     cpu = {"loop process, all threads (loop + command relay)": 100.0 * (cpu1 - cpu0) / wall,
            "this process (the 30 Hz reader" + (" and the recording)" if record else ")"):
            100.0 * (here1 - here0) / wall}  # fmt: skip
@@ -217,6 +219,8 @@ def bench_process(seconds: float, record: bool = False) -> None:
     report(f"{title} own process: ProcessClient (loop thread asks for SCHED_FIFO 50), 1 kHz, {seconds:g} s, "
            "reader at 30 Hz in the parent" + (", the session recorded from the parent" if record else ""),
            collector.rows(), collector.dropped, wall, cpu, read_times)  # fmt: skip
+    if recorded:
+        print(recorded)
 
 
 def bench_baseline(seconds: float) -> None:
