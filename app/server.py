@@ -53,6 +53,7 @@ from exoffc_core.presets.schema import (
     Preset,
 )
 from exoffc_core.presets.store import PresetStore
+from exoffc_core.runtime.event_journal import JournalPage
 from exoffc_core.runtime.process import LoopConfig
 from exoffc_core.runtime.status import LoopStatus, PathStatus
 from exoffc_core.runtime.telemetry import (
@@ -150,7 +151,8 @@ class Dashboard:
         self.presets = PresetSession(self.session, self.store, preset_name, preset, self._restart_on_same_source,
                                      self.goal, on_loaded=self._preset_loaded)  # fmt: skip
         self.record = SessionRecord(self.session, None if sessions_dir is None else Path(sessions_dir),
-                                    lambda: (self.presets.name, self.presets.saved.patient_id), marks,
+                                    lambda: {"name": self.presets.name, "patient_id": self.presets.saved.patient_id,
+                                             "leg_side": self.presets.saved.leg_side}, marks,
                                     **(recorder_options or {}))  # fmt: skip
         """The session's recording, notes and marks (``logic.session_record``)."""
         self.source = SourceSwitch(self.session, lambda: self.config, self.restart)
@@ -160,6 +162,9 @@ class Dashboard:
         """Every connected browser's panels, by viser client id."""
         self._clients_lock = threading.Lock()
         self._cycles: list = []
+        self._marks: list[float] = []
+        """The loop times [s] of the session's notes and marks (the distance plot shows them)."""
+        self._events_next = 0
         self.frames = 0
         """Frames drawn since the start (the benchmark reads it); none while no browser is connected."""
         self._idle = 0
@@ -218,7 +223,7 @@ class Dashboard:
         with panel.tabs["Session"]:
             record = SessionPanel(client, self.record)
         with panel.tabs["Presets"]:
-            presets = PresetPanel(client, self.presets)
+            presets = PresetPanel(client, self.presets, self.record.sessions_of)
         with panel.tabs["Hardware"]:
             hardware = HardwarePanel(client, self.session, self.source)
         with panel.tabs["Studies"]:
@@ -265,7 +270,7 @@ class Dashboard:
         Raises ``ExoffcError`` (``LinkError`` when the device does not answer) with the running session untouched.
         """
         new = self.loops.start(config)
-        self.record.close()
+        self.record.rebuilding()
         with self._swap:
             old, self.client = self.client, new
             self.config = config
@@ -275,6 +280,7 @@ class Dashboard:
             self.path = _loop_path(p, (config.path_choice(),))
             self.scene = self._scene()
             self._cycles = []
+            self._marks, self._events_next = [], 0
         self.loops.retire(old)
         if begin_session:
             self.record.begin("the loop was rebuilt")
@@ -354,9 +360,10 @@ class Dashboard:
                 w = plot.window_s
                 if w not in by_window:
                     h = self.client.history(w, stride=max(1, int(w * self.rate_hz / 600)))
-                    by_window[w] = time_series(h, 1.0 / self.rate_hz, w)
+                    by_window[w] = time_series(h, 1.0 / self.rate_hz, w, self._marks)
                 plot.show(by_window[w], w)
         if k % every["tabs"] == every["tabs"] // 2:
+            self._read_marks()
             text = metrics_markdown(self._cycles)
             target = self.session.status.progression_settings.rms_target
             angles = (
@@ -376,6 +383,13 @@ class Dashboard:
                 b.record.refresh()
                 b.hardware.refresh()
                 b.studies.refresh()
+
+    def _read_marks(self) -> None:
+        """The notes and marks the loop logged since the last look (its event journal)."""
+        page = self.client.query("events", self._events_next)
+        if isinstance(page, JournalPage):
+            self._marks += [e["t"] for e in page.events if e["kind"] == "Note" and e["detail"].get("accepted")]
+            self._events_next = page.next
 
     def _publish(self, t: Telemetry, cycles_due: bool) -> Glance:
         """The session at a glance for snapshot ``t`` (the completed cycles fetched first when ``cycles_due``),

@@ -22,7 +22,9 @@ from pathlib import Path
 
 from exoffc_app.logic.session import Outcome, Session
 from exoffc_core.errors import ExoffcError
-from exoffc_core.records.session_folders import append_index, new_session_folder
+from exoffc_core.records.export import FORMATS, export_recording
+from exoffc_core.records.report import write_report
+from exoffc_core.records.session_folders import append_index, new_session_folder, read_index
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop_recording import LoopRecording
 from exoffc_core.runtime.recording_file import ROW_BYTES
@@ -32,6 +34,10 @@ log = logging.getLogger(__name__)
 DEFAULT_MARKS = ("fatigue", "strap adjusted", "pain reported", "spasticity", "good step")
 """The one-click marks offered unless ``exoffc serve --marks`` names others."""
 RECORDING_NAME = "session"
+REPORT_NAME = "session-report.html"
+EXPORT_SUFFIX = {"c3d": ".c3d", "mot": ".mot", "csv": ".csv"}
+FILING_WAIT_S = 120.0
+"""[s] the dashboard's close waits for the reports of the sessions it ended to be written."""
 
 
 def _now() -> dt.datetime:
@@ -44,12 +50,13 @@ class SessionRecord:
     Args:
         session: The control session (its client is the loop to record).
         root: The sessions' folder (None: sessions are not recorded, and the panel says so).
-        preset: Returns (preset name, patient id) of the preset the session runs.
+        preset: Returns the name, the pseudonymous patient id and the leg's side of the preset the session runs
+            (``{"name", "patient_id", "leg_side"}``): what the recording keeps of it.
         marks: The labels of the one-click marks.
         recorder_options: Passed to ``Recorder`` (``min_free_bytes`` ...).
     """
 
-    def __init__(self, session: Session, root: Path | None, preset: Callable[[], tuple[str, str]],
+    def __init__(self, session: Session, root: Path | None, preset: Callable[[], dict[str, str]],
                  marks: tuple[str, ...] = DEFAULT_MARKS, **recorder_options) -> None:  # fmt: skip
         for m in marks:
             C.Note(label=m)  # each label a note's label can be (printable, short)
@@ -68,6 +75,9 @@ class SessionRecord:
         """Why recording could not start or stopped itself ("" when none)."""
         self.ended: list[Path] = []
         """The folders of the sessions ended, oldest first."""
+        self.report: Path | None = None
+        """The report of the session ended last (None: none yet, or it could not be written)."""
+        self._filing: list[threading.Thread] = []
         self.revision = 0
 
     # -- begin and end -----------------------------------------------------------------------------
@@ -84,10 +94,10 @@ class SessionRecord:
     def _start_recording(self) -> None:
         if self.root is None or self.started is None:
             return
-        name, patient_id = self.preset()
+        preset = self.preset()
         try:
-            self.folder = new_session_folder(self.root, name, self.started)
-            extra = {"preset": {"name": name, "patient_id": patient_id}, "recorded_by": "exoffc dashboard",
+            self.folder = new_session_folder(self.root, preset["name"], self.started)
+            extra = {"preset": dict(preset), "recorded_by": "exoffc dashboard",
                      "session_started": self.started.isoformat()}  # fmt: skip
             self.recording = LoopRecording(self.session.client, self.folder, RECORDING_NAME, extra,
                                            **self._options).start()  # fmt: skip
@@ -104,10 +114,17 @@ class SessionRecord:
             if not self.running:
                 return Outcome(False, "no session is under way")
             self._note(C.Note("session ended", label="session end", sender=f"client-{client_id}"))
-            folder = self._end(f"ended by client-{client_id}")
-        return Outcome(True, f"session ended; recorded in {folder}" if folder else "session ended (not recorded)")
+            self.report = None
+            folder = self._end(f"ended by client-{client_id}", wait=True)
+        if folder is None:
+            return Outcome(True, "session ended (not recorded)")
+        if self.report is None:
+            return Outcome(True, f"session ended; recorded in {folder}; {self.warning}")
+        return Outcome(True, f"session ended; recorded in {folder}, its report is {self.report.name}")
 
-    def _end(self, why: str) -> Path | None:
+    def _end(self, why: str, wait: bool = False) -> Path | None:
+        """End the session under way: its recording finished, then (on a thread of its own unless ``wait``) its
+        report written into its folder and its line, with the report's figures, added to the preset's index."""
         if not self.running:
             return None
         rec, folder = self.recording, self.folder
@@ -125,22 +142,49 @@ class SessionRecord:
                          stop_reason=rec.stop_reason)  # fmt: skip
         if self.off_by is not None:
             entry["recording_turned_off_by"] = self.off_by
-        if self.root is not None:
-            try:
-                append_index(self.root, self.preset()[0], entry)
-            except (ExoffcError, OSError) as exc:
-                self.warning = f"the session index could not be written: {exc}"
-                log.warning("%s", self.warning)
-        if folder is not None:
-            self.ended.append(folder)
+        recorded = folder if rec is not None else None
+        if recorded is not None:
+            self.ended.append(recorded)
         self.folder = None
         self.revision += 1
-        return folder if rec is not None else None
+        if self.root is not None:
+            job = (self.preset()["name"], entry, recorded)
+            if wait:
+                self._file(*job)
+            else:  # a rebuild or a preset's load ends the session: the frame thread must not wait for the report
+                thread = threading.Thread(target=self._file, args=job, name="exoffc-session-filing")
+                thread.start()
+                self._filing.append(thread)
+        return recorded
+
+    def _file(self, preset_name: str, entry: dict, folder: Path | None) -> None:
+        """The session's report (if recorded) and its index line."""
+        if folder is not None:
+            try:
+                report = write_report(folder, folder / REPORT_NAME)
+                entry.update(report=REPORT_NAME, figures=report.summary.figures())
+                self.report = report.html
+            except (ExoffcError, OSError) as exc:
+                entry["report_error"] = str(exc)
+                self.warning = f"the session's report could not be written: {exc}"
+                log.warning("%s", self.warning)
+        try:
+            append_index(self.root, preset_name, entry)  # type: ignore[arg-type]  # _end files only with a root
+        except (ExoffcError, OSError) as exc:
+            self.warning = f"the session index could not be written: {exc}"
+            log.warning("%s", self.warning)
 
     def close(self) -> None:
-        """The dashboard closes: the session ends."""
+        """The dashboard closes: the session ends, and the sessions ended are filed (reports, index)."""
         with self._lock:
             self._end("the dashboard closed")
+        for thread in self._filing:
+            thread.join(FILING_WAIT_S)
+
+    def rebuilding(self) -> None:
+        """The loop is about to be rebuilt: the session ends (its recording finished while its loop still runs)."""
+        with self._lock:
+            self._end("the loop was rebuilt")
 
     # -- recording on and off ----------------------------------------------------------------------
     def set_recording(self, client_id: int, on: bool) -> Outcome:
@@ -191,7 +235,34 @@ class SessionRecord:
         unrecorded = "" if self.recording is not None else " (the session is not recorded)"
         return Outcome(True, f"{what} logged{unrecorded}")
 
-    # -- for the panel -----------------------------------------------------------------------------
+    # -- exports -----------------------------------------------------------------------------------
+    def export_last(self, fmt: str) -> tuple[Outcome, Path | None]:
+        """The last session ended, as C3D, OpenSim .mot or CSV in its folder (``records.export``; made once, then
+        the same file): the outcome and the file to offer."""
+        if fmt not in FORMATS:
+            return Outcome(False, f"no export format {fmt!r}; the formats are {', '.join(FORMATS)}"), None
+        if not self.ended:
+            return Outcome(False, "no recorded session has ended yet: end the session first"), None
+        folder = self.ended[-1]
+        out = folder / f"{RECORDING_NAME}{EXPORT_SUFFIX[fmt]}"
+        if not out.exists():
+            try:
+                export_recording(folder, fmt, out)
+            except (ExoffcError, OSError) as exc:
+                return Outcome(False, f"the export failed: {exc}"), None
+        return Outcome(True, f"{out.name} of the session in {folder}"), out
+
+    # -- for the panels ----------------------------------------------------------------------------
+    def sessions_of(self, preset_name: str) -> list[dict]:
+        """The preset's sessions from its index, oldest first ([] without a sessions folder or index)."""
+        if self.root is None:
+            return []
+        try:
+            return read_index(self.root, preset_name)
+        except (ExoffcError, OSError) as exc:
+            log.warning("the session index of %s: %s", preset_name, exc)
+            return []
+
     def describe(self) -> str:
         """One line for the panel: what is recorded where, or why not."""
         rec = self.recording

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 import viser
 
 from exoffc_app.logic.preset_session import PresetSession
 from exoffc_app.logic.session import Outcome
+from exoffc_app.views.progress_text import progress_markdown
 
 log = logging.getLogger(__name__)
 
@@ -22,8 +24,11 @@ def _fmt(v: object) -> str:
 class PresetPanel:
     """The Presets tab of one browser (built inside that tab)."""
 
-    def __init__(self, client: viser.ClientHandle, presets: PresetSession) -> None:
+    def __init__(self, client: viser.ClientHandle, presets: PresetSession,
+                 sessions: Callable[[str], list[dict]] = lambda name: []) -> None:  # fmt: skip
         self.client, self.presets, self.id = client, presets, client.client_id
+        self.sessions_of = sessions
+        self._shown_sessions: object = None
         gui = client.gui
         self.synced = -1
         names = tuple(presets.store.names()) or (presets.name,)
@@ -51,6 +56,7 @@ class PresetPanel:
         self.delete = gui.add_button("Delete preset…", color="red", icon=viser.Icon.TRASH)
         self.delete.on_click(lambda e: self._confirm_delete())
         self.marker = gui.add_markdown("")
+        self.progress = gui.add_markdown("")
         self.history = gui.add_markdown("")
         self.inputs = (self.load, self.anyway, self.save, self.new_name, self.save_as, self.revert, self.delete)
         self.dirty = False
@@ -107,6 +113,10 @@ class PresetPanel:
                 more = f" (+{len(e['changes']) - 4} more)" if len(e["changes"]) > 4 else ""
                 lines.append(f"- {e['when'][:19]} {e['who']}: {changes or 'no change'}{more}")
             self.history.content = "\n".join(lines)
+        sessions = self.sessions_of(p.name)
+        if force or self._shown_sessions != (p.name, sessions):
+            self._shown_sessions = (p.name, sessions)
+            self.progress.content = progress_markdown(p.name, sessions)
         diffs = p.differences()
         if diffs:
             items = "\n".join(f"- {f}: saved {_fmt(a)}, live {_fmt(b)}" for f, a, b in diffs[:10])

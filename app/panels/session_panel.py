@@ -8,6 +8,9 @@ import viser
 from exoffc_app.logic.session import Outcome
 from exoffc_app.logic.session_record import SessionRecord
 
+EXPORTS = {"C3D": "c3d", "OpenSim .mot": "mot", "CSV": "csv"}
+"""The export buttons' labels and formats (``records.export``)."""
+
 
 class SessionPanel:
     """The session's record as one browser sees it (built inside its tab)."""
@@ -24,7 +27,7 @@ class SessionPanel:
                                                         "Recording"))  # fmt: skip
         self.end = gui.add_button("End session", icon=viser.Icon.PLAYER_STOP,
                                   hint="finish the recording; the session joins the patient's sessions")  # fmt: skip
-        self.end.on_click(lambda e: self._report(record.end(self.id), "End session"))
+        self.end.on_click(lambda e: self._end())
         self.new = gui.add_button("New session", icon=viser.Icon.PLAYER_PLAY)
         self.new.on_click(lambda e: self._begin())
         self.note_text = gui.add_text("Note", "", hint="a free-text note at this moment of the session")
@@ -32,9 +35,32 @@ class SessionPanel:
         self.add_note.on_click(lambda e: self._note())
         self.marks = gui.add_button_group("Mark", record.marks, hint="a one-click mark at this moment")
         self.marks.on_click(lambda e: self._report(record.mark(self.id, str(e.target.value)), "Mark"))
+        self.export = gui.add_button_group("Export last session", tuple(EXPORTS),
+                                           hint="the last session ended, for the gait lab (a download)")  # fmt: skip
+        self.export.on_click(lambda e: self._export(str(e.target.value)))
         self.holder_only = (self.record_on, self.end, self.new)
         self.dirty = False
         self.refresh(force=True)
+
+    def _end(self) -> None:
+        """End the session; its report (written into its folder) is offered to this browser as a download."""
+        self.client.add_notification("End session", "finishing the recording and writing the report…",
+                                     auto_close_seconds=3.0)  # fmt: skip
+        outcome = self.record.end(self.id)
+        self._report(outcome, "End session")
+        report, folder = self.record.report, (self.record.ended[-1] if self.record.ended else None)
+        if outcome.ok and report is not None and folder is not None and report.parent == folder:
+            patient = self.record.preset()["patient_id"] or "patient"
+            self.client.send_file_download(f"exoffc-{patient}-{folder.name}-report.html", report.read_bytes(),
+                                           save_immediately=True)  # fmt: skip
+
+    def _export(self, label: str) -> None:
+        outcome, path = self.record.export_last(EXPORTS[label])
+        self._report(outcome, "Export")
+        if path is not None:
+            patient = self.record.preset()["patient_id"] or "patient"
+            self.client.send_file_download(f"exoffc-{patient}-{path.parent.name}{path.suffix}", path.read_bytes(),
+                                           save_immediately=True)  # fmt: skip
 
     def _begin(self) -> None:
         if not self.record.session.can_edit(self.id):

@@ -12,11 +12,12 @@ peak; otherwise the title says the tunnel is off the scale.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from viser import uplot
 
-from exoffc_core.model.gait_data import normative_table
+from exoffc_core.model.gait_data import hip_flexion_from_thigh, normative_table
 from exoffc_core.runtime.telemetry import column
 
 D_SCALE_FLOOR_MM = 0.2
@@ -29,6 +30,8 @@ D_TITLE = "Distance d [mm] to the path, in the tunnel ±D_t"
 POINTS = 300
 """Points per time plot."""
 WINDOWS_S = ("5", "10", "30", "60")
+MARK_COLOR = "#7a1fa2"
+"""The notes' and marks' points on the distance plot."""
 PALETTE = ("#1e78ff", "#ff8c00", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f")
 
 
@@ -53,10 +56,18 @@ def resample(t: np.ndarray, y: np.ndarray, window: float, n: int = POINTS) -> tu
     return x, np.interp(x + t[-1], t, hold_nan(y))
 
 
-def time_series(history: np.ndarray, period: float, window: float) -> dict[str, tuple[np.ndarray, ...]]:
-    """The data of every time plot over the last ``window`` [s] of telemetry rows."""
+def time_series(history: np.ndarray, period: float, window: float,
+                marks: Sequence[float] = ()) -> dict[str, tuple[np.ndarray, ...]]:  # fmt: skip
+    """The data of every time plot over the last ``window`` [s] of telemetry rows. ``marks``: the loop times [s]
+    of the session's notes and marks; the distance plot's last series is 1 at the grid point nearest each one in
+    the window and NaN elsewhere (``PlotsPanel.show`` puts the points at the top of the plot)."""
     t = column(history, "tick") * period
     x = np.linspace(-window, 0.0, POINTS)
+    marked = np.full(POINTS, np.nan)
+    if len(t):
+        rel = np.asarray(marks, dtype=float) - t[-1]
+        rel = rel[(rel >= -window) & (rel <= 0.0)]
+        marked[np.rint((rel + window) / window * (POINTS - 1)).astype(int)] = 1.0
 
     def r(y):
         return resample(t, y, window)[1]
@@ -66,7 +77,7 @@ def time_series(history: np.ndarray, period: float, window: float) -> dict[str, 
     F, tau, a = column(history, "F_total"), column(history, "tau"), column(history, "a_hat")
     q = column(history, "q")
     return {
-        "d": (x, d_mm, w_mm, -w_mm),
+        "d": (x, d_mm, w_mm, -w_mm, marked),
         "angles": (x, r(np.degrees(np.pi - q[:, 0])), r(np.degrees(q[:, 1]))),
         "force": (x, r(F[:, 0]), r(F[:, 1])),
         "torque": (x, r(tau[:, 0]), r(tau[:, 1])),
@@ -128,9 +139,7 @@ def last_cycle_angles(
             break
     else:
         return None
-    table = normative_table(speed_group)
-    tilt, pct = table["pelvic_tilt_deg"], table["cycle_pct"]
-    hip = np.degrees(np.pi - q[order, 0]) + np.interp(ph[order], pct, tilt)
+    hip = np.degrees(hip_flexion_from_thigh(q[order, 0], ph[order], speed_group))
     knee = np.degrees(q[order, 1])
     return np.interp(grid, ph[order], hip), np.interp(grid, ph[order], knee)
 
@@ -145,17 +154,22 @@ class PlotsPanel:
         z = np.zeros(POINTS)
         axis_x = uplot.Axis(label="time before now [s]")
 
-        def plot(title, labels, colors, bands=None):
-            series = (uplot.Series(label="t [s]"),) + tuple(
-                uplot.Series(label=lab, stroke=c, width=1.5) for lab, c in zip(labels, colors)
+        def plot(title, labels, colors, bands=None, extra=()):
+            series = (
+                (uplot.Series(label="t [s]"),)
+                + tuple(uplot.Series(label=lab, stroke=c, width=1.5) for lab, c in zip(labels, colors))
+                + tuple(extra)
             )
+            labels = (*labels, *(s["label"] for s in extra))
             return gui.add_uplot(
                 data=(empty, *([z] * len(labels))), series=series, title=title, bands=bands,
                 scales={"x": uplot.Scale(time=False, range=(-10.0, 0.0))}, axes=(axis_x, uplot.Axis()), aspect=1.6,
             )  # fmt: skip
 
         self.plots = {
-            "d": plot(D_TITLE, ("d [mm]", "+D_t [mm]", "−D_t [mm]"), ("#000000", "#2ca02c", "#2ca02c")),
+            "d": plot(D_TITLE, ("d [mm]", "+D_t [mm]", "−D_t [mm]"), ("#000000", "#2ca02c", "#2ca02c"),
+                      extra=(uplot.Series(label="notes and marks", stroke=MARK_COLOR, width=0,
+                                          points=uplot.Series_Points(show=True, size=10, fill=MARK_COLOR)),)),
             "angles": plot("Joint angles [deg]", ("thigh from vertical, flexion + [deg]", "knee flexion [deg]"),
                            ("#08519c", "#a63603")),
             "force": plot("Field force [N]", ("F_t [N]", "F_n [N]"), ("#1e78ff", "#ff8c00")),
@@ -201,8 +215,9 @@ class PlotsPanel:
             handle.data = tuple(np.asarray(a, dtype=np.float32) for a in series[key])
             scales = {"x": uplot.Scale(time=False, range=(-window, 0.0))}
             if key == "d":
-                _, d_mm, w_mm, _ = series["d"]
+                d_mm, w_mm, marked = series["d"][1], series["d"][2], series["d"][4]
                 half, in_range = deviation_scale(d_mm, w_mm)
+                handle.data = (*handle.data[:4], np.asarray(marked * 0.85 * half, dtype=np.float32))
                 scales["y"] = uplot.Scale(auto=False, range=(-half, half))
                 title = deviation_title(float(np.nanmax(w_mm)) if np.isfinite(w_mm).any() else math.nan, in_range)
                 if handle.title != title:

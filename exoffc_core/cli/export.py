@@ -19,7 +19,8 @@ def add_parser(sub) -> None:
     e.add_argument("--format", choices=FORMATS, required=True,
                    help=f"c3d: points at {POINT_RATE_HZ:g} Hz, analogs and gait events; mot: {MODEL} joint angles; "
                         "csv: the recording's own table")  # fmt: skip
-    e.add_argument("--side", choices=("right", "left"), default="right", help="the leg the device drives")
+    e.add_argument("--side", choices=("right", "left"), default=None,
+                   help="the leg the device drives (default: the recording's preset's, else right)")  # fmt: skip
     e.add_argument("--out", type=Path, default=None, help="file to write (default: beside the recording)")
     e.add_argument("--from", dest="start", type=float, default=None, help="export from this time [s of the recording]")
     e.add_argument("--to", dest="end", type=float, default=None, help="export up to this time [s of the recording]")

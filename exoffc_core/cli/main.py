@@ -131,10 +131,12 @@ def build_parser(extra: Callable[[Any], None] | None = None) -> argparse.Argumen
     pr.add_argument("target", nargs="?", help="NAME for show, FILE for validate")
     pr.add_argument("--presets-dir", type=Path, default=None, help="preset directory (default: the shipped presets/)")
     from exoffc_core.cli.export import add_parser as add_export
+    from exoffc_core.cli.report import add_parser as add_report
     from exoffc_core.cli.sweep import add_parser as add_sweep
 
     add_sweep(sub)
     add_export(sub)
+    add_report(sub)
     return p
 
 
@@ -406,6 +408,10 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
         from exoffc_core.cli.export import run as export
 
         return export(args)
+    if args.command == "report":
+        from exoffc_core.cli.report import run as report
+
+        return report(args)
     try:
         gains = _gains(args)
         result, path, cycles = run_simulate(args, gains)

@@ -174,3 +174,12 @@ def normative_table(speed_group: str = "Free") -> dict[str, np.ndarray]:
 
 FOOT_OFF: dict[str, float] = {group: mean for group, (mean, _) in gait_events()["ipsilateral_foot_off"].items()}
 """Gait phase of ipsilateral foot off (the end of stance) per speed group: 0.68 (Very Slow) to 0.56 (Very Fast)."""
+
+
+def hip_flexion_from_thigh(q1: np.ndarray, cycle_pct: np.ndarray, speed_group: str = "Free") -> np.ndarray:
+    """Hip flexion [rad] of a thigh at q1 (from the upward vertical, ``conventions``) at ``cycle_pct`` [% gait
+    cycle]: the thigh's flexion π − q1 plus the normative mean pelvic tilt there (the pelvis is not measured), so
+    it compares with the normative hip flexion. Vectorized."""
+    t = normative_table(speed_group)
+    tilt = np.interp(np.asarray(cycle_pct, dtype=float), t["cycle_pct"], np.radians(t["pelvic_tilt_deg"]))
+    return np.pi - np.asarray(q1, dtype=float) + tilt

@@ -120,14 +120,17 @@ class LearnedCompensation(_Strict):
 
 
 class Preset(_Strict):
-    """One patient's tuning (schema version 2; ``progression``, ``catch_cycles`` and ``session_goal`` came later in
-    version 2, with defaults, so files without them load unchanged)."""
+    """One patient's tuning (schema version 2; ``progression``, ``catch_cycles``, ``session_goal`` and ``leg_side``
+    came later in version 2, with defaults, so files without them load unchanged)."""
 
     schema_version: Literal[2] = 2
     patient_id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="pseudonymous id (no names)")
     display_name: str = Field(max_length=80)
     thigh_length: float = Field(0.494, gt=0.2, lt=0.7, description="l1 [m], measured (default: the paper's Table 1)")
     shank_length: float = Field(0.405, gt=0.2, lt=0.7, description="l2 [m], measured")
+    leg_side: Literal["right", "left"] = Field(
+        "right", description="the leg the device drives: the exports' names and event context (a preset from "
+        "before it reads as right)")  # fmt: skip
     path: PathChoice = Field(default_factory=PathChoice)
     gains: FieldGains = Field(default_factory=FieldGains)
     assistance: float = Field(1.0, ge=0.0, le=1.0, description="field assistance level [0, 1]")

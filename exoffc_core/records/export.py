@@ -26,10 +26,11 @@ FORMATS: tuple[Format, ...] = ("c3d", "mot", "csv")
 _SUFFIX = {"c3d": ".c3d", "mot": ".mot", "csv": ".csv"}
 
 
-def export_recording(target: Path, fmt: Format, out: Path | None = None, side: Side = "right",
+def export_recording(target: Path, fmt: Format, out: Path | None = None, side: Side | None = None,
                      window: tuple[float, float] | None = None) -> Path:  # fmt: skip
     """Write the export (of the part ``window`` = (from, to) [s] when given) and return its path (refusing an
-    existing one). The CSV export is the recording's whole table."""
+    existing one). ``side``: the leg the device drove (None: the recording's preset's ``leg_side``, else right).
+    The CSV export is the recording's whole table."""
     if fmt not in FORMATS:
         raise ExportError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     try:
@@ -44,10 +45,18 @@ def export_recording(target: Path, fmt: Format, out: Path | None = None, side: S
         if window is not None:
             raise ExportError("the CSV export is the whole recording: --from and --to are for c3d and mot")
         return _atomic(out, lambda tmp: write_csv(recording, tmp))
+    if side is None:
+        side = recording_side(recording.settings)
     data = session_data(recording, side, window)
     if fmt == "c3d":
         return _atomic(out, lambda tmp: write_c3d(data, tmp))
     return _atomic(out, lambda tmp: write_mot(data, tmp, out.name))
+
+
+def recording_side(settings: dict) -> Side:
+    """The leg a recording's preset names (``Preset.leg_side``); right when it names none."""
+    side = (settings.get("preset") or {}).get("leg_side")
+    return "left" if side == "left" else "right"
 
 
 def _atomic(out: Path, write: Callable[[Path], object]) -> Path:

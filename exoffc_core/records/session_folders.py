@@ -66,8 +66,11 @@ def append_index(root: Path, preset_name: str, entry: dict[str, Any]) -> None:
 def read_index(root: Path, preset_name: str) -> list[dict[str, Any]]:
     """The preset's sessions, oldest first (a line cut short by a crash, or not JSON, is skipped)."""
     path = _preset_folder(root, preset_name) / INDEX
-    if not path.exists():
-        return []
+    return read_index_file(path) if path.exists() else []
+
+
+def read_index_file(path: Path) -> list[dict[str, Any]]:
+    """The sessions of one index file (``read_index``)."""
     try:
         raw = read_regular_file(path, INDEX_MAX_BYTES)
     except UnreadableFile as exc:

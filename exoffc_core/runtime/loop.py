@@ -24,6 +24,7 @@ from exoffc_core.control.law import start_phase
 from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.gaps import GapRecord
+from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.plant import Plant
 from exoffc_core.realtime import check_fifo_priority
 from exoffc_core.runtime import catch_loop, progression_loop
@@ -113,6 +114,8 @@ class ControlLoop(LoopLifecycle):
         self.ring = TelemetryRing(max(1, int(round(history_seconds * rate_hz))))
         self.cycles = CycleTracker(controller.path.length)
         self.recorder = recorder
+        self.path_choice: PathChoice | None = None
+        """How the controller's path was made (``process.build_loop`` sets it; None: a path given as it is)."""
         self.journal = EventJournal()
         """Every event logged (``event_journal``): a recording outside this process reads it (query "events")."""
         self.progression: Progression | None = None

@@ -6,6 +6,7 @@ from typing import Protocol
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.progression import Progression, ProgressionSettings
+from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.plant import Plant
 from exoffc_core.runtime.catch_cycles import CatchCycles, CatchSettings
 from exoffc_core.runtime.joint_velocity import JointVelocity
@@ -37,6 +38,7 @@ class ReportedLoop(Protocol):
     device_link: dict | None
     arm_refusal: str
     velocity: JointVelocity
+    path_choice: PathChoice | None
 
     @property
     def armed(self) -> bool: ...
@@ -87,9 +89,16 @@ def loop_settings(loop: ReportedLoop) -> dict:
         "exact_frame": ctrl.exact_frame,
         "safety_limits": loop.supervisor.limits.model_dump(mode="json"),
         "velocity_cutoff_hz": loop.velocity.cutoff_hz,
-        "path": {"source": path.source, "l1_m": path.l1, "l2_m": path.l2, "length_m": path.length},
+        "path": {
+            "source": path.source,
+            "l1_m": path.l1,
+            "l2_m": path.l2,
+            "length_m": path.length,
+            "choice": None if loop.path_choice is None else loop.path_choice.model_dump(mode="json"),
+        },
         "plant": loop.plant.capabilities.source,
         "code_version": code_version(),
+        "progression_settings": loop.progression_settings.model_dump(mode="json"),
     }
     patient = loop.plant.describe_patient()
     if patient is not None:

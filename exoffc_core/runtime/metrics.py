@@ -234,7 +234,9 @@ class CycleTracker:
 def cycles_from_history(history: np.ndarray, path_length: float, period: float) -> list[CycleMetrics]:
     """Metrics of every cycle completed in a telemetry history (offline; same rules as ``CycleTracker``).
 
-    The cycle still in progress at the last row is not returned.
+    The cycle still in progress at the last row is not returned. Where σ restarts (down by more than half a lap
+    from the last finite σ), the cycle in progress is dropped and counting starts afresh from there, as the loop's
+    own tracker does when it restarts the phase.
 
     Args:
         history: Telemetry rows, oldest first, shape (N, ROW_WIDTH) (e.g. ``TelemetryRing.history()``
@@ -252,7 +254,16 @@ def cycles_from_history(history: np.ndarray, path_length: float, period: float) 
         raise InvalidParameter(f"period must be a finite time > 0 s, got {period!r}")
     tracker = CycleTracker(path_length)
     out = []
+    s_last = math.nan  # the last finite σ
     for row in history:
+        s = row.item(_S)
+        # The loop restarts the unwrapped σ in [0, L) (and its tracker, ``loop_commands._restart_phase``) when the
+        # law comes back after a disarm, a fault or a pose reset: σ down by more than half a lap from the last
+        # finite one. (Walking backwards moves σ by millimetres a tick; a pause leaves it where it was.)
+        if s < s_last - 0.5 * path_length:
+            tracker.reset(keep_completed=True)
+        if s == s:
+            s_last = s
         m = tracker.update(row, float(period))
         if m is not None:
             out.append(m)

@@ -169,6 +169,7 @@ def build_loop(config: LoopConfig, clock=None, plant: Plant | None = None) -> Co
         plant.close()
         raise
     loop.paused = config.start_paused
+    loop.path_choice = config.path_choice()
     if config.progression is not None:
         loop.progression_settings = config.progression
     if config.start_progression:

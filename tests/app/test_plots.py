@@ -125,14 +125,15 @@ def test_time_series_shapes_units_and_values() -> None:
     window = 2.0
     series = time_series(h, PERIOD, window)
     assert set(series) == {"d", "angles", "force", "torque", "estimates"}
-    assert [len(series[k]) for k in ("d", "angles", "force", "torque", "estimates")] == [4, 3, 3, 3, 9]
+    assert [len(series[k]) for k in ("d", "angles", "force", "torque", "estimates")] == [5, 3, 3, 3, 9]
     x = np.linspace(-window, 0.0, POINTS)
     at = x + t[-1]
     for k, arrays in series.items():
         np.testing.assert_array_equal(arrays[0], x)
         for arr in arrays:
             assert np.shape(arr) == (POINTS,), k
-    _, d_mm, plus, minus = series["d"]
+    _, d_mm, plus, minus, marked = series["d"]
+    assert np.isnan(marked).all()  # no note or mark given
     np.testing.assert_allclose(d_mm, at, atol=1e-9)  # d [mm] = t [s] here
     np.testing.assert_allclose(plus, 25.0, atol=1e-12)  # ±D_t [mm]
     np.testing.assert_allclose(minus, -25.0, atol=1e-12)
@@ -146,12 +147,24 @@ def test_time_series_shapes_units_and_values() -> None:
         np.testing.assert_allclose(series["estimates"][1 + i], (i + 1) * at, atol=1e-9)
 
 
+def test_notes_and_marks_are_points_at_their_time_on_the_distance_plot() -> None:
+    """A mark 1.5 s before the newest row shows at the grid point nearest −1.5 s; marks outside the window and
+    after the newest row do not show."""
+    n = 3000
+    h = rows(n, d=np.zeros(n), tunnel_half_width=0.025)
+    t_last = (n - 1) * PERIOD
+    marked = time_series(h, PERIOD, 2.0, marks=[t_last - 1.5, t_last - 2.5, t_last + 0.5, t_last])["d"][4]
+    x = np.linspace(-2.0, 0.0, POINTS)
+    expected = {int(np.argmin(np.abs(x + 1.5))), POINTS - 1}
+    assert set(np.flatnonzero(np.isfinite(marked))) == expected and np.all(marked[list(expected)] == 1.0)
+
+
 def test_time_series_with_a_short_history_and_a_stride() -> None:
     """0.5 s of rows in a 10 s window: the start padded with the first value; a stride of 10 keeps the values."""
     n = 500
     t = np.arange(n) * PERIOD
     h = rows(n, d=0.002 + 1e-3 * t, tunnel_half_width=0.05)[::10]
-    _, d_mm, plus, _ = time_series(h, PERIOD, 10.0)["d"]
+    _, d_mm, plus, _, _ = time_series(h, PERIOD, 10.0)["d"]
     x = np.linspace(-10.0, 0.0, POINTS)
     at = x + t[::10][-1]
     np.testing.assert_allclose(d_mm, np.where(at < 0, 2.0, 2.0 + np.clip(at, 0, None)), atol=1e-9)

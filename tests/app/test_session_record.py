@@ -31,7 +31,8 @@ def session():
 
 
 def record_of(session, root, **options) -> SessionRecord:
-    return SessionRecord(session, root, lambda: ("p-007", "P007"), ("fatigue", "pain reported"), **options)
+    preset = {"name": "p-007", "patient_id": "P007", "leg_side": "left"}
+    return SessionRecord(session, root, lambda: preset, ("fatigue", "pain reported"), **options)
 
 
 def test_a_session_is_recorded_by_default_with_its_notes_marks_and_who_wrote_them(session, tmp_path):
@@ -51,7 +52,7 @@ def test_a_session_is_recorded_by_default_with_its_notes_marks_and_who_wrote_the
     got = load_recording(folder)
     assert got.finished and got.meta["dropped_rows"] == 0
     np.testing.assert_array_equal(np.diff(got.column("tick")), 1.0)
-    assert got.settings["preset"] == {"name": "p-007", "patient_id": "P007"}
+    assert got.settings["preset"] == {"name": "p-007", "patient_id": "P007", "leg_side": "left"}
     assert got.settings["code_version"]["package"] == "0.1.0" and "display_name" not in json.dumps(got.settings)
     notes = [(e["sender"], e["detail"]["command"]["text"], e["detail"]["command"]["label"]) for e in got.events
              if e["kind"] == "Note"]  # fmt: skip
@@ -62,6 +63,18 @@ def test_a_session_is_recorded_by_default_with_its_notes_marks_and_who_wrote_the
     (entry,) = read_index(tmp_path, "p-007")
     assert entry["recorded"] and entry["folder"] == folder.name and entry["rows"] == len(got.rows)
     assert entry["why_ended"] == "ended by client-1" and entry["dropped_rows"] == 0
+    # filed: its report in its folder (the note and the mark in it), its figures in the index
+    assert rec.report == folder / "session-report.html" and entry["report"] == "session-report.html"
+    page = rec.report.read_text()
+    assert "knee strap loosened" in page and "[fatigue]" in page and "P007" in page
+    assert entry["figures"]["duration_s"] == pytest.approx(len(got.rows) / 1000.0, abs=1e-3)
+    # the gait lab's exports of it, made once in its folder
+    outcome, c3d = rec.export_last("c3d")
+    assert outcome.ok and c3d == folder / "session.c3d" and c3d.stat().st_size > 10_000
+    again = rec.export_last("c3d")[1]
+    assert again == c3d and again.stat().st_mtime == c3d.stat().st_mtime
+    assert rec.export_last("mot")[1].read_text().startswith("session")
+    assert not rec.export_last("xlsx")[0].ok
 
 
 def test_recording_turned_off_is_logged_in_the_recording_and_the_index(session, tmp_path):
@@ -81,8 +94,11 @@ def test_recording_turned_off_is_logged_in_the_recording_and_the_index(session, 
     rec.begin("the next patient")  # off holds for the sessions after, until turned on
     assert rec.recording is None
     assert rec.set_recording(HOLDER, True).ok and rec.recording is not None and rec.folder != folder
-    rec.close()
-    assert [e["recorded"] for e in read_index(tmp_path, "p-007")] == [False, False, True]
+    rec.close()  # the session it ends is filed on a thread of its own; close waits for it
+    entries = read_index(tmp_path, "p-007")
+    assert [e["recorded"] for e in entries] == [False, False, True]
+    assert (tmp_path / "p-007" / entries[-1]["folder"] / "session-report.html").is_file()
+    assert "figures" in entries[-1] and "figures" not in entries[0]
 
 
 def test_a_disk_without_room_leaves_the_session_unrecorded_and_says_so(session, tmp_path):
@@ -101,5 +117,6 @@ def test_without_a_sessions_folder_nothing_is_recorded_and_the_panel_says_so(ses
     rec = record_of(session, None)
     rec.begin("the dashboard started")
     assert rec.recording is None and rec.describe() == "Sessions are not recorded (no sessions folder)."
+    assert rec.export_last("c3d")[0].message == "no recorded session has ended yet: end the session first"
     assert not rec.set_recording(HOLDER, True).ok
     assert rec.end(HOLDER).ok

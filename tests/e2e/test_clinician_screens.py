@@ -9,7 +9,8 @@ patient's page at 1920 × 1080. The tests run in order:
 - the camera frames the leg left of the panel (the page's own camera, projected in the page);
 - the patient's page shows the deviation and the steps, has no control, and shows a STOP pressed in the
   clinician's page at once;
-- a note and a mark taken in the page are in the recording of the session ended there (recorded by default);
+- a note and a mark taken in the page are in the recording and in the report of the session ended there (recorded
+  by default; the report downloads);
 - a screenshot of every tab and of the patient's page (``EXOFFC_SCREENSHOTS``: where; default build/screenshots;
   ``scripts/screenshots`` writes docs/screenshots).
 """
@@ -21,6 +22,7 @@ import re
 import time
 from pathlib import Path
 
+import ezc3d
 import pytest
 from playwright.sync_api import Page, expect, sync_playwright
 from test_dashboard_browser import ARGS, CHROMIUM, click_tab, press, settle, type_into, wait_until
@@ -132,9 +134,10 @@ def test_the_glance_figures_equal_the_loops_and_the_rms_tile_follows_the_target(
 DISTANCE_PLOT = """() => { const r = window.__viserTestpoints?.uplots ?? {};
   for (const k in r) { const c = r[k].chart; const title = c.root.querySelector('.u-title')?.textContent ?? '';
     if (title.startsWith('Distance d')) return { title, min: c.scales.y.min, max: c.scales.y.max,
-      d: Array.from(c.data[1]), w: Array.from(c.data[2]) }; }
+      d: Array.from(c.data[1]), w: Array.from(c.data[2]), m: Array.from(c.data[4] ?? []) }; }
   return null; }"""
-"""The distance plot as the page's chart holds it: its title, y range, d and +D_t series [mm]."""
+"""The distance plot as the page's chart holds it: its title, y range, d and +D_t series [mm], and the notes' and
+marks' points (null where none)."""
 
 
 def check_distance_scale(plot: dict) -> None:
@@ -237,9 +240,10 @@ def test_the_patient_view_shows_deviation_and_steps_has_no_control_and_shows_a_s
     expect(patient.locator("#state")).to_have_attribute("data-state", "RUNNING", timeout=15_000)
 
 
-def test_a_note_and_a_mark_taken_in_the_page_are_in_the_recording_of_the_session_ended_there(rig) -> None:
+def test_a_note_and_a_mark_taken_in_the_page_are_in_the_recording_and_the_report_of_the_session_ended_there(rig):
     """Recorded by default since the dashboard started; the note and the mark reach the loop's event log with the
-    page's sender, "End session" finishes the files, and the session is in the preset's index."""
+    page's sender; "End session" finishes the files, writes the report and the browser downloads it, showing the
+    note and the mark; the session is in the preset's index with its figures."""
     page = clinician(rig)
     click_tab(page, "Session")
     expect(panel_text(page, "● Recording to")).to_be_visible(timeout=20_000)
@@ -249,7 +253,26 @@ def test_a_note_and_a_mark_taken_in_the_page_are_in_the_recording_of_the_session
     press(page, "fatigue")
     wait_until(lambda: len([e for e in rig["client"].query("events", 0).events if e["kind"] == "Note"]) == 2,
                "the note and the mark in the loop's event log", 30.0)  # fmt: skip
-    press(page, "End session")
+    click_tab(page, "Plots")  # both on the distance plot's time axis, at the top of its range
+    page.get_by_label("Plot window [s]").click()
+    page.get_by_role("option", name="60", exact=True).click()
+
+    def marks(plot: dict | None) -> list[float]:
+        return [v for v in (plot or {}).get("m", []) if v is not None and v == v]
+
+    wait_until(lambda: len(marks(page.evaluate(DISTANCE_PLOT))) == 2, "the note and the mark on the distance plot",
+               30.0)  # fmt: skip
+    plot = page.evaluate(DISTANCE_PLOT)
+    # near the top of the range (0.85 of the half-range the same refresh set; the scale may be a refresh newer)
+    assert all(0.5 * plot["max"] < v <= plot["max"] for v in marks(plot)), (marks(plot), plot["max"])
+    click_tab(page, "Session")
+    with page.expect_download(timeout=120_000) as download:
+        press(page, "End session")
+    report = Path(download.value.path()).read_text()
+    assert download.value.suggested_filename == f"exoffc-default-{folder.name}-report.html"
+    for text in ("Session report", "left strap loosened", "[fatigue]", "Notes and marks", "Per-cycle trends"):
+        assert text in report, text
+    assert report == (folder / "session-report.html").read_text()
     expect(panel_text(page, "No session under way: press New session.")).to_be_visible(timeout=20_000)
     got = load_recording(folder)
     assert got.finished and got.meta["dropped_rows"] == 0 and len(got.rows) > 10_000
@@ -258,7 +281,18 @@ def test_a_note_and_a_mark_taken_in_the_page_are_in_the_recording_of_the_session
                                                          ("session ended", "session end")]  # fmt: skip
     assert {n["sender"] for n in notes} == {f"client-{rig['dashboard'].session.holder}"}
     (entry,) = read_index(rig["sessions"], "default")
-    assert entry["recorded"] and entry["folder"] == folder.name
+    assert entry["recorded"] and entry["folder"] == folder.name and entry["figures"]["cycles"] >= 3
+    with page.expect_download(timeout=120_000) as download:  # the gait lab's export of it
+        press(page, "C3D")
+    assert download.value.suggested_filename == f"exoffc-default-{folder.name}.c3d"
+    c3d_copy = rig["sessions"] / "downloaded.c3d"
+    download.value.save_as(c3d_copy)
+    c3d = ezc3d.c3d(str(c3d_copy))
+    assert c3d["data"]["points"].shape[2] == len(got.rows) // 10
+    assert c3d["parameters"]["POINT"]["LABELS"]["value"][0] == "RHIP"
+    click_tab(page, "Presets")  # the patient's progress: this session filed
+    expect(panel_text(page, "Sessions of default (1 filed")).to_be_visible(timeout=20_000)
+    click_tab(page, "Session")
     press(page, "New session")  # recorded again, for the screenshots
     expect(panel_text(page, "● Recording to")).to_be_visible(timeout=20_000)
     assert rig["dashboard"].record.folder != folder

@@ -77,7 +77,7 @@ def full_preset() -> Preset:
         anthropometry=body(), seed=42, entrainment=0.7,
     )  # fmt: skip
     return Preset(
-        patient_id="P-007_b", display_name="Patientin Zoë — 膝 ✓", thigh_length=leg.thigh_length,
+        patient_id="P-007_b", display_name="Patientin Zoë — 膝 ✓", leg_side="left", thigh_length=leg.thigh_length,
         shank_length=leg.shank_length,
         path=PathChoice(speed_group="Slow", thigh_convention="hip_flexion", scaling=0.9, custom_file="my_gait.csv",
                         reference="whole_step"),
@@ -270,6 +270,15 @@ def test_a_file_without_a_session_goal_loads_with_none_and_a_bad_goal_is_refused
     refused(with_("session_goal", {"kind": "steps", "steps": 0}), "session_goal.steps")
     refused(with_("session_goal", {"kind": "time", "time_s": 1e9}), "session_goal.time_s")
     refused(with_("session_goal", {"kind": "time", "minutes": 20}), "session_goal.minutes")
+
+
+def test_a_file_without_a_leg_side_reads_as_the_right_leg_and_a_bad_side_is_refused_naming_it():
+    data = shipped_dict()
+    data.pop("leg_side", None)
+    assert parse_preset(json.dumps(data)).leg_side == "right"
+    assert parse_preset(json.dumps({**data, "leg_side": "left"})).leg_side == "left"
+    refused(with_("leg_side", "both"), "leg_side")
+    refused(with_("leg_side", "Left"), "leg_side")
 
 
 def test_path_choice_rules():

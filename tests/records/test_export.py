@@ -169,6 +169,24 @@ def test_a_left_leg_is_named_and_its_events_say_left(session, tmp_path):
     assert set(c["parameters"]["EVENT"]["CONTEXTS"]["value"]) == {"Left"}
 
 
+def test_the_side_comes_from_the_recording_s_preset_unless_given(session, tmp_path):
+    """A dashboard recording keeps its preset's leg_side: a left leg's export is named left without --side."""
+    folder, _, _ = session
+    copy = tmp_path / "left-leg"
+    copy.mkdir()
+    for suffix in (".rows", ".json", ".events.jsonl"):
+        (copy / f"session{suffix}").write_bytes((folder / f"session{suffix}").read_bytes())
+    meta = json.loads((copy / "session.json").read_text())
+    meta["settings"]["preset"] = {"name": "p-007", "patient_id": "P007", "leg_side": "left"}
+    (copy / "session.json").write_text(json.dumps(meta))
+    c = ezc3d.c3d(str(export_recording(copy, "c3d")))
+    assert c["parameters"]["POINT"]["LABELS"]["value"][0] == "LHIP"
+    header = export_recording(copy, "mot").read_text().split("endheader")[1].split("\n")[1].split("\t")
+    assert "knee_angle_l" in header and "knee_angle_r" not in header
+    c = ezc3d.c3d(str(export_recording(copy, "c3d", tmp_path / "right.c3d", "right")))  # given: it holds
+    assert c["parameters"]["POINT"]["LABELS"]["value"][0] == "RHIP"
+
+
 def test_the_csv_export_is_the_recording_s_own_table(session, tmp_path):
     """Every row, every field (vectors expanded), read back bit-exact from the text."""
     folder, _, _ = session

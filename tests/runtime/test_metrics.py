@@ -238,6 +238,35 @@ def test_cycles_from_history_matches_the_tracker() -> None:
     assert offline == online and len(offline) == 4
 
 
+def test_cycles_from_history_starts_afresh_where_the_loop_restarted_the_phase() -> None:
+    """A fault: 3.5 laps, rows without the law (σ NaN), then σ restarted near 0 for 2.3 laps. The loop resets its
+    tracker there (keeping the completed cycles); offline, the drop of σ says so: 3 + 2 cycles, as the loop."""
+    before = [make_row(i) for i in range(int(3.5 * N))]
+    gap = [make_row(len(before) + i, s=np.nan) for i in range(5)]
+    after = [make_row(len(before) + len(gap) + i, s=0.1 + i * L / N) for i in range(int(2.3 * N))]
+    rows = before + gap + after
+    tracker = CycleTracker(L)
+    live = []
+    for i, row in enumerate(rows):
+        if i == len(before) + len(gap):
+            tracker.reset(keep_completed=True)  # the loop's _restart_phase
+        m = tracker.update(row, DT)
+        if m is not None:
+            live.append(m)
+    offline = cycles_from_history(np.stack(rows), L, DT)
+    assert offline == live and [m.cycle for m in offline] == [0, 1, 2, 3, 4]
+    assert offline[3].t_start == (len(before) + len(gap)) * DT
+
+
+def test_cycles_from_history_goes_on_through_a_pause() -> None:
+    """Paused, the law does not run (σ NaN) and σ resumes where it was: the cycle in progress goes on."""
+    rows = [make_row(i) for i in range(2 * N)] + [make_row(2 * N + i, s=np.nan) for i in range(6)]
+    rows += [make_row(2 * N + 6 + i, s=(2 * N + i) * L / N) for i in range(N + 1)]
+    offline = cycles_from_history(np.stack(rows), L, DT)
+    online, _ = run(rows)
+    assert offline == online and len(offline) == 3
+
+
 @pytest.mark.parametrize("length", [0.0, -1.0, math.nan, math.inf])
 def test_path_length_must_be_positive_raises(length: float) -> None:
     with pytest.raises(InvalidParameter, match="path_length"):
