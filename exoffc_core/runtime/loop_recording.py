@@ -113,6 +113,8 @@ class LoopRecording:
             page = self.client.query("events", self._next_event)
             if not isinstance(page, JournalPage):
                 raise RecordingError(f"the loop's events came back as {type(page).__name__}")
+            if page.first > self._next_event:  # in the sidecar's dropped_events too
+                self.recorder.lost_events(page.first - self._next_event)
             self.dropped_events += page.first - self._next_event
             for event in page.events:
                 self.recorder.logged(event)

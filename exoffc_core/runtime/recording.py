@@ -193,6 +193,10 @@ class Recorder:
             return
         self._events.append(event)
 
+    def lost_events(self, events: int) -> None:
+        """Count ``events`` events that never reached the recorder (a journal that forgot them first)."""
+        self._dropped_events += events
+
     def lost(self, rows: int) -> None:
         """Count ``rows`` rows that never reached the recorder (a reader that fell behind its source)."""
         self._dropped += rows
