@@ -15,8 +15,11 @@ from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime import hardware_consent
 from exoffc_core.runtime.catch_cycles import ABORT_RAMP_S, CatchCycles, CatchSettings, LevelChange
 from exoffc_core.runtime.metrics import CycleMetrics, CycleTracker
+
+WHAT = "catch cycles"
 
 
 class CatchingLoop(Protocol):
@@ -33,14 +36,13 @@ class CatchingLoop(Protocol):
 
 def refusal(loop: CatchingLoop, cmd: C.Command) -> str | None:
     """Why ``execute`` would refuse ``cmd`` (None: it would take it); checked before anything changes."""
-    hardware = not loop.plant.capabilities.simulated_patient
     if isinstance(cmd, C.StartCatchCycles):
         settings = cmd.settings if cmd.settings is not None else loop.catch_settings
-        if hardware and not settings.on_hardware:
-            return "catch cycles on hardware need on_hardware in their settings (the preset's)"
-    elif isinstance(cmd, C.SetCatchSettings):
-        if loop.catch is not None and hardware and not cmd.settings.on_hardware:
-            return "catch cycles run on hardware: the new settings must keep on_hardware"
+        running = loop.catch is not None
+        return hardware_consent.refusal(loop.plant.capabilities, WHAT, settings, starting=True, running=running)
+    if isinstance(cmd, C.SetCatchSettings):
+        running = loop.catch is not None
+        return hardware_consent.refusal(loop.plant.capabilities, WHAT, cmd.settings, starting=False, running=running)
     return None
 
 

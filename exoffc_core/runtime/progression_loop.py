@@ -6,7 +6,7 @@ field level set by hand (SetAssistance, a preset load) overrides the progression
 PauseProgression holds it; StopProgression ends it with the level where it is. After a fault the progression
 pauses and the field's level goes back to the clinician's (the last set by hand), so a re-arm starts there, not at
 the progression's level; the holder resumes it (PauseProgression False) when they choose. On hardware it runs only
-when its settings say ``on_hardware``.
+when its settings say ``on_hardware`` (``hardware_consent``).
 """
 
 from __future__ import annotations
@@ -18,7 +18,10 @@ from exoffc_core.control.progression import Progression, ProgressionSettings
 from exoffc_core.errors import InvalidParameter
 from exoffc_core.plant import Plant
 from exoffc_core.runtime import commands as C
+from exoffc_core.runtime import hardware_consent
 from exoffc_core.runtime.metrics import CycleMetrics
+
+WHAT = "progressive assistance"
 
 
 class ProgressingLoop(Protocol):
@@ -36,15 +39,14 @@ class ProgressingLoop(Protocol):
 
 def refusal(loop: ProgressingLoop, cmd: C.Command) -> str | None:
     """Why ``execute`` would refuse ``cmd`` (None: it would take it); checked before anything changes."""
-    hardware = not loop.plant.capabilities.simulated_patient
     if isinstance(cmd, C.StartProgression):
         settings = cmd.settings if cmd.settings is not None else loop.progression_settings
-        if hardware and not settings.on_hardware:
-            return "progressive assistance on hardware needs on_hardware in its settings (the preset's)"
-    elif isinstance(cmd, C.SetProgressionSettings):
-        if loop.progression is not None and hardware and not cmd.settings.on_hardware:
-            return "progressive assistance runs on hardware: the new settings must keep on_hardware"
-    elif isinstance(cmd, C.PauseProgression) and loop.progression is None:
+        running = loop.progression is not None
+        return hardware_consent.refusal(loop.plant.capabilities, WHAT, settings, starting=True, running=running)
+    if isinstance(cmd, C.SetProgressionSettings):
+        running = loop.progression is not None
+        return hardware_consent.refusal(loop.plant.capabilities, WHAT, cmd.settings, starting=False, running=running)
+    if isinstance(cmd, C.PauseProgression) and loop.progression is None:
         return "progressive assistance is not on"
     return None
 

@@ -11,32 +11,25 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from compensation_torque import rms_torque, telemetry_window
 
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.model.kinematics import jacobian
 from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
-from exoffc_core.runtime.telemetry import column
 
 L1, L2 = 0.494, 0.405
 pytestmark = pytest.mark.slow  # 55 simulated seconds of the loop: CI runs it, the fast tier does not
 
 
 def _window(loop, seconds: float) -> dict[str, np.ndarray]:
-    h = loop.history(seconds)
-    w = {name: column(h, name) for name in ("d", "q", "F_total", "t_hat", "n_hat", "tau_cmd", "a_hat", "compensation")}
-    # The torque the compensation applies, λ W â = τ_cmd − Jᵀ R F_total (the knee guard, zero here, aside).
-    force = w["t_hat"] * w["F_total"][:, :1] + w["n_hat"] * w["F_total"][:, 1:]
-    jt_f = np.array([jacobian(L1, L2, q).T @ f for q, f in zip(w["q"], force)])
-    w["compensation_torque"] = w["tau_cmd"] - jt_f
-    return w
+    return telemetry_window(loop.history(seconds), L1, L2)
 
 
 def _applied(w: dict[str, np.ndarray]) -> float:
     """RMS |λ W â| [N·m] over the window: the joint torque the compensation applies."""
-    return float(np.sqrt(np.mean(np.sum(w["compensation_torque"] ** 2, axis=1))))
+    return rms_torque(w["compensation_torque"])
 
 
 SETS = {
