@@ -19,7 +19,7 @@ from exoffc_core.records.pdf_print import print_pdf
 from exoffc_core.records.report_html import report_html
 from exoffc_core.records.session_folders import INDEX, read_index_file
 from exoffc_core.records.session_summary import SessionSummary, summarize
-from exoffc_core.runtime.recording_file import RecordingError, find_recording, load_recording
+from exoffc_core.runtime.recording_file import RecordingError, RecordingPaths, find_recording, load_recording
 
 
 class ReportError(ExoffcError):
@@ -35,6 +35,11 @@ class Report:
 
 def session_report(target: str | Path) -> tuple[str, SessionSummary]:
     """The report page of the recording ``target`` names, and what it says."""
+    page, summary, _ = _report_of(target)
+    return page, summary
+
+
+def _report_of(target: str | Path) -> tuple[str, SessionSummary, RecordingPaths]:
     try:
         paths = find_recording(target)
         recording = load_recording(paths.sidecar)
@@ -44,7 +49,7 @@ def session_report(target: str | Path) -> tuple[str, SessionSummary]:
     target_m = (recording.settings.get("progression_settings") or {}).get("rms_target")
     earlier = earlier_sessions(paths.sidecar.parent, summary.started_wall)
     page = report_html(summary, earlier, None if target_m is None else 1e3 * float(target_m))
-    return page, summary
+    return page, summary, paths
 
 
 def earlier_sessions(folder: Path, started: str | None) -> list[dict]:
@@ -71,8 +76,7 @@ def earlier_sessions(folder: Path, started: str | None) -> list[dict]:
 def write_report(target: str | Path, out: Path | None = None, pdf: bool = False,
                  browser: str | Path | None = None) -> Report:  # fmt: skip
     """Write the report (and its PDF) and return where; refuses to overwrite."""
-    page, summary = session_report(target)
-    paths = find_recording(target)
+    page, summary, paths = _report_of(target)
     html_path = Path(out) if out is not None else paths.sidecar.with_name(f"{paths.name}-report.html")
     pdf_path = html_path.with_suffix(".pdf") if pdf else None
     for p in (html_path, pdf_path):

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from exoffc_core.records.report_figures import gait_svg, progress_svg, trends_svg
-from exoffc_core.records.session_summary import GAIN_NAMES, Entry, SessionSummary, _gain_text
+from exoffc_core.records.session_summary import GAIN_NAMES, Entry, SessionSummary, gain_text
 
 MAX_LIST_ROWS = 40
 """Rows a list shows on the first page before it says how many more there are (the page must stay one page)."""
@@ -109,7 +109,7 @@ def _facts(s: SessionSummary) -> str:
 
 def _settings(s: SessionSummary) -> str:
     g = s.gains_at_start
-    cells = [f"<td>{_e(_gain_text(name, g.get(name)))}</td>" for name in GAIN_NAMES if name in g]
+    cells = [f"<td>{_e(gain_text(name, g.get(name)))}</td>" for name in GAIN_NAMES if name in g]
     level = f"<td>field level {_fmt(100 * s.assistance_at_start, 0, '%')}</td>"
     rows = [cells[i : i + 4] for i in range(0, len(cells), 4)] + [[level]]
     return _table(["gains and levels at the start", "", "", ""], rows)

@@ -199,7 +199,8 @@ def _safety_text(e: dict) -> str:
     return _SAFETY_TEXT.get(str(kind), str(kind))
 
 
-def _gain_text(name: str, value: Any) -> str:
+def gain_text(name: str, value: Any) -> str:
+    """One gain of ``GAIN_NAMES`` as a reader sees it: its symbol, its value in the display unit ("K_ft 50 N")."""
     symbol, factor, unit = GAIN_NAMES[name]
     if value is None:
         return f"{symbol} off"
