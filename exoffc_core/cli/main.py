@@ -16,12 +16,13 @@ import numpy as np
 from pydantic import ValidationError
 
 from exoffc_core.cli.startup import announce_start
-from exoffc_core.control.gains import CADENCE_RANGE_STEPS_PER_MIN, FieldGains, cycles_per_second
+from exoffc_core.control.gains import CADENCE_RANGE_STEPS_PER_MIN, STEPS_PER_CYCLE, FieldGains, cycles_per_second
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import GaitPath
 from exoffc_core.model.leg_model import LegModel, LegParams
 from exoffc_core.model.path_choice import PathChoice, build_path
+from exoffc_core.model.reference_demand import ReferenceTorques, reference_torques
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.metrics import CycleMetrics
@@ -249,9 +250,10 @@ def format_cycles(cycles: list[CycleMetrics]) -> str:
 
 def run_simulate(
     args: argparse.Namespace, gains: FieldGains | None = None
-) -> tuple[SimulationResult, GaitPath, list[CycleMetrics] | None]:
+) -> tuple[SimulationResult, GaitPath, list[CycleMetrics] | None, LegModel]:
     """Build the leg, path and gains from ``args`` (``gains``: those ``args`` give, already built) and run the chosen
-    kind: the result, its path, and (sampled kind, which runs through ``ControlLoop``) the loop's per-cycle metrics."""
+    kind: the result, its path, (sampled kind, which runs through ``ControlLoop``) the loop's per-cycle metrics, and
+    the leg simulated."""
     patient = _patient(args)
     preset = _preset(args)
     if preset is not None:
@@ -290,7 +292,7 @@ def run_simulate(
     if args.record is not None and not loop_run:
         raise ExoffcError("--record needs the run through the control loop (the sampled kind on the regularized path)")
     if kind == "continuous":
-        return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common), path, None
+        return simulate_continuous(leg, path, gains, q0, args.duration, method="BDF", **common), path, None, leg
     if not loop_run:
         # The loop builds the regularized path for the patient's own body; a raw path or other
         # measured lengths without a body run the core's sampled simulation (passive patient).
@@ -299,8 +301,9 @@ def run_simulate(
             simulate_sampled(leg, path, gains, q0, 0.0, rate_hz=args.rate_hz, safety_limits=limits, **common)
         result = simulate_sampled(leg, path, gains, q0, args.duration, rate_hz=args.rate_hz, safety_limits=limits,
                                   **common)  # fmt: skip
-        return result, path, None
-    return _through_loop(args, gains, patient, q0, choice)
+        return result, path, None, leg
+    result, path, cycles = _through_loop(args, gains, patient, q0, choice)
+    return result, path, cycles, leg
 
 
 def format_timing(gains: FieldGains, path_length: float) -> str:
@@ -309,6 +312,17 @@ def format_timing(gains: FieldGains, path_length: float) -> str:
     if gains.steps_per_min is not None:
         return f"timing                   natural, {gains.steps_per_min:.0f} steps/min (gait cycle {cycle:.2f} s)"
     return f"timing                   constant speed c = {gains.free_speed:.3f} m/s (gait cycle {cycle:.2f} s)"
+
+
+def format_reference_torque(demand: ReferenceTorques, cadence: float, torque_limit: float) -> str:
+    """What the reference asks of the actuators at ``cadence`` [cycles/s] (``model.reference_demand``), and the
+    cadence at which it would reach ``torque_limit`` [N·m]."""
+    hip, knee = demand.peak(cadence)
+    highest = STEPS_PER_CYCLE * 60.0 * demand.highest_cadence(torque_limit)
+    over = " (over it: the loop limits the torque at the tight turn)" if max(hip, knee) > torque_limit else ""
+    return (f"reference torque         hip {hip:.0f} N·m, knee {knee:.0f} N·m at its peak (the leg simulated, on the "
+            f"path at this cadence); the {torque_limit:g} N·m limit is reached at {highest:.0f} steps/min"
+            + over)  # fmt: skip
 
 
 def format_summary(result: SimulationResult) -> str:
@@ -414,7 +428,7 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
         return report(args)
     try:
         gains = _gains(args)
-        result, path, cycles = run_simulate(args, gains)
+        result, path, cycles, leg = run_simulate(args, gains)
     except (ExoffcError, ValidationError, KeyError) as exc:
         print(f"exoffc simulate: error: {exc}", file=sys.stderr)
         return 2
@@ -423,6 +437,8 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
         print(format_cycles(cycles))
     print(format_summary(result))
     print(format_timing(gains, path.length))
+    if gains.cadence is not None:
+        print(format_reference_torque(reference_torques(path, leg.theta), gains.cadence, args.torque_limit))
     print(f"path                     {path.source}")
     print(f"wrote {args.out}")
     if args.record is not None:

@@ -219,13 +219,13 @@ class GaitPath:
         return self._h
 
     # -- evaluation ---------------------------------------------------------------------------
-    def _eval(self, s: float) -> tuple[float, float, float, float, float, float]:
-        """C, C', C'' at σ (wrapped), as six floats."""
+    def evaluate(self, s: float) -> tuple[float, float, float, float, float, float]:
+        """C, C', C'' at σ (wrapped), as six floats: x, y [m], dx/dσ, dy/dσ, d²x/dσ², d²y/dσ² [1/m]."""
         return path_kernels.evaluate(*self.spline_table, float(s))
 
     def point(self, s: float) -> np.ndarray:
         """C(σ) [m], shape (2,)."""
-        x, y, *_ = self._eval(s)
+        x, y, *_ = self.evaluate(s)
         return np.array([x, y])
 
     def gait_phase(self, s: float) -> float:
@@ -249,7 +249,7 @@ class GaitPath:
 
     def curvature(self, s: float) -> float:
         """Signed curvature κ(σ) [1/m]."""
-        _, _, dx, dy, ddx, ddy = self._eval(s)
+        _, _, dx, dy, ddx, ddy = self.evaluate(s)
         return -(dx * ddy - dy * ddx) / math.hypot(dx, dy) ** 3
 
     # -- projection ---------------------------------------------------------------------------

@@ -89,6 +89,10 @@ def test_simulate_with_natural_timing_at_a_cadence(tmp_path):
     proc = run_cli("--cadence", "60", "--duration", "7", "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "timing                   natural, 60 steps/min (gait cycle 2.00 s)" in proc.stdout
+    # What the whole step asks at 60 steps/min, of the Table 1 leg: 170 N·m at the hip, over the 100 N·m limit
+    # (reached at 48 steps/min; tests/model/test_reference_demand.py derives it independently).
+    assert "reference torque         hip 170 N·m, knee 19 N·m at its peak" in proc.stdout, proc.stdout
+    assert "the 100 N·m limit is reached at 48 steps/min (over it:" in proc.stdout
     assert "regularized (whole step)" in proc.stdout
     rows = [line.split() for line in proc.stdout.splitlines() if line.strip()[:1].isdigit() and len(line.split()) >= 9]
     durations = [float(r[2]) for r in rows[1:]]
