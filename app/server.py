@@ -48,7 +48,9 @@ from exoffc_app.views.scene import SceneView
 from exoffc_core.control.law import CONTROL_MODES, adaptation_held
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
+from exoffc_core.model.leg_model import LegParams, parameter_vector
 from exoffc_core.model.path_choice import PathChoice, build_path
+from exoffc_core.model.reference_demand import ReferenceTorques, reference_torques
 from exoffc_core.presets.schema import (
     Preset,
 )
@@ -146,6 +148,7 @@ class Dashboard:
         self.server.initial_camera.position, self.server.initial_camera.look_at = position, look_at
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self._shape_range: tuple[object, tuple[float, float]] = (None, (math.nan, math.nan))
+        self._reference_demand: tuple[object, ReferenceTorques | None] = (None, None)
         self.goal = GoalState(self.session, preset.session_goal)
         """The session goal (steps or time): the screens' alone, saved with the preset."""
         self.presets = PresetSession(self.session, self.store, preset_name, preset, self._restart_on_same_source,
@@ -214,7 +217,8 @@ class Dashboard:
                 cam.position, cam.look_at = position, look_at
         except Exception:  # a camera that has not reported its size: the server's initial camera holds
             log.exception("could not frame the camera of browser %d", client.client_id)
-        panel = ClientPanel(client, self.session, lambda: self.shape_range, self.goal, self.patient_url)
+        panel = ClientPanel(client, self.session, lambda: self.shape_range, self.goal, self.patient_url,
+                            lambda: self.reference_demand)  # fmt: skip
         with panel.tabs["Plots"]:
             plots = PlotsPanel(client.gui, self.speed_group)
         with panel.tabs["Metrics"]:
@@ -261,6 +265,20 @@ class Dashboard:
             g = path.speed_shape_spline(np.linspace(0.0, path.length, 512, endpoint=False))
             self._shape_range = (path, (float(g.min()), float(g.max())))
         return self._shape_range[1]
+
+    @property
+    def reference_demand(self) -> ReferenceTorques | None:
+        """The loop's path's reference torques (``model.reference_demand``) for the Table 1 leg's masses on the
+        path's own thigh and shank lengths: what walking it at a cadence asks (None when they cannot be made)."""
+        path = self.path
+        if self._reference_demand[0] is not path:
+            try:
+                a = parameter_vector(LegParams(thigh_length=path.l1, shank_length=path.l2))
+                self._reference_demand = (path, reference_torques(path, a))
+            except (ExoffcError, ValueError):
+                log.exception("no reference torques for the path %s", path.source)
+                self._reference_demand = (path, None)
+        return self._reference_demand[1]
 
     def restart(self, config: LoopConfig, begin_session: bool = True) -> None:
         """Rebuild the session for ``config`` (another leg, path, limits or source): a new loop process, a new scene.

@@ -22,6 +22,7 @@ from exoffc_app.views.exoskeleton import ACTUATOR_LEGEND
 from exoffc_app.views.geometry import ARROW_LEGEND
 from exoffc_app.views.progression_text import catch_markdown, progression_markdown
 from exoffc_app.views.status_text import arm_note, fault_banner_html, fault_is_latched, timing_text
+from exoffc_core.model.reference_demand import ReferenceTorques
 from exoffc_core.runtime.status import LoopStatus
 
 log = logging.getLogger(__name__)
@@ -40,11 +41,14 @@ class ClientPanel:
 
     def __init__(self, client: viser.ClientHandle, session: Session,
                  shape_range: Callable[[], tuple[float, float]] = lambda: (math.nan, math.nan),
-                 goal: GoalState | None = None, patient_url: str | None = None) -> None:  # fmt: skip
+                 goal: GoalState | None = None, patient_url: str | None = None,
+                 reference_demand: Callable[[], ReferenceTorques | None] = lambda: None) -> None:  # fmt: skip
         # ``shape_range``: min and max of the loop's path's speed profile shape g(σ) [m per cycle] now (the natural
         # timing's speed range is cadence × these). ``goal``: the session goal (its inputs in the Session tab).
+        # ``reference_demand``: the loop's path's reference torques for a nominal leg (what a cadence asks).
         self.client, self.session, self.id = client, session, client.client_id
         self.shape_range = shape_range
+        self.reference_demand = reference_demand
         self.goal = goal if goal is not None else GoalState(session)
         self.synced_revision = (-1, -1)
         gui = client.gui
@@ -250,7 +254,9 @@ class ClientPanel:
             if holds
             else f"**Read-only**: control is held by {holder}. STOP works for everyone."
         )
-        self.free_speed.content = timing_text(s.status.gains, self.shape_range())
+        gains = s.status.gains
+        demand = self.reference_demand() if gains.cadence is not None else None
+        self.free_speed.content = timing_text(gains, self.shape_range(), demand, s.status.safety.limits.torque_limit)
 
     def _sync_safety(self, status: LoopStatus) -> None:
         """The fault banner, Reset fault while a fault holds, Arm or Disarm (whichever applies)."""

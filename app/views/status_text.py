@@ -7,7 +7,8 @@ import html
 import math
 
 from exoffc_app.logic.source_switch import SourceSwitch
-from exoffc_core.control.gains import FieldGains
+from exoffc_core.control.gains import STEPS_PER_CYCLE, FieldGains
+from exoffc_core.model.reference_demand import ReferenceTorques
 from exoffc_core.runtime.status import LoopStatus
 
 LOG_ROWS = 10
@@ -203,11 +204,24 @@ def fault_log_markdown(status: LoopStatus, rows: int = LOG_ROWS, now: float | No
     return "\n".join(lines)
 
 
-def timing_text(gains: FieldGains, shape_range: tuple[float, float]) -> str:
+def timing_text(gains: FieldGains, shape_range: tuple[float, float], demand: ReferenceTorques | None = None,
+                torque_limit: tuple[float, float] | None = None) -> str:  # fmt: skip
     """The field's timing for the Assistance tab: the constant free speed, or the cadence with its cycle time and the
-    speed range c(σ) = f g(σ) spans (``shape_range``: min and max of g [m per cycle])."""
+    speed range c(σ) = f g(σ) spans (``shape_range``: min and max of g [m per cycle]), and with ``demand`` (the
+    path's reference torques for a nominal leg) and the ``torque_limit`` (hip, knee) what that cadence asks."""
     if gains.cadence is None:
         return f"Constant speed c = K_ft / K_dt = **{gains.free_speed:.3f} m/s**"
     lo, hi = (gains.cadence * g for g in shape_range)
-    return (f"Natural timing: **{gains.steps_per_min:.0f} steps/min**, gait cycle **{1.0 / gains.cadence:.2f} s**; "
+    text = (f"Natural timing: **{gains.steps_per_min:.0f} steps/min**, gait cycle **{1.0 / gains.cadence:.2f} s**; "
             f"the field's speed c(σ) {_num(lo, '.2f')}–{_num(hi, '.2f')} m/s (K_ft not used)")  # fmt: skip
+    if demand is None or torque_limit is None:
+        return text
+    hip, knee = demand.peak(gains.cadence)
+    highest = STEPS_PER_CYCLE * 60.0 * demand.highest_cadence(torque_limit)
+    over = hip > torque_limit[0] or knee > torque_limit[1]
+    asks = (f"The path itself asks **{hip:.0f} N·m** at the hip and {knee:.0f} N·m at the knee at this cadence "
+            f"(walked exactly, a Table 1 leg); the torque limits ({torque_limit[0]:g}, {torque_limit[1]:g} N·m) are "
+            f"reached at **{highest:.0f} steps/min**")  # fmt: skip
+    if over:
+        asks = f"⚠ {asks}: above it the loop limits the torque at the tight turn and tracks worse"
+    return f"{text}\n\n{asks}."

@@ -53,17 +53,18 @@ class ReferenceTorques:
         hip, knee = np.max(np.abs(self.torque(cadence)), axis=0)
         return float(hip), float(knee)
 
-    def highest_cadence(self, torque_limit: float) -> float:
-        """The largest cadence [cycles/s] at which |τ| ≤ ``torque_limit`` [N·m] on both joints all round the loop
-        (for each sample and joint, |f² I + G| ≤ limit bounds f²; the least bound holds for all)."""
-        if not (torque_limit > 0.0 and math.isfinite(torque_limit)):
+    def highest_cadence(self, torque_limit: float | tuple[float, float]) -> float:
+        """The largest cadence [cycles/s] at which |τ| ≤ ``torque_limit`` [N·m] (one for both joints, or (hip,
+        knee)) all round the loop: for each sample and joint, |f² I + G| ≤ limit bounds f²; the least bound holds
+        for all. 0 when gravity alone reaches the limit somewhere."""
+        limit = np.broadcast_to(np.asarray(torque_limit, dtype=float), (2,))
+        if not np.all((limit > 0.0) & np.isfinite(limit)):
             raise InvalidParameter(f"torque_limit must be positive and finite, got {torque_limit!r}")
-        if np.max(np.abs(self.gravity)) >= torque_limit:
+        if np.any(np.max(np.abs(self.gravity), axis=0) >= limit):
             return 0.0
-        inertial, gravity = self.inertial.ravel(), self.gravity.ravel()
-        room = np.where(inertial > 0.0, torque_limit - gravity, torque_limit + gravity)
+        room = np.where(self.inertial > 0.0, limit - self.gravity, limit + self.gravity)
         with np.errstate(divide="ignore"):
-            bound = np.where(inertial != 0.0, room / np.abs(inertial), np.inf)
+            bound = np.where(self.inertial != 0.0, room / np.abs(self.inertial), np.inf)
         return float(math.sqrt(np.min(bound)))
 
 

@@ -15,6 +15,9 @@ from exoffc_app.views.status_text import (
     timing_text,
 )
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.model.leg_model import LegParams, parameter_vector
+from exoffc_core.model.path_choice import PathChoice, build_path
+from exoffc_core.model.reference_demand import reference_torques
 
 SIM_STATUS = fake_status()
 LINK = {
@@ -124,3 +127,20 @@ def test_timing_text_says_the_speed_or_the_cadence_with_its_cycle_and_speed_rang
     assert timing_text(FieldGains(), (0.7, 2.6)) == "Constant speed c = K_ft / K_dt = **0.500 m/s**"
     text = timing_text(FieldGains.natural(60.0), (0.7, 2.6))
     assert "**60 steps/min**" in text and "**2.00 s**" in text and "0.35–1.30 m/s" in text
+
+
+def test_timing_text_says_what_the_cadence_asks_of_the_torque_limit():
+    """At 42 steps/min the whole step asks 74 N·m at the hip, within the limit; at 60, 170 N·m, over it, and the
+    readout warns (``model.reference_demand``, tested against the path walked in time)."""
+    path = build_path(PathChoice(reference="whole_step"), 0.494, 0.405)
+    demand = reference_torques(path, parameter_vector(LegParams()))
+    within = timing_text(FieldGains.natural(42.0), (0.3, 2.8), demand, (100.0, 100.0))
+    assert "asks **74 N·m** at the hip" in within and "reached at **48 steps/min**" in within
+    assert "⚠" not in within
+    over = timing_text(FieldGains.natural(60.0), (0.3, 2.8), demand, (100.0, 100.0))
+    assert over.startswith("Natural timing") and "⚠ The path itself asks **170 N·m**" in over
+    assert "the loop limits the torque" in over
+    # The limits are per joint: a device whose knee gives 10 N·m reaches it (at 43 steps/min) before the hip's 100.
+    assert "reached at **43 steps/min**" in timing_text(FieldGains.natural(42.0), (0.3, 2.8), demand, (100.0, 10.0))
+    # Without the figures (a path they could not be made for) the readout is the timing alone.
+    assert "asks" not in timing_text(FieldGains.natural(42.0), (0.3, 2.8), None, (100.0, 100.0))

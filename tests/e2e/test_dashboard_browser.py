@@ -270,6 +270,10 @@ def test_natural_timing_chosen_in_the_browser_reaches_the_loop_and_the_readout(s
     wait_until(lambda: status(session).gains.cadence == pytest.approx(42.0 / 120.0), "natural timing in the loop")
     expect(page.get_by_text("Natural timing: 42 steps/min", exact=False)).to_be_visible(timeout=10_000)
     expect(page.get_by_text("gait cycle 2.86 s", exact=False)).to_be_visible(timeout=10_000)
+    # What the cadence asks of the rounded reference, walked exactly by the Table 1 leg (model.reference_demand):
+    # 27 N·m at the hip, within the 100 N·m limits up to 70 steps/min.
+    expect(page.get_by_text("The path itself asks 27 N·m at the hip", exact=False)).to_be_visible(timeout=10_000)
+    expect(page.get_by_text("are reached at 70 steps/min", exact=False)).to_be_visible(timeout=10_000)
     time.sleep(1.2)  # the two fields' blend (1 s) ends before the next change
     combo.click(no_wait_after=True)
     page.get_by_role("option", name="constant speed (K_ft / K_dt)").click(no_wait_after=True)

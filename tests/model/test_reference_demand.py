@@ -79,6 +79,10 @@ def test_the_highest_cadence_within_a_limit_meets_it_exactly(demand, record_prop
     assert max(demand.peak(f)) == pytest.approx(100.0, rel=1e-9)
     assert max(demand.peak(1.001 * f)) > 100.0
     assert demand.highest_cadence(80.0) < f
+    # Per joint: the hip binds here, so a knee limit of its own peak at f leaves f; a lower knee limit lowers it.
+    knee_at_f = demand.peak(f)[1]
+    assert demand.highest_cadence((100.0, knee_at_f)) == pytest.approx(f, rel=1e-9)
+    assert demand.highest_cadence((100.0, 0.9 * knee_at_f)) < f
     assert demand.highest_cadence(float(np.max(np.abs(demand.gravity)))) == 0.0, "gravity alone uses the limit"
     with pytest.raises(InvalidParameter):
         demand.highest_cadence(float("nan"))
