@@ -155,7 +155,7 @@ class Dashboard:
                                      self.goal, on_loaded=self._preset_loaded)  # fmt: skip
         self.record = SessionRecord(self.session, None if sessions_dir is None else Path(sessions_dir),
                                     lambda: {"name": self.presets.name, "patient_id": self.presets.saved.patient_id,
-                                             "leg_side": self.presets.saved.leg_side}, marks,
+                                             "leg_side": self.presets.leg_side}, marks,
                                     **(recorder_options or {}))  # fmt: skip
         """The session's recording, notes and marks (``logic.session_record``)."""
         self.source = SourceSwitch(self.session, lambda: self.config, self.restart)

@@ -15,12 +15,19 @@
 - Curvature κ is signed with n̂: ``dt̂/ds = κ n̂`` (s arc length), so κ > 0 where the
   path turns clockwise.
 
+- The model is one sagittal leg; ``LegSide`` names the one the device drives (presets, the exports' names).
+
 Suffixes: ``_0`` frame 0, ``_p`` frame O_p; ``_deg`` degrees (only at file and GUI edges).
 """
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+
+LegSide = Literal["right", "left"]
+LEG_SIDES: tuple[LegSide, ...] = ("right", "left")
 
 
 def direction(angle: float) -> np.ndarray:

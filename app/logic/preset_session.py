@@ -18,6 +18,7 @@ import numpy as np
 from exoffc_app.logic.goal_state import GoalState
 from exoffc_app.logic.session import Outcome, Session
 from exoffc_core.control.gains import check_sampled
+from exoffc_core.conventions import LEG_SIDES, LegSide
 from exoffc_core.errors import ExoffcError
 from exoffc_core.presets.apply import learned_now, loop_config, warm_start
 from exoffc_core.presets.schema import (
@@ -56,6 +57,8 @@ class PresetSession:
         self.name, self.saved = name, preset
         self._lock = threading.Lock()
         self.revision = 0
+        self._leg_side: LegSide | None = None
+        """The leg the device drives as set in the session (None: the saved preset's)."""
 
     # -- what the session runs now -------------------------------------------------------------
     def live(self) -> Preset:
@@ -70,6 +73,8 @@ class PresetSession:
         }
         if self.goal is not None:
             update["session_goal"] = self.goal.goal
+        if self._leg_side is not None:
+            update["leg_side"] = self._leg_side
         if status.patient is not None and self.saved.simulated_patient is not None:
             update["simulated_patient"] = status.patient
         return self.saved.model_copy(update=update)
@@ -86,7 +91,25 @@ class PresetSession:
         rms = cycles[-1].rms_abs_d if cycles else float("nan")  # type: ignore[index]  # the answer to the cycles query is a list of CycleMetrics
         return learned_now(np.asarray(t.a_hat), preset, t.t, rms)
 
+    @property
+    def leg_side(self) -> LegSide:
+        """The leg the device drives, as the live preset says (saved with it; the exports' names)."""
+        return self._leg_side if self._leg_side is not None else self.saved.leg_side
+
     # -- actions (holder only) -----------------------------------------------------------------
+    def set_leg_side(self, client_id: int, side: str) -> Outcome:
+        """Say which leg the device drives (``Preset.leg_side``): part of the live preset until it is saved."""
+        if side == self.leg_side:
+            return Outcome(True, f"the {side} leg")
+        if not self.session.can_edit(client_id):
+            return Outcome(False, "read-only: take control to change the leg side")
+        if side not in LEG_SIDES:
+            return Outcome(False, f"the leg side is one of {', '.join(LEG_SIDES)}, not {side!r}")
+        with self._lock:
+            self._leg_side = "left" if side == "left" else "right"
+            self.revision += 1
+        return Outcome(True, f"the {side} leg (save the preset to keep it)")
+
     def save(self, client_id: int, name: str | None = None, as_new: bool = False) -> Outcome:
         """Save the live settings and the current â as ``name`` (default: the loaded preset)."""
         if not self.session.can_edit(client_id):
@@ -100,7 +123,7 @@ class PresetSession:
                                           created_now=as_new)  # fmt: skip
             except (PresetError, ExoffcError, ValueError) as exc:
                 return Outcome(False, str(exc))
-            self.name, self.saved = target, written
+            self.name, self.saved, self._leg_side = target, written, None
             self.revision += 1
         return Outcome(True, f"saved as {target!r}")
 
@@ -195,7 +218,7 @@ class PresetSession:
         self.session.revision += 1
         with self._lock:
             renamed = name != self.name
-            self.name, self.saved = name, preset
+            self.name, self.saved, self._leg_side = name, preset, None
             self.revision += 1
         if self.on_loaded is not None:
             self.on_loaded(name, renamed)

@@ -10,6 +10,7 @@ import viser
 from exoffc_app.logic.preset_session import PresetSession
 from exoffc_app.logic.session import Outcome
 from exoffc_app.views.progress_text import progress_markdown
+from exoffc_core.conventions import LEG_SIDES
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +43,9 @@ class PresetPanel:
         self.load.on_click(
             lambda e: self._report(presets.load(self.id, str(self.choice.value), bool(self.anyway.value)), "Load")
         )
+        self.leg_side = gui.add_dropdown("Leg the device drives", LEG_SIDES, initial_value=presets.leg_side,
+                                         hint="saved with the preset: exports name this side's joints")  # fmt: skip
+        self.leg_side.on_update(lambda e: self._set_leg_side(str(self.leg_side.value)))
         self.save = gui.add_button(
             "Save", icon=viser.Icon.DEVICE_FLOPPY, hint="save the live settings and the learned â"
         )
@@ -58,7 +62,8 @@ class PresetPanel:
         self.marker = gui.add_markdown("")
         self.progress = gui.add_markdown("")
         self.history = gui.add_markdown("")
-        self.inputs = (self.load, self.anyway, self.save, self.new_name, self.save_as, self.revert, self.delete)
+        self.inputs = (self.load, self.anyway, self.leg_side, self.save, self.new_name, self.save_as, self.revert,
+                       self.delete)  # fmt: skip
         self.dirty = False
         """Set by a callback: the frame thread refreshes the tab at its next frame."""
         self.refresh(force=True)
@@ -81,6 +86,14 @@ class PresetPanel:
             def _(e) -> None:
                 modal.close()
 
+    def _set_leg_side(self, side: str) -> None:
+        # The tab's own sync sets the value too (and runs this): only a change is the user's.
+        if side != self.presets.leg_side:
+            outcome = self.presets.set_leg_side(self.id, side)
+            if not outcome.ok:
+                self._report(outcome, "Leg side")
+            self.dirty = True
+
     def _report(self, outcome: Outcome, what: str) -> None:
         if outcome.ok:
             self.client.add_notification(what, outcome.message or "done", auto_close_seconds=4.0)
@@ -102,6 +115,8 @@ class PresetPanel:
                 self.choice.options = names
             if self.choice.value != p.name and p.name in names:
                 self.choice.value = p.name  # type: ignore[misc]  # viser 1.1.1 types value read-only; assigning it is its API
+            if self.leg_side.value != p.leg_side:
+                self.leg_side.value = p.leg_side  # type: ignore[misc]  # as above
             try:
                 entries = p.store.history(p.name)[-8:]
             except Exception as exc:  # a damaged log must not break the panel

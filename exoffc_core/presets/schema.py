@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from exoffc_core.control.gains import FieldGains
 from exoffc_core.control.progression import ProgressionSettings
+from exoffc_core.conventions import LegSide
 from exoffc_core.errors import ExoffcError
 from exoffc_core.hardware.device_limits import DEVICE_RANGE_DEG, DEVICE_TORQUE_LIMIT
 from exoffc_core.model.gait_path import GaitPath
@@ -128,7 +129,7 @@ class Preset(_Strict):
     display_name: str = Field(max_length=80)
     thigh_length: float = Field(0.494, gt=0.2, lt=0.7, description="l1 [m], measured (default: the paper's Table 1)")
     shank_length: float = Field(0.405, gt=0.2, lt=0.7, description="l2 [m], measured")
-    leg_side: Literal["right", "left"] = Field(
+    leg_side: LegSide = Field(
         "right", description="the leg the device drives: the exports' names and event context (a preset from "
         "before it reads as right)")  # fmt: skip
     path: PathChoice = Field(default_factory=PathChoice)

@@ -15,10 +15,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
+from exoffc_core.conventions import LegSide
 from exoffc_core.records.c3d_file import write_c3d
 from exoffc_core.records.csv_file import write_csv
 from exoffc_core.records.mot_file import write_mot
-from exoffc_core.records.session_data import ExportError, Side, session_data
+from exoffc_core.records.session_data import ExportError, session_data
 from exoffc_core.runtime.recording_file import RecordingError, find_recording, load_recording
 
 Format = Literal["c3d", "mot", "csv"]
@@ -26,7 +27,7 @@ FORMATS: tuple[Format, ...] = ("c3d", "mot", "csv")
 _SUFFIX = {"c3d": ".c3d", "mot": ".mot", "csv": ".csv"}
 
 
-def export_recording(target: Path, fmt: Format, out: Path | None = None, side: Side | None = None,
+def export_recording(target: Path, fmt: Format, out: Path | None = None, side: LegSide | None = None,
                      window: tuple[float, float] | None = None) -> Path:  # fmt: skip
     """Write the export (of the part ``window`` = (from, to) [s] when given) and return its path (refusing an
     existing one). ``side``: the leg the device drove (None: the recording's preset's ``leg_side``, else right).
@@ -53,7 +54,7 @@ def export_recording(target: Path, fmt: Format, out: Path | None = None, side: S
     return _atomic(out, lambda tmp: write_mot(data, tmp, out.name))
 
 
-def recording_side(settings: dict) -> Side:
+def recording_side(settings: dict) -> LegSide:
     """The leg a recording's preset names (``Preset.leg_side``); right when it names none."""
     side = (settings.get("preset") or {}).get("leg_side")
     return "left" if side == "left" else "right"

@@ -10,16 +10,14 @@ The field's force is given in frame 0: F_0 = F_t t̂ + F_n n̂.
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
 
 import numpy as np
 
+from exoffc_core.conventions import LegSide
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.kinematics import knee_position
 from exoffc_core.records.gait_events import GaitEvent, foot_events, foot_off_for
 from exoffc_core.runtime.recording_file import Recording
-
-Side = Literal["right", "left"]
 
 
 class ExportError(ExoffcError):
@@ -33,7 +31,7 @@ class SessionData:
     time: np.ndarray
     """[s] from the first sample (0 at the first row)."""
     rate_hz: float
-    side: Side
+    side: LegSide
     hip_flexion: np.ndarray
     """[rad], shape (N,)."""
     knee_flexion: np.ndarray
@@ -60,7 +58,7 @@ class SessionData:
     shank_length: float
 
 
-def session_data(recording: Recording, side: Side, window: tuple[float, float] | None = None) -> SessionData:
+def session_data(recording: Recording, side: LegSide, window: tuple[float, float] | None = None) -> SessionData:
     """The export's view of a recording, or of the part ``window`` = (from, to) [s from its first row]; refused when
     it has no rows or its ticks have gaps (dropped rows)."""
     if side not in ("right", "left"):

@@ -542,3 +542,26 @@ def test_the_session_goal_is_saved_with_the_preset_and_set_by_a_load(rig: Rig) -
     assert rig.presets.differences() == []
     assert rig.presets.load(1, "default").ok and goal.goal == SessionGoal()
     assert rig.presets.load(1, "with-goal").ok and goal.goal == SessionGoal(kind="steps", steps=640)
+
+
+def test_the_leg_side_set_by_the_holder_is_a_difference_until_saved_and_then_in_the_file(rig: Rig) -> None:
+    file = rig.store.path_of("default")
+    assert rig.presets.leg_side == "right" and rig.store.load("default").leg_side == "right"
+    before = file.read_bytes()
+    # A viewer cannot change it; a value that is not a side is refused; neither writes nor marks anything.
+    out = rig.presets.set_leg_side(2, "left")
+    assert not out.ok and "read-only" in out.message
+    out = rig.presets.set_leg_side(1, "both")
+    assert not out.ok and "right, left" in out.message
+    assert rig.presets.leg_side == "right" and rig.presets.differences() == [] and rig.presets.revision == 0
+    # The holder's choice is live: shown as differing from the file, which is untouched until saved.
+    assert rig.presets.set_leg_side(1, "left").ok
+    assert rig.presets.leg_side == "left"
+    assert rig.presets.differences() == [("leg_side", "right", "left")]
+    assert file.read_bytes() == before
+    assert rig.presets.save(1).ok
+    assert rig.store.load("default").leg_side == "left" and rig.presets.differences() == []
+    # A load brings the saved side back (here the one just saved).
+    assert rig.presets.set_leg_side(1, "right").ok
+    assert rig.presets.load(1, "default").ok
+    assert rig.presets.leg_side == "left"

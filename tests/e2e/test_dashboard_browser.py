@@ -400,10 +400,16 @@ def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> Non
     session["pages"].pop("holder").context.close()  # one page renders from here on (two cores)
     store: PresetStore = session["dashboard"].store
     click_tab(page, "Presets")
+    side = page.get_by_label("Leg the device drives")
+    side.click(no_wait_after=True)
+    page.get_by_role("option", name="left").click(no_wait_after=True)
+    wait_until(lambda: session["dashboard"].presets.leg_side == "left", "the left leg in the live preset")
+    expect(page.get_by_text("leg_side: saved right, live left")).to_be_visible(timeout=10_000)
     type_into(page, "New preset name", "browser-test")
     page.get_by_role("button", name="Save as").click()
     saved = wait_until(lambda: "browser-test" in store.names() and store.load("browser-test"), "the saved file")
     assert saved.gains.tunnel_half_width == pytest.approx(0.03)
+    assert saved.leg_side == "left", "the side chosen in the browser is saved with the preset"
     assert saved.learned is not None and len(saved.learned.a_hat) == 8, "the learned â is stored with it"
     click_tab(page, "Assistance")
     type_into(page, "Tunnel half-width D_t [cm]", "4")
@@ -422,6 +428,7 @@ def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> Non
     expect(combo).to_have_value("browser-test", timeout=10_000)
     page.get_by_role("button", name="Load preset").click(no_wait_after=True)
     wait_until(lambda: status(session).gains.tunnel_half_width == pytest.approx(0.03), "the preset's D_t in the loop")
+    expect(page.get_by_label("Leg the device drives")).to_have_value("left", timeout=10_000)
     click_tab(page, "Assistance")
     expect(gui_input(page, "Tunnel half-width D_t [cm]")).to_have_value(re.compile(r"^3(\.0*)?$"), timeout=10_000)
     assert [e["who"] for e in store.history("browser-test")][0].startswith("client-")
