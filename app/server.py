@@ -158,6 +158,7 @@ class Dashboard:
                                              "leg_side": self.presets.leg_side}, marks,
                                     **(recorder_options or {}))  # fmt: skip
         """The session's recording, notes and marks (``logic.session_record``)."""
+        self.record.file_left_behind()  # the sessions a dashboard killed before it could end them: reports, index
         self.source = SourceSwitch(self.session, lambda: self.config, self.restart)
         self.studies = StudyReplay(self.session, Path.cwd() if studies_dir is None else studies_dir, self.restart,
                                    lambda: self.config)  # fmt: skip

@@ -24,7 +24,7 @@ from exoffc_app.logic.session import Outcome, Session
 from exoffc_core.errors import ExoffcError
 from exoffc_core.records.export import FORMATS, export_recording
 from exoffc_core.records.report import write_report
-from exoffc_core.records.session_folders import append_index, new_session_folder, read_index
+from exoffc_core.records.session_folders import append_index, new_session_folder, read_index, unfiled_sessions
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop_recording import LoopRecording
 from exoffc_core.runtime.recording_file import ROW_BYTES
@@ -38,6 +38,10 @@ REPORT_NAME = "session-report.html"
 EXPORT_SUFFIX = {"c3d": ".c3d", "mot": ".mot", "csv": ".csv"}
 FILING_WAIT_S = 120.0
 """[s] the dashboard's close waits for the reports of the sessions it ended to be written."""
+LEFT_BEHIND_QUIET_S = 60.0
+"""[s] a session folder whose files have not changed for this long, with no index line, was left behind (a
+recording under way writes every ``POLL_INTERVAL``; another dashboard's session on the same folder is not taken)."""
+LEFT_BEHIND_WHY = "not ended: the dashboard stopped without ending it (filed when it started again)"
 
 
 def _now() -> dt.datetime:
@@ -173,6 +177,44 @@ class SessionRecord:
         except (ExoffcError, OSError) as exc:
             self.warning = f"the session index could not be written: {exc}"
             log.warning("%s", self.warning)
+
+    def file_left_behind(self, quiet_s: float = LEFT_BEHIND_QUIET_S) -> list[Path]:
+        """File, on a thread, the sessions a dashboard that stopped without ending them left in the sessions'
+        folder (``session_folders.unfiled_sessions``: a recording, no index line, no file changed for ``quiet_s``):
+        each gets its report, which says the recording was cut short, and its index line, which says why. Returns
+        their folders."""
+        if self.root is None:
+            return []
+        try:
+            left = unfiled_sessions(self.root, RECORDING_NAME, quiet_s)
+        except OSError as exc:
+            log.warning("the sessions left behind in %s could not be listed: %s", self.root, exc)
+            return []
+        if left:
+            thread = threading.Thread(target=self._file_left, args=(left,), name="exoffc-session-filing-late")
+            thread.start()
+            self._filing.append(thread)
+        return [folder for _, folder in left]
+
+    def _file_left(self, left: list[tuple[str, Path]]) -> None:
+        for preset_name, folder in left:
+            entry: dict = {"started": None, "ended": None, "why_ended": LEFT_BEHIND_WHY, "recorded": True,
+                           "folder": folder.name, "filed": _now().isoformat()}  # fmt: skip
+            if (folder / REPORT_NAME).exists():
+                entry["report"] = REPORT_NAME
+            else:
+                try:
+                    report = write_report(folder, folder / REPORT_NAME)
+                    entry.update(report=REPORT_NAME, figures=report.summary.figures(),
+                                 started=report.summary.started_wall, finished=report.summary.finished)  # fmt: skip
+                except (ExoffcError, OSError) as exc:
+                    entry["report_error"] = str(exc)
+                    log.warning("the report of %s, left behind, could not be written: %s", folder, exc)
+            try:
+                append_index(self.root, preset_name, entry)  # type: ignore[arg-type]  # only with a root
+            except (ExoffcError, OSError) as exc:
+                log.warning("the index line of %s, left behind, could not be written: %s", folder, exc)
+            log.info("filed the session left behind in %s", folder)
 
     def close(self) -> None:
         """The dashboard closes: the session ends, and the sessions ended are filed (reports, index)."""

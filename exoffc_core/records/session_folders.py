@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -83,4 +84,30 @@ def read_index_file(path: Path) -> list[dict[str, Any]]:
             continue
         if isinstance(entry, dict):
             out.append(entry)
+    return out
+
+
+def unfiled_sessions(
+    root: Path, recording_name: str, quiet_s: float, now: float | None = None
+) -> list[tuple[str, Path]]:
+    """(preset name, folder) of the session folders under ``root`` that hold a recording ``recording_name`` but have
+    no line in their preset's index, and whose files have not changed for ``quiet_s`` seconds (by ``now``, a
+    ``time.time()``; default: now): what a dashboard that stopped without ending its session (killed, a power cut)
+    left behind. Oldest first, by folder name (the start time). A damaged index hides nothing: its folders are
+    skipped, as its sessions cannot be told apart."""
+    root, now = Path(root), time.time() if now is None else now
+    out: list[tuple[str, Path]] = []
+    if not root.is_dir():
+        return out
+    for preset in sorted(p for p in root.iterdir() if p.is_dir() and SAFE_NAME.fullmatch(p.name)):
+        try:
+            filed = {e.get("folder") for e in read_index(root, preset.name)}
+        except SessionFolderError:
+            continue
+        for folder in sorted(f for f in preset.iterdir() if f.is_dir() and f.name not in filed):
+            files = [f for f in folder.iterdir() if f.is_file()]
+            if not any(f.name == f"{recording_name}.json" for f in files):
+                continue
+            if now - max(f.stat().st_mtime for f in files) >= quiet_s:
+                out.append((preset.name, folder))
     return out

@@ -4,14 +4,17 @@ notes and marks in its event log with their sender, recording turned off (logged
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from exoffc_app.logic.session import Session
 from exoffc_app.logic.session_record import SessionRecord
-from exoffc_core.records.session_folders import read_index
+from exoffc_core.records.session_folders import read_index, unfiled_sessions
 from exoffc_core.runtime.process import InThreadClient, LoopConfig, build_loop
 from exoffc_core.runtime.recording_file import load_recording
 
@@ -120,3 +123,49 @@ def test_without_a_sessions_folder_nothing_is_recorded_and_the_panel_says_so(ses
     assert rec.export_last("c3d")[0].message == "no recorded session has ended yet: end the session first"
     assert not rec.set_recording(HOLDER, True).ok
     assert rec.end(HOLDER).ok
+
+
+CRASHING_DASHBOARD = """
+import sys, time
+from pathlib import Path
+from exoffc_app.logic.session import Session
+from exoffc_app.logic.session_record import SessionRecord
+from exoffc_core.runtime.process import InThreadClient, LoopConfig, build_loop
+session = Session(InThreadClient(build_loop(LoopConfig(history_seconds=5.0))))
+session.connect(1)
+rec = SessionRecord(session, Path(sys.argv[1]), lambda: {"name": "p-007", "patient_id": "P007", "leg_side": "left"})
+rec.begin("the dashboard started")
+time.sleep(1.5)
+print(rec.folder, flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_session_left_behind_by_a_killed_dashboard_is_filed_at_the_next_start(session, tmp_path):
+    """A dashboard killed (SIGKILL) mid-session leaves a recording without its last sidecar, report or index line;
+    the next dashboard on the same folder files it: the report says it was cut short, the index says why."""
+    proc = subprocess.Popen([sys.executable, "-c", CRASHING_DASHBOARD, str(tmp_path)], stdout=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    try:
+        folder = Path(proc.stdout.readline().strip())  # type: ignore[union-attr]
+        assert folder.parent == tmp_path / "p-007", folder
+        # While it records, its folder is not taken: its files change every poll.
+        assert unfiled_sessions(tmp_path, "session", quiet_s=5.0) == []
+    finally:
+        proc.kill()
+        proc.wait(30)
+    assert not (folder / "session-report.html").exists() and read_index(tmp_path, "p-007") == []
+    assert not load_recording(folder).finished
+    rec = record_of(session, tmp_path)
+    assert rec.file_left_behind(quiet_s=0.0) == [folder]
+    for thread in rec._filing:
+        thread.join(60)
+    (entry,) = read_index(tmp_path, "p-007")
+    assert entry["folder"] == folder.name and entry["why_ended"].startswith("not ended: the dashboard stopped")
+    assert entry["report"] == "session-report.html" and entry["finished"] is False
+    assert entry["figures"]["duration_s"] > 1.0 and entry["started"] is not None
+    assert "cut short" in (folder / "session-report.html").read_text()
+    # Filed once: the next start finds nothing more to file, and nothing was overwritten.
+    before = (folder / "session-report.html").read_bytes()
+    assert record_of(session, tmp_path).file_left_behind(quiet_s=0.0) == []
+    assert (folder / "session-report.html").read_bytes() == before and len(read_index(tmp_path, "p-007")) == 1
