@@ -1,5 +1,7 @@
-"""The two references side by side (docs/path.md): the normative knots each keeps, its turn and gap, and the leg
-walking it with natural timing (the loop's q̇ estimator, ideal encoders, a passive patient, 28 s on a fake clock).
+"""The two references side by side (docs/path.md): the normative knots each keeps, its turn and gap, what walking
+it asks of the actuators at a cadence (``model.reference_demand``, and how long the dashboard takes to work it out),
+and the leg walking it with natural timing (the loop's q̇ estimator, ideal encoders, a passive patient, 28 s on a
+fake clock; with --loop, also the whole step at three cadences).
 
     .venv/bin/python benchmarks/bench_reference.py [--loop]
 """
@@ -8,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 
 import numpy as np
 
@@ -15,8 +18,10 @@ from exoffc_core.control.gains import FieldGains
 from exoffc_core.model import gait_data
 from exoffc_core.model.gait_data import FOOT_OFF, SPEED_GROUPS
 from exoffc_core.model.kinematics import inverse_kinematics
+from exoffc_core.model.leg_model import LegParams, parameter_vector
 from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.model.path_geometry import distance_to_polyline, foot_curve
+from exoffc_core.model.reference_demand import reference_torques
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.runtime.telemetry import column
@@ -68,6 +73,36 @@ def _power_above_4_hz(x: np.ndarray) -> tuple[float, float]:
     return float(power[freq > 4].sum()), float(power[freq > 4].sum() / power[1:].sum())
 
 
+def demand(reference: str) -> str:
+    """The reference's own peak torques for the Table 1 leg, the cadence at the 100 N·m limit, and the time to
+    compute them (best of 3, after a first call that compiles nothing new: the path's kernels are built with it)."""
+    path = build_path(PathChoice(reference=reference), L1, L2)  # type: ignore[arg-type]
+    a = parameter_vector(LegParams())
+    reference_torques(path, a)
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        torques = reference_torques(path, a)
+        times.append(time.perf_counter() - t0)
+    peaks = " | ".join("{:.0f} / {:.0f}".format(*torques.peak(spm / 120.0)) for spm in (42, 51, 60))
+    return (f"| {reference} | {peaks} | {120.0 * torques.highest_cadence(100.0):.1f} | "
+            f"{1e3 * min(times):.0f} ms |")  # fmt: skip
+
+
+def cadence_walk(spm: float) -> str:
+    """The `natural` set on the whole step at ``spm`` steps/min: the commanded peak and how often the limit acts."""
+    loop = build_loop(LoopConfig(gains=FieldGains.natural(spm), path=PathChoice(reference="whole_step"),
+                                 history_seconds=30.0), clock=FakeClock())  # fmt: skip
+    loop.run_for(28.0)
+    h, cycles = loop.history(), loop.completed_cycles
+    after = column(h, "t") >= cycles[3].t_start
+    commanded, applied = np.abs(column(h, "tau_cmd")[after]), np.abs(column(h, "tau")[after])
+    limited = float(np.mean(np.any(commanded > applied + 1e-9, axis=1)))
+    rms = " ".join(f"{c.rms_abs_d * 1e3:.2f}" for c in cycles[4:9])
+    return (f"| {spm:.0f} | {commanded.max():.0f} | {100 * limited:.2f} % | {rms} | "
+            f"{np.mean([c.duration for c in cycles[3:6]]):.3f} s ({120.0 / spm:.3f}) |")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--loop", action="store_true", help="also walk the Free path with natural timing (about 1 min)")
@@ -78,6 +113,12 @@ def main() -> None:
     for reference in ("rounded", "whole_step"):
         for group in SPEED_GROUPS:
             print(geometry(reference, group))
+    print()
+    print("| reference | peak τ hip / knee [N·m] at 42 steps/min | at 51 | at 60 | 100 N·m reached at [steps/min] "
+          "| time to compute |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for reference in ("whole_step", "rounded"):
+        print(demand(reference))
     if args.loop:
         print()
         print("| reference | gains | RMS |d| cycles 5–9 [mm] | peak |d| [mm] | peak τ after cycle 3 [N·m] "
@@ -86,6 +127,12 @@ def main() -> None:
         print("|---|---|---|---|---|---|---|---|---|---|")
         for reference, name in (("rounded", "default"), ("rounded", "natural"), ("whole_step", "natural")):
             print(walk(reference, name))
+        print()
+        print("| steps/min (`natural`, whole step) | commanded peak after cycle 3 [N·m] | ticks limited "
+              "| RMS |d| cycles 5–9 [mm] | cycles 4–6 (1/f) |")  # fmt: skip
+        print("|---|---|---|---|---|")
+        for spm in (42.0, 54.0, 60.0):
+            print(cadence_walk(spm))
 
 
 if __name__ == "__main__":
