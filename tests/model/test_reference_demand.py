@@ -30,7 +30,8 @@ def demand(path):
 
 
 def _walked_in_time(path, cadence: float, dt: float = 2e-4):
-    """σ(t) by RK4 of σ̇ = f g(σ) over one cycle, and the torque of the joint motion that puts the foot there."""
+    """σ(t) by RK4 of σ̇ = f g(σ) over one cycle, the torque of the joint motion that puts the foot there, the cycle
+    time, and the foot's acceleration normal to its velocity."""
     c = lambda s: cadence * path.speed_shape(s)[0]  # noqa: E731
     s, sigma = 0.0, []
     while s < path.length:
@@ -40,17 +41,21 @@ def _walked_in_time(path, cadence: float, dt: float = 2e-4):
         k3 = c(s + 0.5 * dt * k2)
         s += dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + c(s + dt * k3))
     sigma = np.array(sigma)
-    q = np.unwrap(inverse_kinematics(L1, L2, np.array([path.point(x) for x in sigma])), axis=0)
+    foot = np.array([path.point(x) for x in sigma])
+    q = np.unwrap(inverse_kinematics(L1, L2, foot), axis=0)
     qd = np.gradient(q, dt, axis=0, edge_order=2)
     qdd = np.gradient(qd, dt, axis=0, edge_order=2)
     inner = slice(10, len(q) - 10)  # the finite differences at the ends of the record are one-sided
     theta = A_TABLE1  # inverse_dynamics takes the same parameter vector
     tau = np.array([inverse_dynamics(theta, L1, q[i], qd[i], qdd[i]) for i in range(len(q))[inner]])
-    return sigma[inner], tau, len(sigma) * dt
+    v = np.gradient(foot, dt, axis=0, edge_order=2)
+    acc = np.gradient(v, dt, axis=0, edge_order=2)
+    normal_acc = np.abs(v[:, 0] * acc[:, 1] - v[:, 1] * acc[:, 0]) / np.linalg.norm(v, axis=1)  # |a × v| / |v|
+    return sigma[inner], tau, len(sigma) * dt, normal_acc[inner]
 
 
 def test_the_torques_match_walking_the_path_in_time(path, demand, record_property):
-    sigma, tau_walked, cycle = _walked_in_time(path, CADENCE)
+    sigma, tau_walked, cycle, normal_acc = _walked_in_time(path, CADENCE)
     assert cycle == pytest.approx(1.0 / CADENCE, rel=1e-3), "the profile takes one cycle in 1/f"
     peak_walked = np.max(np.abs(tau_walked), axis=0)
     peak = np.array(demand.peak(CADENCE))
@@ -59,12 +64,14 @@ def test_the_torques_match_walking_the_path_in_time(path, demand, record_propert
     # Sample by sample: the analytic torque at the walked σ(t) (every 10th), within 1 % of the hip's peak.
     at = reference_torques(path, A_TABLE1, sigma[::10]).torque(CADENCE)
     assert np.max(np.abs(at - tau_walked[::10])) <= 0.01 * peak[0]
+    # The foot's acceleration normal to its path, c² κ (8.4 m/s² at most on the whole step at 42 steps/min).
+    assert CADENCE**2 * np.max(demand.centripetal) == pytest.approx(np.max(normal_acc), rel=0.01)
 
 
 def test_the_inertial_torque_scales_with_the_cadence_squared_and_gravity_does_not(path, demand):
     slow, fast = 0.3, 0.6
-    _, tau_slow, _ = _walked_in_time(path, slow, dt=4e-4)
-    _, tau_fast, _ = _walked_in_time(path, fast, dt=2e-4)
+    _, tau_slow, _, _ = _walked_in_time(path, slow, dt=4e-4)
+    _, tau_fast, _, _ = _walked_in_time(path, fast, dt=2e-4)
     # The walked peaks, two cadences apart, against τ = f² I + G of the one analytic pass.
     np.testing.assert_allclose(np.max(np.abs(tau_slow), axis=0), demand.peak(slow), rtol=0.01)
     np.testing.assert_allclose(np.max(np.abs(tau_fast), axis=0), demand.peak(fast), rtol=0.01)
