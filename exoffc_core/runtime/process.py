@@ -308,6 +308,8 @@ def _serve(config: LoopConfig, shm_name: str, conn) -> None:
 
 
 _GONE, _LATE = object(), object()
+GONE_JOIN_S = 0.5
+"""[s] how long a client whose loop process went away waits for it to be reaped, to say how it ended."""
 
 
 class ProcessClient:
@@ -337,6 +339,7 @@ class ProcessClient:
         child.close()
         self._lock = threading.Lock()
         self._request = 0
+        self._waited_for_end = False
         # Before multiprocessing's own exit hook terminates the child: close cleanly, torque zero.
         atexit.register(self.close)
         try:
@@ -360,7 +363,7 @@ class ProcessClient:
     def submit(self, command: C.Command, timeout: float = 5.0) -> C.CommandResult:
         answer = self._ask("command", lambda rid: (rid, command), timeout)
         if answer is _GONE:
-            return C.CommandResult(False, "the loop process is gone")
+            return C.CommandResult(False, self.gone())
         if answer is _LATE:
             return C.CommandResult(False, "the loop process did not answer in time: the command may still be applied")
         return answer  # type: ignore[return-value]  # the pipe's answer to a command is a CommandResult
@@ -369,12 +372,34 @@ class ProcessClient:
         """``ControlLoop.query`` in the loop process: "status", "cycles", "events", "settings"."""
         answer = self._ask("query", lambda rid: (rid, name, args), timeout)
         if answer is _GONE:
-            raise ExoffcError("the loop process is gone")
+            raise ExoffcError(self.gone())
         if answer is _LATE:
             raise ExoffcError(f"the loop process did not answer the query {name!r} in time")
         if isinstance(answer, ExoffcError):
             raise answer
         return answer
+
+    def gone(self) -> str:
+        """Why the loop process cannot be asked, with how it ended as far as this process can tell: an orderly end
+        (exit code 0: SIGTERM, as a service manager sends the whole group, or its client's stop) reads otherwise
+        than a kill."""
+        if self._conn is None:
+            return "the loop process client is closed"
+        # Its pipe closes as it exits: let it be reaped, waiting once (a caller asking again does not wait again).
+        self.process.join(timeout=0.0 if self._waited_for_end else GONE_JOIN_S)
+        self._waited_for_end = True
+        code = self.process.exitcode
+        if code == 0:
+            return "the loop process is gone: it ended in order, exit code 0, torque zero"
+        if code is not None and code < 0:
+            try:
+                name = signal.Signals(-code).name
+            except ValueError:
+                name = f"signal {-code}"
+            return f"the loop process is gone: it was killed by {name}"
+        if code is not None:
+            return f"the loop process is gone: it ended with exit code {code}"
+        return "the loop process is gone (its pipe closed)"
 
     def _ask(self, kind: str, payload, timeout: float) -> object:
         with self._lock:

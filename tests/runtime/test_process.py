@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import re
 import select
 import signal
 import subprocess
@@ -20,6 +21,7 @@ import numpy as np
 import pytest
 
 from exoffc_core.control.gains import FieldGains
+from exoffc_core.errors import ExoffcError
 from exoffc_core.model.kinematics import foot_position
 from exoffc_core.runtime import commands as C
 from exoffc_core.runtime.loop import FakeClock
@@ -320,3 +322,22 @@ def test_both_clients_give_per_cycle_metrics_from_the_telemetry():
     assert [round(c.duration, 3) for c in in_thread] == [round(c.duration, 3) for c in loop.completed_cycles][
         : len(in_thread)
     ]
+
+
+@pytest.mark.parametrize(("sig", "says"), [(signal.SIGTERM, "it ended in order, exit code 0, torque zero"),
+                                           (signal.SIGKILL, "it was killed by SIGKILL")])  # fmt: skip
+def test_a_loop_process_that_went_away_is_said_to_have_ended_in_order_or_been_killed(sig, says) -> None:
+    """SIGTERM (what a service manager sends the whole group) ends the loop in order, torque zero; SIGKILL kills it.
+    The client says which, so a recording that ends with it does not read a stop as a crash, nor a crash as a stop."""
+    c = ProcessClient(CONFIG)
+    try:
+        wait_for(lambda: (t := c.latest()) is not None and t.tick > 10, "ticks")
+        os.kill(c.process.pid, sig)
+        c.process.join(10.0)
+        with pytest.raises(ExoffcError, match=re.escape(f"the loop process is gone: {says}")):
+            c.query("status")
+        result = c.submit(C.SetAssistance(0.5))
+        assert not result.accepted and says in result.reason
+    finally:
+        c.close()
+    assert c.gone() == "the loop process client is closed"
