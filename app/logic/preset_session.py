@@ -106,7 +106,7 @@ class PresetSession:
         if side not in LEG_SIDES:
             return Outcome(False, f"the leg side is one of {', '.join(LEG_SIDES)}, not {side!r}")
         with self._lock:
-            self._leg_side = "left" if side == "left" else "right"
+            self._leg_side = side
             self.revision += 1
         return Outcome(True, f"the {side} leg (save the preset to keep it)")
 

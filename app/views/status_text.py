@@ -7,7 +7,7 @@ import html
 import math
 
 from exoffc_app.logic.source_switch import SourceSwitch
-from exoffc_core.control.gains import STEPS_PER_CYCLE, FieldGains
+from exoffc_core.control.gains import FieldGains, steps_per_minute
 from exoffc_core.model.reference_demand import ReferenceTorques
 from exoffc_core.runtime.status import LoopStatus
 
@@ -217,7 +217,7 @@ def timing_text(gains: FieldGains, shape_range: tuple[float, float], demand: Ref
     if demand is None or torque_limit is None:
         return text
     hip, knee = demand.peak(gains.cadence)
-    highest = STEPS_PER_CYCLE * 60.0 * demand.highest_cadence(torque_limit)
+    highest = steps_per_minute(demand.highest_cadence(torque_limit))
     over = hip > torque_limit[0] or knee > torque_limit[1]
     asks = (f"The path itself asks **{hip:.0f} N·m** at the hip and {knee:.0f} N·m at the knee at this cadence "
             f"(walked exactly, a Table 1 leg); the torque limits ({torque_limit[0]:g}, {torque_limit[1]:g} N·m) are "

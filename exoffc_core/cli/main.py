@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from exoffc_core.cli.startup import announce_start
-from exoffc_core.control.gains import CADENCE_RANGE_STEPS_PER_MIN, STEPS_PER_CYCLE, FieldGains, cycles_per_second
+from exoffc_core.control.gains import CADENCE_RANGE_STEPS_PER_MIN, FieldGains, cycles_per_second, steps_per_minute
 from exoffc_core.errors import ExoffcError
 from exoffc_core.model.anthropometry import Anthropometry
 from exoffc_core.model.gait_path import GaitPath
@@ -318,7 +318,7 @@ def format_reference_torque(demand: ReferenceTorques, cadence: float, torque_lim
     """What the reference asks of the actuators at ``cadence`` [cycles/s] (``model.reference_demand``), and the
     cadence at which it would reach ``torque_limit`` [N·m]."""
     hip, knee = demand.peak(cadence)
-    highest = STEPS_PER_CYCLE * 60.0 * demand.highest_cadence(torque_limit)
+    highest = steps_per_minute(demand.highest_cadence(torque_limit))
     over = " (over it: the loop limits the torque at the tight turn)" if max(hip, knee) > torque_limit else ""
     return (f"reference torque         hip {hip:.0f} N·m, knee {knee:.0f} N·m at its peak (the leg simulated, on the "
             f"path at this cadence); the {torque_limit:g} N·m limit is reached at {highest:.0f} steps/min"

@@ -50,6 +50,11 @@ def cycles_per_second(steps_per_min: float) -> float:
     return steps_per_min / STEPS_PER_CYCLE / 60.0
 
 
+def steps_per_minute(cadence: float) -> float:
+    """A cadence in gait cycles per second in steps/min, as clinicians give it (``cycles_per_second``'s inverse)."""
+    return cadence * STEPS_PER_CYCLE * 60.0
+
+
 class AdaptationGains(BaseModel):
     """Adaptation law â̇ = −P Yᵀ p (Eq. 33) with its practical guards."""
 
@@ -232,7 +237,7 @@ class FieldGains(BaseModel):
     @property
     def steps_per_min(self) -> float | None:
         """The cadence in steps/min, as clinicians give it (None: constant speed)."""
-        return None if self.cadence is None else self.cadence * STEPS_PER_CYCLE * 60.0
+        return None if self.cadence is None else steps_per_minute(self.cadence)
 
     @property
     def natural_timing(self) -> bool:

@@ -36,12 +36,11 @@ class CatchingLoop(Protocol):
 
 def refusal(loop: CatchingLoop, cmd: C.Command) -> str | None:
     """Why ``execute`` would refuse ``cmd`` (None: it would take it); checked before anything changes."""
+    running = loop.catch is not None
     if isinstance(cmd, C.StartCatchCycles):
         settings = cmd.settings if cmd.settings is not None else loop.catch_settings
-        running = loop.catch is not None
         return hardware_consent.refusal(loop.plant.capabilities, WHAT, settings, starting=True, running=running)
     if isinstance(cmd, C.SetCatchSettings):
-        running = loop.catch is not None
         return hardware_consent.refusal(loop.plant.capabilities, WHAT, cmd.settings, starting=False, running=running)
     return None
 

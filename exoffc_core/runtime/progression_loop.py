@@ -39,12 +39,11 @@ class ProgressingLoop(Protocol):
 
 def refusal(loop: ProgressingLoop, cmd: C.Command) -> str | None:
     """Why ``execute`` would refuse ``cmd`` (None: it would take it); checked before anything changes."""
+    running = loop.progression is not None
     if isinstance(cmd, C.StartProgression):
         settings = cmd.settings if cmd.settings is not None else loop.progression_settings
-        running = loop.progression is not None
         return hardware_consent.refusal(loop.plant.capabilities, WHAT, settings, starting=True, running=running)
     if isinstance(cmd, C.SetProgressionSettings):
-        running = loop.progression is not None
         return hardware_consent.refusal(loop.plant.capabilities, WHAT, cmd.settings, starting=False, running=running)
     if isinstance(cmd, C.PauseProgression) and loop.progression is None:
         return "progressive assistance is not on"
