@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import threading
 import time
 from pathlib import Path
@@ -45,6 +44,7 @@ from exoffc_app.views.exoskeleton import pelvis_box
 from exoffc_app.views.glance import Glance, glance, glance_html
 from exoffc_app.views.plots import PlotsPanel, last_cycle_angles, metrics_markdown, time_series
 from exoffc_app.views.scene import SceneView
+from exoffc_app.views.status_text import PathTiming
 from exoffc_core.control.law import CONTROL_MODES, adaptation_held
 from exoffc_core.errors import ExoffcError, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
@@ -147,7 +147,7 @@ class Dashboard:
         position, look_at = self.camera_for(*DEFAULT_WINDOW, DEFAULT_FOV)
         self.server.initial_camera.position, self.server.initial_camera.look_at = position, look_at
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
-        self._shape_range: tuple[object, tuple[float, float]] = (None, (math.nan, math.nan))
+        self._path_timing: tuple[object, PathTiming] = (None, PathTiming())
         self._reference_demand: tuple[object, ReferenceTorques | None] = (None, None)
         self.goal = GoalState(self.session, preset.session_goal)
         """The session goal (steps or time): the screens' alone, saved with the preset."""
@@ -218,7 +218,7 @@ class Dashboard:
                 cam.position, cam.look_at = position, look_at
         except Exception:  # a camera that has not reported its size: the server's initial camera holds
             log.exception("could not frame the camera of browser %d", client.client_id)
-        panel = ClientPanel(client, self.session, lambda: self.shape_range, self.goal, self.patient_url,
+        panel = ClientPanel(client, self.session, lambda: self.path_timing, self.goal, self.patient_url,
                             lambda: self.reference_demand)  # fmt: skip
         with panel.tabs["Plots"]:
             plots = PlotsPanel(client.gui, self.speed_group)
@@ -259,13 +259,14 @@ class Dashboard:
             self._stop.wait(max(0.0, delay))
 
     @property
-    def shape_range(self) -> tuple[float, float]:
-        """Min and max of the loop's path's speed profile shape g(σ) [m per cycle] (``GaitPath.speed_shape_spline``)."""
+    def path_timing(self) -> PathTiming:
+        """The loop's path's speed profile range, min and max of g(σ) [m per cycle] (``GaitPath.speed_shape_spline``),
+        and the highest cadence it was made for (``GaitPath.highest_cadence``)."""
         path = self.path
-        if self._shape_range[0] is not path:
+        if self._path_timing[0] is not path:
             g = path.speed_shape_spline(np.linspace(0.0, path.length, 512, endpoint=False))
-            self._shape_range = (path, (float(g.min()), float(g.max())))
-        return self._shape_range[1]
+            self._path_timing = (path, PathTiming((float(g.min()), float(g.max())), path.highest_cadence))
+        return self._path_timing[1]
 
     @property
     def reference_demand(self) -> ReferenceTorques | None:

@@ -1,7 +1,7 @@
 """The two references side by side (docs/path.md): the normative knots each keeps, its turn and gap, what walking
 it asks of the actuators at a cadence (``model.reference_demand``, and how long the dashboard takes to work it out),
 and the leg walking it with natural timing (the loop's q̇ estimator, ideal encoders, a passive patient, 28 s on a
-fake clock; with --loop, also the whole step at three cadences).
+fake clock; with --loop, also the whole step at three cadences up to the highest it was made for).
 
     .venv/bin/python benchmarks/bench_reference.py [--loop]
 """
@@ -85,7 +85,8 @@ def demand(reference: str) -> str:
         torques = reference_torques(path, a)
         times.append(time.perf_counter() - t0)
     peaks = " | ".join("{:.0f} / {:.0f}".format(*torques.peak(spm / 120.0)) for spm in (42, 51, 60))
-    return (f"| {reference} | {peaks} | {120.0 * torques.highest_cadence(100.0):.1f} | "
+    made_for = "none of its own" if path.highest_cadence is None else f"{120.0 * path.highest_cadence:.1f}"
+    return (f"| {reference} | {peaks} | {120.0 * torques.highest_cadence(100.0):.1f} | {made_for} | "
             f"{1e3 * min(times):.0f} ms |")  # fmt: skip
 
 
@@ -115,8 +116,8 @@ def main() -> None:
             print(geometry(reference, group))
     print()
     print("| reference | peak τ hip / knee [N·m] at 42 steps/min | at 51 | at 60 | 100 N·m reached at [steps/min] "
-          "| time to compute |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
+          "| highest cadence it was made for (c² κ ≤ 12.5 m/s²) [steps/min] | time to compute |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
     for reference in ("whole_step", "rounded"):
         print(demand(reference))
     if args.loop:
@@ -131,7 +132,7 @@ def main() -> None:
         print("| steps/min (`natural`, whole step) | commanded peak after cycle 3 [N·m] | ticks limited "
               "| RMS |d| cycles 5–9 [mm] | cycles 4–6 (1/f) |")  # fmt: skip
         print("|---|---|---|---|---|")
-        for spm in (42.0, 54.0, 60.0):
+        for spm in (42.0, 48.0, 51.0):  # the whole step refuses a cadence above 51.3 steps/min
             print(cadence_walk(spm))
 
 

@@ -21,7 +21,13 @@ from exoffc_app.views.assistance_plot import AssistancePlot
 from exoffc_app.views.exoskeleton import ACTUATOR_LEGEND
 from exoffc_app.views.geometry import ARROW_LEGEND
 from exoffc_app.views.progression_text import catch_markdown, progression_markdown
-from exoffc_app.views.status_text import arm_note, fault_banner_html, fault_is_latched, timing_text
+from exoffc_app.views.status_text import (
+    PathTiming,
+    arm_note,
+    fault_banner_html,
+    fault_is_latched,
+    timing_text,
+)
 from exoffc_core.model.reference_demand import ReferenceTorques
 from exoffc_core.runtime.status import LoopStatus
 
@@ -40,14 +46,14 @@ class ClientPanel:
     """The GUI of one connected browser."""
 
     def __init__(self, client: viser.ClientHandle, session: Session,
-                 shape_range: Callable[[], tuple[float, float]] = lambda: (math.nan, math.nan),
+                 path_timing: Callable[[], PathTiming] = PathTiming,
                  goal: GoalState | None = None, patient_url: str | None = None,
                  reference_demand: Callable[[], ReferenceTorques | None] = lambda: None) -> None:  # fmt: skip
-        # ``shape_range``: min and max of the loop's path's speed profile shape g(σ) [m per cycle] now (the natural
-        # timing's speed range is cadence × these). ``goal``: the session goal (its inputs in the Session tab).
+        # ``path_timing``: the loop's path's speed profile range and highest cadence now (``views.status_text``).
+        # ``goal``: the session goal (its inputs in the Session tab).
         # ``reference_demand``: the loop's path's reference torques for a nominal leg (what a cadence asks).
         self.client, self.session, self.id = client, session, client.client_id
-        self.shape_range = shape_range
+        self.path_timing = path_timing
         self.reference_demand = reference_demand
         self.goal = goal if goal is not None else GoalState(session)
         self.synced_revision = (-1, -1)
@@ -256,7 +262,7 @@ class ClientPanel:
         )
         gains = s.status.gains
         demand = self.reference_demand() if gains.cadence is not None else None
-        self.free_speed.content = timing_text(gains, self.shape_range(), demand, s.status.safety.limits.torque_limit)
+        self.free_speed.content = timing_text(gains, self.path_timing(), demand, s.status.safety.limits.torque_limit)
 
     def _sync_safety(self, status: LoopStatus) -> None:
         """The fault banner, Reset fault while a fault holds, Arm or Disarm (whichever applies)."""

@@ -3,6 +3,7 @@ banner and log, why Arm would be refused. Pure functions of the status, in the d
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import math
 
@@ -204,16 +205,28 @@ def fault_log_markdown(status: LoopStatus, rows: int = LOG_ROWS, now: float | No
     return "\n".join(lines)
 
 
-def timing_text(gains: FieldGains, shape_range: tuple[float, float], demand: ReferenceTorques | None = None,
+@dataclasses.dataclass(frozen=True)
+class PathTiming:
+    """What the loop's path says about its timing: the range of its speed profile's shape g(σ) [m per cycle] (the
+    natural timing's speed range is the cadence times it) and the highest cadence it was made for [cycles/s]
+    (``GaitPath.highest_cadence``; None: no limit of its own)."""
+
+    shape_range: tuple[float, float] = (math.nan, math.nan)
+    highest_cadence: float | None = None
+
+
+def timing_text(gains: FieldGains, timing: PathTiming, demand: ReferenceTorques | None = None,
                 torque_limit: tuple[float, float] | None = None) -> str:  # fmt: skip
-    """The field's timing for the Assistance tab: the constant free speed, or the cadence with its cycle time and the
-    speed range c(σ) = f g(σ) spans (``shape_range``: min and max of g [m per cycle]), and with ``demand`` (the
-    path's reference torques for a nominal leg) and the ``torque_limit`` (hip, knee) what that cadence asks."""
+    """The field's timing for the Assistance tab: the constant free speed, or the cadence with its cycle time, the
+    speed range c(σ) = f g(σ) spans and the highest cadence the path was made for (``timing``), and with ``demand``
+    (the path's reference torques for a nominal leg) and the ``torque_limit`` (hip, knee) what that cadence asks."""
     if gains.cadence is None:
         return f"Constant speed c = K_ft / K_dt = **{gains.free_speed:.3f} m/s**"
-    lo, hi = (gains.cadence * g for g in shape_range)
+    lo, hi = (gains.cadence * g for g in timing.shape_range)
     text = (f"Natural timing: **{gains.steps_per_min:.0f} steps/min**, gait cycle **{1.0 / gains.cadence:.2f} s**; "
             f"the field's speed c(σ) {_num(lo, '.2f')}–{_num(hi, '.2f')} m/s (K_ft not used)")  # fmt: skip
+    if timing.highest_cadence is not None:
+        text += f"; this path was made for up to **{steps_per_minute(timing.highest_cadence):.1f} steps/min**"
     if demand is None or torque_limit is None:
         return text
     hip, knee = demand.peak(gains.cadence)

@@ -49,9 +49,9 @@ _LIMIT_BITS = int(functools.reduce(lambda a, b: a | b, REPORTED | LATCHING))
 
 
 @functools.lru_cache(maxsize=1024)
-def _path_for(choice: PathChoice, l1: float, l2: float) -> GaitPath:
-    # Building a regularized path takes about 40 ms; legs of equal lengths share one (a sweep's
-    # worker keeps the paths of its chunks for the next gain set).
+def path_for(choice: PathChoice, l1: float, l2: float) -> GaitPath:
+    """The path of ``choice`` for a leg l1, l2 [m], built once per process (``build_path`` takes 40–170 ms; legs of
+    equal lengths share one, and a sweep's worker keeps the paths of its chunks for the next gain set)."""
     return build_path(choice, l1, l2)
 
 
@@ -127,7 +127,7 @@ class LegBatch:
         if not self.ramp_seconds > 0.0:
             raise InvalidParameter(f"ramp_seconds must be > 0 s, got {self.ramp_seconds!r}")
         params = [p.leg_params() for p in patients]
-        paths = [_path_for(self.path, lp.thigh_length, lp.shank_length) for lp in params]
+        paths = [path_for(self.path, lp.thigh_length, lp.shank_length) for lp in params]
         l1 = np.array([lp.thigh_length for lp in params])
         l2 = np.array([lp.shank_length for lp in params])
         foot = np.stack(
@@ -141,8 +141,8 @@ class LegBatch:
             if isinstance(v, np.ndarray):
                 v.setflags(write=False)
             object.__setattr__(self, name, v)
-        if paths:  # one PathChoice, one reference for every leg
-            check_timing(self.gains, paths[0].natural_timing_only)
+        for leg_path in paths:  # one PathChoice, one reference for every leg (its highest cadence per leg's lengths)
+            check_timing(self.gains, leg_path)
         object.__setattr__(self, "paths", BatchPaths(paths))
         # build_loop's patient clock: one cycle per L / c where the model gives no cycle time.
         cycle = np.array([self.gains.cycle_time(pa.length) for pa in paths])

@@ -306,11 +306,15 @@ def run_simulate(
     return result, path, cycles, leg
 
 
-def format_timing(gains: FieldGains, path_length: float) -> str:
-    """The field's timing: natural at a cadence, or constant speed, with the gait cycle it sets."""
-    cycle = gains.cycle_time(path_length)
+def format_timing(gains: FieldGains, path: GaitPath) -> str:
+    """The field's timing: natural at a cadence, or constant speed, with the gait cycle it sets (and with natural
+    timing the highest cadence the path was made for, where it has one: ``GaitPath.highest_cadence``)."""
+    cycle = gains.cycle_time(path.length)
     if gains.steps_per_min is not None:
-        return f"timing                   natural, {gains.steps_per_min:.0f} steps/min (gait cycle {cycle:.2f} s)"
+        text = f"timing                   natural, {gains.steps_per_min:.0f} steps/min (gait cycle {cycle:.2f} s)"
+        if path.highest_cadence is None:
+            return text
+        return f"{text}; this path was made for up to {steps_per_minute(path.highest_cadence):.1f} steps/min"
     return f"timing                   constant speed c = {gains.free_speed:.3f} m/s (gait cycle {cycle:.2f} s)"
 
 
@@ -436,7 +440,7 @@ def main(argv: list[str] | None = None, args: argparse.Namespace | None = None) 
     if cycles is not None:
         print(format_cycles(cycles))
     print(format_summary(result))
-    print(format_timing(gains, path.length))
+    print(format_timing(gains, path))
     if gains.cadence is not None:
         print(format_reference_torque(reference_torques(path, leg.theta), gains.cadence, args.torque_limit))
     print(f"path                     {path.source}")

@@ -20,7 +20,7 @@ from exoffc_core.errors import ExoffcError
 from exoffc_core.studies.population import PopulationSpec
 from exoffc_core.studies.report import check_new_directory, read_spec, summarize, summary_table, write_study
 from exoffc_core.studies.runner import Progress, run_sweep
-from exoffc_core.studies.sweep import VARIABLE_GAINS, VARIABLE_SCHEDULE, SweepSpec, gain_grid
+from exoffc_core.studies.sweep import VARIABLE_GAINS, VARIABLE_SCHEDULE, SweepSpec, check_timings, gain_grid
 
 
 def add_parser(sub) -> None:
@@ -134,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         if args.workers is not None and args.dask:
             raise ExoffcError("--workers is for the local cores; with --dask the cluster's workers run the chunks")
         spec = build_spec(args)
+        check_timings(spec)  # a cadence some patient's path was not made for: a bad option, before anything runs
         check_new_directory(args.out)  # before the run, not only after it
     except (ExoffcError, ValidationError, KeyError, OSError, json.JSONDecodeError) as exc:
         print(f"exoffc sweep: error: {exc}", file=sys.stderr)

@@ -69,7 +69,7 @@ class AdaptiveFFC:
             raise InvalidParameter(f"torque_limit must be a finite positive torque [N·m], got {torque_limit!r}")
         self.path = path
         self.gains = gains if gains is not None else FieldGains()
-        check_timing(self.gains, path.natural_timing_only)
+        check_timing(self.gains, path)
         self.mode: Mode = mode
         self.exact_frame = exact_frame
         self.torque_limit = torque_limit
@@ -147,8 +147,9 @@ class AdaptiveFFC:
 
     def ramp_gains(self, gains: FieldGains, duration: float) -> None:
         """Move to ``gains`` over ``duration`` [s] (``ramp.GainRamp``); raises if an n change is still ramping, or if
-        ``gains`` push at a constant speed on a reference made for natural timing (``check_timing``)."""
-        check_timing(gains, self.path.natural_timing_only)
+        ``gains`` ask a timing the path was not made for (``check_timing``: a constant speed on the whole step, a
+        cadence above its highest)."""
+        check_timing(gains, self.path)
         ramp = GainRamp(self.gains, gains, duration) if self._ramp is None else self._ramp.retarget(gains)
         self.gains = gains
         self._ramp = None if duration <= 0.0 else ramp

@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from exoffc_core.errors import GainSetNotAllowed
+
+if TYPE_CHECKING:
+    from exoffc_core.model.gait_path import GaitPath
 
 NOMINAL_SCALE = (1.0, 0.3, 0.2, 2.0, 10.0, 3.0, 5.0, 45.0)
 """a_nom: the order of magnitude of each entry of a for an adult leg (units of Eq. 27)."""
@@ -325,14 +328,23 @@ class FieldGains(BaseModel):
         return sets[name]()
 
 
-def check_timing(gains: FieldGains, natural_timing_only: bool) -> None:
-    """Refuse (``GainSetNotAllowed``) a constant speed on a reference made for natural timing (docs/path.md): at
-    0.5 m/s its heel-strike turn of |κ| ≤ 150 1/m asks c² κ ≈ 37 m/s², three times what the rounded one was made for."""
-    if natural_timing_only and gains.cadence is None:
+def check_timing(gains: FieldGains, path: GaitPath) -> None:
+    """Refuse (``GainSetNotAllowed``) a timing ``path`` was not made for (docs/path.md): a constant speed on a reference
+    made for natural timing (at 0.5 m/s the whole step's heel-strike turn of |κ| ≤ 150 1/m asks c² κ ≈ 37 m/s², three
+    times what the rounded one was made for), or a cadence above the highest it was made for
+    (``GaitPath.highest_cadence``: where c² κ reaches the bound it was shaped for, ``model.whole_step``)."""
+    if path.natural_timing_only and gains.cadence is None:
         raise GainSetNotAllowed(
             f"gain set {gains.name!r} pushes at a constant speed, and this path is the whole-step reference, made for "
             "natural timing (its heel-strike turn would ask about 37 m/s² at 0.5 m/s): give a cadence, or use the "
             "rounded reference"
+        )
+    highest = path.highest_cadence
+    if gains.cadence is not None and highest is not None and gains.cadence > highest:
+        raise GainSetNotAllowed(
+            f"cadence {steps_per_minute(gains.cadence):.1f} steps/min is above the {steps_per_minute(highest):.1f} "
+            "steps/min this reference was made for (the foot's acceleration normal to the path would pass what it "
+            "was shaped for): choose a slower cadence, or the rounded reference"
         )
 
 

@@ -84,7 +84,9 @@ class GaitPath:
         report: What regularization did (None for a raw path).
         profile: How the natural speed profile is made from the path's timing (``model.speed_profile``).
         natural_timing_only: The reference is made for natural timing only (the whole-step reference): the law
-            refuses a constant speed on it (``control.gains.check_timing``).
+            refuses a constant speed on it, and a cadence above ``highest_cadence`` (``control.gains.check_timing``).
+        normal_acceleration: The highest c² κ [m/s²] the reference may ask at natural timing; it sets
+            ``highest_cadence`` (None: no cadence limit of its own, as on the rounded reference).
     """
 
     def __init__(
@@ -97,6 +99,7 @@ class GaitPath:
         report: RegularizationReport | None = None,
         profile: speed_profile.SpeedProfileSettings = speed_profile.DEFAULT_SETTINGS,
         natural_timing_only: bool = False,
+        normal_acceleration: float | None = None,
     ) -> None:
         self.natural_timing_only = natural_timing_only
         """Made for natural timing only (the whole-step reference): a constant speed is refused on it."""
@@ -127,6 +130,14 @@ class GaitPath:
         """The gait phase as ``path_kernels.gait_phase_at`` reads it: (knots, phase coefficients, segments, h, L)."""
         self._table = pts
         self._table_s = knots[:-1]
+        self.highest_cadence = None if normal_acceleration is None else self._cadence_at(normal_acceleration)
+        """The highest cadence [gait cycles/s] the reference was made for: where c² κ first reaches its
+        ``normal_acceleration`` round the loop (``model.whole_step``; None: no limit of its own)."""
+
+    def _cadence_at(self, normal_acceleration: float) -> float:
+        # c² κ = f² × centripetal(σ): the cadence at which its largest value, sampled 4 times per segment, is reached.
+        s = np.linspace(0.0, self.length, 4 * self._n_seg, endpoint=False)
+        return math.sqrt(normal_acceleration / max(self.centripetal(si) for si in s))
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
@@ -197,16 +208,18 @@ class GaitPath:
         """Path of the foot for joint angles over one gait cycle, for a leg l1, l2 [m], regularized."""
         report: RegularizationReport | None
         whole_step = isinstance(regularization, WholeStep)
+        accel = None
         if isinstance(regularization, WholeStep):
             pts, phase, report = whole_step_curve(angles, l1, l2, regularization)
             profile = speed_profile.SpeedProfileSettings(smoothing=regularization.profile_smoothing)
+            accel = regularization.normal_acceleration
         else:
             pts, phase, report = reference_curve(angles, l1, l2, regularization)
             profile = speed_profile.DEFAULT_SETTINGS
         if regularization is not None and segments_cross(pts):
             raise PathError(f"{angles.source}: the regularized path crosses itself; it cannot serve as a reference")
         label = angles.source + ("" if regularization is None else ", regularized") + (" (whole step)" * whole_step)
-        return cls(pts, phase, l1, l2, label, report, profile, natural_timing_only=whole_step)
+        return cls(pts, phase, l1, l2, label, report, profile, whole_step, accel)
 
     @property
     def segment_count(self) -> int:
@@ -251,6 +264,13 @@ class GaitPath:
         """Signed curvature κ(σ) [1/m]."""
         _, _, dx, dy, ddx, ddy = self.evaluate(s)
         return -(dx * ddy - dy * ddx) / math.hypot(dx, dy) ** 3
+
+    def centripetal(self, s: float) -> float:
+        """The foot's acceleration normal to the path at σ walking the natural speed profile at one gait cycle per
+        second, |κ| |Ṗ|² = |κ| (g |C'|)² [m/s²]; at cadence f it is f² times this (``model.whole_step``)."""
+        g, _ = self.speed_shape(s)
+        _, _, dx, dy, _, _ = self.evaluate(s)
+        return abs(self.curvature(s)) * (g * math.hypot(dx, dy)) ** 2
 
     # -- projection ---------------------------------------------------------------------------
     def _newton(self, xy: np.ndarray, s0: float, max_step: float) -> PathProjection:

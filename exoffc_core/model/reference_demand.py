@@ -94,6 +94,6 @@ def reference_torques(path: GaitPath, a: np.ndarray, s: np.ndarray | None = None
         qdd = np.linalg.solve(jac, acceleration - jacobian_dot(l1, l2, q, qd) @ qd)
         gravity[i] = regressor(l1, q, zero, zero, zero) @ a
         inertial[i] = regressor(l1, q, qd, qd, qdd) @ a - gravity[i]
-        centripetal[i] = abs(path.curvature(si)) * (g * math.hypot(dx, dy)) ** 2  # κ |Ṗ|²
+        centripetal[i] = path.centripetal(si)
     phase = np.array([path.gait_phase(si) for si in s])
     return ReferenceTorques(s, phase, inertial, gravity, centripetal)

@@ -20,6 +20,14 @@ reference keeps the normative step:
 ``tip_curvature`` (150 1/m, a turn of radius 6.7 mm) is what keeps the closest point unique for a foot up to
 1/(2 κ) = 3.3 mm off the path at the turn, about twice the 1.5 mm tracking target; a wider turn moves the
 heel-strike and late-swing knots farther (the table in docs/path.md).
+
+**The highest cadence.** At cadence f the foot's acceleration normal to the path is c² κ = f² g(σ)² κ(σ). One
+path serves every cadence, so the reference states the highest it was made for (``GaitPath.highest_cadence``): the
+cadence at which c² κ first reaches ``normal_acceleration`` somewhere round the loop. The default, 12.5 m/s², is
+what the rounded reference was made for (0.5 m/s round |κ| ≤ 50 1/m). On the Table 1 leg's whole step that is
+51.4 steps/min, set in late swing (gait phase 0.95, κ ≈ 118 1/m, the data's own curve as the foot comes down),
+not at the turn: widening the turn raises it there (the foot goes faster through a wider turn; docs/path.md), so
+the shape is left as the data has it and a faster cadence is refused (``control.gains.check_timing``).
 """
 
 from __future__ import annotations
@@ -67,6 +75,8 @@ class WholeStep:
     """[m of σ]: the natural speed profile's smoothing on this reference (``SpeedProfileSettings.smoothing``; the
     rounded reference's is 20 mm). 0: the foot stays as slow through the tight turn as the data. Smoothed over
     20 mm, the turn's speed rises, and the hip torque with it (170 against 66 N·m at 42 steps/min; docs/path.md)."""
+    normal_acceleration: float = 12.5
+    """[m/s²]: the highest c² κ the reference may ask; it sets the highest cadence (module docstring)."""
     anchor_phase: float = 0.30
     """Gait phase (mid-stance) where the rebuilt curve starts, unmoved."""
     absorb_phases: tuple[float, float] = (0.66, 0.86)
@@ -83,6 +93,8 @@ class WholeStep:
             raise InvalidParameter(f"tip_spread must be in [0.005, 0.2] m, got {self.tip_spread!r}")
         if not (0.0 <= self.profile_smoothing <= 0.2):
             raise InvalidParameter(f"profile_smoothing must be in [0, 0.2] m, got {self.profile_smoothing!r}")
+        if not (1.0 <= self.normal_acceleration <= 100.0):
+            raise InvalidParameter(f"normal_acceleration must be in [1, 100] m/s², got {self.normal_acceleration!r}")
         if not (0.0 <= self.min_branch_gap <= 0.05):
             raise InvalidParameter(f"min_branch_gap must be in [0, 0.05] m, got {self.min_branch_gap!r}")
 

@@ -19,7 +19,7 @@ from typing import TextIO
 
 from exoffc_core.batch import kernels as batch_kernels
 from exoffc_core.errors import ExoffcError
-from exoffc_core.studies.sweep import Chunk, SweepSpec, run_chunk
+from exoffc_core.studies.sweep import Chunk, SweepSpec, check_timings, run_chunk
 
 
 class SweepError(ExoffcError):
@@ -183,8 +183,11 @@ def run_sweep(
         on_chunk: Called with each completed chunk.
 
     Raises:
+        GainSetNotAllowed: a gain set's timing is one some patient's path was not made for (``sweep.check_timings``),
+            before anything runs.
         SweepError: a chunk failed (its error is given) or the cluster could not be reached.
     """
+    check_timings(spec)
     chunks = spec.chunks()
     ticks = round(spec.duration * spec.rate_hz)
     workers = max(1, workers or os.cpu_count() or 1)

@@ -31,11 +31,11 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from exoffc_core.batch.loop import LegBatch, run_batch
-from exoffc_core.control.gains import FieldGains, check_sampled, cycles_per_second
+from exoffc_core.batch.loop import LegBatch, path_for, run_batch
+from exoffc_core.control.gains import FieldGains, check_sampled, check_timing, cycles_per_second
 from exoffc_core.control.law import adaptation_held
 from exoffc_core.control.progression import ProgressionSettings
-from exoffc_core.errors import InvalidParameter
+from exoffc_core.errors import GainSetNotAllowed, InvalidParameter
 from exoffc_core.model.path_choice import PathChoice
 from exoffc_core.safety.supervise import SafetyLimits, fault_names
 from exoffc_core.studies.population import PopulationSpec, sample_population
@@ -210,6 +210,24 @@ def settle_time(t_start: np.ndarray, rms: np.ndarray, threshold: float) -> float
 
 PROGRESS_EVERY_S = 1.0
 """Loop time [s] between a chunk's progress reports."""
+
+
+def check_timings(spec: SweepSpec) -> None:
+    """Refuse (``GainSetNotAllowed``) a gain set whose timing some patient's path was not made for, before anything
+    runs (``control.gains.check_timing``; only the whole step has such limits: its highest cadence falls with leg
+    length, so the population's legs are sampled and each length's path is built, once per process)."""
+    if spec.path.reference != "whole_step":
+        return
+    legs = (p.model.leg_params() for p in sample_population(spec.population))
+    lengths = {(lp.thigh_length, lp.shank_length) for lp in legs}
+    paths = [path_for(spec.path, l1, l2) for l1, l2 in sorted(lengths)]
+    least = min(paths, key=lambda pa: math.inf if pa.highest_cadence is None else pa.highest_cadence)
+    for g in spec.gain_sets:
+        try:
+            check_timing(g.gains, least)
+        except GainSetNotAllowed as exc:
+            raise GainSetNotAllowed(f"gain set {g.label!r}, on the path of a leg of {least.l1:.3f} + {least.l2:.3f} m "
+                                    f"(the population's lowest highest cadence): {exc}") from None  # fmt: skip
 
 
 def run_chunk(spec: SweepSpec, chunk: Chunk, progress: Callable[[int], None] | None = None) -> list[dict[str, object]]:

@@ -391,9 +391,10 @@ def test_timing_and_cadence_in_steps_per_minute(loop) -> None:
     assert loop.status().gains.cadence is None
 
 
-def test_constant_speed_is_refused_on_the_whole_step_reference_with_the_reason() -> None:
-    """The natural preset's path (the whole-step reference) is made for natural timing: the Timing control's constant
-    speed is refused by the loop, which says why and keeps walking at its cadence."""
+def test_constant_speed_and_a_cadence_above_its_highest_are_refused_on_the_whole_step_with_the_reason() -> None:
+    """The natural preset's path (the whole-step reference) is made for natural timing up to 51.3 steps/min: the
+    Timing control's constant speed and the Cadence control's 60 steps/min are refused by the loop, which says why
+    and keeps walking at its cadence; 50 steps/min is taken."""
     loop = build_loop(LoopConfig(gains=FieldGains.natural(), path=PathChoice(reference="whole_step"),
                                  history_seconds=2.0), clock=FakeClock())  # fmt: skip
     try:
@@ -401,6 +402,12 @@ def test_constant_speed_is_refused_on_the_whole_step_reference_with_the_reason()
         refused = apply(loop, BY_KEY["timing"].command(TIMING_LABELS["constant"], status, local_of(status), RATE))
         assert not refused.accepted and "made for natural timing" in refused.reason
         assert loop.status().gains == FieldGains.natural()
+        faster = apply(loop, BY_KEY["cadence"].command(60.0, status, local_of(status), RATE))
+        assert not faster.accepted and "above the 51.3 steps/min this reference was made for" in faster.reason
+        assert loop.status().gains == FieldGains.natural()
+        assert apply(loop, BY_KEY["cadence"].command(50.0, status, local_of(status), RATE)).accepted
+        loop.run_for(1.1)
+        assert loop.status().gains.cadence == pytest.approx(50.0 / 120.0)
     finally:
         loop.close()
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from stand_ins import edit, fake_status
 
 from exoffc_app.views.status_text import (
+    PathTiming,
     arm_note,
     fault_banner_html,
     fault_is_latched,
@@ -124,9 +125,12 @@ def test_the_arm_note_says_why_arm_is_refused_when_no_fault_says_it() -> None:
 
 
 def test_timing_text_says_the_speed_or_the_cadence_with_its_cycle_and_speed_range():
-    assert timing_text(FieldGains(), (0.7, 2.6)) == "Constant speed c = K_ft / K_dt = **0.500 m/s**"
-    text = timing_text(FieldGains.natural(60.0), (0.7, 2.6))
+    assert timing_text(FieldGains(), PathTiming((0.7, 2.6))) == "Constant speed c = K_ft / K_dt = **0.500 m/s**"
+    text = timing_text(FieldGains.natural(60.0), PathTiming((0.7, 2.6)))
     assert "**60 steps/min**" in text and "**2.00 s**" in text and "0.35–1.30 m/s" in text
+    assert "made for up to" not in text  # a path without a cadence limit of its own (the rounded reference)
+    limited = timing_text(FieldGains.natural(42.0), PathTiming((0.7, 2.6), 51.3 / 120.0))
+    assert "this path was made for up to **51.3 steps/min**" in limited
 
 
 def test_timing_text_says_what_the_cadence_asks_of_the_torque_limit():
@@ -134,13 +138,14 @@ def test_timing_text_says_what_the_cadence_asks_of_the_torque_limit():
     readout warns (``model.reference_demand``, tested against the path walked in time)."""
     path = build_path(PathChoice(reference="whole_step"), 0.494, 0.405)
     demand = reference_torques(path, parameter_vector(LegParams()))
-    within = timing_text(FieldGains.natural(42.0), (0.3, 2.8), demand, (100.0, 100.0))
+    within = timing_text(FieldGains.natural(42.0), PathTiming((0.3, 2.8)), demand, (100.0, 100.0))
     assert "asks **74 N·m** at the hip" in within and "reached at **48 steps/min**" in within
     assert "⚠" not in within
-    over = timing_text(FieldGains.natural(60.0), (0.3, 2.8), demand, (100.0, 100.0))
+    over = timing_text(FieldGains.natural(60.0), PathTiming((0.3, 2.8)), demand, (100.0, 100.0))
     assert over.startswith("Natural timing") and "⚠ The path itself asks **170 N·m**" in over
     assert "the loop limits the torque" in over
     # The limits are per joint: a device whose knee gives 10 N·m reaches it (at 43 steps/min) before the hip's 100.
-    assert "reached at **43 steps/min**" in timing_text(FieldGains.natural(42.0), (0.3, 2.8), demand, (100.0, 10.0))
+    weak_knee = timing_text(FieldGains.natural(42.0), PathTiming((0.3, 2.8)), demand, (100.0, 10.0))
+    assert "reached at **43 steps/min**" in weak_knee
     # Without the figures (a path they could not be made for) the readout is the timing alone.
-    assert "asks" not in timing_text(FieldGains.natural(42.0), (0.3, 2.8), None, (100.0, 100.0))
+    assert "asks" not in timing_text(FieldGains.natural(42.0), PathTiming((0.3, 2.8)), None, (100.0, 100.0))

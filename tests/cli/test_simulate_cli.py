@@ -82,21 +82,26 @@ def test_simulate_rejects_bad_input_with_a_clear_error(tmp_path, args, message):
 
 
 def test_simulate_with_natural_timing_at_a_cadence(tmp_path):
-    """--cadence 60: the loop's gait cycle is 2 s (within 3 % once walking) on the whole-step reference, made for
-    natural timing, and the summary says the timing and the path; the natural preset (whole step) runs at constant
-    speed with --constant-speed on the rounded reference, and the whole step asked for at constant speed is refused."""
+    """--cadence 50: the loop's gait cycle is 2.4 s (within 3 % once walking) on the whole-step reference, made for
+    natural timing up to 51.3 steps/min, and the summary says the timing, that bound and the path; a faster cadence is
+    refused with the reason; the natural preset (whole step) runs at constant speed with --constant-speed on the
+    rounded reference, and the whole step asked for at constant speed is refused."""
     out = tmp_path / "natural.csv"
-    proc = run_cli("--cadence", "60", "--duration", "7", "--out", str(out), cwd=tmp_path)
+    proc = run_cli("--cadence", "50", "--duration", "8", "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert "timing                   natural, 60 steps/min (gait cycle 2.00 s)" in proc.stdout
-    # What the whole step asks at 60 steps/min, of the Table 1 leg: 170 N·m at the hip, over the 100 N·m limit
+    assert ("timing                   natural, 50 steps/min (gait cycle 2.40 s); this path was made for up to 51.3 "
+            "steps/min") in proc.stdout  # fmt: skip
+    # What the whole step asks at 50 steps/min, of the Table 1 leg: 113 N·m at the hip, over the 100 N·m limit
     # (reached at 48 steps/min; tests/model/test_reference_demand.py derives it independently).
-    assert "reference torque         hip 170 N·m, knee 19 N·m at its peak" in proc.stdout, proc.stdout
+    assert "reference torque         hip 113 N·m, knee 13 N·m at its peak" in proc.stdout, proc.stdout
     assert "the 100 N·m limit is reached at 48 steps/min (over it:" in proc.stdout
     assert "regularized (whole step)" in proc.stdout
     rows = [line.split() for line in proc.stdout.splitlines() if line.strip()[:1].isdigit() and len(line.split()) >= 9]
     durations = [float(r[2]) for r in rows[1:]]
-    assert len(durations) >= 2 and all(abs(d / 2.0 - 1.0) <= 0.03 for d in durations), proc.stdout
+    assert len(durations) >= 2 and all(abs(d / 2.4 - 1.0) <= 0.03 for d in durations), proc.stdout
+    proc = run_cli("--cadence", "60", "--duration", "0.5", "--out", str(tmp_path / "faster.csv"), cwd=tmp_path)
+    assert proc.returncode == 2 and not (tmp_path / "faster.csv").exists()
+    assert "cadence 60.0 steps/min is above the 51.3 steps/min this reference was made for" in proc.stderr
     proc = run_cli("--preset", "natural", "--constant-speed", "--duration", "0.5", "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "constant speed c = 0.500 m/s" in proc.stdout

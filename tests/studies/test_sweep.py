@@ -17,8 +17,8 @@ import pytest
 
 from exoffc_core.control.controller import AdaptiveFFC
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.errors import InvalidParameter
-from exoffc_core.model.path_choice import build_path
+from exoffc_core.errors import GainSetNotAllowed, InvalidParameter
+from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.presets.apply import preset_safety
 from exoffc_core.presets.store import PresetStore
 from exoffc_core.runtime.clock import FakeClock
@@ -28,7 +28,7 @@ from exoffc_core.sim.simulated_leg import SimulatedLeg
 from exoffc_core.studies.population import PopulationSpec, sample_population
 from exoffc_core.studies.report import read_rows, summarize
 from exoffc_core.studies.runner import Progress, SweepError, run_sweep
-from exoffc_core.studies.sweep import Chunk, SweepSpec, gain_grid, run_chunk, settle_time
+from exoffc_core.studies.sweep import Chunk, SweepSpec, check_timings, gain_grid, run_chunk, settle_time
 
 pytestmark = pytest.mark.slow
 
@@ -270,6 +270,26 @@ def test_a_failing_chunk_is_reported_not_swallowed(monkeypatch):
     monkeypatch.setattr(runner, "run_chunk", broken)
     with pytest.raises(SweepError, match="FloatingPointError: boom in the plant"):
         run_sweep(small_spec(), workers=1)
+
+
+def test_on_the_whole_step_a_cadence_some_patient_s_path_was_not_made_for_is_refused_before_anything_runs(
+    monkeypatch, tmp_path
+):
+    """The whole step's highest cadence falls with leg length (51.3 steps/min for the Table 1 leg): over a population
+    the least of its paths' bounds decides, before any chunk runs; in the CLI it is a bad option (exit 2)."""
+    whole = PathChoice(reference="whole_step")
+    paced = small_spec(gain_sets=gain_grid(FieldGains.natural(), {"cadence": [36.0, 46.0, 60.0]}), path=whole)
+    import exoffc_core.studies.runner as runner
+
+    monkeypatch.setattr(runner, "run_chunk", lambda *a: pytest.fail("a chunk ran"))
+    with pytest.raises(GainSetNotAllowed, match=r"'natural: cadence=60'.*cadence 60.0 steps/min is above the"):
+        run_sweep(paced, workers=1)
+    check_timings(small_spec(gain_sets=gain_grid(FieldGains.natural(), {"cadence": [36.0, 46.0]}), path=whole))
+    check_timings(small_spec(gain_sets=gain_grid(FieldGains(), {"cadence": [60.0]})))  # rounded: no limit of its own
+    out = exoffc("sweep", "--preset", "natural", "--patients", "4", "--vary", "cadence=42,60", "--duration", "2",
+                 "--window", "1", "--out", str(tmp_path / "study"))  # fmt: skip
+    assert not (tmp_path / "study").exists()
+    assert out.returncode == 2 and "above the" in out.stderr and "steps/min this reference was made for" in out.stderr
 
 
 def test_a_grid_is_the_cartesian_product_and_checks_every_combination():
