@@ -1,4 +1,5 @@
-"""The two references side by side (docs/path.md): the normative knots each keeps, its turn and gap, what walking
+"""The two references side by side (docs/path.md): the normative knots each keeps, its turn and gap, its knee
+against the normative mean ± 1 SD and its knee's power above 4 Hz walked exactly, what walking
 it asks of the actuators at a cadence (``model.reference_demand``, and how long the dashboard takes to work it out),
 and the leg walking it with natural timing (the loop's q̇ estimator, ideal encoders, a passive patient, 28 s on a
 fake clock; with --loop, also the whole step at three cadences up to the highest it was made for).
@@ -15,17 +16,19 @@ import time
 import numpy as np
 
 from exoffc_core.control.gains import FieldGains
-from exoffc_core.model import gait_data
+from exoffc_core.model import gait_data, reference_walk
 from exoffc_core.model.gait_data import FOOT_OFF, SPEED_GROUPS
 from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.leg_model import LegParams, parameter_vector
 from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.model.path_geometry import distance_to_polyline, foot_curve
 from exoffc_core.model.reference_demand import reference_torques
+from exoffc_core.model.reference_knee import knee_against_normative
 from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.runtime.telemetry import column
 from exoffc_core.sim.patient import PatientModel
+from exoffc_core.spectrum import power_above
 
 L1, L2 = 0.494, 0.405
 
@@ -67,10 +70,27 @@ def walk(reference: str, name: str) -> str:
 
 
 def _power_above_4_hz(x: np.ndarray) -> tuple[float, float]:
-    # Power above 4 Hz (Hann window, 1 kHz rows) [rad² per bin, summed] and its share of the power above DC.
-    power = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(len(x)))) ** 2
-    freq = np.fft.rfftfreq(len(x), 1e-3)
-    return float(power[freq > 4].sum()), float(power[freq > 4].sum() / power[1:].sum())
+    return power_above(x, 1e-3, 4.0)  # 1 kHz rows
+
+
+def knee_band(reference: str, group: str) -> str:
+    """The reference's knee against the normative mean ± 1 SD at the data's knots (``model.reference_knee``)."""
+    report = knee_against_normative(build_path(PathChoice(speed_group=group, reference=reference), L1, L2), group)  # type: ignore[arg-type]
+    z, at = report.largest
+    outside = ", ".join(f"{p:.0f}" for p in report.outside_one_sd)
+    return (f"| {reference} | {group} | {len(report.outside_one_sd)} of {len(report.cycle_pct)} ({outside}) | "
+            f"{z:+.1f} SD at {at:.0f} % | {report.reference_deg[0]:.1f}° ({report.mean_deg[0]:.1f} ± "
+            f"{report.sd_deg[0]:.1f}°) |")  # fmt: skip
+
+
+def walked_ripple(reference: str) -> str:
+    """The knee's power above 4 Hz of the reference walked exactly, 4 cycles at 42 steps/min."""
+    path = build_path(PathChoice(reference=reference), L1, L2)  # type: ignore[arg-type]
+    f = 42.0 / 120.0
+    sigma = reference_walk.walk(path, f, 4.0 / f) % path.length
+    knee = inverse_kinematics(L1, L2, np.array([path.point(x) for x in sigma]))[:, 1]
+    power, share = _power_above_4_hz(knee)
+    return f"| {reference} | {power:.0f} ({share:.1e}) |"
 
 
 def demand(reference: str) -> str:
@@ -114,6 +134,19 @@ def main() -> None:
     for reference in ("rounded", "whole_step"):
         for group in SPEED_GROUPS:
             print(geometry(reference, group))
+    print()
+    print(
+        "| reference | group | knee knots outside the normative mean ± 1 SD [% cycle] | largest | at initial contact |"
+    )
+    print("|---|---|---|---|---|")
+    for reference in ("whole_step", "rounded"):
+        for group in SPEED_GROUPS:
+            print(knee_band(reference, group))
+    print()
+    print("| reference, walked exactly at 42 steps/min | knee power above 4 Hz, 4 cycles (share) |")
+    print("|---|---|")
+    for reference in ("whole_step", "rounded"):
+        print(walked_ripple(reference))
     print()
     print("| reference | peak τ hip / knee [N·m] at 42 steps/min | at 51 | at 60 | 100 N·m reached at [steps/min] "
           "| highest cadence it was made for (c² κ ≤ 12.5 m/s²) [steps/min] | time to compute |")  # fmt: skip

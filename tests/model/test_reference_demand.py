@@ -12,6 +12,7 @@ from exoffc_core.model.kinematics import inverse_kinematics
 from exoffc_core.model.leg_model import LegParams, inverse_dynamics, parameter_vector
 from exoffc_core.model.path_choice import PathChoice, build_path
 from exoffc_core.model.reference_demand import reference_torques
+from exoffc_core.model.reference_walk import walk
 
 L1, L2 = 0.494, 0.405
 A_TABLE1 = parameter_vector(LegParams())
@@ -30,17 +31,10 @@ def demand(path):
 
 
 def _walked_in_time(path, cadence: float, dt: float = 2e-4):
-    """σ(t) by RK4 of σ̇ = f g(σ) over one cycle, the torque of the joint motion that puts the foot there, the cycle
-    time, and the foot's acceleration normal to its velocity."""
-    c = lambda s: cadence * path.speed_shape(s)[0]  # noqa: E731
-    s, sigma = 0.0, []
-    while s < path.length:
-        sigma.append(s)
-        k1 = c(s)
-        k2 = c(s + 0.5 * dt * k1)
-        k3 = c(s + 0.5 * dt * k2)
-        s += dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + c(s + dt * k3))
-    sigma = np.array(sigma)
+    """σ(t) by RK4 of σ̇ = f g(σ) (``model.reference_walk``) over one cycle, the torque of the joint motion that puts
+    the foot there, the cycle time, and the foot's acceleration normal to its velocity."""
+    sigma = walk(path, cadence, 1.05 / cadence, dt)
+    sigma = sigma[sigma < path.length]  # one cycle: σ from 0 to L
     foot = np.array([path.point(x) for x in sigma])
     q = np.unwrap(inverse_kinematics(L1, L2, foot), axis=0)
     qd = np.gradient(q, dt, axis=0, edge_order=2)

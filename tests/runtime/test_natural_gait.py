@@ -24,6 +24,7 @@ from exoffc_core.runtime.loop import FakeClock
 from exoffc_core.runtime.process import LoopConfig, build_loop
 from exoffc_core.runtime.telemetry import column
 from exoffc_core.sim.patient import PatientModel
+from exoffc_core.spectrum import power_above
 
 SECONDS = 28.0
 START_POSES_DEG = ((170.0, 25.0), (180.0, 25.0), (180.0, 35.0))
@@ -62,10 +63,7 @@ def _stance_share(history, cycles, speed_group: str = "Free") -> float:
 
 def _knee_power_above(history, cycles, hz: float = 4.0) -> tuple[float, float]:
     # The knee angle's power above ``hz`` over cycles 5–8 (Hann window), and its share of the power above DC.
-    q2 = column(history, "q")[_window(history, cycles, 4, 7), 1]
-    spectrum = np.abs(np.fft.rfft((q2 - q2.mean()) * np.hanning(len(q2)))) ** 2
-    freq = np.fft.rfftfreq(len(q2), 1e-3)
-    return float(spectrum[freq > hz].sum()), float(spectrum[freq > hz].sum() / spectrum[1:].sum())
+    return power_above(column(history, "q")[_window(history, cycles, 4, 7), 1], 1e-3, hz)
 
 
 def test_the_cycle_takes_what_the_cadence_sets(runs):
@@ -101,7 +99,8 @@ def test_stance_takes_each_speed_group_s_normative_share(group, record_property)
 def test_less_torque_less_ripple_and_closer_tracking_than_at_constant_speed(runs, record_property):
     """Against the constant-speed default on its rounded reference (the paper's form, and the product before natural
     gait), over cycles 5–8: the knee's power above 4 Hz is lower, though not the tenth issue 15 asks: the whole step's
-    own heel-strike loading is about a fifth of it (docs/path.md), and the slow gravity estimate still learns."""
+    reference alone, walked exactly, holds more than that tenth (its regularization at heel strike, near full
+    extension: tests/model/test_reference_ripple.py), and the slow gravity estimate still learns."""
     figures = {}
     for name in ("natural", "constant"):
         cycles, history = runs[name]
