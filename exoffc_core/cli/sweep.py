@@ -134,6 +134,9 @@ def run(args: argparse.Namespace) -> int:
         if args.workers is not None and args.dask:
             raise ExoffcError("--workers is for the local cores; with --dask the cluster's workers run the chunks")
         spec = build_spec(args)
+        if spec.path.reference == "whole_step":  # about 20 s for 1000 patients (135 leg lengths)
+            print("exoffc sweep: checking the timing against the whole step of each leg length in the population",
+                  file=sys.stderr)  # fmt: skip
         check_timings(spec)  # a cadence some patient's path was not made for: a bad option, before anything runs
         check_new_directory(args.out)  # before the run, not only after it
     except (ExoffcError, ValidationError, KeyError, OSError, json.JSONDecodeError) as exc:
