@@ -8,6 +8,7 @@ raises with a message naming the field. Nothing here touches viser, so the rules
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -22,6 +23,7 @@ from exoffc_core.control.gains import (
     FieldGains,
     check_sampled,
     cycles_per_second,
+    steps_per_minute,
 )
 from exoffc_core.control.progression import ProgressionSettings
 from exoffc_core.errors import InvalidParameter
@@ -201,6 +203,15 @@ TIMING_LABELS = {"constant": "constant speed (K_ft / K_dt)", "natural": "natural
 """Dropdown label of each timing of the field: the paper's constant speed, or the normative speed profile c(σ)."""
 CADENCE_RANGE = CADENCE_RANGE_STEPS_PER_MIN
 """[steps/min] the cadence control offers: what ``FieldGains.cadence`` accepts."""
+
+
+def cadence_top(highest_cadence: float | None) -> float:
+    """The top of the cadence control [steps/min] on a path made for up to ``highest_cadence`` [cycles/s]
+    (``GaitPath.highest_cadence``; None: the control's own top): the whole steps/min within it, so the slider never
+    offers a cadence the loop would refuse."""
+    if highest_cadence is None:
+        return CADENCE_RANGE[1]
+    return float(min(CADENCE_RANGE[1], max(CADENCE_RANGE[0], math.floor(steps_per_minute(highest_cadence)))))
 
 
 def _cadence_of(gains: FieldGains) -> float:

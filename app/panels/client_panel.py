@@ -16,7 +16,7 @@ import viser
 
 from exoffc_app.logic.goal_state import GOAL_INPUTS, GOAL_LABELS, GoalState
 from exoffc_app.logic.session import Outcome, Session
-from exoffc_app.logic.settings import BY_KEY, SETTINGS
+from exoffc_app.logic.settings import BY_KEY, SETTINGS, cadence_top
 from exoffc_app.views.assistance_plot import AssistancePlot
 from exoffc_app.views.exoskeleton import ACTUATOR_LEGEND
 from exoffc_app.views.geometry import ARROW_LEGEND
@@ -261,8 +261,13 @@ class ClientPanel:
             else f"**Read-only**: control is held by {holder}. STOP works for everyone."
         )
         gains = s.status.gains
+        timing = self.path_timing()
+        cadence = self.inputs["cadence"]
+        top = cadence_top(timing.highest_cadence)
+        if cadence.max != top:  # type: ignore[attr-defined]  # a slider's handle carries its bounds
+            cadence.max = top  # type: ignore[attr-defined]
         demand = self.reference_demand() if gains.cadence is not None else None
-        self.free_speed.content = timing_text(gains, self.path_timing(), demand, s.status.safety.limits.torque_limit)
+        self.free_speed.content = timing_text(gains, timing, demand, s.status.safety.limits.torque_limit)
 
     def _sync_safety(self, status: LoopStatus) -> None:
         """The fault banner, Reset fault while a fault holds, Arm or Disarm (whichever applies)."""

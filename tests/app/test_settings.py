@@ -14,7 +14,16 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from exoffc_app.logic.settings import BY_KEY, MODE_LABELS, SETTINGS, TIMING_LABELS, adaptation_with, explain, gains_of
+from exoffc_app.logic.settings import (
+    BY_KEY,
+    MODE_LABELS,
+    SETTINGS,
+    TIMING_LABELS,
+    adaptation_with,
+    cadence_top,
+    explain,
+    gains_of,
+)
 from exoffc_core.control.gains import FieldGains, check_sampled
 from exoffc_core.errors import ExoffcError, GainSetNotAllowed, InvalidParameter
 from exoffc_core.model.gait_path import GaitPath
@@ -389,6 +398,15 @@ def test_timing_and_cadence_in_steps_per_minute(loop) -> None:
     assert_same(before, settled(loop.status()))
     assert apply(loop, BY_KEY["timing"].command(TIMING_LABELS["constant"], status, local, RATE)).accepted
     assert loop.status().gains.cadence is None
+
+
+def test_the_cadence_control_tops_at_the_whole_steps_per_minute_the_path_was_made_for() -> None:
+    """The slider's top: the whole steps/min within the path's highest cadence (the whole step's 51.3 → 51), the
+    control's own 180 on a path without a limit of its own, and never below the control's bottom."""
+    assert cadence_top(None) == 180.0
+    assert cadence_top(51.3 / 120.0) == 51.0
+    assert cadence_top(51.0 / 120.0) == 51.0
+    assert cadence_top(5.0 / 120.0) == 12.0 and cadence_top(500.0 / 120.0) == 180.0
 
 
 def test_constant_speed_and_a_cadence_above_its_highest_are_refused_on_the_whole_step_with_the_reason() -> None:

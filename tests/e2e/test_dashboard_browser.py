@@ -432,3 +432,34 @@ def test_a_preset_saved_in_the_browser_loads_back_after_a_reload(session) -> Non
     click_tab(page, "Assistance")
     expect(gui_input(page, "Tunnel half-width D_t [cm]")).to_have_value(re.compile(r"^3(\.0*)?$"), timeout=10_000)
     assert [e["who"] for e in store.history("browser-test")][0].startswith("client-")
+
+
+def cadence_slider_top(page: Page) -> str | None:
+    """The Cadence slider's top as the page's slider says it (aria-valuemax)."""
+    sid = gui_label(page, "Cadence [steps/min]").get_attribute("for")
+    return page.locator(f'[id="{sid}"] [role="slider"]').get_attribute("aria-valuemax")
+
+
+def test_the_natural_preset_loaded_in_the_browser_tops_the_cadence_at_its_path_s_highest(session) -> None:
+    """Paused, the shipped natural preset loads (its whole-step path: the session is rebuilt): the timing readout
+    says the path was made for up to 51.3 steps/min and the Cadence slider stops at 51, where on the rounded
+    reference it went to 180 (``GaitPath.highest_cadence``; a faster cadence would be refused by the loop)."""
+    page = session["pages"]["viewer"]  # holds control (the preset test before)
+    dashboard = session["dashboard"]
+    click_tab(page, "Assistance")
+    assert cadence_slider_top(page) == "180"
+    click_tab(page, "Session")
+    page.get_by_role("button", name="Pause").click()
+    wait_until(lambda: dashboard.session.status.paused, "paused in the loop")
+    click_tab(page, "Presets")
+    combo = page.get_by_label("Patient preset")
+    combo.click(no_wait_after=True)
+    page.get_by_role("option", name="natural", exact=True).click(no_wait_after=True)
+    expect(combo).to_have_value("natural", timeout=10_000)
+    page.get_by_role("button", name="Load preset").click(no_wait_after=True)
+    wait_until(
+        lambda: "(whole step)" in dashboard.session.status.path.source, "the whole step in the rebuilt loop", 60.0
+    )
+    click_tab(page, "Assistance")
+    expect(page.get_by_text("this path was made for up to 51.3 steps/min", exact=False)).to_be_visible(timeout=30_000)
+    wait_until(lambda: cadence_slider_top(page) == "51", "the Cadence slider topped at 51 steps/min", 30.0)
