@@ -107,7 +107,8 @@ def test_the_glance_figures_equal_the_loops_and_the_rms_tile_follows_the_target(
     assert glance_value(page, "cadence") == f"{cadence:.0f}"
     t = rig["client"].latest().tick / 1000.0  # the loop's clock (ticks at 1 kHz); paused, it runs on
     seconds = float(page.locator("[data-glance='time']").get_attribute("data-seconds"))
-    assert t - 1.0 <= seconds <= t, "the session time of a text frame (0.2 s) ago, or less"
+    # Shown to 0.1 s (``views.glance``): rounded, it may read up to 0.05 s past the loop's clock read after it.
+    assert t - 1.0 <= seconds <= t + 0.05, "the session time of a text frame (0.2 s) ago, or less"
     assert glance_value(page, "rms") == f"{1e3 * cycles[-1].rms_abs_d:.1f}"
     assert glance_value(page, "field") == "100" and glance_value(page, "compensation") == "100"
     # The target across the last cycle's RMS: red above, green below it again.
