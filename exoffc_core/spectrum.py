@@ -11,9 +11,10 @@ import numpy as np
 
 
 def power_above(x: np.ndarray, dt: float, hz: float) -> tuple[float, float]:
-    """(power above ``hz`` [Hz], its share of the power above DC) of ``x`` sampled every ``dt`` [s]."""
+    """(power above ``hz`` [Hz], its share of the power above DC; NaN for a constant signal) of ``x`` sampled every
+    ``dt`` [s]."""
     x = np.asarray(x, dtype=float)
     spectrum = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(len(x)))) ** 2
     freq = np.fft.rfftfreq(len(x), dt)
-    above = float(spectrum[freq > hz].sum())
-    return above, above / float(spectrum[1:].sum())
+    above, total = float(spectrum[freq > hz].sum()), float(spectrum[1:].sum())
+    return above, above / total if total > 0.0 else float("nan")  # a constant signal has no share to give

@@ -134,9 +134,8 @@ def run(args: argparse.Namespace) -> int:
         if args.workers is not None and args.dask:
             raise ExoffcError("--workers is for the local cores; with --dask the cluster's workers run the chunks")
         spec = build_spec(args)
-        if spec.path.reference == "whole_step":  # about 20 s for 1000 patients (135 leg lengths)
-            print("exoffc sweep: checking the timing against the whole step of each leg length in the population",
-                  file=sys.stderr)  # fmt: skip
+        # On the whole step it builds the path of every leg length: about 20 s for 1000 patients (135 lengths).
+        print("exoffc sweep: checking each gain set's timing against the population's paths", file=sys.stderr)
         check_timings(spec)  # a cadence some patient's path was not made for: a bad option, before anything runs
         check_new_directory(args.out)  # before the run, not only after it
     except (ExoffcError, ValidationError, KeyError, OSError, json.JSONDecodeError) as exc:

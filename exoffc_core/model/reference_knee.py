@@ -54,7 +54,8 @@ class KneeAgainstNormative:
 
 def point_at_phase(path: GaitPath, phase: float) -> np.ndarray:
     """The path point [m] at gait phase ``phase`` exactly: ``GaitPath.s_at_phase`` gives the nearest knot (1.5 mm
-    apart: up to 4° of knee near extension), refined by root-finding on the gait phase within a knot either side."""
+    apart: up to 4° of knee near extension), refined by root-finding on the gait phase within a knot either side (the
+    knot itself where the phase does not pass ``phase`` there, as on a path whose phase is not increasing)."""
     s0, h = path.s_at_phase(phase), path.segment_length
 
     def ahead(s: float) -> float:  # the phase difference, wrapped to (-½, ½]

@@ -25,7 +25,7 @@ heel-strike and late-swing knots farther (the table in docs/path.md).
 path serves every cadence, so the reference states the highest it was made for (``GaitPath.highest_cadence``): the
 cadence at which c² κ first reaches ``normal_acceleration`` somewhere round the loop. The default, 12.5 m/s², is
 what the rounded reference was made for (0.5 m/s round |κ| ≤ 50 1/m). On the Table 1 leg's whole step that is
-51.4 steps/min, set in late swing (gait phase 0.95, κ ≈ 118 1/m, the data's own curve as the foot comes down),
+51.3 steps/min, set in late swing (gait phase 0.95, κ ≈ 118 1/m, the data's own curve as the foot comes down),
 not at the turn: widening the turn raises it there (the foot goes faster through a wider turn; docs/path.md), so
 the shape is left as the data has it and a faster cadence is refused (``control.gains.check_timing``).
 """

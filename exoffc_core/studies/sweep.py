@@ -214,13 +214,16 @@ PROGRESS_EVERY_S = 1.0
 
 def check_timings(spec: SweepSpec) -> None:
     """Refuse (``GainSetNotAllowed``) a gain set whose timing some patient's path was not made for, before anything
-    runs (``control.gains.check_timing``; only the whole step has such limits: its highest cadence falls with leg
-    length, so the population's legs are sampled and each length's path is built, once per process)."""
-    if spec.path.reference != "whole_step":
+    runs (``control.gains.check_timing``). The first patient's path says whether the reference limits the timing at
+    all (the whole step does: natural timing only, up to a highest cadence that falls with leg length); if it does,
+    the path of every leg length in the population is built (once per process, ``batch.path_for``) and the least
+    highest cadence decides."""
+    legs = [p.model.leg_params() for p in sample_population(spec.population)]
+    lengths = sorted({(lp.thigh_length, lp.shank_length) for lp in legs})
+    probe = path_for(spec.path, *lengths[0])
+    if not probe.natural_timing_only and probe.highest_cadence is None:
         return
-    legs = (p.model.leg_params() for p in sample_population(spec.population))
-    lengths = {(lp.thigh_length, lp.shank_length) for lp in legs}
-    paths = [path_for(spec.path, l1, l2) for l1, l2 in sorted(lengths)]
+    paths = [path_for(spec.path, l1, l2) for l1, l2 in lengths]
     least = min(paths, key=lambda pa: math.inf if pa.highest_cadence is None else pa.highest_cadence)
     for g in spec.gain_sets:
         try:
